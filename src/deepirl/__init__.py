@@ -1,0 +1,29 @@
+"""deepirl: Maximum Entropy Deep Inverse Reinforcement Learning in JAX.
+
+Public names are re-exported here; everything else is internal. Conventions (axes, state indexing,
+action order, reward and discount) are fixed in docs/conventions.md.
+"""
+
+from .demos import Demonstrations as Demonstrations
+from .maxent import MaxEntGradient as MaxEntGradient
+from .maxent import MaxEntStatistics as MaxEntStatistics
+from .maxent import maxent_gradient as maxent_gradient
+from .maxent import maxent_log_likelihood as maxent_log_likelihood
+from .maxent import maxent_statistics as maxent_statistics
+from .mdp import GRID_ACTIONS as GRID_ACTIONS
+from .mdp import MDP as MDP
+from .mdp import GridMDP as GridMDP
+from .mdp import TabularMDP as TabularMDP
+from .mdp import grid_mdp as grid_mdp
+from .planning import HardSolution as HardSolution
+from .planning import NotConvergedWarning as NotConvergedWarning
+from .planning import SoftSolution as SoftSolution
+from .planning import Visitation as Visitation
+from .planning import goal_policy_propagation as goal_policy_propagation
+from .planning import goal_soft_value_iteration as goal_soft_value_iteration
+from .planning import policy_evaluation as policy_evaluation
+from .planning import soft_value_iteration as soft_value_iteration
+from .planning import state_visitation as state_visitation
+from .planning import value_iteration as value_iteration
+
+__version__ = "0.1.0"

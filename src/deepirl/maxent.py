@@ -1,0 +1,204 @@
+"""The MaxEnt IRL objective and its exact gradient (SPEC §4.2, the paper's Algorithm 1 lines 4-7).
+
+``L_D(r) = Σ_{s,a} μ_D(s,a) log π_r(a|s)`` with ``π_r`` the discounted soft-optimal policy. Its gradient
+with respect to the state rewards is exactly ``μ_D - D`` where ``μ_D(s)`` counts demonstrated visits
+and ``D`` is the discounted visitation of ``π_r`` started from the demonstration-derived term
+
+    init(s) = μ_D(s) - γ Σ_{i,t} P(s | s_it, a_it).
+
+This is computed by one soft value iteration (forward) and one visitation solve (backward), never by
+differentiating through solver iterations. Two entry points share that code:
+
+* :func:`maxent_log_likelihood` — a scalar with a custom VJP, so any reward model trains with
+  ``jax.grad(lambda θ: maxent_log_likelihood(mdp, model(θ, features), demos))``;
+* :func:`maxent_gradient` — the value, ``∂L/∂r`` and the solver state, for trainers that warm-start
+  value iteration and visitation from the previous step.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .demos import Demonstrations
+from .mdp import MDP
+from .planning import (
+    DEFAULT_MAX_ITER,
+    _check_reward,
+    _check_state_vector,
+    _fixed_point,
+    _policy_weights,
+    _soft_solution,
+    _soft_sweep,
+    _visitation_sweep,
+    _warn_if_not_converged,
+    _working_dtype,
+)
+
+__all__ = ["MaxEntStatistics", "MaxEntGradient", "maxent_statistics", "maxent_log_likelihood", "maxent_gradient"]
+
+
+class MaxEntStatistics(eqx.Module):
+    """What the demonstrations contribute to the objective: counts and the visitation initial term."""
+
+    pair_counts: jax.Array  # μ_D(s, a) [S, A]
+    state_counts: jax.Array  # μ_D(s) [S]
+    init: jax.Array  # μ_D(s) - γ Σ_{i,t} P(s | s_it, a_it)  [S]
+
+
+class MaxEntGradient(eqx.Module):
+    """Result of :func:`maxent_gradient`: ``L_D``, ``∂L_D/∂r = μ_D - D`` and the solver state."""
+
+    log_likelihood: jax.Array
+    grad: jax.Array
+    v: jax.Array  # soft values, a warm start for the next solve
+    visitation: jax.Array  # D, a warm start for the next visitation solve
+    value_sweeps: jax.Array
+    visitation_sweeps: jax.Array
+    converged: jax.Array
+
+    @property
+    def iterations(self) -> jax.Array:
+        return jnp.maximum(self.value_sweeps, self.visitation_sweeps)
+
+
+def maxent_statistics(mdp: MDP, demos: Demonstrations, dtype: Any = None) -> MaxEntStatistics:
+    """Demonstration counts and the initial term of the visitation recursion (SPEC §4.2).
+
+    They depend only on the demonstrations and dynamics, so a trainer computes them once.
+    ``Σ init = NT (1 - γ)`` when no terminal state is reached, so ``Σ D = NT = Σ μ_D``.
+    """
+    dtype = _working_dtype(mdp) if dtype is None else dtype
+    pairs = demos.state_action_counts(mdp.num_states, mdp.num_actions, dtype)
+    states = pairs.sum(axis=1)
+    init = states - mdp.discount.astype(dtype) * mdp.push_state_action(pairs)
+    return MaxEntStatistics(pairs, states, init)
+
+
+def _log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter):
+    """Forward half: soft value iteration and ``L_D``."""
+    dtype = init_v.dtype
+    reward = reward.astype(dtype)
+    discount = mdp.discount.astype(dtype)
+    step = functools.partial(_soft_sweep, mdp, reward, discount=discount, terminal=mdp.terminal)
+    v, sweeps, converged = _fixed_point(step, init_v, tol, max_iter)
+    solution = _soft_solution(mdp, reward, v, discount, mdp.terminal, sweeps, converged)
+    return jnp.sum(stats.pair_counts * solution.log_policy), solution
+
+
+def _visitation(mdp, solution, stats, init_d, tol, max_iter):
+    """Backward half: the visitation ``D`` from the demonstration-derived initial term."""
+    discount = mdp.discount.astype(init_d.dtype)
+    step = functools.partial(
+        _visitation_sweep, mdp, _policy_weights(solution.policy), stats.init, discount, mdp.terminal
+    )
+    return _fixed_point(step, init_d, tol, max_iter)
+
+
+def _solve(mdp, reward, stats, init_v, init_d, tol, max_iter) -> MaxEntGradient:
+    log_likelihood, solution = _log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter)
+    d, d_sweeps, d_converged = _visitation(mdp, solution, stats, init_d, tol, max_iter)
+    return MaxEntGradient(
+        log_likelihood,
+        stats.state_counts - d,
+        solution.v,
+        d,
+        solution.iterations,
+        d_sweeps,
+        solution.converged & d_converged,
+    )
+
+
+def _prepare(mdp, reward, demos, init_v, init_d):
+    reward = jnp.asarray(reward)
+    _check_reward(mdp, reward)
+    demos.validate(mdp)
+    dtype = _working_dtype(mdp, reward)
+    reward = reward.astype(dtype)  # so the custom VJP's cotangent has the solver's dtype
+    stats = maxent_statistics(mdp, demos, dtype)
+    init_v = jnp.zeros((mdp.num_states,), dtype) if init_v is None else jnp.asarray(init_v, dtype)
+    # The visitation equals μ_D at the MaxEnt optimum, so the counts are a good first guess.
+    init_d = stats.state_counts if init_d is None else jnp.asarray(init_d, dtype)
+    _check_state_vector(mdp, init_v, "init_v")
+    _check_state_vector(mdp, init_d, "init_d")
+    return reward, stats, init_v, init_d
+
+
+_maxent_gradient_jit = jax.jit(_solve, static_argnames=("max_iter",))
+
+
+def maxent_gradient(
+    mdp: MDP,
+    reward: jax.Array,
+    demos: Demonstrations,
+    *,
+    tol: float = 1e-4,
+    max_iter: int = DEFAULT_MAX_ITER,
+    init_v: jax.Array | None = None,
+    init_d: jax.Array | None = None,
+) -> MaxEntGradient:
+    """``L_D``, its exact gradient ``μ_D - D`` with respect to ``reward [S]``, and the solver state.
+
+    ``init_v`` / ``init_d`` warm-start soft value iteration and the visitation solve (pass the
+    previous step's ``.v`` / ``.visitation``); defaults are ``V = 0`` and ``D = μ_D``.
+    """
+    reward, stats, init_v, init_d = _prepare(mdp, reward, demos, init_v, init_d)
+    result = _maxent_gradient_jit(mdp, reward, stats, init_v, init_d, tol, max_iter)
+    _warn_if_not_converged(result, "MaxEnt gradient (soft value iteration or visitation)")
+    return result
+
+
+def _zero_cotangent(tree: Any) -> Any:
+    def zero(x):
+        x = jnp.asarray(x)
+        if jnp.issubdtype(x.dtype, jnp.inexact):
+            return jnp.zeros_like(x)
+        return np.zeros(x.shape, dtype=jax.dtypes.float0)
+
+    return jax.tree_util.tree_map(zero, tree)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6))
+def _log_likelihood(reward, mdp, stats, init_v, init_d, tol, max_iter):
+    return _log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter)[0]
+
+
+def _log_likelihood_fwd(reward, mdp, stats, init_v, init_d, tol, max_iter):
+    log_likelihood, solution = _log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter)
+    return log_likelihood, (solution, mdp, stats, init_v, init_d)
+
+
+def _log_likelihood_bwd(tol, max_iter, residuals, g):
+    solution, mdp, stats, init_v, init_d = residuals
+    d, _, _ = _visitation(mdp, solution, stats, init_d, tol, max_iter)
+    grad = g * (stats.state_counts - d)
+    zeros = [_zero_cotangent(x) for x in (mdp, stats, init_v, init_d)]
+    return (grad.astype(solution.v.dtype), *zeros)
+
+
+_log_likelihood.defvjp(_log_likelihood_fwd, _log_likelihood_bwd)
+
+
+def maxent_log_likelihood(
+    mdp: MDP,
+    reward: jax.Array,
+    demos: Demonstrations,
+    *,
+    tol: float = 1e-4,
+    max_iter: int = DEFAULT_MAX_ITER,
+    init_v: jax.Array | None = None,
+    init_d: jax.Array | None = None,
+) -> jax.Array:
+    """MaxEnt log-likelihood ``L_D = Σ_{i,t} log π_r(a_it | s_it)``, differentiable in ``reward``.
+
+    ``jax.grad`` of it with respect to ``reward [S]`` is exactly ``μ_D - D`` (custom VJP: one soft
+    value iteration and one visitation solve); the MDP and the demonstrations get zero cotangents.
+    Only first derivatives are defined. ``init_v`` / ``init_d`` warm-start the two solves.
+    """
+    reward, stats, init_v, init_d = _prepare(mdp, reward, demos, init_v, init_d)
+    return _log_likelihood(reward, mdp, stats, init_v, init_d, tol, max_iter)

@@ -1,0 +1,428 @@
+"""Markov decision processes: the sparse tabular MDP and the stencil grid MDP.
+
+Conventions (docs/conventions.md is the one place that fixes them):
+
+* states are integers ``0..S-1``; a grid state is ``s = row * width + col`` (row-major);
+* arrays are indexed ``[state, action, ...]``;
+* grid actions, in this order: ``STAY, DOWN (row + 1), RIGHT (col + 1), UP (row - 1), LEFT (col - 1)``;
+* rewards are functions of the state, ``r[s]``;
+* a *terminal* state is absorbing with value 0: its own reward is never collected and visitation
+  mass that reaches it leaves the MDP.
+
+Both MDP kinds expose the two linear operators the solvers need, each written per action so the grid
+can evaluate them as elementwise stencils over shifted arrays (much faster than gathers on CPU):
+
+* ``backup(v)``  -> ``A`` arrays ``[S]``: ``sum_s' P(s'|s, a) v(s')`` for each action ``a``;
+* ``push(w)``    -> ``[S]``: ``sum_{s, a} P(s'|s, a) w_a(s)`` for per-action weights ``w_a [S]``.
+
+``push`` is the transpose of ``backup``; visitation and demonstration statistics are built from it.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Sequence
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "MDP",
+    "TabularMDP",
+    "GridMDP",
+    "grid_mdp",
+    "GRID_ACTIONS",
+    "float_dtype",
+]
+
+#: Grid action names in index order (the IRL toolkit's order: stay, y+1, x+1, y-1, x-1, y = row).
+GRID_ACTIONS = ("stay", "down", "right", "up", "left")
+
+#: Tolerance on transition rows summing to one.
+ROW_SUM_TOL = 1e-6
+
+
+def float_dtype() -> Any:
+    """The default floating dtype: float32, or float64 when ``jax_enable_x64`` is on."""
+    return jnp.result_type(float)
+
+
+def _is_concrete(*arrays: Any) -> bool:
+    """True when no argument is a JAX tracer, i.e. values can be inspected and validated."""
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(arrays))
+
+
+def _uniform_start(num_states: int) -> jax.Array:
+    return jnp.full((num_states,), 1.0 / num_states, dtype=float_dtype())
+
+
+def _validate_discount(discount: np.ndarray, allow_one: bool) -> None:
+    d = float(discount)
+    if not np.isfinite(d) or d < 0.0 or d > 1.0 or (d == 1.0 and not allow_one):
+        bound = "[0, 1]" if allow_one else "[0, 1)"
+        raise ValueError(
+            f"discount must lie in {bound}, got {d}"
+            + ("" if allow_one else " (a discount of 1 needs terminal states)")
+        )
+
+
+def _validate_start(start: np.ndarray, num_states: int) -> None:
+    if start.shape != (num_states,):
+        raise ValueError(f"start must have shape ({num_states},), got {start.shape}")
+    if not np.all(np.isfinite(start)):
+        raise ValueError(f"start holds a non-finite value at state {int(np.argmin(np.isfinite(start)))}")
+    if np.any(start < 0):
+        raise ValueError(f"start is negative at state {int(np.argmax(start < 0))}")
+    if abs(start.sum() - 1.0) > ROW_SUM_TOL:
+        raise ValueError(f"start must sum to 1, sums to {start.sum():.9g}")
+
+
+def _validate_terminal(terminal: np.ndarray, num_states: int) -> None:
+    if terminal.shape != (num_states,):
+        raise ValueError(f"terminal must have shape ({num_states},), got {terminal.shape}")
+
+
+class MDP(eqx.Module):
+    """A finite MDP with state rewards; the interface shared by all MDP kinds.
+
+    Subclasses hold their transition structure as pytree leaves and sizes as static fields, so many
+    MDPs of one shape can be batched with ``jax.vmap``.
+    """
+
+    discount: jax.Array
+    start: jax.Array
+    terminal: jax.Array
+
+    @property
+    @abc.abstractmethod
+    def num_states(self) -> int: ...
+
+    @property
+    @abc.abstractmethod
+    def num_actions(self) -> int: ...
+
+    @abc.abstractmethod
+    def backup(self, v: jax.Array) -> tuple[jax.Array, ...]:
+        """Expected next value per action: ``A`` arrays ``[S]``, ``sum_s' P(s'|s,a) v(s')``."""
+
+    @abc.abstractmethod
+    def push(self, weights: Sequence[jax.Array]) -> jax.Array:
+        """Mass moved one step: ``[S]``, ``sum_{s,a} P(s'|s,a) weights[a][s]`` (transpose of backup)."""
+
+    @abc.abstractmethod
+    def to_tabular(self) -> "TabularMDP":
+        """The same MDP as a sparse :class:`TabularMDP` (successor lists)."""
+
+    def to_dense(self) -> np.ndarray:
+        """Dense transition array ``P[s, a, s']`` as NumPy; for tests and small problems only."""
+        return self.to_tabular().to_dense()
+
+    def push_state_action(self, weights: jax.Array) -> jax.Array:
+        """``push`` for weights given as one ``[S, A]`` array."""
+        return self.push(tuple(weights[:, a] for a in range(self.num_actions)))
+
+
+class TabularMDP(MDP):
+    """An MDP with sparse transitions: successor indices and probabilities ``[S, A, K]``.
+
+    ``P(s' | s, a) = sum_k probs[s, a, k] * [successors[s, a, k] == s']``. Entries with probability 0
+    are padding. Build with :meth:`from_dense` or :meth:`from_transitions`.
+    """
+
+    successors: jax.Array
+    probs: jax.Array
+
+    def __init__(
+        self,
+        successors: Any,
+        probs: Any,
+        *,
+        discount: float,
+        start: Any | None = None,
+        terminal: Any | None = None,
+    ):
+        successors = jnp.asarray(successors, dtype=jnp.int32)
+        probs = jnp.asarray(probs, dtype=float_dtype())
+        if successors.ndim != 3 or successors.shape != probs.shape:
+            raise ValueError(
+                "successors and probs must both have shape [S, A, K]; got "
+                f"{tuple(successors.shape)} and {tuple(probs.shape)}"
+            )
+        num_states = successors.shape[0]
+        self.successors = successors
+        self.probs = probs
+        self.discount = jnp.asarray(discount, dtype=float_dtype())
+        self.start = _uniform_start(num_states) if start is None else jnp.asarray(start, float_dtype())
+        self.terminal = (
+            jnp.zeros((num_states,), bool) if terminal is None else jnp.asarray(terminal, dtype=bool)
+        )
+        if _is_concrete(self.successors, self.probs, self.discount, self.start, self.terminal):
+            self._validate()
+
+    def _validate(self) -> None:
+        succ = np.asarray(self.successors)
+        probs = np.asarray(self.probs, dtype=np.float64)
+        num_states, num_actions, _ = succ.shape
+        if num_states == 0 or num_actions == 0:
+            raise ValueError(f"an MDP needs at least one state and one action, got S={num_states}, A={num_actions}")
+        bad = ~np.isfinite(probs) | (probs < 0)
+        if bad.any():
+            s, a, k = np.argwhere(bad)[0]
+            raise ValueError(f"transition probability P(.|s={s}, a={a}) entry {k} is {probs[s, a, k]}: must be finite and >= 0")
+        bad = ((succ < 0) | (succ >= num_states)) & (probs > 0)
+        if bad.any():
+            s, a, k = np.argwhere(bad)[0]
+            raise ValueError(f"successor of (s={s}, a={a}) is state {succ[s, a, k]}, outside 0..{num_states - 1}")
+        row_sums = probs.sum(axis=2)
+        bad = np.abs(row_sums - 1.0) > ROW_SUM_TOL
+        if bad.any():
+            s, a = np.argwhere(bad)[0]
+            raise ValueError(f"transition row (s={s}, a={a}) sums to {row_sums[s, a]:.9g}, not 1")
+        terminal = np.asarray(self.terminal)
+        _validate_terminal(terminal, num_states)
+        _validate_discount(np.asarray(self.discount), allow_one=bool(terminal.any()))
+        _validate_start(np.asarray(self.start, dtype=np.float64), num_states)
+
+    @classmethod
+    def from_dense(
+        cls,
+        transitions: Any,
+        *,
+        discount: float,
+        start: Any | None = None,
+        terminal: Any | None = None,
+    ) -> "TabularMDP":
+        """Build from a dense ``P[s, a, s']``; keeps, per ``(s, a)``, only successors with ``P > 0``."""
+        p = np.asarray(transitions, dtype=np.float64)
+        if p.ndim != 3 or p.shape[0] != p.shape[2]:
+            raise ValueError(f"dense transitions must have shape [S, A, S], got {p.shape}")
+        if not np.all(np.isfinite(p)) or np.any(p < 0):
+            s, a, s2 = np.argwhere(~np.isfinite(p) | (p < 0))[0]
+            raise ValueError(f"transition P(s'={s2} | s={s}, a={a}) is {p[s, a, s2]}: must be finite and >= 0")
+        num_successors = max(1, int((p > 0).sum(axis=2).max()))
+        # Sort each row by descending probability so the non-zero entries come first.
+        order = np.argsort(-p, axis=2, kind="stable")[:, :, :num_successors]
+        probs = np.take_along_axis(p, order, axis=2)
+        successors = np.where(probs > 0, order, 0)
+        return cls(successors, probs, discount=discount, start=start, terminal=terminal)
+
+    @classmethod
+    def from_transitions(
+        cls,
+        transitions: Sequence[tuple[int, int, int, float]],
+        *,
+        num_states: int,
+        num_actions: int,
+        discount: float,
+        start: Any | None = None,
+        terminal: Any | None = None,
+    ) -> "TabularMDP":
+        """Build from ``(s, a, s', p)`` tuples; repeated ``(s, a, s')`` entries add up."""
+        rows: dict[tuple[int, int], dict[int, float]] = {}
+        for i, entry in enumerate(transitions):
+            if len(entry) != 4:
+                raise ValueError(f"transition {i} must be (s, a, s', p), got {entry!r}")
+            s, a, s2, p = entry
+            for name, value, size in (("s", s, num_states), ("a", a, num_actions), ("s'", s2, num_states)):
+                if not 0 <= int(value) < size:
+                    raise ValueError(f"transition {i}: {name} = {value} is outside 0..{size - 1}")
+            row = rows.setdefault((int(s), int(a)), {})
+            row[int(s2)] = row.get(int(s2), 0.0) + float(p)
+        missing = [(s, a) for s in range(num_states) for a in range(num_actions) if (s, a) not in rows]
+        if missing:
+            s, a = missing[0]
+            raise ValueError(f"no transitions given for (s={s}, a={a}) ({len(missing)} state-action pairs lack them)")
+        k = max(len(row) for row in rows.values())
+        successors = np.zeros((num_states, num_actions, k), np.int32)
+        probs = np.zeros((num_states, num_actions, k), np.float64)
+        for (s, a), row in rows.items():
+            for j, (s2, p) in enumerate(sorted(row.items())):
+                successors[s, a, j], probs[s, a, j] = s2, p
+        return cls(successors, probs, discount=discount, start=start, terminal=terminal)
+
+    @property
+    def num_states(self) -> int:
+        return self.successors.shape[0]
+
+    @property
+    def num_actions(self) -> int:
+        return self.successors.shape[1]
+
+    def backup(self, v: jax.Array) -> tuple[jax.Array, ...]:
+        expected = jnp.sum(self.probs.astype(v.dtype) * v[self.successors], axis=2)
+        return tuple(expected[:, a] for a in range(self.num_actions))
+
+    def push(self, weights: Sequence[jax.Array]) -> jax.Array:
+        w = jnp.stack(weights, axis=1)
+        mass = self.probs.astype(w.dtype) * w[:, :, None]
+        return jnp.zeros((self.num_states,), w.dtype).at[self.successors.ravel()].add(mass.ravel())
+
+    def to_tabular(self) -> "TabularMDP":
+        return self
+
+    def to_dense(self) -> np.ndarray:
+        num_states, num_actions, _ = self.successors.shape
+        dense = np.zeros((num_states, num_actions, num_states))
+        s_idx, a_idx = np.meshgrid(np.arange(num_states), np.arange(num_actions), indexing="ij")
+        for k in range(self.successors.shape[2]):
+            np.add.at(dense, (s_idx, a_idx, np.asarray(self.successors[:, :, k])), np.asarray(self.probs[:, :, k], np.float64))
+        return dense
+
+
+# --- grid stencils -------------------------------------------------------------------------------
+# Moves off the grid are clamped, so the successor of a move is a shifted copy of the grid whose
+# edge row/column is repeated. ``_from_*`` read values at successors (backup); ``_to_*`` move mass
+# to successors (push), the exact transposes.
+
+
+def _from_next_row(x: jax.Array) -> jax.Array:  # value at (min(r + 1, H - 1), c)
+    return jnp.concatenate([x[1:], x[-1:]], axis=0)
+
+
+def _from_prev_row(x: jax.Array) -> jax.Array:  # value at (max(r - 1, 0), c)
+    return jnp.concatenate([x[:1], x[:-1]], axis=0)
+
+
+def _to_next_row(x: jax.Array) -> jax.Array:  # mass at (r, c) moves to (min(r + 1, H - 1), c)
+    if x.shape[0] == 1:
+        return x
+    return jnp.concatenate([jnp.zeros_like(x[:1]), x[:-2], x[-2:-1] + x[-1:]], axis=0)
+
+
+def _to_prev_row(x: jax.Array) -> jax.Array:  # mass at (r, c) moves to (max(r - 1, 0), c)
+    if x.shape[0] == 1:
+        return x
+    return jnp.concatenate([x[:1] + x[1:2], x[2:], jnp.zeros_like(x[:1])], axis=0)
+
+
+def _grid_backup_moves(v: jax.Array) -> tuple[jax.Array, ...]:
+    """Values at the intended successor of each grid action, in GRID_ACTIONS order."""
+    return (
+        v,
+        _from_next_row(v),
+        _from_next_row(v.T).T,
+        _from_prev_row(v),
+        _from_prev_row(v.T).T,
+    )
+
+
+def _grid_push_moves(w: Sequence[jax.Array]) -> jax.Array:
+    """Sum of the mass ``w[a]`` moved by the intended move of each action ``a``."""
+    stay, down, right, up, left = w
+    return stay + _to_next_row(down) + _to_next_row(right.T).T + _to_prev_row(up) + _to_prev_row(left.T).T
+
+
+class GridMDP(MDP):
+    """A ``height x width`` grid with the 5 actions of :data:`GRID_ACTIONS` (SPEC §1).
+
+    The intended move happens with probability ``determinism``; each of the 4 other moves (stay
+    included) with probability ``(1 - determinism) / 4``; moves off the grid stay in place. The
+    transition operators are evaluated as stencils on ``[height, width]`` arrays, never as a matrix.
+    """
+
+    height: int = eqx.field(static=True)
+    width: int = eqx.field(static=True)
+    determinism: jax.Array
+
+    def __init__(
+        self,
+        height: int,
+        width: int,
+        *,
+        determinism: float = 0.7,
+        discount: float = 0.9,
+        start: Any | None = None,
+        terminal: Any | None = None,
+    ):
+        if int(height) < 1 or int(width) < 1:
+            raise ValueError(f"grid must be at least 1 x 1, got height={height}, width={width}")
+        self.height = int(height)
+        self.width = int(width)
+        num_states = self.height * self.width
+        self.determinism = jnp.asarray(determinism, float_dtype())
+        self.discount = jnp.asarray(discount, float_dtype())
+        self.start = _uniform_start(num_states) if start is None else jnp.asarray(start, float_dtype())
+        self.terminal = jnp.zeros((num_states,), bool) if terminal is None else jnp.asarray(terminal, bool)
+        if _is_concrete(self.determinism, self.discount, self.start, self.terminal):
+            d = float(self.determinism)
+            if not np.isfinite(d) or not 0.0 <= d <= 1.0:
+                raise ValueError(f"determinism must lie in [0, 1], got {d}")
+            terminal_np = np.asarray(self.terminal)
+            _validate_terminal(terminal_np, num_states)
+            _validate_discount(np.asarray(self.discount), allow_one=bool(terminal_np.any()))
+            _validate_start(np.asarray(self.start, dtype=np.float64), num_states)
+
+    @property
+    def num_states(self) -> int:
+        return self.height * self.width
+
+    @property
+    def num_actions(self) -> int:
+        return len(GRID_ACTIONS)
+
+    def _mix(self, dtype: Any) -> tuple[jax.Array, jax.Array]:
+        """(weight of the intended move beyond the uniform share, uniform share of every move)."""
+        slip = (1.0 - self.determinism.astype(dtype)) / 4.0
+        return self.determinism.astype(dtype) - slip, slip
+
+    def backup(self, v: jax.Array) -> tuple[jax.Array, ...]:
+        # P(.|s,a) = (d - e) [intended] + e [each of the 5 moves], e = (1 - d) / 4.
+        grid = v.reshape(self.height, self.width)
+        moves = _grid_backup_moves(grid)
+        own, slip = self._mix(v.dtype)
+        shared = slip * (moves[0] + moves[1] + moves[2] + moves[3] + moves[4])
+        return tuple((own * m + shared).reshape(-1) for m in moves)
+
+    def push(self, weights: Sequence[jax.Array]) -> jax.Array:
+        grids = [w.reshape(self.height, self.width) for w in weights]
+        own, slip = self._mix(grids[0].dtype)
+        shared = slip * (grids[0] + grids[1] + grids[2] + grids[3] + grids[4])
+        return _grid_push_moves([own * g + shared for g in grids]).reshape(-1)
+
+    def successor_table(self) -> np.ndarray:
+        """Intended successor of each (state, action) as an int array ``[S, A]``."""
+        rows, cols = np.divmod(np.arange(self.num_states), self.width)
+        targets = [
+            (rows, cols),
+            (np.minimum(rows + 1, self.height - 1), cols),
+            (rows, np.minimum(cols + 1, self.width - 1)),
+            (np.maximum(rows - 1, 0), cols),
+            (rows, np.maximum(cols - 1, 0)),
+        ]
+        return np.stack([r * self.width + c for r, c in targets], axis=1)
+
+    def to_tabular(self) -> TabularMDP:
+        intended = self.successor_table()  # [S, A]
+        num_actions = self.num_actions
+        d = np.asarray(self.determinism, np.float64)
+        slip = (1.0 - d) / 4.0
+        # Successor k of (s, a) is the intended cell of action k; its probability is d if k == a.
+        successors = np.broadcast_to(intended[:, None, :], (self.num_states, num_actions, num_actions))
+        probs = np.where(np.eye(num_actions, dtype=bool)[None], d, slip)
+        probs = np.broadcast_to(probs, successors.shape)
+        return TabularMDP(
+            np.ascontiguousarray(successors),
+            np.ascontiguousarray(probs),
+            discount=self.discount,
+            start=self.start,
+            terminal=self.terminal,
+        )
+
+
+def grid_mdp(
+    height: int,
+    width: int,
+    *,
+    determinism: float = 0.7,
+    discount: float = 0.9,
+    start: Any | None = None,
+    terminal: Any | None = None,
+) -> GridMDP:
+    """A ``height x width`` grid world (SPEC §1); defaults are the benchmarks' d = 0.7, γ = 0.9.
+
+    States are row-major, ``s = row * width + col``; actions follow :data:`GRID_ACTIONS`.
+    """
+    return GridMDP(height, width, determinism=determinism, discount=discount, start=start, terminal=terminal)

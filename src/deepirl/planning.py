@@ -1,0 +1,449 @@
+"""Planning on an MDP: soft and hard value iteration, policy evaluation and state visitation.
+
+Every solver is a pure function of ``(mdp, reward, ...)``, jitted, and loops with ``lax.while_loop``
+until the update falls below ``tol`` (max-norm). Solvers return how many sweeps they used and whether
+they converged; called eagerly, they also warn (:class:`NotConvergedWarning`) when they did not.
+
+Inside the loops the per-action quantities are kept as tuples of ``[S]`` arrays and combined
+elementwise: this lets XLA fuse a whole sweep into one pass over the states (stacking them into one
+``[S, A]`` array and reducing was several times slower on the grid).
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .mdp import MDP, _is_concrete
+
+__all__ = [
+    "SoftSolution",
+    "HardSolution",
+    "Visitation",
+    "NotConvergedWarning",
+    "soft_value_iteration",
+    "value_iteration",
+    "policy_evaluation",
+    "state_visitation",
+    "goal_soft_value_iteration",
+    "goal_policy_propagation",
+    "DEFAULT_MAX_ITER",
+]
+
+#: Default cap on sweeps. From V = 0 a discount of 0.9 needs ~100-250 sweeps to reach 1e-4 even for
+#: rewards of 1e4; the cap only stops pathological problems (discount near 1, non-proper episodes).
+DEFAULT_MAX_ITER = 10_000
+
+# The stopping test is |ΔV| <= tol + _ULPS * eps * |V|: a few units in the last place are added to
+# the absolute tolerance so float32 runs with large values (|V| ~ 1e5) can still meet tol = 1e-4.
+_ULPS = 8.0
+
+
+class NotConvergedWarning(RuntimeWarning):
+    """A fixed-point iteration stopped at ``max_iter`` before reaching its tolerance."""
+
+
+class SoftSolution(eqx.Module):
+    """Soft (maximum-entropy) optimal values: ``v [S]``, ``q [S, A]``, ``log_policy [S, A]``."""
+
+    v: jax.Array
+    q: jax.Array
+    log_policy: jax.Array
+    iterations: jax.Array
+    converged: jax.Array
+
+    @property
+    def policy(self) -> jax.Array:
+        return jnp.exp(self.log_policy)
+
+
+class HardSolution(eqx.Module):
+    """Optimal values ``v [S]``, ``q [S, A]`` and the greedy policy (ties to the lowest action)."""
+
+    v: jax.Array
+    q: jax.Array
+    actions: jax.Array
+    iterations: jax.Array
+    converged: jax.Array
+
+    @property
+    def policy(self) -> jax.Array:
+        """The greedy policy as a one-hot ``[S, A]`` array."""
+        return jax.nn.one_hot(self.actions, self.q.shape[1], dtype=self.q.dtype)
+
+
+class Visitation(eqx.Module):
+    """Discounted state visitation ``d [S]`` with its iteration count and convergence flag."""
+
+    d: jax.Array
+    iterations: jax.Array
+    converged: jax.Array
+
+
+# --- shared helpers ------------------------------------------------------------------------------
+
+
+def _working_dtype(mdp: MDP, *arrays: Any) -> Any:
+    return jnp.result_type(mdp.discount.dtype, *[jnp.asarray(a).dtype for a in arrays])
+
+
+def _check_reward(mdp: MDP, reward: jax.Array) -> None:
+    if reward.shape != (mdp.num_states,):
+        raise ValueError(f"reward must have shape ({mdp.num_states},) = [S], got {tuple(reward.shape)}")
+    if _is_concrete(reward):
+        r = np.asarray(reward)
+        bad = ~np.isfinite(r)
+        if bad.any():
+            raise ValueError(f"reward is {r[bad][0]} at state {int(np.argmax(bad))}: rewards must be finite")
+
+
+def _check_policy(mdp: MDP, policy: jax.Array) -> None:
+    expected = (mdp.num_states, mdp.num_actions)
+    if policy.shape != expected:
+        raise ValueError(f"policy must have shape {expected} = [S, A], got {tuple(policy.shape)}")
+    if _is_concrete(policy):
+        p = np.asarray(policy, np.float64)
+        bad = ~np.isfinite(p) | (p < 0)
+        if bad.any():
+            s, a = np.argwhere(bad)[0]
+            raise ValueError(f"policy(a={a} | s={s}) is {p[s, a]}: must be finite and >= 0")
+        sums = p.sum(axis=1)
+        bad = np.abs(sums - 1.0) > 1e-5
+        if bad.any():
+            s = int(np.argmax(bad))
+            raise ValueError(f"policy row of state {s} sums to {sums[s]:.9g}, not 1")
+
+
+def _check_state_vector(mdp: MDP, x: jax.Array, name: str) -> None:
+    if x.shape != (mdp.num_states,):
+        raise ValueError(f"{name} must have shape ({mdp.num_states},) = [S], got {tuple(x.shape)}")
+    if _is_concrete(x):
+        bad = ~np.isfinite(np.asarray(x))
+        if bad.any():
+            raise ValueError(f"{name} is not finite at state {int(np.argmax(bad))}")
+
+
+def _warn_if_not_converged(result: Any, what: str) -> None:
+    if _is_concrete(result.converged) and not bool(np.all(np.asarray(result.converged))):
+        warnings.warn(
+            f"{what} did not converge within {int(np.max(np.asarray(result.iterations)))} sweeps; "
+            "raise max_iter or loosen tol",
+            NotConvergedWarning,
+            stacklevel=3,
+        )
+
+
+def _change(new: jax.Array, old: jax.Array) -> jax.Array:
+    """Max-norm change minus the dtype resolution allowance; both infinite (same sign) counts as 0."""
+    eps = jnp.finfo(new.dtype).eps
+    same = new == old  # covers -inf == -inf
+    diff = jnp.where(same, 0.0, jnp.abs(new - old) - _ULPS * eps * jnp.abs(new))
+    return jnp.max(jnp.where(jnp.isnan(diff), jnp.inf, diff))
+
+
+def _fixed_point(step, x0: jax.Array, tol: float, max_iter: int):
+    """Iterate ``x <- step(x)`` until the max-norm change is at most ``tol``; (x, sweeps, converged)."""
+
+    def cond(state):
+        i, _, change = state
+        return (change > tol) & (i < max_iter)
+
+    def body(state):
+        i, x, _ = state
+        x_new = step(x)
+        return i + 1, x_new, _change(x_new, x)
+
+    init = (jnp.asarray(0, jnp.int32), x0, jnp.asarray(jnp.inf, x0.dtype))
+    sweeps, x, change = jax.lax.while_loop(cond, body, init)
+    return x, sweeps, change <= tol
+
+
+def _logsumexp(q: Sequence[jax.Array]) -> jax.Array:
+    """Elementwise log-sum-exp over a tuple of arrays, stable by max-subtraction."""
+    m = functools.reduce(jnp.maximum, q)
+    safe_m = jnp.where(jnp.isfinite(m), m, 0.0)
+    total = functools.reduce(jnp.add, [jnp.exp(qa - safe_m) for qa in q])
+    return safe_m + jnp.log(total)
+
+
+def _q_values(mdp: MDP, reward: jax.Array, v: jax.Array, discount: jax.Array) -> tuple[jax.Array, ...]:
+    return tuple(reward + discount * ev for ev in mdp.backup(v))
+
+
+def _soft_sweep(mdp, reward, v, discount, terminal):
+    v_new = _logsumexp(_q_values(mdp, reward, v, discount))
+    return jnp.where(terminal, 0.0, v_new)
+
+
+def _soft_solution(mdp, reward, v, discount, terminal, sweeps, converged) -> SoftSolution:
+    """Q, V and log π from the final values; terminal states get V = 0 and a uniform policy."""
+    q = jnp.stack(_q_values(mdp, reward, v, discount), axis=1)
+    log_uniform = -jnp.log(jnp.asarray(mdp.num_actions, q.dtype))
+    q = jnp.where(terminal[:, None], log_uniform, q)
+    v_out = jax.nn.logsumexp(q, axis=1)
+    # A state that cannot reach any reward (V = -inf, goal-conditioned only) gets a uniform policy.
+    log_policy = jnp.where(jnp.isfinite(v_out)[:, None], q - v_out[:, None], log_uniform)
+    return SoftSolution(v_out, q, log_policy, sweeps, converged)
+
+
+# --- discounted soft value iteration (SPEC §4.1) -------------------------------------------------
+
+
+@functools.partial(jax.jit, static_argnames=("max_iter",))
+def _soft_value_iteration(mdp, reward, init_v, tol, max_iter):
+    reward = reward.astype(init_v.dtype)
+    discount = mdp.discount.astype(init_v.dtype)
+    step = functools.partial(_soft_sweep, mdp, reward, discount=discount, terminal=mdp.terminal)
+    v, sweeps, converged = _fixed_point(step, init_v, tol, max_iter)
+    return _soft_solution(mdp, reward, v, discount, mdp.terminal, sweeps, converged)
+
+
+def soft_value_iteration(
+    mdp: MDP,
+    reward: jax.Array,
+    *,
+    tol: float = 1e-4,
+    max_iter: int = DEFAULT_MAX_ITER,
+    init_v: jax.Array | None = None,
+) -> SoftSolution:
+    """Discounted soft value iteration to convergence (SPEC §4.1).
+
+    ``Q(s,a) = r(s) + γ Σ_s' P(s'|s,a) V(s')``, ``V(s) = log Σ_a exp Q(s,a)``, from ``V = 0`` or
+    ``init_v`` (a warm start), until ``max_s |ΔV| <= tol``. Terminal states keep ``V = 0``.
+    Returns ``SoftSolution(v, q, log_policy, iterations, converged)`` with ``π = exp(Q - V)``.
+    """
+    reward = jnp.asarray(reward)
+    _check_reward(mdp, reward)
+    dtype = _working_dtype(mdp, reward)
+    init_v = jnp.zeros((mdp.num_states,), dtype) if init_v is None else jnp.asarray(init_v, dtype)
+    _check_state_vector(mdp, init_v, "init_v")
+    result = _soft_value_iteration(mdp, reward, init_v, tol, max_iter)
+    _warn_if_not_converged(result, "soft value iteration")
+    return result
+
+
+# --- hard value iteration and policy evaluation (SPEC §4.4) --------------------------------------
+
+
+@functools.partial(jax.jit, static_argnames=("max_iter",))
+def _value_iteration(mdp, reward, tol, max_iter):
+    dtype = _working_dtype(mdp, reward)
+    reward = reward.astype(dtype)
+    discount = mdp.discount.astype(dtype)
+
+    def step(v):
+        v_new = functools.reduce(jnp.maximum, _q_values(mdp, reward, v, discount))
+        return jnp.where(mdp.terminal, 0.0, v_new)
+
+    v, sweeps, converged = _fixed_point(step, jnp.zeros((mdp.num_states,), dtype), tol, max_iter)
+    q = jnp.stack(_q_values(mdp, reward, v, discount), axis=1)
+    actions = jnp.argmax(q, axis=1)  # first maximum: ties go to the lowest index (stay on grids)
+    return HardSolution(v, q, actions.astype(jnp.int32), sweeps, converged)
+
+
+def value_iteration(
+    mdp: MDP, reward: jax.Array, *, tol: float = 1e-4, max_iter: int = DEFAULT_MAX_ITER
+) -> HardSolution:
+    """Hard (standard) value iteration from ``V = 0`` to ``max|ΔV| <= tol``; greedy policy (SPEC §4.4).
+
+    The greedy action is the first maximiser of ``Q(s, ·)``: ties go to the lowest action index,
+    which is ``stay`` on grids. Terminal states keep ``V = 0`` (their action is irrelevant).
+    """
+    reward = jnp.asarray(reward)
+    _check_reward(mdp, reward)
+    result = _value_iteration(mdp, reward, tol, max_iter)
+    _warn_if_not_converged(result, "value iteration")
+    return result
+
+
+def _policy_weights(policy: jax.Array) -> tuple[jax.Array, ...]:
+    return tuple(policy[:, a] for a in range(policy.shape[1]))
+
+
+@functools.partial(jax.jit, static_argnames=("max_iter",))
+def _policy_evaluation(mdp, reward, policy, tol, max_iter):
+    dtype = _working_dtype(mdp, reward, policy)
+    reward = reward.astype(dtype)
+    pi = _policy_weights(policy.astype(dtype))
+    discount = mdp.discount.astype(dtype)
+
+    def step(v):
+        q = _q_values(mdp, reward, v, discount)
+        v_new = functools.reduce(jnp.add, [p * qa for p, qa in zip(pi, q)])
+        return jnp.where(mdp.terminal, 0.0, v_new)
+
+    v, sweeps, converged = _fixed_point(step, jnp.zeros((mdp.num_states,), dtype), tol, max_iter)
+    return Visitation(v, sweeps, converged)
+
+
+def policy_evaluation(
+    mdp: MDP,
+    reward: jax.Array,
+    policy: jax.Array,
+    *,
+    tol: float = 1e-10,
+    max_iter: int = DEFAULT_MAX_ITER,
+) -> jax.Array:
+    """Value ``V^π [S]`` of a stochastic (or one-hot) policy ``[S, A]`` under ``reward``.
+
+    Solves ``V = r + γ P_π V`` by iteration to a tight tolerance (exact up to ``tol``, default 1e-10,
+    or the dtype's resolution). Terminal states have value 0.
+    """
+    reward = jnp.asarray(reward)
+    policy = jnp.asarray(policy)
+    _check_reward(mdp, reward)
+    _check_policy(mdp, policy)
+    result = _policy_evaluation(mdp, reward, policy, tol, max_iter)
+    _warn_if_not_converged(result, "policy evaluation")
+    return result.d
+
+
+# --- discounted state visitation (SPEC §4.2) -----------------------------------------------------
+
+
+def _visitation_sweep(mdp, policy_weights, init, discount, terminal, d):
+    moved = mdp.push([p * d for p in policy_weights])
+    return jnp.where(terminal, 0.0, init + discount * moved)
+
+
+@functools.partial(jax.jit, static_argnames=("max_iter",))
+def _state_visitation(mdp, policy, init, init_d, tol, max_iter):
+    dtype = init_d.dtype
+    pi = _policy_weights(policy.astype(dtype))
+    discount = mdp.discount.astype(dtype)
+    step = functools.partial(
+        _visitation_sweep, mdp, pi, init.astype(dtype), discount, mdp.terminal
+    )
+    d, sweeps, converged = _fixed_point(step, init_d, tol, max_iter)
+    return Visitation(d, sweeps, converged)
+
+
+def state_visitation(
+    mdp: MDP,
+    policy: jax.Array,
+    init: jax.Array,
+    *,
+    tol: float = 1e-4,
+    max_iter: int = DEFAULT_MAX_ITER,
+    init_d: jax.Array | None = None,
+) -> Visitation:
+    """Discounted state visitation ``D = init + γ P_πᵀ D`` (SPEC §4.2).
+
+    ``policy`` is ``[S, A]``, ``init`` a vector ``[S]`` (a start distribution, or the
+    demonstration-derived initial term, which may be negative). Iterates from ``init_d`` (default
+    ``init``) until ``max|ΔD| <= tol``. Mass reaching a terminal state leaves the MDP (D = 0 there).
+    For a distribution ``init`` and no terminal states, ``Σ D = Σ init / (1 - γ)``.
+    """
+    policy = jnp.asarray(policy)
+    init = jnp.asarray(init)
+    _check_policy(mdp, policy)
+    _check_state_vector(mdp, init, "init")
+    dtype = _working_dtype(mdp, policy, init)
+    init_d = init.astype(dtype) if init_d is None else jnp.asarray(init_d, dtype)
+    _check_state_vector(mdp, init_d, "init_d")
+    result = _state_visitation(mdp, policy, init, init_d, tol, max_iter)
+    _warn_if_not_converged(result, "state visitation")
+    return result
+
+
+# --- goal-conditioned variant: the paper's Algorithms 2 and 3 (SPEC §4.3) -------------------------
+
+
+def _goal_mask(mdp: MDP, goal: Any) -> jax.Array:
+    goal = jnp.asarray(goal)
+    if goal.ndim == 0:
+        if _is_concrete(goal) and not 0 <= int(goal) < mdp.num_states:
+            raise ValueError(f"goal state {int(goal)} is outside 0..{mdp.num_states - 1}")
+        return jnp.arange(mdp.num_states) == goal
+    if goal.shape != (mdp.num_states,):
+        raise ValueError(f"goal must be a state index or a mask of shape ({mdp.num_states},), got {goal.shape}")
+    return goal.astype(bool)
+
+
+@functools.partial(jax.jit, static_argnames=("horizon", "max_iter"))
+def _goal_soft_value_iteration(mdp, reward, goal, discount, tol, horizon, max_iter):
+    dtype = _working_dtype(mdp, reward)
+    reward = reward.astype(dtype)
+    discount = jnp.asarray(discount, dtype)
+    absorbing = goal | mdp.terminal
+    v0 = jnp.where(absorbing, 0.0, -jnp.inf).astype(dtype)
+    step = functools.partial(_soft_sweep, mdp, reward, discount=discount, terminal=absorbing)
+    if horizon is None:
+        v, sweeps, converged = _fixed_point(step, v0, tol, max_iter)
+    else:
+        v = jax.lax.fori_loop(0, horizon, lambda _, x: step(x), v0)
+        sweeps, converged = jnp.asarray(horizon, jnp.int32), jnp.asarray(True)
+    return _soft_solution(mdp, reward, v, discount, absorbing, sweeps, converged)
+
+
+def goal_soft_value_iteration(
+    mdp: MDP,
+    reward: jax.Array,
+    goal: Any,
+    *,
+    discount: float = 1.0,
+    horizon: int | None = None,
+    tol: float = 1e-4,
+    max_iter: int = DEFAULT_MAX_ITER,
+) -> SoftSolution:
+    """Goal-conditioned soft value iteration, the paper's Algorithm 2 (SPEC §4.3).
+
+    Starts from ``V = -inf`` except ``V(goal) = 0``, keeps the goal absorbing with value 0, and
+    iterates ``Q = r + discount · E V``, ``V = log Σ exp Q`` — ``horizon`` sweeps when given (then
+    ``V(s)`` is the soft value of reaching the goal within ``horizon`` steps), else to ``max|ΔV| <=
+    tol``. The printed algorithm has no discount: the default is 1. ``goal`` is a state index or a
+    boolean mask ``[S]``. States that cannot reach the goal keep ``V = -inf`` and a uniform policy.
+    """
+    reward = jnp.asarray(reward)
+    _check_reward(mdp, reward)
+    if not 0.0 <= float(discount) <= 1.0:
+        raise ValueError(f"discount must lie in [0, 1], got {discount}")
+    if horizon is not None and int(horizon) < 1:
+        raise ValueError(f"horizon must be a positive number of steps, got {horizon}")
+    goal_mask = _goal_mask(mdp, goal)
+    result = _goal_soft_value_iteration(mdp, reward, goal_mask, discount, tol, horizon, max_iter)
+    _warn_if_not_converged(result, "goal-conditioned soft value iteration")
+    return result
+
+
+@functools.partial(jax.jit, static_argnames=("horizon",))
+def _goal_policy_propagation(mdp, policy, start, goal, horizon):
+    dtype = _working_dtype(mdp, policy, start)
+    pi = _policy_weights(policy.astype(dtype))
+    absorbing = goal | mdp.terminal
+
+    def step(carry, _):
+        mu = jnp.where(absorbing, 0.0, carry)  # E_i[μ(goal)] = 0: mass at the goal stops
+        return mdp.push([p * mu for p in pi]), mu
+
+    _, per_step = jax.lax.scan(step, start.astype(dtype), None, length=horizon)
+    return per_step.sum(axis=0)
+
+
+def goal_policy_propagation(
+    mdp: MDP, policy: jax.Array, start: Any, goal: Any, *, horizon: int
+) -> jax.Array:
+    """Expected state visitation over ``horizon`` steps, the paper's Algorithm 3 (SPEC §4.3).
+
+    ``E_1 = start`` (a state index or a distribution ``[S]``); for ``i = 1..horizon``: zero the
+    goal entry of ``E_i``, then ``E_{i+1}(s) = Σ_{s',a} P(s|s',a) π(a|s') E_i(s')``. Returns
+    ``Σ_{i=1..horizon} E_i`` (goal entries zeroed): mass that reaches the goal is absorbed.
+    """
+    policy = jnp.asarray(policy)
+    _check_policy(mdp, policy)
+    if int(horizon) < 1:
+        raise ValueError(f"horizon must be a positive number of steps, got {horizon}")
+    start = jnp.asarray(start)
+    if start.ndim == 0:
+        if _is_concrete(start) and not 0 <= int(start) < mdp.num_states:
+            raise ValueError(f"start state {int(start)} is outside 0..{mdp.num_states - 1}")
+        start = (jnp.arange(mdp.num_states) == start).astype(policy.dtype)
+    _check_state_vector(mdp, start, "start")
+    return _goal_policy_propagation(mdp, policy, start, _goal_mask(mdp, goal), int(horizon))
