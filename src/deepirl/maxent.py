@@ -182,6 +182,8 @@ def _log_likelihood_bwd(tol, max_iter, residuals, g):
 
 
 _log_likelihood.defvjp(_log_likelihood_fwd, _log_likelihood_bwd)
+# Jitted whole so that eager calls compile once; under a caller's jit this is inlined.
+_log_likelihood_jit = jax.jit(_log_likelihood, static_argnames=("tol", "max_iter"))
 
 
 def maxent_log_likelihood(
@@ -201,4 +203,4 @@ def maxent_log_likelihood(
     Only first derivatives are defined. ``init_v`` / ``init_d`` warm-start the two solves.
     """
     reward, stats, init_v, init_d = _prepare(mdp, reward, demos, init_v, init_d)
-    return _log_likelihood(reward, mdp, stats, init_v, init_d, tol, max_iter)
+    return _log_likelihood_jit(reward, mdp, stats, init_v, init_d, tol, max_iter)

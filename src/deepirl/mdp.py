@@ -180,7 +180,7 @@ class TabularMDP(MDP):
         bad = np.abs(row_sums - 1.0) > ROW_SUM_TOL
         if bad.any():
             s, a = np.argwhere(bad)[0]
-            raise ValueError(f"transition row (s={s}, a={a}) sums to {row_sums[s, a]:.9g}, not 1")
+            raise ValueError(f"transition row (s={s}, a={a}) sums to {row_sums[s, a]:.6g}, not 1")
         terminal = np.asarray(self.terminal)
         _validate_terminal(terminal, num_states)
         _validate_discount(np.asarray(self.discount), allow_one=bool(terminal.any()))

@@ -188,8 +188,11 @@ def _soft_solution(mdp, reward, v, discount, terminal, sweeps, converged) -> Sof
     log_uniform = -jnp.log(jnp.asarray(mdp.num_actions, q.dtype))
     q = jnp.where(terminal[:, None], log_uniform, q)
     v_out = jax.nn.logsumexp(q, axis=1)
+    # log π = Q - V, formed as (Q - max Q) - log Σ exp(Q - max Q): with |V| ~ 1e5 in float32 the
+    # rounding of V itself would otherwise leave π summing to 1 only within ~1e-3.
+    log_policy = jax.nn.log_softmax(q, axis=1)
     # A state that cannot reach any reward (V = -inf, goal-conditioned only) gets a uniform policy.
-    log_policy = jnp.where(jnp.isfinite(v_out)[:, None], q - v_out[:, None], log_uniform)
+    log_policy = jnp.where(jnp.isfinite(v_out)[:, None], log_policy, log_uniform)
     return SoftSolution(v_out, q, log_policy, sweeps, converged)
 
 
@@ -367,19 +370,35 @@ def _goal_mask(mdp: MDP, goal: Any) -> jax.Array:
     return goal.astype(bool)
 
 
+def _unreachable_value(dtype) -> tuple[float, float]:
+    """A finite stand-in for V = -inf, and the level below which a value counts as -inf.
+
+    Expected values mix successors with weights in [0, 1], and ``0 * -inf`` would be NaN; a huge
+    finite value mixes safely. Any mixture with weight >= 1e-6 stays below ``-sqrt(max)``, far below
+    any real value.
+    """
+    big = float(jnp.finfo(dtype).max)
+    return -big / 16.0, -float(np.sqrt(big))
+
+
 @functools.partial(jax.jit, static_argnames=("horizon", "max_iter"))
-def _goal_soft_value_iteration(mdp, reward, goal, discount, tol, horizon, max_iter):
+def _goal_soft_value_iteration(mdp, reward, goal, discount, init_value, tol, horizon, max_iter):
     dtype = _working_dtype(mdp, reward)
     reward = reward.astype(dtype)
     discount = jnp.asarray(discount, dtype)
     absorbing = goal | mdp.terminal
-    v0 = jnp.where(absorbing, 0.0, -jnp.inf).astype(dtype)
+    unreachable, threshold = _unreachable_value(dtype)
+    init_value = jnp.asarray(init_value, dtype)
+    init_value = jnp.where(jnp.isneginf(init_value), unreachable, init_value)
+    v0 = jnp.where(absorbing, 0.0, init_value).astype(dtype)
     step = functools.partial(_soft_sweep, mdp, reward, discount=discount, terminal=absorbing)
     if horizon is None:
         v, sweeps, converged = _fixed_point(step, v0, tol, max_iter)
     else:
-        v = jax.lax.fori_loop(0, horizon, lambda _, x: step(x), v0)
+        # The final Q/V below is sweep number `horizon`.
+        v = jax.lax.fori_loop(0, horizon - 1, lambda _, x: step(x), v0)
         sweeps, converged = jnp.asarray(horizon, jnp.int32), jnp.asarray(True)
+    v = jnp.where(v < threshold, -jnp.inf, v)
     return _soft_solution(mdp, reward, v, discount, absorbing, sweeps, converged)
 
 
@@ -390,16 +409,22 @@ def goal_soft_value_iteration(
     *,
     discount: float = 1.0,
     horizon: int | None = None,
+    init_value: float = -np.inf,
     tol: float = 1e-4,
     max_iter: int = DEFAULT_MAX_ITER,
 ) -> SoftSolution:
     """Goal-conditioned soft value iteration, the paper's Algorithm 2 (SPEC §4.3).
 
-    Starts from ``V = -inf`` except ``V(goal) = 0``, keeps the goal absorbing with value 0, and
-    iterates ``Q = r + discount · E V``, ``V = log Σ exp Q`` — ``horizon`` sweeps when given (then
-    ``V(s)`` is the soft value of reaching the goal within ``horizon`` steps), else to ``max|ΔV| <=
-    tol``. The printed algorithm has no discount: the default is 1. ``goal`` is a state index or a
-    boolean mask ``[S]``. States that cannot reach the goal keep ``V = -inf`` and a uniform policy.
+    Starts from ``V = init_value`` (the paper: ``-inf``) except ``V(goal) = 0``, keeps the goal
+    absorbing with value 0, and iterates ``Q = r + discount · E_{s'} V(s')``, ``V = log Σ_a exp Q`` —
+    ``horizon`` sweeps when given, else until ``max|ΔV| <= tol``. The printed algorithm has no
+    discount: the default is 1. ``goal`` is a state index or a boolean mask ``[S]``.
+
+    With ``init_value = -inf`` and deterministic moves, ``V(s)`` is the log-sum over action
+    sequences that reach the goal (within ``horizon`` steps) of ``exp(Σ r)``. Because ``E V`` is an
+    expectation, a state keeps ``V = -inf`` unless some action sequence reaches the goal with
+    certainty, so with noisy moves start from ``init_value = 0`` instead. States left at
+    ``V = -inf`` get a uniform policy.
     """
     reward = jnp.asarray(reward)
     _check_reward(mdp, reward)
@@ -407,8 +432,10 @@ def goal_soft_value_iteration(
         raise ValueError(f"discount must lie in [0, 1], got {discount}")
     if horizon is not None and int(horizon) < 1:
         raise ValueError(f"horizon must be a positive number of steps, got {horizon}")
+    if np.isnan(init_value) or init_value == np.inf:
+        raise ValueError(f"init_value must be finite or -inf, got {init_value}")
     goal_mask = _goal_mask(mdp, goal)
-    result = _goal_soft_value_iteration(mdp, reward, goal_mask, discount, tol, horizon, max_iter)
+    result = _goal_soft_value_iteration(mdp, reward, goal_mask, discount, init_value, tol, horizon, max_iter)
     _warn_if_not_converged(result, "goal-conditioned soft value iteration")
     return result
 

@@ -1,0 +1,48 @@
+"""Shared fixtures: float64 mode and seeded random MDPs with their dense NumPy oracles."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+import deepirl
+
+# (states, actions) of the random MDPs; few distinct shapes keep jit compilations few.
+RANDOM_SHAPES = [(6, 2), (9, 4), (12, 3), (7, 5)]
+SEEDS_PER_SHAPE = 15  # 4 x 15 = 60 random MDPs
+
+
+@pytest.fixture
+def x64():
+    with jax.enable_x64(True):
+        yield
+
+
+def random_dense_mdp(rng: np.random.Generator, num_states: int, num_actions: int, *, terminal: bool = False):
+    """A dense random MDP: sparse-ish rows (some zeros), discount in [0.5, 0.95]."""
+    p = rng.gamma(0.5, size=(num_states, num_actions, num_states))
+    p *= rng.random(p.shape) < 0.6
+    p[np.arange(num_states), :, rng.integers(num_states, size=num_states)] += 0.1  # no empty row
+    p /= p.sum(axis=2, keepdims=True)
+    discount = float(rng.uniform(0.5, 0.95))
+    term = np.zeros(num_states, bool)
+    if terminal:
+        term[rng.choice(num_states, size=max(1, num_states // 4), replace=False)] = True
+    return p, discount, term
+
+
+def tabular_from_dense(p: np.ndarray, discount: float, terminal=None) -> deepirl.TabularMDP:
+    """Every successor listed (K = S), so all MDPs of one shape share one compiled solver."""
+    num_states, num_actions, _ = p.shape
+    successors = np.broadcast_to(np.arange(num_states), p.shape)
+    return deepirl.TabularMDP(successors, p, discount=discount, terminal=terminal)
+
+
+def random_cases(terminal: bool = False):
+    """Yields (rng, dense P, discount, terminal mask) for all random MDPs of the suite."""
+    for shape_index, (num_states, num_actions) in enumerate(RANDOM_SHAPES):
+        for seed in range(SEEDS_PER_SHAPE):
+            rng = np.random.default_rng(1000 * shape_index + seed)
+            p, discount, term = random_dense_mdp(rng, num_states, num_actions, terminal=terminal)
+            yield rng, p, discount, term

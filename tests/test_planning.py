@@ -1,0 +1,271 @@
+"""Solvers against dense NumPy oracles (60 random MDPs, float64), identities and Monte-Carlo checks."""
+
+from __future__ import annotations
+
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import deepirl
+
+from . import oracles
+from .conftest import random_cases, tabular_from_dense
+
+TIGHT = 1e-12
+ORACLE_ATOL = 1e-8
+
+
+@pytest.mark.parametrize("terminal", [False, True])
+def test_soft_value_iteration_matches_oracle(x64, terminal):
+    worst = 0.0
+    for rng, p, discount, term in random_cases(terminal):
+        mdp = tabular_from_dense(p, discount, term)
+        reward = rng.normal(scale=3.0, size=p.shape[0])
+        sol = deepirl.soft_value_iteration(mdp, jnp.asarray(reward), tol=TIGHT)
+        v, q, log_pi = oracles.soft_value_iteration(p, reward, discount, term)
+        assert bool(sol.converged)
+        worst = max(worst, np.abs(sol.v - v).max(), np.abs(sol.q - q).max(), np.abs(sol.log_policy - log_pi).max())
+    assert worst <= ORACLE_ATOL
+
+
+@pytest.mark.parametrize("terminal", [False, True])
+def test_value_iteration_matches_oracle(x64, terminal):
+    for rng, p, discount, term in random_cases(terminal):
+        mdp = tabular_from_dense(p, discount, term)
+        reward = rng.normal(size=p.shape[0])
+        sol = deepirl.value_iteration(mdp, jnp.asarray(reward), tol=TIGHT)
+        v, q = oracles.value_iteration(p, reward, discount, term)
+        np.testing.assert_allclose(sol.v, v, atol=ORACLE_ATOL)
+        np.testing.assert_allclose(sol.q, q, atol=ORACLE_ATOL)
+        live = ~term
+        np.testing.assert_array_equal(np.asarray(sol.actions)[live], np.argmax(q, axis=1)[live])
+
+
+@pytest.mark.parametrize("terminal", [False, True])
+def test_policy_evaluation_matches_oracle(x64, terminal):
+    for rng, p, discount, term in random_cases(terminal):
+        mdp = tabular_from_dense(p, discount, term)
+        reward = rng.normal(size=p.shape[0])
+        policy = rng.dirichlet(np.ones(p.shape[1]), size=p.shape[0])
+        v = deepirl.policy_evaluation(mdp, jnp.asarray(reward), jnp.asarray(policy), tol=TIGHT)
+        np.testing.assert_allclose(v, oracles.policy_evaluation(p, reward, policy, discount, term), atol=ORACLE_ATOL)
+
+
+@pytest.mark.parametrize("terminal", [False, True])
+def test_state_visitation_matches_oracle(x64, terminal):
+    for rng, p, discount, term in random_cases(terminal):
+        mdp = tabular_from_dense(p, discount, term)
+        policy = rng.dirichlet(np.ones(p.shape[1]), size=p.shape[0])
+        init = rng.normal(size=p.shape[0])  # any vector, as the demonstration-derived term
+        d = deepirl.state_visitation(mdp, jnp.asarray(policy), jnp.asarray(init), tol=TIGHT)
+        assert bool(d.converged)
+        np.testing.assert_allclose(d.d, oracles.state_visitation(p, policy, init, discount, term), atol=ORACLE_ATOL)
+
+
+def test_grid_solvers_match_dense_oracle(x64):
+    rng = np.random.default_rng(7)
+    grid = deepirl.grid_mdp(5, 6)
+    p = oracles.grid_dense(5, 6, 0.7)
+    reward = rng.normal(size=30)
+    sol = deepirl.soft_value_iteration(grid, jnp.asarray(reward), tol=TIGHT)
+    np.testing.assert_allclose(sol.v, oracles.soft_value_iteration(p, reward, 0.9)[0], atol=ORACLE_ATOL)
+    hard = deepirl.value_iteration(grid, jnp.asarray(reward), tol=TIGHT)
+    np.testing.assert_allclose(hard.v, oracles.value_iteration(p, reward, 0.9)[0], atol=ORACLE_ATOL)
+    d = deepirl.state_visitation(grid, sol.policy, grid.start, tol=TIGHT)
+    np.testing.assert_allclose(d.d, oracles.state_visitation(p, np.asarray(sol.policy), np.asarray(grid.start), 0.9), atol=ORACLE_ATOL)
+
+
+# --- identities ----------------------------------------------------------------------------------
+
+
+def test_policy_rows_sum_to_one_and_zero_reward_is_uniform():
+    grid = deepirl.grid_mdp(6, 7)
+    sol = deepirl.soft_value_iteration(grid, jnp.asarray(np.random.default_rng(0).normal(size=42), jnp.float32))
+    np.testing.assert_allclose(sol.policy.sum(axis=1), 1.0, atol=1e-6)
+    zero = deepirl.soft_value_iteration(grid, jnp.zeros(42))
+    np.testing.assert_allclose(zero.policy, 0.2, atol=1e-6)
+
+
+def test_visitation_mass_is_init_over_one_minus_discount(x64):
+    for rng, p, discount, _ in random_cases():
+        mdp = tabular_from_dense(p, discount)
+        policy = rng.dirichlet(np.ones(p.shape[1]), size=p.shape[0])
+        init = rng.dirichlet(np.ones(p.shape[0])) * 3.0
+        d = deepirl.state_visitation(mdp, jnp.asarray(policy), jnp.asarray(init), tol=TIGHT).d
+        np.testing.assert_allclose(d.sum(), 3.0 / (1 - discount), rtol=1e-10)
+
+
+def test_value_iteration_ties_go_to_stay():
+    grid = deepirl.grid_mdp(4, 4)
+    sol = deepirl.value_iteration(grid, jnp.full(16, 2.0))
+    assert np.all(np.asarray(sol.actions) == 0)
+
+
+def test_warm_start_converges_to_same_values(x64):
+    grid = deepirl.grid_mdp(8, 8)
+    reward = jnp.asarray(np.random.default_rng(3).normal(size=64))
+    cold = deepirl.soft_value_iteration(grid, reward, tol=TIGHT)
+    warm = deepirl.soft_value_iteration(grid, reward + 1e-3, tol=TIGHT, init_v=cold.v)
+    again = deepirl.soft_value_iteration(grid, reward + 1e-3, tol=TIGHT)
+    np.testing.assert_allclose(warm.v, again.v, atol=1e-9)
+    assert int(warm.iterations) < int(again.iterations)
+
+
+def test_non_convergence_is_reported():
+    grid = deepirl.grid_mdp(5, 5, discount=0.99)
+    with pytest.warns(deepirl.NotConvergedWarning, match="did not converge within 3 sweeps"):
+        sol = deepirl.soft_value_iteration(grid, jnp.ones(25), max_iter=3)
+    assert not bool(sol.converged) and int(sol.iterations) == 3
+    # Under jit no warning can be raised: the flag carries it.
+    flag = jax.jit(lambda r: deepirl.soft_value_iteration(grid, r, max_iter=3).converged)(jnp.ones(25))
+    assert not bool(flag)
+
+
+def test_solvers_jit_and_vmap_over_rewards():
+    grid = deepirl.grid_mdp(4, 4)
+    rewards = jnp.asarray(np.random.default_rng(0).normal(size=(3, 16)), jnp.float32)
+    batched = jax.vmap(lambda r: deepirl.soft_value_iteration(grid, r).v)(rewards)
+    single = jnp.stack([deepirl.soft_value_iteration(grid, r).v for r in rewards])
+    np.testing.assert_allclose(batched, single, atol=1e-4)
+
+
+# --- Monte-Carlo check of the visitation -----------------------------------------------------------
+
+
+def test_visitation_matches_monte_carlo_rollouts():
+    """Σ_t γ^t P(s_t = s) from sampled rollouts equals D within sampling error."""
+    rng = np.random.default_rng(11)
+    grid = deepirl.grid_mdp(4, 5, discount=0.8)
+    p = oracles.grid_dense(4, 5, 0.7)
+    reward = rng.normal(size=20)
+    policy = np.asarray(deepirl.soft_value_iteration(grid, jnp.asarray(reward, jnp.float32)).policy, np.float64)
+    policy /= policy.sum(axis=1, keepdims=True)
+    start = np.zeros(20)
+    start[7] = 1.0
+    d = np.asarray(deepirl.state_visitation(grid, jnp.asarray(policy, jnp.float32), jnp.asarray(start, jnp.float32), tol=1e-7).d)
+
+    runs, horizon = 20000, 60  # 0.8^60 ~ 1.5e-6: truncation negligible
+    states = np.full(runs, 7)
+    counts = np.zeros((runs, 20))
+    cum_pi = np.cumsum(policy, axis=1)
+    cum_p = np.cumsum(p, axis=2)
+    for t in range(horizon):
+        np.add.at(counts, (np.arange(runs), states), 0.8**t)
+        actions = np.minimum((rng.random(runs)[:, None] > cum_pi[states]).sum(axis=1), 4)
+        states = np.minimum((rng.random(runs)[:, None] > cum_p[states, actions]).sum(axis=1), 19)
+    estimate = counts.mean(axis=0)
+    stderr = counts.std(axis=0) / np.sqrt(runs)
+    assert np.all(np.abs(estimate - d) <= 5 * stderr + 1e-3), np.max(np.abs(estimate - d) / (stderr + 1e-9))
+    np.testing.assert_allclose(d.sum(), 1 / (1 - 0.8), rtol=1e-5)
+
+
+# --- extreme rewards -----------------------------------------------------------------------------
+
+_grid = deepirl.grid_mdp(5, 5)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.lists(st.floats(-1e4, 1e4, allow_nan=False, width=32), min_size=25, max_size=25),
+)
+def test_no_nan_or_inf_for_large_rewards(values):
+    reward = jnp.asarray(values, jnp.float32)
+    sol = deepirl.soft_value_iteration(_grid, reward)
+    assert bool(sol.converged)
+    for x in (sol.v, sol.q, sol.log_policy, sol.policy):
+        assert bool(jnp.all(jnp.isfinite(x)))
+    np.testing.assert_allclose(sol.policy.sum(axis=1), 1.0, atol=1e-5)
+    d = deepirl.state_visitation(_grid, sol.policy, _grid.start)
+    assert bool(jnp.all(jnp.isfinite(d.d))) and bool(d.converged)
+    hard = deepirl.value_iteration(_grid, reward)
+    assert bool(jnp.all(jnp.isfinite(hard.v)))
+
+
+# --- bad input -----------------------------------------------------------------------------------
+
+
+def test_reward_errors():
+    grid = deepirl.grid_mdp(2, 3)
+    with pytest.raises(ValueError, match=r"reward must have shape \(6,\)"):
+        deepirl.soft_value_iteration(grid, jnp.zeros(5))
+    with pytest.raises(ValueError, match="reward is nan at state 2"):
+        deepirl.soft_value_iteration(grid, jnp.array([0, 0, jnp.nan, 0, 0, 0.0]))
+    with pytest.raises(ValueError, match="reward is inf at state 0"):
+        deepirl.value_iteration(grid, jnp.array([jnp.inf, 0, 0, 0, 0, 0.0]))
+
+
+def test_policy_errors():
+    grid = deepirl.grid_mdp(2, 2)
+    with pytest.raises(ValueError, match=r"policy must have shape \(4, 5\)"):
+        deepirl.state_visitation(grid, jnp.ones((4, 4)) / 4, grid.start)
+    bad = np.full((4, 5), 0.2)
+    bad[3, 0] = 0.5
+    with pytest.raises(ValueError, match="policy row of state 3 sums to"):
+        deepirl.state_visitation(grid, jnp.asarray(bad), grid.start)
+    with pytest.raises(ValueError, match=r"init must have shape \(4,\)"):
+        deepirl.state_visitation(grid, jnp.full((4, 5), 0.2), jnp.ones(3))
+
+
+# --- goal-conditioned variant (Algorithms 2 and 3) -------------------------------------------------
+
+
+def test_goal_value_iteration_matches_path_enumeration(x64):
+    """On a deterministic 1 x 4 corridor, V(s) = log Σ over paths to the goal of exp(Σ rewards)."""
+    grid = deepirl.grid_mdp(1, 4, determinism=1.0)
+    reward = jnp.array([-1.0, -2.0, -0.5, 0.0])
+    goal = 3
+    horizon = 6
+    sol = deepirl.goal_soft_value_iteration(grid, reward, goal, horizon=horizon)
+
+    # Brute force over action sequences: V_h(s) = log Σ_a exp(r(s) + V_{h-1}(succ(s, a))).
+    succ = grid.successor_table()
+    v = np.full(4, -np.inf)
+    v[goal] = 0.0
+    for _ in range(horizon):
+        v = np.logaddexp.reduce(np.asarray(reward)[:, None] + v[succ], axis=1)
+        v[goal] = 0.0
+    np.testing.assert_allclose(sol.v[:goal], v[:goal], atol=1e-10)
+    np.testing.assert_allclose(jnp.exp(sol.log_policy).sum(axis=1), 1.0, atol=1e-10)
+
+
+def test_goal_value_iteration_with_noise_from_minus_infinity_keeps_minus_infinity(x64):
+    # With 30 % noise no action sequence reaches the goal with certainty: V stays -inf, π uniform.
+    sol = deepirl.goal_soft_value_iteration(deepirl.grid_mdp(3, 3), -jnp.ones(9), 8, horizon=20)
+    assert np.all(np.isneginf(np.asarray(sol.v)[:8])) and float(sol.v[8]) == 0.0
+    np.testing.assert_allclose(sol.policy, 0.2, atol=1e-12)
+
+
+def test_goal_value_iteration_converges_from_zero(x64):
+    grid = deepirl.grid_mdp(4, 4)
+    # Undiscounted soft values are finite only if each step costs more than log(5) (the entropy).
+    reward = -3.0 * jnp.ones(16)
+    sol = deepirl.goal_soft_value_iteration(grid, reward, 15, tol=1e-10, init_value=0.0)
+    assert bool(sol.converged) and float(sol.v[15]) == 0.0
+    assert bool(jnp.all(jnp.isfinite(sol.log_policy)))
+    # The goal-conditioned values solve the soft Bellman equation with γ = 1 and an absorbing goal.
+    p = oracles.grid_dense(4, 4, 0.7)
+    q = np.asarray(reward)[:, None] + np.einsum("sat,t->sa", p, np.asarray(sol.v))
+    from scipy.special import logsumexp
+
+    np.testing.assert_allclose(np.asarray(sol.v)[:15], logsumexp(q, axis=1)[:15], atol=1e-8)
+
+
+def test_goal_policy_propagation_matches_dense_recursion(x64):
+    grid = deepirl.grid_mdp(3, 3)
+    p = oracles.grid_dense(3, 3, 0.7)
+    policy = np.random.default_rng(2).dirichlet(np.ones(5), size=9)
+    mu = deepirl.goal_policy_propagation(grid, jnp.asarray(policy), 0, 8, horizon=5)
+    e = np.zeros(9)
+    e[0] = 1.0
+    total = np.zeros(9)
+    for _ in range(5):
+        e[8] = 0.0
+        total += e
+        e = np.einsum("s,sa,sat->t", e, policy, p)
+    np.testing.assert_allclose(mu, total, atol=1e-12)
+    assert float(mu[8]) == 0.0
