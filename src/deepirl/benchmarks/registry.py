@@ -1,0 +1,96 @@
+"""The benchmark registry: ``make("objectworld", seed=0, size=16)`` and friends.
+
+A benchmark is a frozen config dataclass plus a builder ``build(config, *, key) -> GridWorld``.
+Later code refers to benchmarks by name; users add their own with :func:`register` and check them
+with :func:`deepirl.benchmarks.contract.check_benchmark`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from .world import GridWorld, as_key
+
+__all__ = ["BenchmarkEntry", "register", "registered", "get_benchmark", "world_config", "build_world", "make"]
+
+
+@dataclass(frozen=True)
+class BenchmarkEntry:
+    """A registered benchmark: its name, config dataclass type and builder."""
+
+    name: str
+    config_type: type
+    build: Callable[..., GridWorld]
+    description: str = ""
+
+    def config(self, **overrides: Any) -> Any:
+        """The default config with ``overrides`` applied; unknown names raise ``ValueError``."""
+        options = [f.name for f in dataclasses.fields(self.config_type)]
+        unknown = [name for name in overrides if name not in options]
+        if unknown:
+            raise ValueError(f"{self.name} has no option {unknown[0]!r}; options: {', '.join(options)}")
+        return self.config_type(**overrides)
+
+
+_REGISTRY: dict[str, BenchmarkEntry] = {}
+
+
+def register(
+    name: str,
+    config_type: type,
+    build: Callable[..., GridWorld],
+    *,
+    description: str = "",
+    replace: bool = False,
+) -> BenchmarkEntry:
+    """Register a benchmark under ``name``; ``build(config, *, key)`` must return a :class:`GridWorld`."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"a benchmark name must be a non-empty string, got {name!r}")
+    if not dataclasses.is_dataclass(config_type) or not config_type.__dataclass_params__.frozen:
+        raise ValueError(f"config_type of {name!r} must be a frozen dataclass, got {config_type!r}")
+    if name in _REGISTRY and not replace:
+        raise ValueError(f"a benchmark named {name!r} is already registered (pass replace=True to override it)")
+    entry = BenchmarkEntry(name, config_type, build, description)
+    _REGISTRY[name] = entry
+    return entry
+
+
+def registered() -> tuple[str, ...]:
+    """Names of all registered benchmarks, in registration order."""
+    return tuple(_REGISTRY)
+
+
+def get_benchmark(name: str) -> BenchmarkEntry:
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown benchmark {name!r}; registered: {', '.join(_REGISTRY) or 'none'}")
+    return _REGISTRY[name]
+
+
+def world_config(name: str, **overrides: Any) -> Any:
+    """The config of benchmark ``name`` with ``overrides``, e.g. ``world_config("objectworld", colours=4)``."""
+    return get_benchmark(name).config(**overrides)
+
+
+def _entry_for_config(config: Any) -> BenchmarkEntry:
+    for entry in _REGISTRY.values():
+        if type(config) is entry.config_type:
+            return entry
+    raise ValueError(f"no registered benchmark takes a config of type {type(config).__name__}")
+
+
+def build_world(config: Any, *, key: Any = None, seed: int | None = None) -> GridWorld:
+    """The world of a registered benchmark's ``config``, drawn with ``key`` or from ``seed``."""
+    return _entry_for_config(config).build(config, key=as_key(key=key, seed=seed))
+
+
+def make(name: str, *, key: Any = None, seed: int | None = None, **overrides: Any) -> GridWorld:
+    """Build benchmark ``name`` with config ``overrides`` from ``key`` or ``seed`` (exactly one).
+
+    ``make("objectworld", seed=3, colours=4)`` is ``make_objectworld(ObjectworldConfig(colours=4),
+    key=jax.random.key(3))``.
+    """
+    entry = get_benchmark(name)
+    return entry.build(entry.config(**overrides), key=as_key(key=key, seed=seed))

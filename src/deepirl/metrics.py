@@ -1,0 +1,221 @@
+"""Scoring a learned reward against the truth (SPEC §5) and the transfer protocol (SPEC §2.6).
+
+Two *test models* (SPEC §5): ``standard`` — greedy policies from hard value iteration, ties to the
+lowest action (``stay``), the model of every published EVD plot; ``soft`` — the soft-optimal
+(MaxEnt) policies of soft value iteration. Either way the policy optimal for the learned reward is
+evaluated exactly (policy evaluation to 1e-10) under the *true* reward, from a uniform start.
+
+Rewards may be given as ``[S]`` or, on a grid, as ``[H, W]`` maps (row-major).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from .benchmarks.registry import build_world
+from .benchmarks.world import GridWorld
+from .demos import Demonstrations
+from .mdp import MDP, GridMDP
+from .planning import policy_evaluation, soft_value_iteration, value_iteration
+
+__all__ = [
+    "TEST_MODELS",
+    "RewardScores",
+    "optimal_policy",
+    "policy_value",
+    "expected_value_difference",
+    "misprediction_rate",
+    "reward_correlation",
+    "held_out_log_likelihood",
+    "score_reward",
+    "run_seed",
+    "transfer_seeds",
+    "transfer_worlds",
+    "evaluate_transfer",
+    "TRANSFER_WORLDS",
+    "TRANSFER_SEED_STRIDE",
+]
+
+TEST_MODELS = ("standard", "soft")
+#: Transfer worlds per run, and the seed stride between runs ([TK] ``runtransferseries``, SPEC §2.6).
+TRANSFER_WORLDS = 4
+TRANSFER_SEED_STRIDE = 1000
+
+
+def _state_reward(mdp: MDP, reward: Any, name: str) -> jax.Array:
+    """``reward`` as ``[S]``; a grid also accepts an ``[H, W]`` (or ``[H, W, 1]``) map."""
+    reward = jnp.asarray(reward)
+    if isinstance(mdp, GridMDP) and reward.shape in ((mdp.height, mdp.width), (mdp.height, mdp.width, 1)):
+        return reward.reshape(-1)
+    if reward.shape != (mdp.num_states,):
+        grid = f" or ({mdp.height}, {mdp.width})" if isinstance(mdp, GridMDP) else ""
+        raise ValueError(f"{name} must have shape ({mdp.num_states},){grid}, got {tuple(reward.shape)}")
+    return reward
+
+
+def _check_model(model: str) -> None:
+    if model not in TEST_MODELS:
+        raise ValueError(f"unknown test model {model!r}; models: {', '.join(TEST_MODELS)}")
+
+
+def optimal_policy(mdp: MDP, reward: Any, *, model: str = "standard") -> jax.Array:
+    """The test model's optimal policy ``[S, A]`` for ``reward``: greedy one-hot, or soft."""
+    _check_model(model)
+    reward = _state_reward(mdp, reward, "reward")
+    if model == "standard":
+        return value_iteration(mdp, reward).policy
+    return soft_value_iteration(mdp, reward).policy
+
+
+def policy_value(mdp: MDP, reward: Any, policy: jax.Array) -> jax.Array:
+    """Expected discounted return of ``policy`` under ``reward`` from a uniform start: ``mean_s V^π(s)``."""
+    return jnp.mean(policy_evaluation(mdp, _state_reward(mdp, reward, "reward"), policy))
+
+
+def _value_difference(mdp, true_reward, optimal, learned) -> jax.Array:
+    return policy_value(mdp, true_reward, optimal) - policy_value(mdp, true_reward, learned)
+
+
+def expected_value_difference(mdp: MDP, true_reward: Any, learned_reward: Any, *, model: str = "standard") -> jax.Array:
+    """EVD (SPEC §5.1): ``(1/|S|) Σ_s [V^{π*}(s) − V^{π̂}(s)]`` under the true reward.
+
+    ``π*`` and ``π̂`` are the test model's optimal policies for the true and the learned reward.
+    ``model="standard"`` (greedy policies) is the published metric; ``"soft"`` the toolkit's
+    linear-MDP variant. A learned reward equal to the true one scores exactly 0.
+    """
+    true_reward = _state_reward(mdp, true_reward, "true_reward")
+    optimal = optimal_policy(mdp, true_reward, model=model)
+    learned = optimal_policy(mdp, _state_reward(mdp, learned_reward, "learned_reward"), model=model)
+    return _value_difference(mdp, true_reward, optimal, learned)
+
+
+def _misprediction(optimal: jax.Array, learned: jax.Array) -> jax.Array:
+    """(1/|S|) Σ_s (1 − Σ_a π*π̂) minus the same for π* against itself (0 for one-hot policies)."""
+    disagreement = 1.0 - jnp.sum(optimal * learned, axis=1)
+    baseline = 1.0 - jnp.sum(optimal * optimal, axis=1)
+    return jnp.mean(disagreement - baseline)
+
+
+def misprediction_rate(mdp: MDP, true_reward: Any, learned_reward: Any, *, model: str = "standard") -> jax.Array:
+    """Misprediction (SPEC §5.2): the fraction of states whose greedy actions differ (standard), or
+    its soft analogue ``(1/|S|) Σ_s (1 − Σ_a π*(a|s) π̂(a|s))`` less the same for ``π*`` vs itself."""
+    optimal = optimal_policy(mdp, true_reward, model=model)
+    learned = optimal_policy(mdp, learned_reward, model=model)
+    return _misprediction(optimal, learned)
+
+
+def reward_correlation(true_reward: Any, learned_reward: Any) -> jax.Array:
+    """Pearson correlation of two rewards over states (any matching shapes); NaN if either is constant.
+
+    Insensitive to the shift and positive scale that MaxEnt IRL cannot identify.
+    """
+    x = jnp.ravel(jnp.asarray(true_reward))
+    y = jnp.ravel(jnp.asarray(learned_reward))
+    if x.shape != y.shape:
+        raise ValueError(f"rewards must have the same number of states, got {x.shape[0]} and {y.shape[0]}")
+    x = x - jnp.mean(x)
+    y = y - jnp.mean(y)
+    norm = jnp.sqrt(jnp.sum(x * x) * jnp.sum(y * y))
+    return jnp.where(norm > 0, jnp.sum(x * y) / jnp.where(norm > 0, norm, 1.0), jnp.nan)
+
+
+def held_out_log_likelihood(mdp: MDP, learned_reward: Any, demos: Demonstrations, *, mean: bool = False) -> jax.Array:
+    """``Σ_{i,t} log π̂(a_it | s_it)`` of (held-out) demonstrations under the learned reward's soft policy.
+
+    ``π̂`` is the soft-optimal policy (SPEC §4.1), the MaxEnt model of the demonstrator; with
+    ``mean=True`` the sum is divided by the number of (state, action) pairs.
+    """
+    demos.validate(mdp)
+    log_policy = soft_value_iteration(mdp, _state_reward(mdp, learned_reward, "learned_reward")).log_policy
+    pairs = demos.state_action_counts(mdp.num_states, mdp.num_actions, log_policy.dtype)
+    # A pair the policy gives probability 0 makes the likelihood -inf; a zero count contributes 0.
+    total = jnp.sum(jnp.where(pairs > 0, pairs * log_policy, 0.0))
+    return total / jnp.sum(pairs) if mean else total
+
+
+class RewardScores(eqx.Module):
+    """All scores of one learned reward (SPEC §5): EVD and misprediction per test model, correlation."""
+
+    evd: jax.Array
+    evd_soft: jax.Array
+    misprediction: jax.Array
+    misprediction_soft: jax.Array
+    correlation: jax.Array
+
+    def as_dict(self) -> dict[str, float]:
+        return {name: float(getattr(self, name)) for name in ("evd", "evd_soft", "misprediction", "misprediction_soft", "correlation")}
+
+
+def score_reward(mdp: MDP, true_reward: Any, learned_reward: Any) -> RewardScores:
+    """Every score of :class:`RewardScores`, solving each test model once per reward."""
+    true_reward = _state_reward(mdp, true_reward, "true_reward")
+    learned_reward = _state_reward(mdp, learned_reward, "learned_reward")
+    policies = {
+        model: (optimal_policy(mdp, true_reward, model=model), optimal_policy(mdp, learned_reward, model=model))
+        for model in TEST_MODELS
+    }
+    return RewardScores(
+        evd=_value_difference(mdp, true_reward, *policies["standard"]),
+        evd_soft=_value_difference(mdp, true_reward, *policies["soft"]),
+        misprediction=_misprediction(*policies["standard"]),
+        misprediction_soft=_misprediction(*policies["soft"]),
+        correlation=reward_correlation(true_reward, learned_reward),
+    )
+
+
+# --- the transfer protocol (SPEC §2.6) ------------------------------------------------------------
+
+
+def _check_run(run: int) -> None:
+    if isinstance(run, bool) or not isinstance(run, int) or run < 1:
+        raise ValueError(f"run must be a positive integer (runs are numbered from 1, as in SPEC §2.6), got {run!r}")
+
+
+def run_seed(run: int, *, base_seed: int = 0) -> int:
+    """World seed of training run ``run`` = 1, 2, …: ``base_seed + run − 1`` ([TK] ``runtestseries``)."""
+    _check_run(run)
+    return base_seed + run - 1
+
+
+def transfer_seeds(run: int, *, base_seed: int = 0, count: int = TRANSFER_WORLDS) -> tuple[int, ...]:
+    """Seeds of run ``run``'s transfer worlds: ``base_seed + 1000·run + t``, t = 1..count (SPEC §2.6).
+
+    Disjoint from the training seeds and from other runs' transfer seeds while ``count < 1000``.
+    """
+    _check_run(run)
+    if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count < TRANSFER_SEED_STRIDE:
+        raise ValueError(f"count must be an integer in 1..{TRANSFER_SEED_STRIDE - 1}, got {count!r}")
+    return tuple(base_seed + TRANSFER_SEED_STRIDE * run + t for t in range(1, count + 1))
+
+
+def transfer_worlds(config: Any, run: int, *, base_seed: int = 0, count: int = TRANSFER_WORLDS) -> list[GridWorld]:
+    """New worlds with the training world's config (size, colours, dynamics …) and run ``run``'s transfer seeds."""
+    return [build_world(config, seed=seed) for seed in transfer_seeds(run, base_seed=base_seed, count=count)]
+
+
+def evaluate_transfer(
+    reward_model: Callable[[jax.Array], jax.Array],
+    config: Any,
+    run: int,
+    *,
+    feature_kind: str | None = None,
+    base_seed: int = 0,
+    count: int = TRANSFER_WORLDS,
+) -> list[RewardScores]:
+    """Scores of a learned reward *model* on run ``run``'s transfer worlds (SPEC §2.6).
+
+    ``reward_model`` maps a world's feature map ``[H, W, D]`` of ``feature_kind`` (default: the
+    world's default kind) to its reward, ``[H, W]`` or ``[S]``; it sees nothing but the new world's
+    features. Each world is scored against its own true reward; no demonstrations are involved.
+    """
+    scores = []
+    for world in transfer_worlds(config, run, base_seed=base_seed, count=count):
+        learned = reward_model(world.features(feature_kind))
+        scores.append(score_reward(world.mdp, world.true_reward, learned))
+    return scores
+
