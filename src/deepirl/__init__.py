@@ -4,12 +4,19 @@ Public names are re-exported here; everything else is internal. Conventions (axe
 action order, reward and discount) are fixed in docs/conventions.md.
 """
 
+from .benchmarks import Binaryworld as Binaryworld
+from .benchmarks import BinaryworldConfig as BinaryworldConfig
+from .benchmarks import Objectworld as Objectworld
+from .benchmarks import ObjectworldConfig as ObjectworldConfig
+from .benchmarks import make as make
 from .demos import Demonstrations as Demonstrations
 from .maxent import MaxEntGradient as MaxEntGradient
 from .maxent import MaxEntStatistics as MaxEntStatistics
 from .maxent import maxent_gradient as maxent_gradient
 from .maxent import maxent_log_likelihood as maxent_log_likelihood
 from .maxent import maxent_statistics as maxent_statistics
+from .metrics import expected_value_difference as expected_value_difference
+from .metrics import score_reward as score_reward
 from .mdp import GRID_ACTIONS as GRID_ACTIONS
 from .mdp import MDP as MDP
 from .mdp import GridMDP as GridMDP
@@ -25,5 +32,7 @@ from .planning import policy_evaluation as policy_evaluation
 from .planning import soft_value_iteration as soft_value_iteration
 from .planning import state_visitation as state_visitation
 from .planning import value_iteration as value_iteration
+from .sampling import expert_policy as expert_policy
+from .sampling import sample_demonstrations as sample_demonstrations
 
 __version__ = "0.1.0"

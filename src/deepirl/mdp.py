@@ -278,41 +278,43 @@ class TabularMDP(MDP):
 # to successors (push), the exact transposes.
 
 
-def _from_next_row(x: jax.Array) -> jax.Array:  # value at (min(r + 1, H - 1), c)
-    return jnp.concatenate([x[1:], x[-1:]], axis=0)
+def _take(x: jax.Array, start: int, stop: int | None, axis: int) -> jax.Array:
+    return jax.lax.slice_in_dim(x, start, stop, axis=axis)
 
 
-def _from_prev_row(x: jax.Array) -> jax.Array:  # value at (max(r - 1, 0), c)
-    return jnp.concatenate([x[:1], x[:-1]], axis=0)
+def _from_next(x: jax.Array, axis: int) -> jax.Array:  # value at index min(i + 1, n - 1)
+    return jnp.concatenate([_take(x, 1, None, axis), _take(x, -1, None, axis)], axis=axis)
 
 
-def _to_next_row(x: jax.Array) -> jax.Array:  # mass at (r, c) moves to (min(r + 1, H - 1), c)
-    if x.shape[0] == 1:
+def _from_prev(x: jax.Array, axis: int) -> jax.Array:  # value at index max(i - 1, 0)
+    return jnp.concatenate([_take(x, 0, 1, axis), _take(x, 0, -1, axis)], axis=axis)
+
+
+def _to_next(x: jax.Array, axis: int) -> jax.Array:  # mass at i moves to min(i + 1, n - 1)
+    if x.shape[axis] == 1:
         return x
-    return jnp.concatenate([jnp.zeros_like(x[:1]), x[:-2], x[-2:-1] + x[-1:]], axis=0)
+    zero = jnp.zeros_like(_take(x, 0, 1, axis))
+    edge = _take(x, -2, -1, axis) + _take(x, -1, None, axis)
+    return jnp.concatenate([zero, _take(x, 0, -2, axis), edge], axis=axis)
 
 
-def _to_prev_row(x: jax.Array) -> jax.Array:  # mass at (r, c) moves to (max(r - 1, 0), c)
-    if x.shape[0] == 1:
+def _to_prev(x: jax.Array, axis: int) -> jax.Array:  # mass at i moves to max(i - 1, 0)
+    if x.shape[axis] == 1:
         return x
-    return jnp.concatenate([x[:1] + x[1:2], x[2:], jnp.zeros_like(x[:1])], axis=0)
+    zero = jnp.zeros_like(_take(x, 0, 1, axis))
+    edge = _take(x, 0, 1, axis) + _take(x, 1, 2, axis)
+    return jnp.concatenate([edge, _take(x, 2, None, axis), zero], axis=axis)
 
 
 def _grid_backup_moves(v: jax.Array) -> tuple[jax.Array, ...]:
     """Values at the intended successor of each grid action, in GRID_ACTIONS order."""
-    return (
-        v,
-        _from_next_row(v),
-        _from_next_row(v.T).T,
-        _from_prev_row(v),
-        _from_prev_row(v.T).T,
-    )
+    return (v, _from_next(v, 0), _from_next(v, 1), _from_prev(v, 0), _from_prev(v, 1))
 
 
 def _grid_push_moves(w: Sequence[jax.Array]) -> jax.Array:
     """Sum of the mass ``w[a]`` moved by the intended move of each action ``a``."""
     stay, down, right, up, left = w
-    return stay + _to_next_row(down) + _to_next_row(right.T).T + _to_prev_row(up) + _to_prev_row(left.T).T
+    return stay + _to_next(down, 0) + _to_next(right, 1) + _to_prev(up, 0) + _to_prev(left, 1)
 
 
 class GridMDP(MDP):
@@ -395,17 +397,17 @@ class GridMDP(MDP):
         return np.stack([r * self.width + c for r, c in targets], axis=1)
 
     def to_tabular(self) -> TabularMDP:
-        intended = self.successor_table()  # [S, A]
+        """The same grid as successor lists; traceable (usable under ``jit`` and ``vmap``)."""
+        intended = self.successor_table()  # [S, A], static: depends only on the shape
         num_actions = self.num_actions
-        d = np.asarray(self.determinism, np.float64)
-        slip = (1.0 - d) / 4.0
+        slip = (1.0 - self.determinism) / 4.0
         # Successor k of (s, a) is the intended cell of action k; its probability is d if k == a.
         successors = np.broadcast_to(intended[:, None, :], (self.num_states, num_actions, num_actions))
-        probs = np.where(np.eye(num_actions, dtype=bool)[None], d, slip)
-        probs = np.broadcast_to(probs, successors.shape)
+        probs = jnp.where(jnp.eye(num_actions, dtype=bool)[None], self.determinism, slip)
+        probs = jnp.broadcast_to(probs, successors.shape)
         return TabularMDP(
             np.ascontiguousarray(successors),
-            np.ascontiguousarray(probs),
+            probs,
             discount=self.discount,
             start=self.start,
             terminal=self.terminal,
