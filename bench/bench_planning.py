@@ -9,11 +9,14 @@ For each grid side it times, as medians of repeated runs in this one process:
 * ``step``: one whole training step of a 2-hidden-layer MLP reward (width 64, ReLU, AdaGrad lr 0.1)
   — reward forward, soft VI to 1e-4 warm-started from the previous step, visitation warm-started
   likewise, μ_D − D back-propagated, update — during a training run on expert demonstrations;
+* ``mlp``: the reward network's forward + backward alone, so the solver's share of ``step`` shows;
 * ``dense``: a plain dense NumPy reference (P as [S, A, S]) of soft VI and visitation to the same
-  tolerance, where it fits in memory (side <= 32).
+  tolerance, where it fits in memory (side <= 32);
+* ``peak MB``: the peak resident memory of a process that ran only that size.
 
-Writes bench/results/planning.json and prints a table. Usage: ``python bench/bench_planning.py
-[--sizes 32 128 512 1024] [--steps N]``.
+Each size runs in its own subprocess (so its peak memory is its own). Writes
+bench/results/planning.json and prints a table. Usage: ``python bench/bench_planning.py
+[--sizes 32 128 512 1024] [--steps N] [--width 64]``.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import json
 import os
 import platform
 import resource
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -87,12 +91,26 @@ def exp_log_bound(num_states: int, repeats: int) -> float:
     return median_seconds(lambda: loop(x), repeats=repeats) / sweeps
 
 
-def make_training_step(grid, features, stats, optimiser):
-    model = eqx.nn.MLP(features.shape[1], "scalar", 64, 2, activation=jax.nn.relu, key=jax.random.key(1))
+def mlp_rewards(features, width: int):
+    """A 2-hidden-layer ReLU MLP applied per state: (initial params, params -> rewards [S])."""
+    model = eqx.nn.MLP(features.shape[1], "scalar", width, 2, activation=jax.nn.relu, key=jax.random.key(1))
     params, static = eqx.partition(model, eqx.is_array)
+    return params, lambda p: jax.vmap(eqx.combine(p, static))(features)
 
-    def rewards(p):
-        return jax.vmap(eqx.combine(p, static))(features)
+
+def time_mlp(features, width: int, repeats: int) -> float:
+    params, rewards = mlp_rewards(features, width)
+
+    @jax.jit
+    def forward_backward(p):
+        reward, pullback = jax.vjp(rewards, p)
+        return pullback(jnp.ones_like(reward))
+
+    return median_seconds(lambda: forward_backward(params), repeats=repeats)
+
+
+def make_training_step(grid, features, stats, optimiser, width: int):
+    params, rewards = mlp_rewards(features, width)
 
     @jax.jit
     def step(params, opt_state, v, d):
@@ -106,10 +124,10 @@ def make_training_step(grid, features, stats, optimiser):
     return params, step
 
 
-def time_training_steps(grid, features, demos, steps: int):
+def time_training_steps(grid, features, demos, steps: int, width: int):
     stats = maxent_statistics(grid, demos)
     optimiser = optax.adagrad(0.1)
-    params, step = make_training_step(grid, features, stats, optimiser)
+    params, step = make_training_step(grid, features, stats, optimiser, width)
     opt_state = optimiser.init(params)
     v, d = jnp.zeros(grid.num_states), stats.state_counts
     out = step(params, opt_state, v, d)  # compile
@@ -155,7 +173,7 @@ def dense_reference(grid, reward, repeats: int):
     return median_seconds(soft_vi, repeats=repeats), median_seconds(lambda: visitation(policy), repeats=repeats)
 
 
-def bench_size(side: int, steps: int) -> dict:
+def bench_size(side: int, steps: int, width: int) -> dict:
     grid, features, true_reward, demos = synthetic_problem(side)
     repeats = 20 if side <= 128 else 5
     soft = deepirl.soft_value_iteration(grid, true_reward)
@@ -165,7 +183,8 @@ def bench_size(side: int, steps: int) -> dict:
     visitation = median_seconds(
         lambda: deepirl.state_visitation(grid, soft.policy, grid.start).d, repeats=repeats
     )
-    step, step_sweeps = time_training_steps(grid, features, demos, steps if side <= 128 else max(steps // 10, 12))
+    step, step_sweeps = time_training_steps(grid, features, demos, steps if side <= 128 else max(steps // 10, 12), width)
+    mlp = time_mlp(features, width, repeats)
     row = {
         "side": side,
         "states": grid.num_states,
@@ -177,6 +196,9 @@ def bench_size(side: int, steps: int) -> dict:
         "visitation_s": visitation,
         "step_s": step,
         "step_sweeps_vi_visitation": step_sweeps,
+        "mlp_width": width,
+        "mlp_forward_backward_s": mlp,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
     if side <= DENSE_MAX_SIDE:
         dense_vi, dense_visit = dense_reference(grid, true_reward, repeats=3)
@@ -188,30 +210,42 @@ def fmt(seconds: float) -> str:
     return f"{seconds * 1e3:9.3f}"
 
 
+def run_in_subprocess(side: int, steps: int, width: int) -> dict:
+    """One size in a fresh interpreter, so its peak memory is measured alone."""
+    command = [sys.executable, __file__, "--single", str(side), "--steps", str(steps), "--width", str(width)]
+    done = subprocess.run(command, check=True, capture_output=True, text=True)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[32, 128, 512, 1024])
     parser.add_argument("--steps", type=int, default=300, help="training steps timed on small grids")
+    parser.add_argument("--width", type=int, default=64, help="hidden width of the MLP reward")
+    parser.add_argument("--single", type=int, help=argparse.SUPPRESS)  # internal: one size, JSON out
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "planning.json")
     args = parser.parse_args(argv)
+    if args.single is not None:
+        print(json.dumps(bench_size(args.single, args.steps, args.width)))
+        return 0
 
     rows = []
     print(f"{'side':>5} {'soft VI ms':>10} {'sweeps':>6} {'sweep ms':>9} {'bound ms':>9} {'ratio':>5} "
-          f"{'visit ms':>9} {'step ms':>9} {'step sweeps':>12} {'dense VI ms':>11}", flush=True)
+          f"{'visit ms':>9} {'step ms':>9} {'step sweeps':>12} {'mlp ms':>9} {'peak MB':>8} {'dense VI ms':>11}",
+          flush=True)
     for side in args.sizes:
-        row = bench_size(side, args.steps)
+        row = run_in_subprocess(side, args.steps, args.width)
         rows.append(row)
         dense = fmt(row["dense_soft_vi_s"]) if "dense_soft_vi_s" in row else "        -"
         vi_sw, d_sw = row["step_sweeps_vi_visitation"]
         print(f"{side:>5} {fmt(row['soft_vi_s']):>10} {row['soft_vi_sweeps']:>6} {fmt(row['sweep_s'])} "
               f"{fmt(row['bound_sweep_s'])} {row['sweep_over_bound']:5.2f} {fmt(row['visitation_s'])} "
-              f"{fmt(row['step_s'])} {vi_sw:5.1f}/{d_sw:5.1f} {dense:>11}", flush=True)
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"peak resident memory: {peak_mb:.0f} MB")
+              f"{fmt(row['step_s'])} {vi_sw:5.1f}/{d_sw:5.1f} {fmt(row['mlp_forward_backward_s'])} "
+              f"{row['peak_rss_mb']:8.0f} {dense:>11}", flush=True)
     report = {
         "rows": rows,
-        "peak_rss_mb": peak_mb,
         "tol": TOL,
+        "mlp_width": args.width,
         "dtype": str(jnp.result_type(float)),
         "jax": jax.__version__,
         "device": str(jax.devices()[0]),

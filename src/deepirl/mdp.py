@@ -85,6 +85,21 @@ def _validate_terminal(terminal: np.ndarray, num_states: int) -> None:
         raise ValueError(f"terminal must have shape ({num_states},), got {terminal.shape}")
 
 
+def _shared_fields(num_states: int, discount: Any, start: Any, terminal: Any):
+    """The fields every MDP has, as arrays: (discount, start, terminal), with their defaults."""
+    discount = jnp.asarray(discount, float_dtype())
+    start = _uniform_start(num_states) if start is None else jnp.asarray(start, float_dtype())
+    terminal = jnp.zeros((num_states,), bool) if terminal is None else jnp.asarray(terminal, dtype=bool)
+    return discount, start, terminal
+
+
+def _validate_shared_fields(mdp: "MDP") -> None:
+    terminal = np.asarray(mdp.terminal)
+    _validate_terminal(terminal, mdp.num_states)
+    _validate_discount(np.asarray(mdp.discount), allow_one=bool(terminal.any()))
+    _validate_start(np.asarray(mdp.start, dtype=np.float64), mdp.num_states)
+
+
 class MDP(eqx.Module):
     """A finite MDP with state rewards; the interface shared by all MDP kinds.
 
@@ -154,11 +169,7 @@ class TabularMDP(MDP):
         num_states = successors.shape[0]
         self.successors = successors
         self.probs = probs
-        self.discount = jnp.asarray(discount, dtype=float_dtype())
-        self.start = _uniform_start(num_states) if start is None else jnp.asarray(start, float_dtype())
-        self.terminal = (
-            jnp.zeros((num_states,), bool) if terminal is None else jnp.asarray(terminal, dtype=bool)
-        )
+        self.discount, self.start, self.terminal = _shared_fields(num_states, discount, start, terminal)
         if _is_concrete(self.successors, self.probs, self.discount, self.start, self.terminal):
             self._validate()
 
@@ -181,10 +192,7 @@ class TabularMDP(MDP):
         if bad.any():
             s, a = np.argwhere(bad)[0]
             raise ValueError(f"transition row (s={s}, a={a}) sums to {row_sums[s, a]:.6g}, not 1")
-        terminal = np.asarray(self.terminal)
-        _validate_terminal(terminal, num_states)
-        _validate_discount(np.asarray(self.discount), allow_one=bool(terminal.any()))
-        _validate_start(np.asarray(self.start, dtype=np.float64), num_states)
+        _validate_shared_fields(self)
 
     @classmethod
     def from_dense(
@@ -345,17 +353,12 @@ class GridMDP(MDP):
         self.width = int(width)
         num_states = self.height * self.width
         self.determinism = jnp.asarray(determinism, float_dtype())
-        self.discount = jnp.asarray(discount, float_dtype())
-        self.start = _uniform_start(num_states) if start is None else jnp.asarray(start, float_dtype())
-        self.terminal = jnp.zeros((num_states,), bool) if terminal is None else jnp.asarray(terminal, bool)
+        self.discount, self.start, self.terminal = _shared_fields(num_states, discount, start, terminal)
         if _is_concrete(self.determinism, self.discount, self.start, self.terminal):
             d = float(self.determinism)
             if not np.isfinite(d) or not 0.0 <= d <= 1.0:
                 raise ValueError(f"determinism must lie in [0, 1], got {d}")
-            terminal_np = np.asarray(self.terminal)
-            _validate_terminal(terminal_np, num_states)
-            _validate_discount(np.asarray(self.discount), allow_one=bool(terminal_np.any()))
-            _validate_start(np.asarray(self.start, dtype=np.float64), num_states)
+            _validate_shared_fields(self)
 
     @property
     def num_states(self) -> int:
