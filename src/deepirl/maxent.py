@@ -74,6 +74,11 @@ def maxent_statistics(mdp: MDP, demos: Demonstrations, dtype: Any = None) -> Max
     ``Σ init = NT (1 - γ)`` when no terminal state is reached, so ``Σ D = NT = Σ μ_D``.
     """
     dtype = _working_dtype(mdp) if dtype is None else dtype
+    return _statistics(mdp, demos, jnp.dtype(dtype))
+
+
+@functools.partial(jax.jit, static_argnames=("dtype",))
+def _statistics(mdp: MDP, demos: Demonstrations, dtype: Any) -> MaxEntStatistics:
     pairs = demos.state_action_counts(mdp.num_states, mdp.num_actions, dtype)
     states = pairs.sum(axis=1)
     init = states - mdp.discount.astype(dtype) * mdp.push_state_action(pairs)
