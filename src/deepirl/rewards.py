@@ -1,0 +1,364 @@
+"""Reward models: features in, state rewards out (SPEC §9; the paper's FCNN and its §4.3 network).
+
+Every model is an Equinox module written for one instance: a feature map ``[H, W, D]`` gives a reward
+map ``[H, W]`` and per-state features ``[S, D]`` give rewards ``[S]`` (docs/conventions.md); batches
+of maps are the caller's ``jax.vmap``. Parameters come from an explicit ``key`` and have the default
+floating dtype (float32, or float64 under ``jax_enable_x64``) unless ``dtype`` is given; features are
+cast to the model's dtype.
+
+* :class:`LinearReward` — ``r = θᵀf`` without a bias: linear MaxEnt IRL is the deep trainer with it.
+* :class:`MLPReward` — the benchmark network: two ReLU hidden layers with filters of width one, i.e. an
+  MLP applied to each state's features, computed as plain matmuls over the last axis.
+* :class:`ConvReward` — the spatial network for raw inputs: 3×3 convolutions in the first two of five
+  layers, 1×1 after, same padding.
+* :class:`FeatureScaler`, :class:`StandardisedReward` — feature standardisation inside the model.
+* :func:`weight_decay_penalty` — the weight-decay prior ``L_θ``; :func:`trainable_filter` — the leaves
+  an optimiser may update.
+
+Initialisation: layers followed by a ReLU use He-normal weights (normal, variance ``2 / fan_in``), the
+output layer and :class:`LinearReward` LeCun-normal (variance ``1 / fan_in``), so activations keep their
+scale through the stack; ``fan_in`` of a ``k×k`` convolution is ``k·k·D_in``.
+Biases start at zero. Widths and initialisation are not given by the paper (SPEC §9, non-paper defaults).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import numbers
+from collections.abc import Sequence
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from .mdp import _is_concrete, float_dtype
+
+__all__ = [
+    "LinearReward",
+    "MLPReward",
+    "ConvReward",
+    "FeatureScaler",
+    "StandardisedReward",
+    "RewardModel",
+    "weight_decay_penalty",
+    "trainable_filter",
+]
+
+# Standard deviations at or below this are replaced by 1 in FeatureScaler.fit. It sits above the
+# float32 rounding noise in the std of a constant feature of order one (~1e-7), so such a feature is
+# centred, not blown up into noise.
+DEFAULT_MIN_STD = 1e-6
+
+_SHAPE_NAMES = {2: "[S, D]", 3: "[H, W, D]"}
+
+
+# --- shared pieces: validation, initialisation, the ReLU layer stack ------------------------------
+
+
+def _check_positive_ints(name: str, values: Sequence[int]) -> tuple[int, ...]:
+    values = tuple(values)
+    # bool is an Integral too, but True as a width is surely a mistake.
+    if not all(isinstance(v, numbers.Integral) and not isinstance(v, bool) and v > 0 for v in values):
+        raise ValueError(f"{name} must be positive integers, got {values}")
+    return tuple(int(v) for v in values)
+
+
+def _prepare_features(features: Any, in_features: int, ranks: tuple[int, ...], model: str, dtype: Any) -> jax.Array:
+    """``features`` as an array of the model's dtype, after checking its rank and depth."""
+    features = jnp.asarray(features)
+    if features.ndim not in ranks:
+        expected = " or ".join(_SHAPE_NAMES[r] for r in ranks)
+        raise ValueError(
+            f"{model} expects features {expected} with D = {in_features}, got shape {tuple(features.shape)}"
+        )
+    if features.shape[-1] != in_features:
+        raise ValueError(
+            f"{model} expects feature depth D = {in_features}, got depth {features.shape[-1]} "
+            f"(features of shape {tuple(features.shape)})"
+        )
+    return features.astype(dtype)
+
+
+def _weight_shape(kernel_size: int, fan_in: int, fan_out: int) -> tuple[int, ...]:
+    # 1×1 layers are stored as matrices so they run as plain matmuls over the last axis.
+    if kernel_size == 1:
+        return (fan_in, fan_out)
+    return (kernel_size, kernel_size, fan_in, fan_out)  # HWIO
+
+
+def _init_layers(
+    key: jax.Array, widths: Sequence[int], kernel_sizes: Sequence[int], dtype: Any
+) -> tuple[tuple[jax.Array, ...], tuple[jax.Array, ...]]:
+    """Weights and zero biases of a ReLU stack ``widths[0] → … → widths[-1]``, one kernel size a layer.
+
+    Weights are normal with variance ``gain / fan_in``: gain 2 (He) where a ReLU follows, 1 (LeCun)
+    for the output layer. All of them come from one draw, because each distinct shape costs JAX a
+    compilation of the random-bit generator.
+    """
+    shapes = [_weight_shape(size, widths[i], widths[i + 1]) for i, size in enumerate(kernel_sizes)]
+    sizes = [math.prod(shape) for shape in shapes]
+    normals = jax.random.normal(key, (sum(sizes),), dtype)
+    offsets = itertools.accumulate(sizes, initial=0)
+    last = len(shapes) - 1
+    weights = []
+    for i, (shape, offset, size) in enumerate(zip(shapes, offsets, sizes)):
+        gain = 2.0 if i < last else 1.0
+        fan_in = math.prod(shape[:-1])  # k·k·D_in for a k×k kernel
+        weights.append(math.sqrt(gain / fan_in) * normals[offset : offset + size].reshape(shape))
+    biases = tuple(jnp.zeros((width,), dtype) for width in widths[1:])
+    return tuple(weights), biases
+
+
+def _matmul_last_axis(h: jax.Array, weight: jax.Array) -> jax.Array:
+    """``h [..., D] @ weight [D] or [D, D_out]``, computed as one matmul over ``h`` flattened to ``[S, D]``.
+
+    XLA runs it faster on the flat operand than on a map ``[H, W, D]`` (about 1.5× for an MLP on a
+    1024×1024 map, forward and backward, on CPU); the reshapes are free.
+    """
+    out = h.reshape(-1, h.shape[-1]) @ weight
+    return out.reshape(h.shape[:-1] + weight.shape[1:])
+
+
+def _apply_layer(h: jax.Array, weight: jax.Array, bias: jax.Array) -> jax.Array:
+    if weight.ndim == 2:
+        return _matmul_last_axis(h, weight) + bias
+    # A single map as a batch of one; NHWC/HWIO match the [H, W, D] layout, so nothing is transposed.
+    out = jax.lax.conv_general_dilated(
+        h[None], weight, window_strides=(1, 1), padding="SAME", dimension_numbers=("NHWC", "HWIO", "NHWC")
+    )
+    return out[0] + bias
+
+
+def _apply_layers(h: jax.Array, weights: Sequence[jax.Array], biases: Sequence[jax.Array]) -> jax.Array:
+    """ReLU between layers, none after the last, whose single output channel is dropped."""
+    for weight, bias in zip(weights[:-1], biases[:-1]):
+        h = jax.nn.relu(_apply_layer(h, weight, bias))
+    return _apply_layer(h, weights[-1], biases[-1])[..., 0]
+
+
+# --- the models ----------------------------------------------------------------------------------
+
+
+class LinearReward(eqx.Module):
+    """``r(s) = θᵀ f(s)`` with no bias — exactly the reward of linear MaxEnt IRL (the paper's remark).
+
+    Without terminal states a bias would add the same constant to every reward, which leaves the
+    discounted soft-optimal policy, and so the MaxEnt likelihood, unchanged: it could not be learnt.
+    """
+
+    weights: jax.Array  # θ [D]
+    in_features: int = eqx.field(static=True)
+
+    def __init__(self, in_features: int, *, key: jax.Array, dtype: Any = None):
+        (self.in_features,) = _check_positive_ints("in_features", (in_features,))
+        dtype = float_dtype() if dtype is None else dtype
+        # The output layer of an MLP without hidden layers: LeCun-normal.
+        (weight,), _ = _init_layers(key, (in_features, 1), (1,), dtype)
+        self.weights = weight[:, 0]
+
+    def __call__(self, features: jax.Array) -> jax.Array:
+        """``[S, D] → [S]`` or ``[H, W, D] → [H, W]``."""
+        features = _prepare_features(features, self.in_features, (2, 3), "LinearReward", self.weights.dtype)
+        return _matmul_last_axis(features, self.weights)
+
+    def weight_arrays(self) -> tuple[jax.Array, ...]:
+        """The arrays the weight-decay prior penalises."""
+        return (self.weights,)
+
+
+class MLPReward(eqx.Module):
+    """The paper's FCNN: ReLU hidden layers with filters of width one, a scalar reward per state.
+
+    Each state's reward depends on its own feature vector only. The layers are matmuls over the last
+    axis of ``[S, D]`` (or ``[H, W, D]``), so a million states cost a few GEMMs, forward and backward.
+    ``hidden`` gives the hidden widths; the paper uses two hidden layers (widths unstated).
+    """
+
+    weights: tuple[jax.Array, ...]  # [D_in, D_out] per layer, the last [hidden[-1], 1]
+    biases: tuple[jax.Array, ...]  # [D_out] per layer
+    in_features: int = eqx.field(static=True)
+
+    def __init__(self, in_features: int, hidden: Sequence[int] = (64, 64), *, key: jax.Array, dtype: Any = None):
+        (self.in_features,) = _check_positive_ints("in_features", (in_features,))
+        widths = (in_features, *_check_positive_ints("hidden", hidden), 1)
+        dtype = float_dtype() if dtype is None else dtype
+        self.weights, self.biases = _init_layers(key, widths, (1,) * (len(widths) - 1), dtype)
+
+    def __call__(self, features: jax.Array) -> jax.Array:
+        """``[S, D] → [S]`` or ``[H, W, D] → [H, W]``."""
+        features = _prepare_features(features, self.in_features, (2, 3), "MLPReward", self.weights[0].dtype)
+        return _apply_layers(features, self.weights, self.biases)
+
+    def weight_arrays(self) -> tuple[jax.Array, ...]:
+        """The arrays the weight-decay prior penalises (weight matrices, not biases)."""
+        return self.weights
+
+
+class ConvReward(eqx.Module):
+    """The paper's spatial network (§4.3) for raw per-cell inputs: ``[H, W, D] → [H, W]``.
+
+    ``len(hidden) + 1`` layers with ReLU between; the first ``spatial_layers`` are
+    ``kernel_size × kernel_size`` convolutions, the rest 1×1. The defaults give the paper's five layers
+    with 3×3 convolutions in the first two (widths unstated there; 32 is a non-paper default). Same
+    padding (zeros beyond the border) keeps the reward map the size of the feature map; a cell's
+    reward sees the cells within Chebyshev distance ``receptive_field // 2``.
+    """
+
+    weights: tuple[jax.Array, ...]  # [k, k, D_in, D_out] (HWIO) for spatial layers, [D_in, D_out] for 1×1
+    biases: tuple[jax.Array, ...]  # [D_out] per layer
+    in_features: int = eqx.field(static=True)
+
+    def __init__(
+        self,
+        in_features: int,
+        hidden: Sequence[int] = (32, 32, 32, 32),
+        *,
+        spatial_layers: int = 2,
+        kernel_size: int = 3,
+        key: jax.Array,
+        dtype: Any = None,
+    ):
+        (self.in_features,) = _check_positive_ints("in_features", (in_features,))
+        widths = (in_features, *_check_positive_ints("hidden", hidden), 1)
+        num_layers = len(widths) - 1
+        if not (isinstance(spatial_layers, int) and 0 <= spatial_layers <= num_layers):
+            raise ValueError(f"spatial_layers must be an integer in [0, {num_layers}], got {spatial_layers}")
+        if not (isinstance(kernel_size, int) and kernel_size > 0 and kernel_size % 2 == 1):
+            # Same padding centred on the cell needs an odd kernel.
+            raise ValueError(f"kernel_size must be a positive odd integer, got {kernel_size}")
+        kernel_sizes = (kernel_size,) * spatial_layers + (1,) * (num_layers - spatial_layers)
+        dtype = float_dtype() if dtype is None else dtype
+        self.weights, self.biases = _init_layers(key, widths, kernel_sizes, dtype)
+
+    @property
+    def receptive_field(self) -> int:
+        """Side of the square of input cells that one output cell depends on."""
+        return 1 + sum(w.shape[0] - 1 for w in self.weights if w.ndim == 4)
+
+    def __call__(self, features: jax.Array) -> jax.Array:
+        """``[H, W, D] → [H, W]``; per-state features ``[S, D]`` have no spatial layout and are refused."""
+        features = _prepare_features(features, self.in_features, (3,), "ConvReward", self.weights[0].dtype)
+        return _apply_layers(features, self.weights, self.biases)
+
+    def weight_arrays(self) -> tuple[jax.Array, ...]:
+        """The arrays the weight-decay prior penalises (kernels and matrices, not biases)."""
+        return self.weights
+
+
+# --- feature standardisation ---------------------------------------------------------------------
+
+
+class FeatureScaler(eqx.Module):
+    """``(f - mean) / std`` per feature; the statistics are fixed, never trained.
+
+    ``mean`` and ``std`` are array leaves (so the scaler moves with the model through ``jit``, ``vmap``
+    and serialisation), but ``__call__`` wraps them in ``jax.lax.stop_gradient``: an optimiser given
+    ``eqx.partition(model, eqx.is_inexact_array)`` sees zero gradients for them, so gradient-only
+    updates (SGD, AdaGrad, Adam) leave them unchanged. Decoupled weight decay (``optax.adamw``,
+    ``optax.add_decayed_weights``) would still shrink them — use :func:`trainable_filter` there.
+    """
+
+    mean: jax.Array  # [D]
+    std: jax.Array  # [D], positive
+
+    def __init__(self, mean: Any, std: Any):
+        mean = jnp.asarray(mean, float_dtype())
+        std = jnp.asarray(std, float_dtype())
+        if mean.ndim != 1 or mean.shape != std.shape:
+            raise ValueError(f"mean and std must both be [D], got shapes {mean.shape} and {std.shape}")
+        if _is_concrete(std) and not bool(jnp.all(std > 0)):
+            raise ValueError(f"std must be positive, got {std}")
+        self.mean, self.std = mean, std
+
+    @classmethod
+    def fit(cls, features: Any, *, min_std: float = DEFAULT_MIN_STD) -> FeatureScaler:
+        """Mean and std of each feature over all states (and over maps, when several are stacked).
+
+        ``features`` is ``[..., D]``: ``[S, D]``, ``[H, W, D]`` or a batch ``[B, H, W, D]``. A std at or
+        below ``min_std`` — a feature (nearly) constant over the fitting states — is replaced by 1, so
+        that feature is only centred instead of divided by zero (as scikit-learn's StandardScaler does).
+        """
+        features = jnp.asarray(features, float_dtype())
+        if features.ndim < 2:
+            raise ValueError(f"FeatureScaler.fit expects features [..., D] over states, got shape {features.shape}")
+        per_state = features.reshape(-1, features.shape[-1])
+        std = per_state.std(axis=0)
+        return cls(per_state.mean(axis=0), jnp.where(std > min_std, std, 1.0))
+
+    @property
+    def in_features(self) -> int:
+        return self.mean.shape[0]
+
+    def __call__(self, features: jax.Array) -> jax.Array:
+        """Standardise ``[..., D]`` features; the leading axes are kept."""
+        features = jnp.asarray(features)
+        if features.ndim < 1 or features.shape[-1] != self.in_features:
+            raise ValueError(
+                f"FeatureScaler expects feature depth D = {self.in_features}, got features of shape {features.shape}"
+            )
+        mean = jax.lax.stop_gradient(self.mean)
+        std = jax.lax.stop_gradient(self.std)
+        return (features - mean) / std
+
+
+class StandardisedReward(eqx.Module):
+    """A reward model applied to standardised features: ``model(scaler(features))``.
+
+    Build it as ``StandardisedReward(FeatureScaler.fit(training_features), model)``; the scaler is
+    part of the model, so transfer to new worlds uses the training statistics.
+    """
+
+    scaler: FeatureScaler
+    model: LinearReward | MLPReward | ConvReward
+
+    def __init__(self, scaler: FeatureScaler, model: LinearReward | MLPReward | ConvReward):
+        if scaler.in_features != model.in_features:
+            raise ValueError(
+                f"scaler has depth D = {scaler.in_features} but the model expects D = {model.in_features}"
+            )
+        self.scaler, self.model = scaler, model
+
+    @property
+    def in_features(self) -> int:
+        return self.model.in_features
+
+    def __call__(self, features: jax.Array) -> jax.Array:
+        return self.model(self.scaler(features))
+
+    def weight_arrays(self) -> tuple[jax.Array, ...]:
+        """The inner model's weights; the scaler's statistics are not parameters."""
+        return self.model.weight_arrays()
+
+
+RewardModel = LinearReward | MLPReward | ConvReward | StandardisedReward
+
+
+# --- training helpers ----------------------------------------------------------------------------
+
+
+def weight_decay_penalty(model: RewardModel) -> jax.Array:
+    """``½ Σ w²`` over weight matrices and kernels — the paper's ``L_θ`` prior up to its coefficient.
+
+    Biases and scaler statistics are left out: a bias only shifts the reward, and the statistics are
+    not parameters. A trainer maximising ``L_D − λ·penalty`` applies weight decay ``λ``.
+    """
+    return 0.5 * sum(jnp.sum(jnp.square(w)) for w in model.weight_arrays())
+
+
+def trainable_filter(model: RewardModel) -> Any:
+    """A filter spec that is True on the inexact arrays an optimiser may update, False elsewhere.
+
+    Like ``eqx.is_inexact_array`` but False on :class:`FeatureScaler` statistics, for
+    ``eqx.partition(model, trainable_filter(model))`` or ``optax.masked`` — needed where an update
+    changes parameters with zero gradient (decoupled weight decay).
+    """
+    is_scaler = lambda node: isinstance(node, FeatureScaler)  # noqa: E731
+
+    def spec(node: Any) -> Any:
+        if is_scaler(node):
+            return jax.tree.map(lambda _: False, node)
+        return eqx.is_inexact_array(node)
+
+    return jax.tree.map(spec, model, is_leaf=is_scaler)

@@ -1,0 +1,276 @@
+"""Reward models: shapes, identities, receptive field, determinism, gradients, scaler and penalty."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.flatten_util import ravel_pytree
+
+from deepirl.rewards import (
+    ConvReward,
+    FeatureScaler,
+    LinearReward,
+    MLPReward,
+    StandardisedReward,
+    trainable_filter,
+    weight_decay_penalty,
+)
+
+DEPTH = 3
+HEIGHT, WIDTH = 7, 9  # not square, so a swapped H/W would show
+
+
+def _features(seed: int, shape=(HEIGHT, WIDTH, DEPTH)) -> jax.Array:
+    return jax.random.normal(jax.random.key(seed), shape)
+
+
+def _per_state_models(seed: int = 0):
+    k1, k2, k3 = jax.random.split(jax.random.key(seed), 3)
+    return {
+        "linear": LinearReward(DEPTH, key=k1),
+        "mlp": MLPReward(DEPTH, hidden=(8, 6), key=k2),
+        "standardised mlp": StandardisedReward(FeatureScaler.fit(_features(5)), MLPReward(DEPTH, hidden=(5,), key=k3)),
+    }
+
+
+def _all_models(seed: int = 0):
+    conv = ConvReward(DEPTH, hidden=(4, 5, 4, 3), key=jax.random.key(seed + 1000))
+    return {**_per_state_models(seed), "conv": conv}
+
+
+# --- shapes and identities -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["linear", "mlp", "standardised mlp"])
+def test_per_state_models_agree_on_map_and_state_layouts(name):
+    model = _per_state_models()[name]
+    feature_map = _features(1)
+    reward_map = model(feature_map)
+    rewards = model(feature_map.reshape(HEIGHT * WIDTH, DEPTH))
+    assert reward_map.shape == (HEIGHT, WIDTH)
+    assert rewards.shape == (HEIGHT * WIDTH,)
+    np.testing.assert_allclose(reward_map.reshape(-1), rewards, rtol=1e-6, atol=1e-6)
+
+
+def test_linear_reward_is_exactly_features_times_weights():
+    model = LinearReward(DEPTH, key=jax.random.key(3))
+    features = _features(2, (HEIGHT * WIDTH, DEPTH))
+    np.testing.assert_array_equal(model(features), features @ model.weights)
+    assert model.weights.shape == (DEPTH,)
+    assert len(jax.tree.leaves(model)) == 1  # no bias
+
+
+def test_mlp_matches_a_numpy_forward_pass():
+    model = MLPReward(DEPTH, hidden=(8, 6), key=jax.random.key(4))
+    # Non-zero biases, so a dropped or misplaced bias would show.
+    model = eqx.tree_at(lambda m: m.biases, model, tuple(0.1 * jnp.arange(b.size, dtype=b.dtype) for b in model.biases))
+    features = np.asarray(_features(2, (HEIGHT * WIDTH, DEPTH)), np.float64)
+    w = [np.asarray(x, np.float64) for x in model.weights]
+    b = [np.asarray(x, np.float64) for x in model.biases]
+    h1 = np.maximum(features @ w[0] + b[0], 0)
+    h2 = np.maximum(h1 @ w[1] + b[1], 0)
+    expected = (h2 @ w[2] + b[2])[:, 0]
+    np.testing.assert_allclose(model(features), expected, rtol=1e-5, atol=1e-5)
+
+
+def test_default_architectures_follow_the_paper():
+    mlp = MLPReward(4, key=jax.random.key(0))
+    assert [w.shape for w in mlp.weights] == [(4, 64), (64, 64), (64, 1)]  # two hidden layers
+    conv = ConvReward(4, key=jax.random.key(0))
+    kernels = [w.shape[:2] if w.ndim == 4 else (1, 1) for w in conv.weights]
+    assert kernels == [(3, 3), (3, 3), (1, 1), (1, 1), (1, 1)]  # five layers, 3×3 in the first two
+    assert conv.receptive_field == 5
+
+
+def test_conv_reward_keeps_the_map_size():
+    model = _all_models()["conv"]
+    assert model(_features(1)).shape == (HEIGHT, WIDTH)
+    assert model(_features(1, (1, 2, DEPTH))).shape == (1, 2)
+
+
+def test_conv_receptive_field_is_the_5x5_square(x64):
+    model = ConvReward(DEPTH, hidden=(8, 8, 8, 8), key=jax.random.key(11))
+    features = _features(3).astype(jnp.float64)
+    cells = [(3, 4), (0, 0), (6, 7)]  # interior, corner, next to the border
+    perturbed = jnp.stack([features.at[cell].add(jnp.array([2.0, -1.5, 1.0])) for cell in cells])
+    # float64 rounding differences (~1e-16) stay far below the effect of the perturbation (~1e-1).
+    changed = np.abs(np.asarray(jax.vmap(model)(perturbed) - model(features))) > 1e-10
+    rows, cols = np.indices((HEIGHT, WIDTH))
+    for cell, changed_by_cell in zip(cells, changed):
+        within = np.maximum(np.abs(rows - cell[0]), np.abs(cols - cell[1])) <= 2  # two 3×3 layers
+        np.testing.assert_array_equal(changed_by_cell, within, err_msg=f"perturbing cell {cell}")
+
+
+def test_dtype_follows_the_default_float():
+    for model in _all_models().values():
+        assert all(leaf.dtype == jnp.float32 for leaf in jax.tree.leaves(model))
+        assert model(_features(1)).dtype == jnp.float32
+    with jax.enable_x64(True):
+        model = MLPReward(DEPTH, hidden=(4,), key=jax.random.key(0))
+        assert model.weights[0].dtype == jnp.float64
+        assert model(np.ones((2, DEPTH))).dtype == jnp.float64
+
+
+def _first_weight(model) -> jax.Array:
+    return model.weight_arrays()[0]
+
+
+# --- keys, transformations -----------------------------------------------------------------------
+
+
+def test_same_key_same_weights_other_key_other_weights():
+    for name, model in _all_models(21).items():
+        again = _all_models(21)[name]
+        other = _all_models(22)[name]
+        for a, b in zip(jax.tree.leaves(model), jax.tree.leaves(again)):
+            np.testing.assert_array_equal(a, b)
+        assert not np.array_equal(_first_weight(model), _first_weight(other))
+
+
+def test_mlp_initialisation_has_he_and_lecun_scale():
+    model = MLPReward(200, hidden=(300,), key=jax.random.key(0))
+    hidden, output = model.weights
+    np.testing.assert_allclose(hidden.std(), np.sqrt(2 / 200), rtol=0.05)
+    np.testing.assert_allclose(output.std(), np.sqrt(1 / 300), rtol=0.15)
+    assert all(not np.any(b) for b in model.biases)
+
+
+@pytest.mark.parametrize("name", ["linear", "mlp", "standardised mlp", "conv"])
+def test_jit_and_vmap_over_a_batch_of_maps(name):
+    model = _all_models()[name]
+    maps = _features(9, (4, HEIGHT, WIDTH, DEPTH))
+    batched = eqx.filter_jit(lambda m, x: jax.vmap(m)(x))(model, maps)  # the model is an argument, traced once
+    expected = jnp.stack([model(m) for m in maps])
+    assert batched.shape == (4, HEIGHT, WIDTH)
+    np.testing.assert_allclose(batched, expected, rtol=1e-5, atol=1e-5)
+
+
+# --- gradients -----------------------------------------------------------------------------------
+
+
+def test_mlp_parameter_gradient_matches_central_differences(x64):
+    model = MLPReward(DEPTH, hidden=(4, 3), key=jax.random.key(5))
+    model = eqx.tree_at(lambda m: m.biases, model, tuple(0.05 * jnp.ones_like(b) for b in model.biases))
+    features = _features(6, (10, DEPTH)).astype(jnp.float64)
+    params, static = eqx.partition(model, eqx.is_inexact_array)
+    flat, unravel = ravel_pytree(params)
+
+    @jax.jit  # called 2·(number of parameters) times by the finite differences
+    def objective(flat_params):
+        rewards = eqx.combine(unravel(flat_params), static)(features)
+        return jnp.sum(jnp.sin(rewards))  # not linear in the rewards, so the chain rule is exercised
+
+    grad = jax.grad(objective)(flat)
+    h = 1e-6
+    numeric = np.array([(objective(flat + h * e) - objective(flat - h * e)) / (2 * h) for e in np.eye(flat.size)])
+    np.testing.assert_allclose(grad, numeric, rtol=1e-6, atol=1e-8)
+
+
+def test_scaler_statistics_get_zero_gradient():
+    model = _per_state_models()["standardised mlp"]
+    params, static = eqx.partition(model, eqx.is_inexact_array)
+    grads = jax.grad(lambda p: jnp.sum(eqx.combine(p, static)(_features(1)) ** 2))(params)
+    np.testing.assert_array_equal(grads.scaler.mean, 0.0)
+    np.testing.assert_array_equal(grads.scaler.std, 0.0)
+    assert float(jnp.abs(grads.model.weights[0]).max()) > 0  # the network itself does learn
+
+
+def test_trainable_filter_excludes_only_the_scaler():
+    model = _per_state_models()["standardised mlp"]
+    trainable, frozen = eqx.partition(model, trainable_filter(model))
+    assert trainable.scaler.mean is None and trainable.scaler.std is None
+    assert frozen.scaler.mean is model.scaler.mean
+    assert all(w is not None for w in trainable.model.weights + trainable.model.biases)
+
+
+# --- the scaler ----------------------------------------------------------------------------------
+
+
+def test_scaler_fit_standardises_over_states():
+    features = _features(8) * jnp.array([1.0, 5.0, 0.2]) + jnp.array([3.0, -2.0, 0.0])
+    scaler = FeatureScaler.fit(features)
+    np.testing.assert_allclose(scaler.mean, features.reshape(-1, DEPTH).mean(0), rtol=1e-6)
+    standardised = scaler(features).reshape(-1, DEPTH)
+    np.testing.assert_allclose(standardised.mean(0), 0.0, atol=1e-5)
+    np.testing.assert_allclose(standardised.std(0), 1.0, rtol=1e-5)
+    stacked = FeatureScaler.fit(jnp.stack([features, features]))  # a batch of maps: same statistics
+    np.testing.assert_allclose(stacked.std, scaler.std, rtol=1e-6)
+    model = MLPReward(DEPTH, hidden=(8, 6), key=jax.random.key(0))
+    np.testing.assert_array_equal(StandardisedReward(scaler, model)(features), model(scaler(features)))
+
+
+def test_scaler_only_centres_a_constant_feature():
+    features = _features(8).at[..., 1].set(0.7)
+    scaler = FeatureScaler.fit(features)
+    assert float(scaler.std[1]) == 1.0
+    standardised = scaler(features)
+    assert np.all(np.isfinite(standardised))
+    np.testing.assert_allclose(standardised[..., 1], 0.0, atol=1e-6)
+
+
+# --- weight decay --------------------------------------------------------------------------------
+
+
+def test_weight_decay_counts_weights_only():
+    model = MLPReward(DEPTH, hidden=(8, 6), key=jax.random.key(2))
+    expected = 0.5 * sum(float(jnp.sum(w**2)) for w in model.weights)
+    np.testing.assert_allclose(weight_decay_penalty(model), expected, rtol=1e-6)
+    with_biases = eqx.tree_at(lambda m: m.biases, model, tuple(jnp.full_like(b, 3.0) for b in model.biases))
+    assert float(weight_decay_penalty(with_biases)) == float(weight_decay_penalty(model))
+    scaled = StandardisedReward(FeatureScaler(jnp.full(DEPTH, 10.0), jnp.full(DEPTH, 10.0)), model)
+    assert float(weight_decay_penalty(scaled)) == float(weight_decay_penalty(model))
+    linear = LinearReward(DEPTH, key=jax.random.key(2))
+    np.testing.assert_allclose(weight_decay_penalty(linear), 0.5 * float(jnp.sum(linear.weights**2)), rtol=1e-6)
+    conv = _all_models()["conv"]
+    np.testing.assert_allclose(weight_decay_penalty(conv), 0.5 * sum(float(jnp.sum(w**2)) for w in conv.weights), rtol=1e-6)
+
+
+def test_weight_decay_gradient_is_the_weights():
+    model = _all_models()["conv"]
+    grads = jax.grad(weight_decay_penalty)(model)
+    for g, w in zip(grads.weights, model.weights):
+        np.testing.assert_allclose(g, w, rtol=1e-6)
+    assert all(not np.any(g) for g in grads.biases)
+
+
+# --- errors --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["linear", "mlp", "standardised mlp", "conv"])
+def test_wrong_depth_names_expected_and_got(name):
+    model = _all_models()[name]
+    with pytest.raises(ValueError, match=rf"D = {DEPTH}.*got.*{DEPTH + 1}"):
+        model(jnp.ones((HEIGHT, WIDTH, DEPTH + 1)))
+
+
+@pytest.mark.parametrize("name", ["linear", "mlp"])
+@pytest.mark.parametrize("shape", [(DEPTH,), (2, HEIGHT, WIDTH, DEPTH)])
+def test_per_state_models_refuse_other_ranks(name, shape):
+    with pytest.raises(ValueError, match=r"\[S, D\] or \[H, W, D\]"):
+        _per_state_models()[name](jnp.ones(shape))
+
+
+def test_conv_reward_refuses_per_state_features():
+    with pytest.raises(ValueError, match=r"ConvReward expects features \[H, W, D\].*got shape \(63, 3\)"):
+        _all_models()["conv"](jnp.ones((HEIGHT * WIDTH, DEPTH)))
+
+
+def test_bad_configurations_are_refused():
+    key = jax.random.key(0)
+    with pytest.raises(ValueError, match="hidden must be positive"):
+        MLPReward(DEPTH, hidden=(8, 0), key=key)
+    with pytest.raises(ValueError, match="hidden must be positive"):
+        MLPReward(DEPTH, hidden=(8, 2.5), key=key)
+    with pytest.raises(ValueError, match="in_features must be positive"):
+        LinearReward(0, key=key)
+    with pytest.raises(ValueError, match="kernel_size must be a positive odd"):
+        ConvReward(DEPTH, kernel_size=2, key=key)
+    with pytest.raises(ValueError, match=r"spatial_layers must be an integer in \[0, 5\]"):
+        ConvReward(DEPTH, spatial_layers=6, key=key)
+    with pytest.raises(ValueError, match="std must be positive"):
+        FeatureScaler(jnp.zeros(DEPTH), jnp.zeros(DEPTH))
+    with pytest.raises(ValueError, match=r"scaler has depth D = 2 but the model expects D = 3"):
+        StandardisedReward(FeatureScaler(jnp.zeros(2), jnp.ones(2)), MLPReward(DEPTH, key=key))
