@@ -32,6 +32,12 @@ from .planning import policy_evaluation as policy_evaluation
 from .planning import soft_value_iteration as soft_value_iteration
 from .planning import state_visitation as state_visitation
 from .planning import value_iteration as value_iteration
+from .rewards import ConvReward as ConvReward
+from .rewards import FeatureScaler as FeatureScaler
+from .rewards import LinearReward as LinearReward
+from .rewards import MLPReward as MLPReward
+from .rewards import StandardisedReward as StandardisedReward
+from .rewards import weight_decay_penalty as weight_decay_penalty
 from .sampling import expert_policy as expert_policy
 from .sampling import sample_demonstrations as sample_demonstrations
 
