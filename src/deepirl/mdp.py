@@ -21,6 +21,7 @@ can evaluate them as elementwise stencils over shifted arrays (much faster than 
 from __future__ import annotations
 
 import abc
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -31,6 +32,7 @@ import numpy as np
 
 __all__ = [
     "MDP",
+    "logsumexp_arrays",
     "TabularMDP",
     "GridMDP",
     "grid_mdp",
@@ -100,6 +102,14 @@ def _validate_shared_fields(mdp: "MDP") -> None:
     _validate_start(np.asarray(mdp.start, dtype=np.float64), mdp.num_states)
 
 
+def logsumexp_arrays(terms: Sequence[jax.Array]) -> jax.Array:
+    """Elementwise ``log Σ_i exp(terms[i])`` over a tuple of equal-shape arrays, stable by max-shift."""
+    m = functools.reduce(jnp.maximum, terms)
+    safe_m = jnp.where(jnp.isfinite(m), m, 0.0)  # all -inf stays -inf, without NaN
+    total = functools.reduce(jnp.add, [jnp.exp(t - safe_m) for t in terms])
+    return safe_m + jnp.log(total)
+
+
 class MDP(eqx.Module):
     """A finite MDP with state rewards; the interface shared by all MDP kinds.
 
@@ -134,6 +144,13 @@ class MDP(eqx.Module):
     def to_dense(self) -> np.ndarray:
         """Dense transition array ``P[s, a, s']`` as NumPy; for tests and small problems only."""
         return self.to_tabular().to_dense()
+
+    def soft_backup(self, reward: jax.Array, v: jax.Array, discount: jax.Array) -> jax.Array:
+        """One soft Bellman backup ``V'(s) = log Σ_a exp(r(s) + γ Σ_s' P(s'|s,a) V(s'))`` ``[S]``.
+
+        Subclasses may override it with a faster exact formula; terminal states are the caller's.
+        """
+        return logsumexp_arrays([reward + discount * ev for ev in self.backup(v)])
 
     def push_state_action(self, weights: jax.Array) -> jax.Array:
         """``push`` for weights given as one ``[S, A]`` array."""

@@ -165,21 +165,12 @@ def _fixed_point(step, x0: jax.Array, tol: float, max_iter: int):
     return x, sweeps, change <= tol
 
 
-def _logsumexp(q: Sequence[jax.Array]) -> jax.Array:
-    """Elementwise log-sum-exp over a tuple of arrays, stable by max-subtraction."""
-    m = functools.reduce(jnp.maximum, q)
-    safe_m = jnp.where(jnp.isfinite(m), m, 0.0)
-    total = functools.reduce(jnp.add, [jnp.exp(qa - safe_m) for qa in q])
-    return safe_m + jnp.log(total)
-
-
 def _q_values(mdp: MDP, reward: jax.Array, v: jax.Array, discount: jax.Array) -> tuple[jax.Array, ...]:
     return tuple(reward + discount * ev for ev in mdp.backup(v))
 
 
 def _soft_sweep(mdp, reward, v, discount, terminal):
-    v_new = _logsumexp(_q_values(mdp, reward, v, discount))
-    return jnp.where(terminal, 0.0, v_new)
+    return jnp.where(terminal, 0.0, mdp.soft_backup(reward, v, discount))
 
 
 def _soft_solution(mdp, reward, v, discount, terminal, sweeps, converged) -> SoftSolution:
