@@ -39,6 +39,12 @@ from .rewards import MLPReward as MLPReward
 from .rewards import StandardisedReward as StandardisedReward
 from .rewards import weight_decay_penalty as weight_decay_penalty
 from .sampling import expert_policy as expert_policy
+from .train import FitResult as FitResult
+from .train import ModelConfig as ModelConfig
+from .train import OptimiserConfig as OptimiserConfig
+from .train import Problem as Problem
+from .train import TrainConfig as TrainConfig
+from .train import fit as fit
 from .sampling import sample_demonstrations as sample_demonstrations
 
 __version__ = "0.1.0"

@@ -1,0 +1,468 @@
+"""Algorithm 1 of the paper: train a reward network by maximum-entropy deep IRL.
+
+Each iteration is one jitted step over all states (full batch): reward forward pass → soft value
+iteration → visitation → ``∂L_D/∂r = μ_D − E[μ]`` → back-propagation through the network → optimiser
+update, ascending ``L_D + L_θ`` with the weight-decay prior ``L_θ = −λ ½ Σ w²``. Soft value
+iteration and the visitation are warm-started from the previous iteration's solution.
+
+Iterations run in jitted chunks (``lax.scan``); between chunks the Python loop reports progress,
+checks early stopping and writes checkpoints. Several random initialisations train side by side
+under ``jax.vmap`` and the best (highest final objective) is kept.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from .demos import Demonstrations
+from .maxent import MaxEntStatistics, _solve, maxent_statistics
+from .mdp import MDP, _is_concrete
+from .planning import DEFAULT_MAX_ITER
+from .rewards import (
+    ConvReward,
+    FeatureScaler,
+    LinearReward,
+    MLPReward,
+    RewardModel,
+    StandardisedReward,
+    trainable_filter,
+    weight_decay_penalty,
+)
+
+__all__ = [
+    "Problem",
+    "ModelConfig",
+    "OptimiserConfig",
+    "TrainConfig",
+    "FitResult",
+    "fit",
+]
+
+
+# --- the problem -----------------------------------------------------------------------------------
+
+
+class Problem(eqx.Module):
+    """What every IRL method learns from: an MDP, per-state features and demonstrations.
+
+    ``features`` is ``[S, D]`` or a map ``[H, W, D]`` (row-major, ``H * W = S``).
+    """
+
+    mdp: MDP
+    features: jax.Array
+    demos: Demonstrations
+
+    def __init__(self, mdp: MDP, features: Any, demos: Demonstrations):
+        features = jnp.asarray(features)
+        if features.ndim not in (2, 3):
+            raise ValueError(f"features must be [S, D] or [H, W, D], got shape {tuple(features.shape)}")
+        states = math.prod(features.shape[:-1])
+        if states != mdp.num_states:
+            raise ValueError(f"features describe {states} states but the MDP has {mdp.num_states}")
+        if _is_concrete(features) and not bool(jnp.all(jnp.isfinite(features))):
+            bad = np.argwhere(~np.isfinite(np.asarray(features)))[0]
+            raise ValueError(f"features are not finite at index {tuple(int(i) for i in bad)}")
+        demos.validate(mdp)
+        self.mdp, self.features, self.demos = mdp, features, demos
+
+    @property
+    def feature_depth(self) -> int:
+        return self.features.shape[-1]
+
+
+# --- configuration ---------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    """Which reward network to train.
+
+    * ``kind``: ``"mlp"`` (the paper's width-one FCNN, SPEC §9), ``"linear"`` (θᵀf, no bias: linear
+      MaxEnt as a network) or ``"conv"`` (the paper's §4.3 spatial network; needs ``[H, W, D]``).
+    * ``hidden``: hidden widths — two layers (the paper); 64 each, the width the calibration
+      prototype of issue 4 used (non-paper default, see docs/deepirl.md).
+    * ``standardise``: standardise features with the training world's mean and std, stored in the
+      model (issue 4's calibration: raw continuous distances gave 1.2–1.6× higher EVD).
+    """
+
+    kind: str = "mlp"
+    hidden: tuple[int, ...] = (64, 64)
+    standardise: bool = True
+
+    def __post_init__(self):
+        if self.kind not in ("mlp", "linear", "conv"):
+            raise ValueError(f"unknown model kind {self.kind!r}; kinds: mlp, linear, conv")
+        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+
+    def build(self, features: jax.Array, *, key: jax.Array) -> RewardModel:
+        """A freshly initialised model for ``features`` (its depth, and its statistics if standardised)."""
+        depth = features.shape[-1]
+        if self.kind == "mlp":
+            model = MLPReward(depth, self.hidden, key=key)
+        elif self.kind == "linear":
+            model = LinearReward(depth, key=key)
+        else:
+            model = ConvReward(depth, self.hidden, key=key)
+        if self.standardise:
+            model = StandardisedReward(FeatureScaler.fit(features), model)
+        return model
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimiserConfig:
+    """The optimiser and the weight-decay prior.
+
+    * ``name``: an Optax optimiser factory taking ``learning_rate`` (``adagrad`` — the paper; also
+      ``adam``, ``sgd``, ``rmsprop`` …).
+    * ``learning_rate``: 0.1 (issue 4's calibration on continuous Objectworld and Binaryworld; raw
+      discrete features wanted 0.01).
+    * ``weight_decay``: λ of the prior ``L_θ = −λ ½ Σ w²`` over weights (not biases); 1e-2
+      (calibration, N ≤ 64).
+    """
+
+    name: str = "adagrad"
+    learning_rate: float = 0.1
+    weight_decay: float = 1e-2
+
+    def __post_init__(self):
+        factory = getattr(optax, self.name, None)
+        if not callable(factory):
+            raise ValueError(f"unknown optimiser {self.name!r}: not an optax optimiser")
+        if not self.learning_rate > 0:
+            raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
+        if not self.weight_decay >= 0:
+            raise ValueError(f"weight_decay must be >= 0, got {self.weight_decay}")
+
+    def build(self) -> optax.GradientTransformation:
+        return getattr(optax, self.name)(self.learning_rate)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """How long and how carefully to train.
+
+    * ``iterations``: at most this many steps (1000; calibration: 1,000–2,000 beat a few hundred).
+    * ``objective``: ``"mean"`` — the log-likelihood per demonstrated pair, so learning rates do not
+      depend on N (the calibration prototype); ``"sum"`` — the paper's ``L_D``.
+    * ``patience`` / ``min_improvement``: early stop when the objective has not risen by more than
+      ``min_improvement`` (absolute, in objective units) for ``patience`` iterations; 0 disables.
+    * ``restarts``: random initialisations trained side by side (vmap); the best final objective wins.
+    * ``tol`` / ``max_iter``: soft value iteration and visitation tolerance (SPEC §4.1) and sweep cap.
+    * ``chunk``: iterations per jitted call; progress, early stopping and checkpoints happen between.
+    * ``checkpoint_every``: iterations between checkpoints when a checkpoint directory is given.
+    * ``seed``: initialisation seed.
+    """
+
+    iterations: int = 1000
+    objective: str = "mean"
+    patience: int = 200
+    min_improvement: float = 1e-5
+    restarts: int = 1
+    tol: float = 1e-4
+    max_iter: int = DEFAULT_MAX_ITER
+    chunk: int = 50
+    checkpoint_every: int = 200
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.objective not in ("mean", "sum"):
+            raise ValueError(f"objective must be 'mean' or 'sum', got {self.objective!r}")
+        for name in ("iterations", "restarts", "chunk", "checkpoint_every"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)}")
+        if int(self.patience) < 0:
+            raise ValueError(f"patience must be >= 0, got {self.patience}")
+
+
+# --- the jitted step -------------------------------------------------------------------------------
+
+
+class TrainState(eqx.Module):
+    """Everything a run carries from one iteration to the next (one restart; vmapped for several)."""
+
+    params: Any
+    opt_state: Any
+    v: jax.Array  # soft values of the last solve: the next warm start
+    d: jax.Array  # visitation of the last solve: the next warm start
+    best_params: Any
+    best_objective: jax.Array
+    iteration: jax.Array
+
+
+class StepRecord(eqx.Module):
+    objective: jax.Array  # L_D (mean or sum) + L_θ, before the update
+    log_likelihood: jax.Array  # L_D summed over pairs
+    converged: jax.Array
+    sweeps: jax.Array  # soft VI + visitation sweeps
+
+
+def _make_step(problem: Problem, static: Any, optimiser, stats: MaxEntStatistics, opt: OptimiserConfig, cfg: TrainConfig):
+    num_pairs = jnp.maximum(stats.pair_counts.sum(), 1.0)
+    scale = 1.0 / num_pairs if cfg.objective == "mean" else 1.0
+
+    def rewards(params):
+        return eqx.combine(params, static)(problem.features).reshape(-1)
+
+    def penalty(params):
+        return weight_decay_penalty(eqx.combine(params, static))
+
+    def step(state: TrainState) -> tuple[TrainState, StepRecord]:
+        reward, pullback = jax.vjp(rewards, state.params)
+        solved = _solve(problem.mdp, reward, stats, state.v, state.d, cfg.tol, cfg.max_iter)
+        (data_grad,) = pullback((solved.grad * scale).astype(reward.dtype))
+        prior, prior_grad = jax.value_and_grad(penalty)(state.params)
+        objective = solved.log_likelihood * scale - opt.weight_decay * prior
+        # Optax minimises: hand it the negative of the ascent direction of L_D + L_θ.
+        descent = jax.tree.map(lambda g, p: -(g - opt.weight_decay * p), data_grad, prior_grad)
+        updates, opt_state = optimiser.update(descent, state.opt_state, state.params)
+        improved = objective > state.best_objective
+        best_params = jax.tree.map(
+            lambda new, old: jnp.where(improved, new, old), state.params, state.best_params
+        )
+        new_state = TrainState(
+            optax.apply_updates(state.params, updates),
+            opt_state,
+            solved.v,
+            solved.visitation,
+            best_params,
+            jnp.maximum(objective, state.best_objective),
+            state.iteration + 1,
+        )
+        record = StepRecord(objective, solved.log_likelihood, solved.converged, solved.value_sweeps + solved.visitation_sweeps)
+        return new_state, record
+
+    return step
+
+
+def _make_runner(step, batched: bool, chunk: int):
+    """A jitted function running ``chunk`` steps: (state) -> (state, records [chunk, (R)])."""
+    one = jax.vmap(step) if batched else step
+
+    def run(state):
+        return jax.lax.scan(lambda s, _: one(s), state, None, length=chunk)
+
+    return jax.jit(run)
+
+
+# --- progress ----------------------------------------------------------------------------------------
+
+
+class _Progress:
+    """A one-line progress bar on a terminal; silent when stderr is not one (logs, CI)."""
+
+    def __init__(self, total: int, enabled: bool | None):
+        self.total = total
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self.start = time.perf_counter()
+
+    def update(self, done: int, objective: float, log_likelihood: float) -> None:
+        if not self.enabled:
+            return
+        width = 24
+        filled = int(width * done / self.total)
+        bar = "#" * filled + "-" * (width - filled)
+        seconds = time.perf_counter() - self.start
+        sys.stderr.write(
+            f"\r[{bar}] {done}/{self.total}  log-likelihood {log_likelihood:.3f}  "
+            f"objective {objective:.4f}  {seconds:.1f} s"
+        )
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+# --- checkpoints ---------------------------------------------------------------------------------------
+
+
+def _fingerprint(problem: Problem, model_cfg: Any, opt: OptimiserConfig, cfg: TrainConfig) -> str:
+    """Identifies a run: a checkpoint resumes only the run that wrote it."""
+    parts = {
+        "model": repr(model_cfg),
+        "optimiser": repr(opt),
+        # Extending a run (more iterations) or checkpointing more often still resumes it.
+        "train": {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("iterations", "checkpoint_every")},
+        "features": hashlib.sha256(np.asarray(problem.features).tobytes()).hexdigest(),
+        "states": hashlib.sha256(np.asarray(problem.demos.states).tobytes()).hexdigest(),
+        "actions": hashlib.sha256(np.asarray(problem.demos.actions).tobytes()).hexdigest(),
+        "mask": hashlib.sha256(np.asarray(problem.demos.mask).tobytes()).hexdigest(),
+    }
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+
+
+def _write_checkpoint(directory: Path, state: TrainState, history: dict, fingerprint: str) -> None:
+    directory.mkdir(parents=True, exist_ok=True)
+    tmp_state = directory / "checkpoint.eqx.tmp"
+    eqx.tree_serialise_leaves(tmp_state, state)
+    tmp_meta = directory / "checkpoint.json.tmp"
+    tmp_meta.write_text(json.dumps({"fingerprint": fingerprint, "history": history}))
+    # State first, then the metadata that vouches for it: a crash in between leaves an old pair.
+    os.replace(tmp_state, directory / "checkpoint.eqx")
+    os.replace(tmp_meta, directory / "checkpoint.json")
+
+
+def _read_checkpoint(directory: Path, like: TrainState, fingerprint: str) -> tuple[TrainState, dict] | None:
+    meta_path, state_path = directory / "checkpoint.json", directory / "checkpoint.eqx"
+    if not (meta_path.exists() and state_path.exists()):
+        return None
+    meta = json.loads(meta_path.read_text())
+    if meta.get("fingerprint") != fingerprint:
+        raise ValueError(
+            f"checkpoint in {directory} belongs to a different run (other data or configuration); "
+            "remove it or choose another directory"
+        )
+    return eqx.tree_deserialise_leaves(state_path, like), meta["history"]
+
+
+# --- fit -------------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class FitResult:
+    """A trained model and how it got there.
+
+    ``model`` holds the best parameters seen (highest objective) of the best restart; ``history``
+    has per-iteration ``objective`` and ``log_likelihood`` of that restart; ``stopped_early`` says
+    whether early stopping ended the run before ``iterations``.
+    """
+
+    model: RewardModel
+    objective: float
+    log_likelihood: float
+    iterations: int
+    stopped_early: bool
+    seconds: float
+    history: dict[str, list[float]]
+    all_objectives: tuple[float, ...]  # best objective of every restart
+    solver_converged: bool  # every soft VI / visitation solve met its tolerance
+
+
+def _initial_state(models, optimiser, problem: Problem, stats: MaxEntStatistics, batched: bool):
+    params, _ = eqx.partition(models, trainable_filter(models))
+    opt_state = (jax.vmap(optimiser.init) if batched else optimiser.init)(params)
+    shape = (len(jax.tree.leaves(params)[0]),) if batched else ()
+    dtype = stats.state_counts.dtype
+    v = jnp.zeros(shape + (problem.mdp.num_states,), dtype)
+    d = jnp.broadcast_to(stats.state_counts, shape + stats.state_counts.shape)
+    return TrainState(params, opt_state, v, d, params, jnp.full(shape, -jnp.inf, dtype), jnp.zeros(shape, jnp.int32))
+
+
+def fit(
+    problem: Problem,
+    model: ModelConfig | Callable[..., RewardModel] = ModelConfig(),
+    optimiser: OptimiserConfig = OptimiserConfig(),
+    config: TrainConfig = TrainConfig(),
+    *,
+    checkpoint_dir: str | os.PathLike | None = None,
+    progress: bool | None = None,
+) -> FitResult:
+    """Train a reward model on ``problem`` by Algorithm 1; reproducible from ``config.seed``.
+
+    ``model`` is a :class:`ModelConfig` or any callable ``(features, *, key) -> model`` returning an
+    Equinox module that maps the features to rewards. With ``checkpoint_dir`` the run saves its state
+    every ``config.checkpoint_every`` iterations and resumes from there when started again.
+    """
+    build = model.build if isinstance(model, ModelConfig) else model
+    stats = maxent_statistics(problem.mdp, problem.demos)
+    transform = optimiser.build()
+    batched = config.restarts > 1
+    keys = jax.random.split(jax.random.key(config.seed), config.restarts)
+    # The step is written for one model; restarts differ only in their parameters.
+    template = build(problem.features, key=keys[0])
+    _, static = eqx.partition(template, trainable_filter(template))
+    models = eqx.filter_vmap(lambda k: build(problem.features, key=k))(keys) if batched else template
+    state = _initial_state(models, transform, problem, stats, batched)
+    step = _make_step(problem, static, transform, stats, optimiser, config)
+    chunk = min(config.chunk, config.iterations)
+    run = _make_runner(step, batched, chunk)
+
+    fingerprint = _fingerprint(problem, model if isinstance(model, ModelConfig) else build, optimiser, config)
+    directory = None if checkpoint_dir is None else Path(checkpoint_dir)
+    history: dict[str, list] = {name: [] for name in _RECORDED}
+    if directory is not None:
+        restored = _read_checkpoint(directory, state, fingerprint)
+        if restored is not None:
+            state, history = restored
+
+    bar = _Progress(config.iterations, progress)
+    start = time.perf_counter()
+    stopped_early = False
+    since_checkpoint = 0
+    while len(history["objective"]) < config.iterations:
+        state, records = run(state)
+        take = min(chunk, config.iterations - len(history["objective"]))
+        for name in _RECORDED:
+            history[name].extend(np.asarray(getattr(records, name))[:take].tolist())
+        since_checkpoint += take
+        bar.update(
+            len(history["objective"]),
+            float(np.max(history["objective"][-1])),
+            float(np.max(history["log_likelihood"][-1])),
+        )
+        if directory is not None and since_checkpoint >= config.checkpoint_every:
+            _write_checkpoint(directory, state, history, fingerprint)
+            since_checkpoint = 0
+        if config.patience and _stalled(history["objective"], config.patience, config.min_improvement):
+            stopped_early = len(history["objective"]) < config.iterations
+            break
+    bar.close()
+    if directory is not None:
+        _write_checkpoint(directory, state, history, fingerprint)
+    return _result(static, state, history, batched, stopped_early, time.perf_counter() - start)
+
+
+_RECORDED = ("objective", "log_likelihood", "sweeps", "converged")
+
+
+def _stalled(objectives: list, patience: int, min_improvement: float) -> bool:
+    """True when no restart's objective rose by more than ``min_improvement`` over ``patience`` steps."""
+    if len(objectives) <= patience:
+        return False
+    values = np.asarray(objectives, dtype=np.float64)
+    if values.ndim == 1:
+        values = values[:, None]
+    before = values[:-patience].max(axis=0)
+    recent = values[-patience:].max(axis=0)
+    return bool(np.all(recent <= before + min_improvement))
+
+
+def _result(static, state: TrainState, history: dict, batched: bool, stopped_early: bool, seconds: float) -> FitResult:
+    objectives = np.atleast_1d(np.asarray(state.best_objective, dtype=np.float64))
+    winner = int(np.argmax(objectives))
+    best_params = jax.tree.map(lambda x: x[winner], state.best_params) if batched else state.best_params
+    model = eqx.combine(best_params, static)
+
+    def column(name):
+        values = np.asarray(history[name])
+        return (values[:, winner] if values.ndim == 2 else values).tolist()
+
+    objective_history = column("objective")
+    best_index = int(np.argmax(objective_history))
+    return FitResult(
+        model=model,
+        objective=float(objectives[winner]),
+        log_likelihood=float(column("log_likelihood")[best_index]),
+        iterations=len(objective_history),
+        stopped_early=stopped_early,
+        seconds=seconds,
+        history={"objective": objective_history, "log_likelihood": column("log_likelihood"), "sweeps": column("sweeps")},
+        all_objectives=tuple(float(x) for x in objectives),
+        solver_converged=bool(np.all(np.asarray(history["converged"]))),
+    )

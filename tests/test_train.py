@@ -1,0 +1,125 @@
+"""The Algorithm 1 trainer: gradients, determinism, restarts, early stopping and checkpoints."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+import deepirl
+from deepirl.maxent import maxent_statistics
+from deepirl.metrics import expected_value_difference
+from deepirl.rewards import trainable_filter
+from deepirl.sampling import demonstration_key, sample_expert_demonstrations
+from deepirl.train import ModelConfig, OptimiserConfig, Problem, TrainConfig, _initial_state, _make_step, fit
+
+
+def _small_problem(seed: int = 0, size: int = 8, n: int = 32):
+    # Twice the benchmark's object density, so that small worlds have a non-trivial reward.
+    world = deepirl.make("objectworld", seed=seed, size=size, placement=0.1)
+    demos = sample_expert_demonstrations(world, n, key=demonstration_key(seed))
+    return world, Problem(world.mdp, world.features("continuous"), demos)
+
+
+def test_linear_model_gradient_is_the_linear_maxent_formula(x64):
+    """With LinearReward and no weight decay, the step's gradient is Fᵀ(μ_D − D) (the paper's remark)."""
+    world, problem = _small_problem()
+    features = problem.features.reshape(-1, problem.feature_depth)
+    model = deepirl.LinearReward(problem.feature_depth, key=jax.random.key(3))
+    stats = maxent_statistics(problem.mdp, problem.demos)
+    cfg = TrainConfig(objective="sum", tol=1e-12)
+    opt = OptimiserConfig(name="sgd", learning_rate=1.0, weight_decay=0.0)
+    _, static = eqx.partition(model, trainable_filter(model))
+    step = _make_step(problem, static, opt.build(), stats, opt, cfg)
+    state = _initial_state(model, opt.build(), problem, stats, batched=False)
+    new_state, record = step(state)
+    applied = np.asarray(new_state.params.weights - state.params.weights)  # sgd lr 1: + gradient
+    result = deepirl.maxent_gradient(problem.mdp, features @ model.weights, problem.demos, tol=1e-12)
+    np.testing.assert_allclose(applied, np.asarray(features.T @ result.grad), atol=1e-8)
+    np.testing.assert_allclose(float(record.log_likelihood), float(result.log_likelihood), atol=1e-8)
+
+
+def test_weight_decay_enters_the_step():
+    _, problem = _small_problem()
+    model = deepirl.MLPReward(problem.feature_depth, (8, 8), key=jax.random.key(0))
+    stats = maxent_statistics(problem.mdp, problem.demos)
+    _, static = eqx.partition(model, trainable_filter(model))
+    moves = []
+    for decay in (0.0, 10.0):
+        opt = OptimiserConfig(name="sgd", learning_rate=1e-3, weight_decay=decay)
+        step = _make_step(problem, static, opt.build(), stats, opt, TrainConfig())
+        state = _initial_state(model, opt.build(), problem, stats, batched=False)
+        moves.append(np.asarray(step(state)[0].params.weights[0] - state.params.weights[0]))
+    # Strong decay pulls every weight towards zero on top of the data gradient.
+    w = np.asarray(model.weights[0])
+    np.testing.assert_allclose(moves[1] - moves[0], -1e-3 * 10.0 * w, rtol=1e-3, atol=1e-7)
+
+
+def test_training_a_small_world_end_to_end_lowers_evd():
+    world, problem = _small_problem(size=10, n=48)
+    constant = float(expected_value_difference(world.mdp, world.true_reward, jnp.zeros(world.mdp.num_states)))
+    result = fit(problem, ModelConfig(hidden=(16, 16)), OptimiserConfig(), TrainConfig(iterations=300), progress=False)
+    learned = result.model(world.features("continuous")).reshape(-1)
+    evd = float(expected_value_difference(world.mdp, world.true_reward, learned))
+    assert result.solver_converged
+    assert result.history["objective"][-1] > result.history["objective"][0]
+    assert evd < 0.5 * constant, (evd, constant)
+
+
+def test_same_seed_same_model_and_restarts_keep_the_best():
+    _, problem = _small_problem()
+    cfg = TrainConfig(iterations=60, chunk=20)
+    a = fit(problem, ModelConfig(hidden=(8, 8)), config=cfg, progress=False)
+    b = fit(problem, ModelConfig(hidden=(8, 8)), config=cfg, progress=False)
+    np.testing.assert_array_equal(np.asarray(a.model(problem.features)), np.asarray(b.model(problem.features)))
+    several = fit(problem, ModelConfig(hidden=(8, 8)), config=dataclasses.replace(cfg, restarts=3), progress=False)
+    assert len(several.all_objectives) == 3
+    assert several.objective == max(several.all_objectives)
+    # Restart 0 of the vmapped run is the single run with the same seed.
+    np.testing.assert_allclose(several.all_objectives[0], a.objective, rtol=1e-4)
+
+
+def test_early_stopping_ends_a_stalled_run():
+    _, problem = _small_problem()
+    tiny = OptimiserConfig(name="sgd", learning_rate=1e-9)  # nothing moves: the objective stalls
+    result = fit(problem, ModelConfig(hidden=(4,)), tiny, TrainConfig(iterations=1000, patience=40, chunk=20, min_improvement=1e-3), progress=False)
+    assert result.stopped_early and result.iterations < 1000
+
+
+def test_checkpoint_resume_continues_the_same_run(tmp_path):
+    _, problem = _small_problem()
+    model = ModelConfig(hidden=(8, 8))
+    full = fit(problem, model, config=TrainConfig(iterations=80, chunk=20), progress=False)
+    first = fit(problem, model, config=TrainConfig(iterations=40, chunk=20, checkpoint_every=20), checkpoint_dir=tmp_path, progress=False)
+    assert first.iterations == 40 and (tmp_path / "checkpoint.eqx").exists()
+    resumed = fit(problem, model, config=TrainConfig(iterations=80, chunk=20, checkpoint_every=20), checkpoint_dir=tmp_path, progress=False)
+    assert resumed.iterations == 80
+    np.testing.assert_allclose(resumed.history["objective"], full.history["objective"], rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(resumed.model(problem.features)), np.asarray(full.model(problem.features)), atol=1e-5)
+    with pytest.raises(ValueError, match="belongs to a different run"):
+        fit(problem, ModelConfig(hidden=(4, 4)), config=TrainConfig(iterations=80), checkpoint_dir=tmp_path, progress=False)
+
+
+def test_any_optax_optimiser_and_custom_model():
+    _, problem = _small_problem()
+    custom = lambda features, *, key: deepirl.LinearReward(features.shape[-1], key=key)  # noqa: E731
+    result = fit(problem, custom, OptimiserConfig(name="adam", learning_rate=0.05), TrainConfig(iterations=40, chunk=20), progress=False)
+    assert isinstance(result.model, deepirl.LinearReward)
+
+
+def test_configuration_errors():
+    with pytest.raises(ValueError, match="unknown optimiser 'nope'"):
+        OptimiserConfig(name="nope")
+    with pytest.raises(ValueError, match="unknown model kind"):
+        ModelConfig(kind="transformer")
+    with pytest.raises(ValueError, match="iterations must be a positive integer"):
+        TrainConfig(iterations=0)
+    grid = deepirl.grid_mdp(3, 3)
+    demos = deepirl.Demonstrations([[0]], [[0]])
+    with pytest.raises(ValueError, match="features describe 8 states but the MDP has 9"):
+        Problem(grid, jnp.zeros((8, 2)), demos)
