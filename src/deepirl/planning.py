@@ -41,8 +41,10 @@ __all__ = [
 #: rewards of 1e4; the cap only stops pathological problems (discount near 1, non-proper episodes).
 DEFAULT_MAX_ITER = 10_000
 
-# The stopping test is |ΔV| <= tol + _ULPS * eps * |V|: a few units in the last place are added to
-# the absolute tolerance so float32 runs with large values (|V| ~ 1e5) can still meet tol = 1e-4.
+# The stopping test is max|ΔV| <= tol + _ULPS * eps * max|V|: a few units in the last place of the
+# largest value are added to the absolute tolerance, so float32 runs with large values (|V| ~ 1e5)
+# can still meet tol = 1e-4, and a tight tol (1e-10) stops at the dtype's resolution instead of
+# cycling on rounding. Values below -sqrt(max) are the goal solver's stand-ins for -inf: ignored.
 _ULPS = 8.0
 
 
@@ -142,10 +144,13 @@ def _warn_if_not_converged(result: Any, what: str) -> None:
 
 def _change(new: jax.Array, old: jax.Array) -> jax.Array:
     """Max-norm change minus the dtype resolution allowance; both infinite (same sign) counts as 0."""
-    eps = jnp.finfo(new.dtype).eps
+    info = jnp.finfo(new.dtype)
+    magnitude = jnp.abs(new)
+    real = magnitude < jnp.sqrt(info.max)
+    resolution = _ULPS * info.eps * jnp.max(jnp.where(real, magnitude, 0.0))
     same = new == old  # covers -inf == -inf
-    diff = jnp.where(same, 0.0, jnp.abs(new - old) - _ULPS * eps * jnp.abs(new))
-    return jnp.max(jnp.where(jnp.isnan(diff), jnp.inf, diff))
+    diff = jnp.where(same | ~real, 0.0, jnp.abs(new - old))
+    return jnp.max(jnp.where(jnp.isnan(diff), jnp.inf, diff)) - resolution
 
 
 def _fixed_point(step, x0: jax.Array, tol: float, max_iter: int):
