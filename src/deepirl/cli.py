@@ -6,6 +6,19 @@
 (the config, seed and a few counts). A world option (``--size``, ``--colours`` …) exists for every
 field of a registered benchmark's config; each applies only to the benchmarks that have it.
 
+``deepirl train --env objectworld --features continuous --demos 64 --seed 0 --out DIR`` builds the
+world of the seed, samples N expert demonstrations (``demonstration_key(seed)``), learns a reward
+(``--algo deepirl``: :func:`deepirl.fit`; ``--algo maxent``: the linear-MaxEnt baseline), scores it on
+the world and on the run's four transfer worlds (SPEC §2.6: run = seed + 1) and writes
+``DIR/metrics.json``, the saved model ``DIR/model/`` (:mod:`deepirl.saved`), ``DIR/world.npz`` (as
+``deepirl world`` writes it), ``DIR/demos.npz`` (states, actions, mask) and ``DIR/reward.png``.
+Trainer options left out keep the defaults of :class:`~deepirl.ModelConfig`,
+:class:`~deepirl.OptimiserConfig` and :class:`~deepirl.TrainConfig`.
+
+``deepirl predict --model DIR/model --features F.npy --out R.npy`` applies a saved model to any
+feature array ``[H, W, D]`` or ``[S, D]``; ``deepirl evaluate --model DIR/model --env … --seed …``
+scores it on any benchmark world (EVD standard and soft, misprediction, correlation).
+
 Errors a user can cause print one line to stderr and exit non-zero, without a traceback.
 """
 
@@ -15,6 +28,7 @@ import argparse
 import dataclasses
 import json
 import sys
+import time
 import types
 import typing
 from collections.abc import Callable, Sequence
@@ -63,6 +77,16 @@ def _flag(field: str) -> str:
     return "--" + field.replace("_", "-")
 
 
+def _add_world_options(parser: argparse.ArgumentParser) -> None:
+    """``--size``, ``--colours`` …: one option per config field of any registered benchmark."""
+    for field, (kind, defaults) in _world_options().items():
+        where = ", ".join(f"{env} default {value}" for env, value in defaults.items())
+        if kind is bool:
+            parser.add_argument(_flag(field), dest=field, action=argparse.BooleanOptionalAction, default=None, help=where)
+        else:
+            parser.add_argument(_flag(field), dest=field, type=kind, default=None, metavar=kind.__name__.upper(), help=where)
+
+
 def _add_world_command(subparsers: Any) -> None:
     from .benchmarks import registered
 
@@ -74,12 +98,7 @@ def _add_world_command(subparsers: Any) -> None:
     parser.add_argument("--env", required=True, choices=registered(), help="the benchmark")
     parser.add_argument("--seed", required=True, type=int, help="world seed (a non-negative integer)")
     parser.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
-    for field, (kind, defaults) in _world_options().items():
-        where = ", ".join(f"{env} default {value}" for env, value in defaults.items())
-        if kind is bool:
-            parser.add_argument(_flag(field), dest=field, action=argparse.BooleanOptionalAction, default=None, help=where)
-        else:
-            parser.add_argument(_flag(field), dest=field, type=kind, default=None, metavar=kind.__name__.upper(), help=where)
+    _add_world_options(parser)
     parser.set_defaults(run=_run_world)
 
 
@@ -94,7 +113,7 @@ def _world_overrides(args: argparse.Namespace) -> dict[str, Any]:
         if value is None:
             continue
         if field not in fields:
-            raise UsageError(f"deepirl world: {_flag(field)} does not apply to {args.env}")
+            raise UsageError(f"deepirl {args.command}: {_flag(field)} does not apply to {args.env}")
         overrides[field] = value
     return overrides
 
@@ -114,35 +133,339 @@ def _summary(world: Any) -> dict[str, Any]:
     return summary
 
 
-def _run_world(args: argparse.Namespace) -> int:
+def _build_world(args: argparse.Namespace) -> tuple[Any, Any]:
+    """The benchmark config and world of ``--env``, ``--seed`` and the world options."""
     from .benchmarks import make, world_config
-    from .figures import save_figure, world_figure
 
     config = world_config(args.env, **_world_overrides(args))
-    world = make(args.env, seed=args.seed, **dataclasses.asdict(config))
+    return config, make(args.env, seed=args.seed, **dataclasses.asdict(config))
+
+
+def _output_directory(args: argparse.Namespace) -> Path:
     if args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"deepirl world: --out {args.out} exists and is not a directory")
+        raise UsageError(f"deepirl {args.command}: --out {args.out} exists and is not a directory")
     args.out.mkdir(parents=True, exist_ok=True)
+    return args.out
+
+
+def save_world_arrays(world: Any, path: Path) -> None:
+    """``world.npz``: ``true_reward [H, W]`` and ``features_<kind> [H, W, D]`` for every feature kind."""
     arrays = {"true_reward": np.asarray(world.reward_map)}
     arrays.update({f"features_{kind}": np.asarray(maps) for kind, maps in world.all_features().items()})
-    np.savez(args.out / "world.npz", **arrays)
+    np.savez(path, **arrays)
+
+
+def _run_world(args: argparse.Namespace) -> int:
+    from .figures import save_figure, world_figure
+
+    config, world = _build_world(args)
+    out = _output_directory(args)
+    save_world_arrays(world, out / "world.npz")
     title = f"{args.env}, seed {args.seed}"
-    save_figure(world_figure(world, title=title), args.out / "world.png")
+    save_figure(world_figure(world, title=title), out / "world.png")
     summary = _summary(world)
     record = {"env": args.env, "seed": args.seed, "config": dataclasses.asdict(config), "summary": summary}
-    (args.out / "world.json").write_text(json.dumps(record, indent=2) + "\n")
+    (out / "world.json").write_text(json.dumps(record, indent=2) + "\n")
     counts = f", {summary['objects']} objects" if "objects" in summary else ""
     print(
         f"{title}: {world.height}x{world.width}{counts}, {summary['positive_fraction']:.1%} positive, "
-        f"{summary['negative_fraction']:.1%} negative cells -> {args.out}"
+        f"{summary['negative_fraction']:.1%} negative cells -> {out}"
+    )
+    return 0
+
+
+# --- deepirl train ---------------------------------------------------------------------------------
+
+ALGORITHMS = ("deepirl", "maxent")
+#: Options of the deep trainer, with their dest; None means "not given" (the config's default is used).
+_DEEP_OPTIONS = {
+    "model": "--model",
+    "hidden": "--hidden",
+    "lr": "--lr",
+    "weight_decay": "--weight-decay",
+    "optimiser": "--optimiser",
+    "restarts": "--restarts",
+    "standardise": "--no-standardise",
+}
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+def _add_world_arguments(parser: argparse.ArgumentParser, *, feature_help: str, features_required: bool) -> None:
+    from .benchmarks import registered
+
+    parser.add_argument("--env", required=True, choices=registered(), help="the benchmark")
+    parser.add_argument("--seed", required=True, type=int, help="world seed (a non-negative integer)")
+    parser.add_argument("--features", required=features_required, metavar="KIND", help=feature_help)
+    _add_world_options(parser)
+
+
+def _add_train_command(subparsers: Any) -> None:
+    from .sampling import EXPERTS
+
+    parser = subparsers.add_parser(
+        "train",
+        help="learn a reward from expert demonstrations on a benchmark world and score it",
+        description=(
+            "Build a world, sample N expert demonstrations, learn a reward (deep MaxEnt IRL or linear MaxEnt), "
+            "score it on the world and on its 4 transfer worlds (SPEC 2.6); write DIR/metrics.json, DIR/model/, "
+            "DIR/world.npz, DIR/demos.npz and DIR/reward.png."
+        ),
+    )
+    _add_world_arguments(parser, feature_help="feature kind, e.g. continuous, discrete, neighbourhood", features_required=True)
+    parser.add_argument("--algo", choices=ALGORITHMS, default="deepirl", help="deepirl (default) or linear maxent")
+    parser.add_argument("--demos", required=True, type=_positive_int, metavar="N", help="number of demonstrations")
+    parser.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
+    parser.add_argument("--expert", choices=EXPERTS, default="soft", help="the demonstrator (default soft)")
+    parser.add_argument("--iterations", type=_positive_int, default=None, help="deepirl default 1000, maxent 500")
+    deep = parser.add_argument_group("deepirl only (defaults: deepirl.ModelConfig, OptimiserConfig, TrainConfig)")
+    deep.add_argument("--model", choices=("mlp", "linear", "conv"), default=None, help="reward network (mlp)")
+    deep.add_argument("--hidden", type=_positive_int, nargs="+", default=None, metavar="WIDTH", help="hidden widths (64 64)")
+    deep.add_argument("--lr", type=float, default=None, help="learning rate (0.1)")
+    deep.add_argument("--weight-decay", type=float, default=None, help="weight-decay prior lambda (0.01)")
+    deep.add_argument("--optimiser", default=None, help="an optax optimiser name (adagrad)")
+    deep.add_argument("--restarts", type=_positive_int, default=None, help="random initialisations (1)")
+    deep.add_argument(
+        "--no-standardise", dest="standardise", action="store_const", const=False, default=None,
+        help="feed raw features (default: standardise with the training world's statistics)",
+    )
+    parser.set_defaults(run=_run_train)
+
+
+def _given(args: argparse.Namespace, dest: str, default: Any) -> Any:
+    value = getattr(args, dest)
+    return default if value is None else value
+
+
+def _deep_configs(args: argparse.Namespace) -> tuple[Any, Any, Any]:
+    """ModelConfig, OptimiserConfig, TrainConfig from the options; unset ones keep the config defaults."""
+    from .train import ModelConfig, OptimiserConfig, TrainConfig
+
+    model_defaults, opt_defaults, train_defaults = ModelConfig(), OptimiserConfig(), TrainConfig()
+    model = ModelConfig(
+        kind=_given(args, "model", model_defaults.kind),
+        hidden=tuple(_given(args, "hidden", model_defaults.hidden)),
+        standardise=_given(args, "standardise", model_defaults.standardise),
+    )
+    optimiser = OptimiserConfig(
+        name=_given(args, "optimiser", opt_defaults.name),
+        learning_rate=_given(args, "lr", opt_defaults.learning_rate),
+        weight_decay=_given(args, "weight_decay", opt_defaults.weight_decay),
+    )
+    train = TrainConfig(
+        iterations=_given(args, "iterations", train_defaults.iterations),
+        restarts=_given(args, "restarts", train_defaults.restarts),
+        seed=args.seed,
+    )
+    return model, optimiser, train
+
+
+def _algorithm_configs(args: argparse.Namespace) -> dict[str, Any]:
+    """The configs of the chosen algorithm, built (and so checked) before any work is done."""
+    if args.algo == "deepirl":
+        model, optimiser, train = _deep_configs(args)
+        return {"model": model, "optimiser": optimiser, "train": train}
+    from .baselines import LinearMaxEntConfig
+
+    given = [flag for dest, flag in _DEEP_OPTIONS.items() if getattr(args, dest) is not None]
+    if given:
+        raise UsageError(f"deepirl train: {given[0]} applies to --algo deepirl only")
+    iterations = _given(args, "iterations", LinearMaxEntConfig().max_iterations)
+    return {"maxent": LinearMaxEntConfig(max_iterations=iterations, seed=args.seed)}
+
+
+def _fit(args: argparse.Namespace, configs: dict[str, Any], world: Any, demos: Any) -> tuple[Any, dict[str, Any]]:
+    """The trained model and a summary of how its fit ended."""
+    import jax
+
+    from .baselines import fit_linear_maxent
+    from .train import Problem, fit
+
+    features = world.features(args.features)
+    if args.algo == "maxent":
+        result = jax.block_until_ready(fit_linear_maxent(world.mdp, features, demos, configs["maxent"]))
+        summary = {"objective": float(result.objective), "iterations": int(result.iterations), "converged": bool(result.converged)}
+        return result, summary
+    problem = Problem(world.mdp, features, demos)
+    result = fit(problem, *configs.values(), checkpoint_dir=args.out / "checkpoint", progress=None)
+    summary = {
+        "objective": result.objective,
+        "iterations": result.iterations,
+        "stopped_early": result.stopped_early,
+        "solver_converged": result.solver_converged,
+    }
+    return result.model, summary
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None, so the JSON stays strict."""
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {key: _finite(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(item) for item in value]
+    return value
+
+
+def _write_metrics(path: Path, record: dict[str, Any]) -> None:
+    from .saved import write_json
+
+    write_json(path, _finite(record))
+
+
+def _transfer_scores(model: Any, config: Any, seed: int, kind: str) -> tuple[tuple[int, ...], list[dict[str, float]]]:
+    """Scores on the transfer worlds of the run whose training world has ``seed`` (run = seed + 1)."""
+    from .metrics import evaluate_transfer, transfer_seeds
+    from .saved import predict
+
+    run = seed + 1  # SPEC 2.6: run r trains on world seed r - 1 (metrics.run_seed)
+    scores = evaluate_transfer(lambda features: predict(model, features), config, run, feature_kind=kind)
+    return transfer_seeds(run), [score.as_dict() for score in scores]
+
+
+def _reward_figure(world: Any, learned: np.ndarray, title: str) -> Any:
+    from .figures import reward_maps_figure
+
+    # MaxEnt IRL fixes a reward only up to shift and scale: compare shapes on a [0, 1] scale.
+    figure = reward_maps_figure(world.reward_map, {"learned": learned}, normalise=True, world=world)
+    figure.suptitle(title)
+    return figure
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    from .figures import save_figure
+    from .metrics import held_out_log_likelihood, score_reward
+    from .saved import predict, save_model
+    from .sampling import demonstration_key, sample_expert_demonstrations
+
+    started = time.perf_counter()
+    config, world = _build_world(args)
+    features = world.features(args.features)  # an unknown kind fails here, before any work
+    configs = _algorithm_configs(args)
+    out = _output_directory(args)
+    demos = sample_expert_demonstrations(world, args.demos, key=demonstration_key(args.seed), expert=args.expert)
+    fit_started = time.perf_counter()
+    model, fit_summary = _fit(args, configs, world, demos)
+    seconds = time.perf_counter() - fit_started
+
+    learned = predict(model, features)
+    train_scores = score_reward(world.mdp, world.true_reward, learned).as_dict()
+    seeds, transfer = _transfer_scores(model, config, args.seed, args.features)
+    evd_transfer_all = [score["evd"] for score in transfer]
+    run_config = {
+        "env": args.env,
+        "world": dataclasses.asdict(config),
+        "features": args.features,
+        "algo": args.algo,
+        "demos": args.demos,
+        "expert": args.expert,
+        "seed": args.seed,
+        **{name: dataclasses.asdict(config) for name, config in configs.items()},
+    }
+    metrics = {
+        "evd_train": train_scores["evd"],
+        "evd_transfer": float(np.mean(evd_transfer_all)),
+        "evd_transfer_all": evd_transfer_all,
+        "log_likelihood": float(held_out_log_likelihood(world.mdp, learned, demos)),
+        "log_likelihood_mean": float(held_out_log_likelihood(world.mdp, learned, demos, mean=True)),
+        "reward_correlation": train_scores["correlation"],
+        "seconds": seconds,
+        "train_scores": train_scores,
+        "transfer_seeds": list(seeds),
+        "transfer_scores": transfer,
+        "fit": fit_summary,
+        "config": run_config,
+    }
+    save_model(model, out / "model", metadata=run_config)
+    save_world_arrays(world, out / "world.npz")
+    np.savez(out / "demos.npz", states=np.asarray(demos.states), actions=np.asarray(demos.actions), mask=np.asarray(demos.mask))
+    title = f"{args.env} seed {args.seed}, {args.features}, {args.algo}, N = {args.demos}: EVD {metrics['evd_train']:.3f}"
+    save_figure(_reward_figure(world, learned, title), out / "reward.png")
+    metrics["seconds_total"] = time.perf_counter() - started
+    _write_metrics(out / "metrics.json", metrics)
+    print(
+        f"{args.env} seed {args.seed}, {args.features} features, {args.algo}, N = {args.demos}: "
+        f"EVD train {metrics['evd_train']:.3f}, transfer {metrics['evd_transfer']:.3f} (mean of {len(seeds)}), "
+        f"correlation {metrics['reward_correlation']:.3f}; fit {seconds:.1f} s\n"
+        f"-> {out}/metrics.json, {out}/model, picture {out}/reward.png"
+    )
+    return 0
+
+
+# --- deepirl predict / evaluate ----------------------------------------------------------------------
+
+
+def _add_predict_command(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "predict",
+        help="apply a saved model to a feature file",
+        description="Apply a saved model to features F.npy ([H, W, D] or [S, D]); write the reward R.npy ([H, W] or [S]).",
+    )
+    parser.add_argument("--model", required=True, type=Path, help="a saved model directory (DIR/model of train)")
+    parser.add_argument("--features", required=True, type=Path, help="a .npy feature array [H, W, D] or [S, D]")
+    parser.add_argument("--out", required=True, type=Path, help="the .npy file to write")
+    parser.set_defaults(run=_run_predict)
+
+
+def _run_predict(args: argparse.Namespace) -> int:
+    from .saved import load_model, predict
+
+    model = load_model(args.model)
+    reward = predict(model, np.load(args.features))
+    np.save(args.out, reward)
+    print(f"reward {tuple(reward.shape)} in [{reward.min():.4g}, {reward.max():.4g}] -> {args.out}")
+    return 0
+
+
+def _add_evaluate_command(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "evaluate",
+        help="score a saved model on a benchmark world",
+        description="Score a saved model on one benchmark world: EVD (standard and soft), misprediction, correlation.",
+    )
+    parser.add_argument("--model", required=True, type=Path, help="a saved model directory (DIR/model of train)")
+    _add_world_arguments(parser, feature_help="feature kind (default: the one the model was trained on)", features_required=False)
+    parser.add_argument("--out", type=Path, default=None, help="also write the scores to this JSON file")
+    parser.set_defaults(run=_run_evaluate)
+
+
+def _run_evaluate(args: argparse.Namespace) -> int:
+    from .metrics import score_reward
+    from .saved import load_model, predict, read_model_info
+
+    model = load_model(args.model)
+    kind = args.features or read_model_info(args.model)["metadata"].get("features")
+    config, world = _build_world(args)
+    scores = score_reward(world.mdp, world.true_reward, predict(model, world.features(kind))).as_dict()
+    if args.out is not None:
+        record = {"model": str(args.model), "env": args.env, "seed": args.seed, "world": dataclasses.asdict(config)}
+        _write_metrics(args.out, {**scores, "features": kind or world.default_feature_kind, **record})
+    print(
+        f"{args.env} seed {args.seed} ({world.height}x{world.width}): EVD {scores['evd']:.4f} "
+        f"(soft {scores['evd_soft']:.4f}), misprediction {scores['misprediction']:.4f} "
+        f"(soft {scores['misprediction_soft']:.4f}), correlation {scores['correlation']:.4f}"
     )
     return 0
 
 
 # --- entry point -----------------------------------------------------------------------------------
 
-#: Subcommands: name -> function adding its parser to the subparsers (later: train, predict, evaluate).
-COMMANDS: dict[str, Callable[[Any], None]] = {"world": _add_world_command}
+#: Subcommands: name -> function adding its parser to the subparsers.
+COMMANDS: dict[str, Callable[[Any], None]] = {
+    "world": _add_world_command,
+    "train": _add_train_command,
+    "predict": _add_predict_command,
+    "evaluate": _add_evaluate_command,
+}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,262 @@
+"""Saved reward models: a directory that rebuilds a trained model with identical predictions.
+
+A saved model is a directory holding two files:
+
+* ``model.json`` — the format name and version, a description of the model's *skeleton* (its class,
+  feature depth, hidden widths, the inner model of a :class:`~deepirl.StandardisedReward` …), the
+  dtype, and free-form ``metadata`` (the training configuration, the world it was trained on …).
+* ``weights.eqx`` — every array leaf, written by ``eqx.tree_serialise_leaves``: weights, biases and
+  the feature scaler's mean and std.
+
+:func:`load_model` builds the skeleton from ``model.json`` (shapes only, nothing is initialised) and
+deserialises ``weights.eqx`` into it, so the loaded model computes exactly what the saved one did.
+Both files are written to temporary names and moved into place with ``os.replace``: an interrupted
+save leaves the previous pair (or nothing), never a half-written file under the final name.
+
+Supported: :class:`~deepirl.LinearReward`, :class:`~deepirl.MLPReward`, :class:`~deepirl.ConvReward`,
+:class:`~deepirl.StandardisedReward` around any of them, and the linear-MaxEnt baseline's
+:class:`~deepirl.baselines.LinearMaxEntResult`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .baselines.linear_maxent import LinearMaxEntResult
+from .rewards import ConvReward, FeatureScaler, LinearReward, MLPReward, StandardisedReward
+
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "SavedModel",
+    "save_model",
+    "load_model",
+    "read_model_info",
+    "predict",
+    "feature_depth",
+    "atomic_write",
+    "write_json",
+]
+
+FORMAT = "deepirl-model"
+#: Bumped whenever a saved directory written by an older version could not be read back exactly.
+FORMAT_VERSION = 1
+MODEL_FILE = "model.json"
+WEIGHTS_FILE = "weights.eqx"
+
+SavedModel = LinearReward | MLPReward | ConvReward | StandardisedReward | LinearMaxEntResult
+
+
+# --- atomic writes ---------------------------------------------------------------------------------
+
+
+def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any]) -> Path:
+    """Write ``path`` via ``write(file)`` on a temporary sibling, then ``os.replace`` it into place.
+
+    Readers see the old file or the complete new one, never a partial write.
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "wb") as file:
+            write(file)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def write_json(path: str | os.PathLike, record: Any) -> Path:
+    """Write ``record`` as indented JSON, atomically."""
+    text = json.dumps(record, indent=2) + "\n"
+    return atomic_write(path, lambda file: file.write(text.encode()))
+
+
+# --- describing a model and rebuilding its skeleton ------------------------------------------------
+
+
+def _layer_widths(weights: tuple[jax.Array, ...]) -> list[int]:
+    """Hidden widths of a layer stack: every layer's output width but the last (which is 1)."""
+    return [int(w.shape[-1]) for w in weights[:-1]]
+
+
+def _describe(model: Any) -> dict[str, Any]:
+    """The JSON description from which :func:`_skeleton` rebuilds ``model``'s structure."""
+    if isinstance(model, StandardisedReward):
+        return {"class": "StandardisedReward", "in_features": model.in_features, "model": _describe(model.model)}
+    if isinstance(model, LinearReward):
+        return {"class": "LinearReward", "in_features": model.in_features}
+    if isinstance(model, MLPReward):
+        return {"class": "MLPReward", "in_features": model.in_features, "hidden": _layer_widths(model.weights)}
+    if isinstance(model, ConvReward):
+        # ConvReward puts its spatial (4-d) kernels first; their count and size rebuild the stack.
+        spatial = [w for w in model.weights if w.ndim == 4]
+        return {
+            "class": "ConvReward",
+            "in_features": model.in_features,
+            "hidden": _layer_widths(model.weights),
+            "spatial_layers": len(spatial),
+            "kernel_size": int(spatial[0].shape[0]) if spatial else 1,
+        }
+    if isinstance(model, LinearMaxEntResult):
+        return {
+            "class": "LinearMaxEntResult",
+            "in_features": model.num_features,
+            "constant_feature": model.constant_feature,
+        }
+    raise ValueError(
+        f"cannot save a {type(model).__name__}; saved models are LinearReward, MLPReward, ConvReward, "
+        "StandardisedReward or LinearMaxEntResult"
+    )
+
+
+def _build(spec: dict[str, Any], dtype: Any) -> Any:
+    """A model of the described structure (called under ``eval_shape``: values are irrelevant)."""
+    kind, depth = spec["class"], int(spec["in_features"])
+    key = jax.random.key(0)
+    if kind == "StandardisedReward":
+        scaler = FeatureScaler(jnp.zeros(depth, dtype), jnp.ones(depth, dtype))
+        return StandardisedReward(scaler, _build(spec["model"], dtype))
+    if kind == "LinearReward":
+        return LinearReward(depth, key=key, dtype=dtype)
+    if kind == "MLPReward":
+        return MLPReward(depth, spec["hidden"], key=key, dtype=dtype)
+    if kind == "ConvReward":
+        kernel = int(spec["kernel_size"])
+        # kernel_size must be odd even without spatial layers, where it is unused.
+        kernel = kernel if kernel % 2 else 1
+        return ConvReward(
+            depth, spec["hidden"], spatial_layers=int(spec["spatial_layers"]), kernel_size=kernel, key=key, dtype=dtype
+        )
+    if kind == "LinearMaxEntResult":
+        constant = bool(spec["constant_feature"])
+        return LinearMaxEntResult(
+            weights=jnp.zeros(depth + constant, dtype),
+            iterations=jnp.zeros((), jnp.int32),
+            objective=jnp.zeros((), dtype),
+            gradient_norm=jnp.zeros((), dtype),
+            converged=jnp.zeros((), bool),
+            constant_feature=constant,
+            num_features=depth,
+        )
+    raise ValueError(f"unknown model class {kind!r}")
+
+
+def _skeleton(spec: dict[str, Any], dtype: Any) -> Any:
+    """The model's structure with ``ShapeDtypeStruct`` leaves: nothing is initialised or computed."""
+    return eqx.filter_eval_shape(_build, spec, dtype)
+
+
+def _model_dtype(model: Any) -> str:
+    """The dtype of the model's floating parameters (the first inexact leaf)."""
+    leaves = [leaf for leaf in jax.tree.leaves(model) if eqx.is_inexact_array(leaf)]
+    return str(leaves[0].dtype)
+
+
+# --- save and load -------------------------------------------------------------------------------
+
+
+def save_model(model: SavedModel, directory: str | os.PathLike, *, metadata: dict[str, Any] | None = None) -> Path:
+    """Save ``model`` to ``directory`` (created if missing): ``model.json`` and ``weights.eqx``.
+
+    ``metadata`` must be JSON-serialisable; it is stored as is and returned by :func:`read_model_info`.
+    """
+    directory = Path(directory)
+    spec = _describe(model)
+    record = {
+        "format": FORMAT,
+        "version": FORMAT_VERSION,
+        "model": spec,
+        "dtype": _model_dtype(model),
+        "metadata": {} if metadata is None else metadata,
+    }
+    json.dumps(record)  # fail on unserialisable metadata before anything is written
+    if directory.exists() and not directory.is_dir():
+        raise ValueError(f"cannot save a model to {directory}: it exists and is not a directory")
+    directory.mkdir(parents=True, exist_ok=True)
+    buffer = io.BytesIO()
+    eqx.tree_serialise_leaves(buffer, model)
+    weights = buffer.getvalue()
+    # The description records the digest of its weights, so a save interrupted between the two
+    # replacements (new weights, old description) is detected on loading instead of mixing models.
+    record["weights_sha256"] = hashlib.sha256(weights).hexdigest()
+    atomic_write(directory / WEIGHTS_FILE, lambda file: file.write(weights))
+    write_json(directory / MODEL_FILE, record)
+    return directory
+
+
+def read_model_info(directory: str | os.PathLike) -> dict[str, Any]:
+    """The checked contents of a saved model's ``model.json`` (format, model description, metadata)."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise ValueError(f"no saved model at {directory}: not a directory")
+    path = directory / MODEL_FILE
+    if not path.is_file():
+        raise ValueError(f"no saved model at {directory}: {path} is missing")
+    try:
+        record = json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not valid JSON ({error})") from None
+    if not isinstance(record, dict) or record.get("format") != FORMAT:
+        raise ValueError(f"{path} is not a deepirl model description (no \"format\": \"{FORMAT}\")")
+    if record.get("version") != FORMAT_VERSION:
+        raise ValueError(
+            f"{path} has format version {record.get('version')!r}; this deepirl reads version {FORMAT_VERSION}"
+        )
+    return record
+
+
+def load_model(directory: str | os.PathLike) -> SavedModel:
+    """The model saved in ``directory`` by :func:`save_model`, with bit-identical parameters."""
+    directory = Path(directory)
+    record = read_model_info(directory)
+    weights = directory / WEIGHTS_FILE
+    if not weights.is_file():
+        raise ValueError(f"no saved model at {directory}: {weights} is missing")
+    data = weights.read_bytes()
+    if hashlib.sha256(data).hexdigest() != record.get("weights_sha256"):
+        raise ValueError(f"{weights} does not match {directory / MODEL_FILE} (an interrupted or mixed save)")
+    try:
+        skeleton = _skeleton(record["model"], jnp.dtype(record["dtype"]))
+    except (KeyError, TypeError) as error:
+        raise ValueError(f"{directory / MODEL_FILE} has an incomplete model description ({error!r})") from None
+    try:
+        # Equinox refuses a stored array whose shape differs from the skeleton's.
+        return eqx.tree_deserialise_leaves(io.BytesIO(data), skeleton)
+    except (RuntimeError, EOFError, OSError, ValueError) as error:
+        raise ValueError(f"{weights} does not fit {directory / MODEL_FILE}: {error.__cause__ or error}") from None
+
+
+# --- prediction ------------------------------------------------------------------------------------
+
+
+def feature_depth(model: SavedModel) -> int:
+    """The feature depth ``D`` the model expects."""
+    return model.num_features if isinstance(model, LinearMaxEntResult) else model.in_features
+
+
+def predict(model: SavedModel, features: Any) -> np.ndarray:
+    """The model's reward for ``features``: ``[H, W, D] → [H, W]`` or ``[S, D] → [S]``, any size.
+
+    ``D`` must be the model's feature depth; a :class:`~deepirl.ConvReward` needs a map ``[H, W, D]``.
+    """
+    features = np.asarray(features)
+    depth = feature_depth(model)
+    if features.ndim not in (2, 3) or features.shape[-1] != depth:
+        raise ValueError(
+            f"the model expects features [H, W, {depth}] or [S, {depth}], got shape {tuple(features.shape)}"
+        )
+    if not np.issubdtype(features.dtype, np.number) and features.dtype != bool:
+        raise ValueError(f"features must be numbers, got dtype {features.dtype}")
+    return np.asarray(model(jnp.asarray(features)))

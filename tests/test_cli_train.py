@@ -1,0 +1,159 @@
+"""`deepirl train`, `deepirl predict` and `deepirl evaluate`, end to end on a small world."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from deepirl.benchmarks import make
+from deepirl.cli import main
+from deepirl.metrics import score_reward, transfer_seeds
+from deepirl.saved import load_model, predict, read_model_info
+from deepirl.sampling import demonstration_key, sample_expert_demonstrations
+
+# Seed 1 at size 8 has positive and negative cells (seed 0's 8x8 reward is all zero), so the
+# correlation is defined and the EVD can be non-zero.
+SEED = 1
+SMALL = ["--env", "objectworld", "--seed", str(SEED), "--size", "8"]
+TRAIN = ["train", *SMALL, "--features", "continuous", "--demos", "8", "--iterations", "30", "--hidden", "8", "8"]
+METRIC_KEYS = {
+    "evd_train", "evd_transfer", "evd_transfer_all", "log_likelihood", "log_likelihood_mean",
+    "reward_correlation", "seconds", "seconds_total", "train_scores", "transfer_seeds", "transfer_scores",
+    "fit", "config",
+}
+
+
+def run(args, capsys):
+    status = main([str(a) for a in args])
+    captured = capsys.readouterr()
+    return status, captured.out, captured.err
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    assert main(TRAIN + ["--out", str(out)]) == 0
+    return out
+
+
+def test_train_writes_every_file(trained):
+    assert {p.name for p in trained.iterdir()} >= {"metrics.json", "model", "world.npz", "demos.npz", "reward.png", "checkpoint"}
+    metrics = json.loads((trained / "metrics.json").read_text())
+    assert set(metrics) == METRIC_KEYS
+    assert len(metrics["evd_transfer_all"]) == 4
+    assert metrics["evd_transfer"] == pytest.approx(np.mean(metrics["evd_transfer_all"]))
+    assert metrics["transfer_seeds"] == list(transfer_seeds(SEED + 1))
+    assert metrics["evd_train"] == metrics["train_scores"]["evd"] >= 0
+    assert -1 <= metrics["reward_correlation"] <= 1
+    assert metrics["log_likelihood"] < 0 and metrics["seconds"] > 0
+    assert metrics["fit"]["iterations"] == 30
+    config = metrics["config"]
+    assert config["env"] == "objectworld" and config["world"]["size"] == 8 and config["features"] == "continuous"
+    assert config["algo"] == "deepirl" and config["demos"] == 8 and config["seed"] == SEED
+    assert config["model"]["hidden"] == [8, 8] and config["train"]["iterations"] == 30 and config["train"]["seed"] == SEED
+    assert config["optimiser"] == {"name": "adagrad", "learning_rate": 0.1, "weight_decay": 0.01}
+    image = imread(trained / "reward.png")
+    assert image.ndim == 3 and image.shape[1] > image.shape[0]  # two panels side by side
+
+
+def test_train_outputs_rebuild_the_run(trained, tmp_path, capsys):
+    # world.npz is what `deepirl world` writes for the same world.
+    assert run(["world", *SMALL, "--out", tmp_path], capsys)[0] == 0
+    with np.load(trained / "world.npz") as ours, np.load(tmp_path / "world.npz") as theirs:
+        assert set(ours) == set(theirs)
+        for name in ours:
+            np.testing.assert_array_equal(ours[name], theirs[name])
+    world = make("objectworld", seed=SEED, size=8)
+    demos = sample_expert_demonstrations(world, 8, key=demonstration_key(SEED))
+    with np.load(trained / "demos.npz") as stored:
+        assert set(stored) == {"states", "actions", "mask"}
+        np.testing.assert_array_equal(stored["states"], np.asarray(demos.states))
+        np.testing.assert_array_equal(stored["actions"], np.asarray(demos.actions))
+        np.testing.assert_array_equal(stored["mask"], np.asarray(demos.mask))
+    # The saved model reproduces the reported training score.
+    model = load_model(trained / "model")
+    metrics = json.loads((trained / "metrics.json").read_text())
+    scores = score_reward(world.mdp, world.true_reward, predict(model, world.features("continuous")))
+    assert float(scores.evd) == pytest.approx(metrics["evd_train"], abs=1e-6)
+    assert read_model_info(trained / "model")["metadata"] == metrics["config"]
+
+
+def test_train_prints_a_summary(tmp_path, capsys):
+    status, out, err = run(["train", *SMALL, "--features", "continuous", "--demos", "4", "--iterations", "5",
+                            "--hidden", "4", "--out", tmp_path], capsys)
+    assert status == 0 and err == ""
+    assert "EVD train" in out and "transfer" in out and str(tmp_path / "reward.png") in out
+
+
+def test_train_maxent(tmp_path, capsys):
+    status, out, err = run(["train", *SMALL, "--features", "continuous", "--algo", "maxent", "--demos", "8",
+                            "--iterations", "20", "--out", tmp_path], capsys)
+    assert status == 0 and err == "", err
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["config"]["algo"] == "maxent" and metrics["config"]["maxent"]["max_iterations"] == 20
+    assert 0 < metrics["fit"]["iterations"] <= 20
+    assert read_model_info(tmp_path / "model")["model"] == {
+        "class": "LinearMaxEntResult", "in_features": 4, "constant_feature": True,
+    }
+
+
+def test_predict_on_another_size_and_layout(trained, tmp_path, capsys):
+    features = np.asarray(make("objectworld", seed=5, size=11).features("continuous"))
+    np.save(tmp_path / "f.npy", features)
+    status, out, err = run(["predict", "--model", trained / "model", "--features", tmp_path / "f.npy",
+                            "--out", tmp_path / "r.npy"], capsys)
+    assert status == 0 and err == "" and "(11, 11)" in out
+    reward = np.load(tmp_path / "r.npy")
+    np.testing.assert_array_equal(reward, predict(load_model(trained / "model"), features))
+    np.save(tmp_path / "flat.npy", features.reshape(121, -1))
+    assert run(["predict", "--model", trained / "model", "--features", tmp_path / "flat.npy",
+                "--out", tmp_path / "flat_r.npy"], capsys)[0] == 0
+    np.testing.assert_allclose(np.load(tmp_path / "flat_r.npy"), reward.reshape(-1), rtol=1e-5, atol=1e-6)
+
+
+def test_evaluate(trained, tmp_path, capsys):
+    metrics = json.loads((trained / "metrics.json").read_text())
+    # On the training world (feature kind taken from the model) it repeats train's scores.
+    status, out, err = run(["evaluate", "--model", trained / "model", *SMALL, "--out", tmp_path / "m.json"], capsys)
+    assert status == 0 and err == ""
+    assert "EVD" in out and "misprediction" in out and "correlation" in out
+    scores = json.loads((tmp_path / "m.json").read_text())
+    assert scores["features"] == "continuous"
+    for name, value in metrics["train_scores"].items():
+        assert scores[name] == pytest.approx(value, abs=1e-6), name
+    # Any other world, here of another size.
+    status, out, _ = run(["evaluate", "--model", trained / "model", "--env", "objectworld", "--seed", "4",
+                          "--size", "10", "--features", "continuous"], capsys)
+    assert status == 0 and "(10x10)" in out
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["train", *SMALL, "--features", "continuous", "--demos", "0"], "argument --demos: must be a positive integer, got 0"),
+        (["train", *SMALL, "--features", "continuous", "--demos", "4", "--bogus"], "unrecognized arguments: --bogus"),
+        (["train", *SMALL, "--features", "colour", "--demos", "4"], "no feature kind 'colour'; kinds: continuous"),
+        (["train", *SMALL, "--features", "raw", "--demos", "4", "--algo", "maxent", "--hidden", "4"],
+         "--hidden applies to --algo deepirl only"),
+        (["train", *SMALL, "--features", "raw", "--demos", "4", "--optimiser", "nope"], "unknown optimiser 'nope'"),
+        (["train", "--env", "binaryworld", "--seed", "0", "--colours", "3", "--features", "raw", "--demos", "4"],
+         "--colours does not apply to binaryworld"),
+        (["evaluate", "--model", "{tmp}/none", *SMALL], "no saved model at {tmp}/none"),
+        (["predict", "--model", "{tmp}/none", "--features", "{tmp}/f.npy", "--out", "{tmp}/r.npy"], "no saved model at {tmp}/none"),
+        (["predict", "--model", "{model}", "--features", "{tmp}/deep.npy", "--out", "{tmp}/r.npy"],
+         "expects features [H, W, 4] or [S, 4], got shape (3, 3, 5)"),
+        (["predict", "--model", "{model}", "--features", "{tmp}/absent.npy", "--out", "{tmp}/r.npy"],
+         "No such file or directory"),
+    ],
+)
+def test_user_errors_are_one_line(trained, tmp_path, capsys, args, message):
+    np.save(tmp_path / "deep.npy", np.zeros((3, 3, 5)))
+    fill = {"tmp": tmp_path, "model": trained / "model"}
+    args = [a.format(**fill) for a in args] + (["--out", str(tmp_path / "out")] if args[0] == "train" else [])
+    status, out, err = run(args, capsys)
+    assert status != 0
+    assert message.format(**fill) in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "out").exists()  # nothing was written before the mistake was found

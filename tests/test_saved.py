@@ -1,0 +1,196 @@
+"""Saved models: bit-identical round trips, prediction on any map size, and clear errors."""
+
+from __future__ import annotations
+
+import json
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from deepirl.baselines import LinearMaxEntResult
+from deepirl.rewards import ConvReward, FeatureScaler, LinearReward, MLPReward, StandardisedReward
+from deepirl.saved import (
+    FORMAT_VERSION,
+    atomic_write,
+    feature_depth,
+    load_model,
+    predict,
+    read_model_info,
+    save_model,
+)
+
+DEPTH = 3
+
+
+def _features(shape, seed=0):
+    return np.asarray(jax.random.normal(jax.random.key(seed), shape))
+
+
+def _scaler():
+    # Non-trivial statistics, so a scaler restored as zeros/ones would change the predictions.
+    return FeatureScaler(jnp.array([0.5, -1.0, 2.0]), jnp.array([2.0, 0.25, 1.5]))
+
+
+def _maxent_result(constant_feature: bool):
+    weights = jnp.array([0.3, -1.2, 0.7, 4.0][: DEPTH + constant_feature])
+    return LinearMaxEntResult(
+        weights=weights,
+        iterations=jnp.asarray(17, jnp.int32),
+        objective=jnp.asarray(12.5),
+        gradient_norm=jnp.asarray(1e-3),
+        converged=jnp.asarray(True),
+        constant_feature=constant_feature,
+        num_features=DEPTH,
+    )
+
+
+KEY = jax.random.key(7)
+MODELS = {
+    "linear": lambda: LinearReward(DEPTH, key=KEY),
+    "mlp": lambda: MLPReward(DEPTH, (4, 5), key=KEY),
+    "conv": lambda: ConvReward(DEPTH, (4, 4, 2), key=KEY),
+    "conv-5x5-one-spatial": lambda: ConvReward(DEPTH, (4,), spatial_layers=1, kernel_size=5, key=KEY),
+    "conv-no-spatial": lambda: ConvReward(DEPTH, (4,), spatial_layers=0, key=KEY),
+    "standardised-linear": lambda: StandardisedReward(_scaler(), LinearReward(DEPTH, key=KEY)),
+    "standardised-mlp": lambda: StandardisedReward(_scaler(), MLPReward(DEPTH, (6,), key=KEY)),
+    "standardised-conv": lambda: StandardisedReward(_scaler(), ConvReward(DEPTH, (4, 4), key=KEY)),
+    "maxent-constant": lambda: _maxent_result(True),
+    "maxent-no-constant": lambda: _maxent_result(False),
+}
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_round_trip_is_bit_identical(tmp_path, name):
+    model = MODELS[name]()
+    save_model(model, tmp_path / "m", metadata={"note": name})
+    loaded = load_model(tmp_path / "m")
+    assert type(loaded) is type(model)
+    assert jax.tree.structure(loaded) == jax.tree.structure(model)
+    for saved_leaf, loaded_leaf in zip(jax.tree.leaves(model), jax.tree.leaves(loaded)):
+        assert loaded_leaf.dtype == saved_leaf.dtype
+        np.testing.assert_array_equal(np.asarray(loaded_leaf), np.asarray(saved_leaf))
+    features = _features((5, 6, DEPTH))
+    np.testing.assert_array_equal(predict(loaded, features), predict(model, features))
+    assert read_model_info(tmp_path / "m")["metadata"] == {"note": name}
+    assert sorted(p.name for p in (tmp_path / "m").iterdir()) == ["model.json", "weights.eqx"]
+
+
+def test_round_trip_in_float64(tmp_path, x64):
+    model = StandardisedReward(FeatureScaler.fit(_features((4, 4, DEPTH))), MLPReward(DEPTH, (4,), key=KEY))
+    assert model.model.weights[0].dtype == jnp.float64
+    save_model(model, tmp_path)
+    loaded = load_model(tmp_path)
+    assert loaded.model.weights[0].dtype == jnp.float64 and read_model_info(tmp_path)["dtype"] == "float64"
+    features = _features((3, 3, DEPTH))
+    np.testing.assert_array_equal(predict(loaded, features), predict(model, features))
+
+
+def test_predict_any_size_and_layout(tmp_path):
+    save_model(StandardisedReward(_scaler(), MLPReward(DEPTH, (4,), key=KEY)), tmp_path)
+    model = load_model(tmp_path)
+    big = _features((9, 7, DEPTH), seed=1)
+    reward_map = predict(model, big)
+    assert reward_map.shape == (9, 7)
+    per_state = predict(model, big.reshape(63, DEPTH))
+    assert per_state.shape == (63,)
+    # A per-state model gives the same rewards for a map and its row-major flattening.
+    np.testing.assert_allclose(per_state, reward_map.reshape(-1), rtol=1e-6)
+    assert feature_depth(model) == DEPTH
+
+
+def test_predict_rejects_wrong_depth_and_layout():
+    with pytest.raises(ValueError, match=r"expects features \[H, W, 3\] or \[S, 3\], got shape \(4, 4, 5\)"):
+        predict(MLPReward(DEPTH, (4,), key=KEY), _features((4, 4, 5)))
+    with pytest.raises(ValueError, match="got shape \\(3,\\)"):
+        predict(_maxent_result(True), np.ones(3))
+    # A convolution has no meaning without the spatial layout.
+    with pytest.raises(ValueError, match="ConvReward expects features \\[H, W, D\\]"):
+        predict(ConvReward(DEPTH, (4,), key=KEY), _features((16, DEPTH)))
+
+
+def test_missing_directory_and_files_name_the_path(tmp_path):
+    missing = tmp_path / "nowhere"
+    with pytest.raises(ValueError, match=f"no saved model at {missing}: not a directory"):
+        load_model(missing)
+    save_model(LinearReward(DEPTH, key=KEY), tmp_path / "m")
+    (tmp_path / "m" / "weights.eqx").unlink()
+    with pytest.raises(ValueError, match=f"{tmp_path / 'm' / 'weights.eqx'} is missing"):
+        load_model(tmp_path / "m")
+    (tmp_path / "m" / "model.json").unlink()
+    with pytest.raises(ValueError, match=f"{tmp_path / 'm' / 'model.json'} is missing"):
+        load_model(tmp_path / "m")
+
+
+def _edit_description(directory, **changes):
+    path = directory / "model.json"
+    record = json.loads(path.read_text())
+    record.update(changes)
+    path.write_text(json.dumps(record))
+
+
+def test_wrong_format_version_and_foreign_json(tmp_path):
+    save_model(LinearReward(DEPTH, key=KEY), tmp_path)
+    _edit_description(tmp_path, version=FORMAT_VERSION + 1)
+    with pytest.raises(ValueError, match=f"{tmp_path / 'model.json'} has format version {FORMAT_VERSION + 1}"):
+        load_model(tmp_path)
+    (tmp_path / "model.json").write_text('{"something": "else"}')
+    with pytest.raises(ValueError, match="is not a deepirl model description"):
+        load_model(tmp_path)
+    (tmp_path / "model.json").write_text("{not json")
+    with pytest.raises(ValueError, match="is not valid JSON"):
+        load_model(tmp_path)
+
+
+def test_weights_of_another_save_are_refused(tmp_path):
+    # The state an interrupted save can leave: new weights beside the old description.
+    save_model(MLPReward(DEPTH, (4,), key=KEY), tmp_path / "a")
+    save_model(MLPReward(DEPTH, (4,), key=jax.random.key(8)), tmp_path / "b")
+    (tmp_path / "a" / "weights.eqx").write_bytes((tmp_path / "b" / "weights.eqx").read_bytes())
+    with pytest.raises(ValueError, match="does not match .*model.json"):
+        load_model(tmp_path / "a")
+
+
+def test_shape_mismatch_between_description_and_weights(tmp_path):
+    save_model(MLPReward(DEPTH, (4,), key=KEY), tmp_path)
+    record = json.loads((tmp_path / "model.json").read_text())
+    record["model"]["hidden"] = [5]
+    (tmp_path / "model.json").write_text(json.dumps(record))
+    with pytest.raises(ValueError, match=r"does not fit .*model.json: .*shape from \(3, 5\) in `like` to \(3, 4\) on disk"):
+        load_model(tmp_path)
+
+
+def test_save_overwrites_and_leaves_no_temporary_files(tmp_path):
+    save_model(LinearReward(DEPTH, key=KEY), tmp_path)
+    second = MLPReward(DEPTH, (4,), key=KEY)
+    save_model(second, tmp_path, metadata={"run": 2})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.json", "weights.eqx"]
+    assert isinstance(load_model(tmp_path), MLPReward)
+    assert read_model_info(tmp_path)["model"] == {"class": "MLPReward", "in_features": DEPTH, "hidden": [4]}
+
+
+def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
+    path = tmp_path / "file.bin"
+    path.write_bytes(b"old")
+
+    def fail(file):
+        file.write(b"partial")
+        raise RuntimeError("disk full")
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        atomic_write(path, fail)
+    assert path.read_bytes() == b"old"
+    assert [p.name for p in tmp_path.iterdir()] == ["file.bin"]
+
+
+def test_unsupported_model_and_metadata_write_nothing(tmp_path):
+    with pytest.raises(ValueError, match="cannot save a Linear"):
+        save_model(eqx.nn.Linear(3, 1, key=KEY), tmp_path / "a")
+    with pytest.raises(TypeError):
+        save_model(LinearReward(DEPTH, key=KEY), tmp_path / "b", metadata={"bad": object()})
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match="exists and is not a directory"):
+        save_model(LinearReward(DEPTH, key=KEY), tmp_path / "file")
