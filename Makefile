@@ -7,7 +7,7 @@ export OMP_NUM_THREADS ?= 2
 export OPENBLAS_NUM_THREADS ?= 2
 export MKL_NUM_THREADS ?= 2
 
-.PHONY: run test bench install install-test clean
+.PHONY: run test bench demo install install-test clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,14 +22,19 @@ $(VENV)/.installed-test: $(VENV)/.installed
 install: $(VENV)/.installed
 install-test: $(VENV)/.installed-test
 
+# The main job: DeepIRL on 32x32 Objectworld, continuous features, N = 64, seed 0.
 run: install
-	$(PY) -m deepirl.demo
+	$(VENV)/bin/deepirl train --env objectworld --features continuous --algo deepirl --demos 64 --seed 0 --out runs/default
 
 test: install-test
 	$(PY) -m pytest -q
 
 bench: install
 	$(PY) bench/bench_planning.py
+
+# Planning on a 32x32 grid with solver timings: the foundation at a glance.
+demo: install
+	$(PY) -m deepirl.demo
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info

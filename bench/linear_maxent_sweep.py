@@ -24,7 +24,7 @@ import numpy as np
 
 import deepirl
 from deepirl.baselines import LinearMaxEntConfig, fit_linear_maxent
-from deepirl.metrics import evaluate_transfer, expected_value_difference, run_seed
+from deepirl.metrics import evaluate_transfer, expected_value_difference, protocol_summary, run_seed
 from deepirl.sampling import demonstration_key, sample_expert_demonstrations
 
 #: [GP11] Fig. 1 at N = 64 (SPEC §10.1): (training, transfer) EVD.
@@ -61,13 +61,10 @@ def one_run(run: int, kind: str, l1: float, num_demos: int) -> dict:
 
 
 def summarise(runs: list[dict]) -> dict:
-    training = np.array([r["training_evd"] for r in runs])
-    transfer = np.array([e for r in runs for e in r["transfer_evd"]])
+    training = [r["training_evd"] for r in runs]
+    transfer = [e for r in runs for e in r["transfer_evd"]]
     return {
-        "training_mean": float(training.mean()),
-        "training_se": float(training.std(ddof=1) / np.sqrt(training.size)),
-        "transfer_mean": float(transfer.mean()),
-        "transfer_se": float(transfer.std(ddof=0) / np.sqrt(transfer.size)),
+        **protocol_summary(training, transfer),
         "fit_s_mean": float(np.mean([r["fit_s"] for r in runs])),
         "iterations_mean": float(np.mean([r["iterations"] for r in runs])),
         "converged": int(sum(r["converged"] for r in runs)),

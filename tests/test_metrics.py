@@ -231,3 +231,16 @@ def test_transfer_scores_a_reward_model_on_new_worlds_from_features_alone():
     assert all(float(s.evd) > 1.0 for s in constant)
     distance_model = evaluate_transfer(lambda f: -f[..., 0], config, run=2, feature_kind="continuous")
     assert all(np.isfinite(float(s.evd)) for s in distance_model)
+
+
+def test_protocol_summary_uses_the_published_standard_errors():
+    from deepirl.metrics import protocol_summary
+
+    training = [1.0, 2.0, 3.0, 6.0]
+    transfer = [1.0, 3.0, 3.0, 5.0]
+    summary = protocol_summary(training, transfer)
+    assert summary["training_mean"] == 3.0 and summary["transfer_mean"] == 3.0
+    np.testing.assert_allclose(summary["training_se"], np.std(training, ddof=1) / 2.0)
+    np.testing.assert_allclose(summary["transfer_se"], np.sqrt(2.0) / 2.0)  # population std over pairs
+    with pytest.raises(ValueError, match="at least 2 runs"):
+        protocol_summary([1.0], [1.0])

@@ -41,6 +41,9 @@ from .rewards import LinearReward as LinearReward
 from .rewards import MLPReward as MLPReward
 from .rewards import StandardisedReward as StandardisedReward
 from .rewards import weight_decay_penalty as weight_decay_penalty
+from .saved import load_model as load_model
+from .saved import predict as predict
+from .saved import save_model as save_model
 from .sampling import expert_policy as expert_policy
 from .train import FitResult as FitResult
 from .train import ModelConfig as ModelConfig

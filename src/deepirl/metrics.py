@@ -16,6 +16,7 @@ from typing import Any
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .benchmarks.registry import build_world
 from .benchmarks.world import GridWorld
@@ -39,6 +40,7 @@ __all__ = [
     "evaluate_transfer",
     "TRANSFER_WORLDS",
     "TRANSFER_SEED_STRIDE",
+    "protocol_summary",
 ]
 
 TEST_MODELS = ("standard", "soft")
@@ -219,3 +221,21 @@ def evaluate_transfer(
         scores.append(score_reward(world.mdp, world.true_reward, learned))
     return scores
 
+
+
+def protocol_summary(training_evd: Any, transfer_evd: Any) -> dict[str, float]:
+    """Mean and standard error as the published plots aggregate them (SPEC §2.6).
+
+    ``training_evd``: one value per run; ``transfer_evd``: one value per (run, transfer world) pair.
+    Training s.e. is ``std (n − 1) / √runs``; transfer s.e. is ``√(mean squared deviation) / √pairs``.
+    """
+    training = np.asarray(training_evd, dtype=np.float64).ravel()
+    transfer = np.asarray(transfer_evd, dtype=np.float64).ravel()
+    if training.size < 2 or transfer.size < 1:
+        raise ValueError(f"need at least 2 runs and 1 transfer pair, got {training.size} and {transfer.size}")
+    return {
+        "training_mean": float(training.mean()),
+        "training_se": float(training.std(ddof=1) / np.sqrt(training.size)),
+        "transfer_mean": float(transfer.mean()),
+        "transfer_se": float(transfer.std(ddof=0) / np.sqrt(transfer.size)),
+    }
