@@ -118,11 +118,12 @@ def test_warm_start_converges_to_same_values(x64):
 
 def test_non_convergence_is_reported():
     grid = deepirl.grid_mdp(5, 5, discount=0.99)
+    reward = jnp.asarray(np.random.default_rng(0).normal(size=25), jnp.float32)
     with pytest.warns(deepirl.NotConvergedWarning, match="did not converge within 3 sweeps"):
-        sol = deepirl.soft_value_iteration(grid, jnp.ones(25), max_iter=3)
+        sol = deepirl.soft_value_iteration(grid, reward, max_iter=3)
     assert not bool(sol.converged) and int(sol.iterations) == 3
     # Under jit no warning can be raised: the flag carries it.
-    flag = jax.jit(lambda r: deepirl.soft_value_iteration(grid, r, max_iter=3).converged)(jnp.ones(25))
+    flag = jax.jit(lambda r: deepirl.soft_value_iteration(grid, r, max_iter=3).converged)(reward)
     assert not bool(flag)
 
 
@@ -269,3 +270,17 @@ def test_goal_policy_propagation_matches_dense_recursion(x64):
         e = np.einsum("s,sa,sat->t", e, policy, p)
     np.testing.assert_allclose(mu, total, atol=1e-12)
     assert float(mu[8]) == 0.0
+
+
+def test_accelerated_and_plain_iteration_reach_the_same_fixed_point(x64):
+    """Anderson acceleration changes the path, not the answer, and needs fewer sweeps."""
+    from deepirl.planning import _accelerated_fixed_point, _fixed_point, _soft_sweep
+
+    grid = deepirl.grid_mdp(12, 12)
+    reward = jnp.asarray(np.random.default_rng(4).normal(scale=3.0, size=144))
+    step = lambda v: _soft_sweep(grid, reward, v, grid.discount, grid.terminal)  # noqa: E731
+    plain, plain_sweeps, plain_ok = _fixed_point(step, jnp.zeros(144), 1e-11, 10_000)
+    fast, fast_sweeps, fast_ok = _accelerated_fixed_point(step, jnp.zeros(144), 1e-11, 10_000)
+    assert bool(plain_ok) and bool(fast_ok)
+    np.testing.assert_allclose(fast, plain, atol=1e-9)
+    assert int(fast_sweeps) < 0.6 * int(plain_sweeps)

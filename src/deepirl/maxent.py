@@ -31,7 +31,7 @@ from .planning import (
     DEFAULT_MAX_ITER,
     _check_reward,
     _check_state_vector,
-    _fixed_point,
+    _solve_fixed_point,
     _policy_weights,
     _soft_solution,
     _soft_sweep,
@@ -91,7 +91,7 @@ def _log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter):
     reward = reward.astype(dtype)
     discount = mdp.discount.astype(dtype)
     step = functools.partial(_soft_sweep, mdp, reward, discount=discount, terminal=mdp.terminal)
-    v, sweeps, converged = _fixed_point(step, init_v, tol, max_iter)
+    v, sweeps, converged = _solve_fixed_point(step, init_v, tol, max_iter)
     solution = _soft_solution(mdp, reward, v, discount, mdp.terminal, sweeps, converged)
     return jnp.sum(stats.pair_counts * solution.log_policy), solution
 
@@ -102,7 +102,7 @@ def _visitation(mdp, solution, stats, init_d, tol, max_iter):
     step = functools.partial(
         _visitation_sweep, mdp, _policy_weights(solution.policy), stats.init, discount, mdp.terminal
     )
-    return _fixed_point(step, init_d, tol, max_iter)
+    return _solve_fixed_point(step, init_d, tol, max_iter)
 
 
 def _solve(mdp, reward, stats, init_v, init_d, tol, max_iter) -> MaxEntGradient:

@@ -170,6 +170,109 @@ def _fixed_point(step, x0: jax.Array, tol: float, max_iter: int):
     return x, sweeps, change <= tol
 
 
+#: Past iterates Anderson acceleration combines. On a 32x32 grid memories 2-8 all cut the sweeps
+#: about threefold; 2 has the cheapest sweeps (soft VI 1.17 -> 0.65 ms, visitation 0.43 -> 0.27 ms).
+ANDERSON_MEMORY = 2
+#: Above this many states the history passes cost more than the sweeps they save (measured: even
+#: at 128x128, 3x slower per sweep at 1024x1024), so larger problems iterate plainly.
+ANDERSON_MAX_STATES = 64 * 64
+
+
+def _solve_fixed_point(step, x0: jax.Array, tol: float, max_iter: int):
+    """The fixed-point iteration of the discounted solvers: accelerated on small problems."""
+    if x0.shape[0] <= ANDERSON_MAX_STATES:
+        return _accelerated_fixed_point(step, x0, tol, max_iter)
+    return _fixed_point(step, x0, tol, max_iter)
+
+
+class _AndersonState(eqx.Module):
+    sweeps: jax.Array
+    x: jax.Array  # the next point to apply the step to
+    step_x: jax.Array  # step(x) of the last evaluation: the returned solution
+    residual: jax.Array  # step(x) - x of the last evaluation
+    delta_residuals: jax.Array  # [m, S] circular history of residual differences
+    delta_steps: jax.Array  # [m, S] circular history of step-value differences
+    gram: jax.Array  # [m, m] inner products of the delta_residuals rows, kept up to date
+    filled: jax.Array  # how many history rows are valid (0 after a restart)
+    change: jax.Array  # max|step(x) - x| of the last evaluation
+
+
+def _accelerated_fixed_point(step, x0: jax.Array, tol: float, max_iter: int, memory: int = ANDERSON_MEMORY):
+    """``x = step(x)`` by Anderson acceleration (type II); same stopping test as :func:`_fixed_point`.
+
+    Each sweep evaluates ``g = step(x)`` and stops once ``max|g - x| <= tol``, returning ``g`` —
+    exactly the test and the returned point of plain iteration, so the accuracy guarantee of a
+    contraction is unchanged. Between sweeps the next ``x`` is ``g`` corrected by the combination of
+    the last ``memory`` steps that best cancels the residual (a small least-squares problem). On the
+    discounted problems here this needs about a third of the sweeps of plain iteration (the
+    visitation equation is linear, where it behaves like GMRES). When the residual grows, the
+    history is dropped and the next step is a plain one, so the iteration cannot run away.
+    Per sweep it adds three passes over the ``[m, S]`` history (two matrix-vector products and the
+    correction); the Gram matrix is updated one row at a time.
+    """
+    size = x0.shape[0]
+    eye = jnp.eye(memory, dtype=x0.dtype)
+
+    def cond(state: _AndersonState):
+        return (state.change > tol) & (state.sweeps < max_iter)
+
+    def body(state: _AndersonState) -> _AndersonState:
+        g = step(state.x)
+        residual = g - state.x
+        change = _change(g, state.x)
+        row = state.sweeps % memory
+        # Row `row` is overwritten even on the first sweep (it is then excluded by `filled`),
+        # so the update stays in place.
+        new_delta = residual - state.residual
+        delta_residuals = state.delta_residuals.at[row].set(new_delta)
+        delta_steps = state.delta_steps.at[row].set(g - state.step_x)
+        # Elementwise products and sums rather than matmuls: XLA fuses them into one pass, where a
+        # dot on these thin shapes pays a library call per sweep.
+        new_products = jnp.sum(delta_residuals * new_delta, axis=1)
+        rhs = jnp.sum(delta_residuals * residual, axis=1)
+        gram = state.gram.at[row, :].set(new_products).at[:, row].set(new_products)
+        # Restart on growth: the history no longer describes a contraction near the solution.
+        grew = change > state.change
+        has_previous = (state.sweeps > 0).astype(jnp.int32)
+        filled = jnp.where(grew, 0, jnp.minimum(state.filled + has_previous, memory))
+        valid = _valid_rows(filled, row, memory)
+        masked = jnp.where(valid[:, None] & valid[None, :], gram, eye)
+        regularised = masked + 1e-8 * (jnp.trace(masked) / memory) * eye
+        coefficients = _solve_small(regularised, jnp.where(valid, rhs, 0.0))
+        coefficients = jnp.where(valid & jnp.all(jnp.isfinite(coefficients)), coefficients, 0.0)
+        x_next = g - jnp.sum(coefficients[:, None] * delta_steps, axis=0)
+        return _AndersonState(state.sweeps + 1, x_next, g, residual, delta_residuals, delta_steps, gram, filled, change)
+
+    zeros = jnp.zeros((memory, size), x0.dtype)
+    init = _AndersonState(
+        jnp.asarray(0, jnp.int32), x0, x0, jnp.zeros_like(x0), zeros, zeros,
+        jnp.zeros((memory, memory), x0.dtype), jnp.asarray(0, jnp.int32), jnp.asarray(jnp.inf, x0.dtype),
+    )
+    final = jax.lax.while_loop(cond, body, init)
+    return final.step_x, final.sweeps, final.change <= tol
+
+
+def _solve_small(matrix: jax.Array, rhs: jax.Array) -> jax.Array:
+    """Solve a small symmetric positive definite system by unrolled Gaussian elimination.
+
+    For the m x m (m ~ 5) Anderson system, plain array ops that XLA fuses are several times
+    cheaper per sweep than a LAPACK call. No pivoting is needed: the matrix is regularised SPD.
+    """
+    n = matrix.shape[0]
+    a = jnp.concatenate([matrix, rhs[:, None]], axis=1)
+    for k in range(n):
+        pivot_row = a[k] / a[k, k]
+        a = a - jnp.outer(a[:, k], pivot_row)
+        a = a.at[k].set(pivot_row)
+    return a[:, n]
+
+
+def _valid_rows(filled: jax.Array, newest: jax.Array, memory: int) -> jax.Array:
+    """Mask of the ``filled`` most recent rows of a circular history whose newest row is ``newest``."""
+    age = (newest - jnp.arange(memory)) % memory  # 0 for the newest row
+    return age < filled
+
+
 def _q_values(mdp: MDP, reward: jax.Array, v: jax.Array, discount: jax.Array) -> tuple[jax.Array, ...]:
     return tuple(reward + discount * ev for ev in mdp.backup(v))
 
@@ -200,7 +303,7 @@ def _soft_value_iteration(mdp, reward, init_v, tol, max_iter):
     reward = reward.astype(init_v.dtype)
     discount = mdp.discount.astype(init_v.dtype)
     step = functools.partial(_soft_sweep, mdp, reward, discount=discount, terminal=mdp.terminal)
-    v, sweeps, converged = _fixed_point(step, init_v, tol, max_iter)
+    v, sweeps, converged = _solve_fixed_point(step, init_v, tol, max_iter)
     return _soft_solution(mdp, reward, v, discount, mdp.terminal, sweeps, converged)
 
 
@@ -278,7 +381,7 @@ def _policy_evaluation(mdp, reward, policy, tol, max_iter):
         v_new = functools.reduce(jnp.add, [p * qa for p, qa in zip(pi, q)])
         return jnp.where(mdp.terminal, 0.0, v_new)
 
-    v, sweeps, converged = _fixed_point(step, jnp.zeros((mdp.num_states,), dtype), tol, max_iter)
+    v, sweeps, converged = _solve_fixed_point(step, jnp.zeros((mdp.num_states,), dtype), tol, max_iter)
     return Visitation(v, sweeps, converged)
 
 
@@ -320,7 +423,7 @@ def _state_visitation(mdp, policy, init, init_d, tol, max_iter):
     step = functools.partial(
         _visitation_sweep, mdp, pi, init.astype(dtype), discount, mdp.terminal
     )
-    d, sweeps, converged = _fixed_point(step, init_d, tol, max_iter)
+    d, sweeps, converged = _solve_fixed_point(step, init_d, tol, max_iter)
     return Visitation(d, sweeps, converged)
 
 
