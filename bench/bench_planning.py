@@ -93,9 +93,9 @@ def exp_log_bound(num_states: int, repeats: int) -> float:
 
 def mlp_rewards(features, width: int):
     """A 2-hidden-layer ReLU MLP applied per state: (initial params, params -> rewards [S])."""
-    model = eqx.nn.MLP(features.shape[1], "scalar", width, 2, activation=jax.nn.relu, key=jax.random.key(1))
-    params, static = eqx.partition(model, eqx.is_array)
-    return params, lambda p: jax.vmap(eqx.combine(p, static))(features)
+    model = deepirl.MLPReward(features.shape[1], (width, width), key=jax.random.key(1))
+    params, static = eqx.partition(model, eqx.is_inexact_array)
+    return params, lambda p: eqx.combine(p, static)(features)
 
 
 def time_mlp(features, width: int, repeats: int) -> float:

@@ -35,7 +35,7 @@ SETTINGS = {
 }
 
 
-def one_run(run: int, setting: tuple, iterations: int, restarts: int) -> dict:
+def one_run(run: int, setting: tuple, iterations: int, restarts: int, optimiser: str = "adagrad") -> dict:
     env, kind, num_demos, lr, decay, standardise, _, hidden = setting
     seed = run_seed(run)
     world = deepirl.make(env, seed=seed)
@@ -44,7 +44,7 @@ def one_run(run: int, setting: tuple, iterations: int, restarts: int) -> dict:
     result = deepirl.fit(
         problem,
         deepirl.ModelConfig(hidden=hidden, standardise=standardise),
-        deepirl.OptimiserConfig(learning_rate=lr, weight_decay=decay),
+        deepirl.OptimiserConfig(optimiser, learning_rate=lr, weight_decay=decay),
         deepirl.TrainConfig(iterations=iterations, restarts=restarts, seed=seed),
         progress=False,
     )
@@ -64,6 +64,7 @@ def main() -> None:
     parser.add_argument("--decay", type=float, help="override the settings' weight decay")
     parser.add_argument("--hidden", type=int, nargs="+", help="override the hidden widths (default 64 64)")
     parser.add_argument("--standardise", choices=("yes", "no"), help="override feature standardisation")
+    parser.add_argument("--optimiser", default="adagrad", help="an optax optimiser name")
     parser.add_argument("--list", action="store_true")
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "deepirl_sweep.json")
     args = parser.parse_args()
@@ -84,7 +85,7 @@ def main() -> None:
             setting[5] = args.standardise == "yes"
         setting.append(tuple(args.hidden) if args.hidden else (64, 64))
         start = time.perf_counter()
-        runs = [one_run(run, setting, args.iterations, args.restarts) for run in range(1, args.seeds + 1)]
+        runs = [one_run(run, setting, args.iterations, args.restarts, args.optimiser) for run in range(1, args.seeds + 1)]
         summary = protocol_summary([r["training_evd"] for r in runs], [e for r in runs for e in r["transfer_evd"]])
         fit_s = float(np.median([r["fit_s"] for r in runs[1:]] or [runs[0]["fit_s"]]))  # run 1 compiles
         rows.append({"setting": name, "config": setting, **summary, "fit_s_median": fit_s,
