@@ -22,7 +22,6 @@ bench/results/planning.json and prints a table. Usage: ``python bench/bench_plan
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import os
 import platform
