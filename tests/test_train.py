@@ -122,3 +122,15 @@ def test_configuration_errors():
     demos = deepirl.Demonstrations([[0]], [[0]])
     with pytest.raises(ValueError, match="features describe 8 states but the MDP has 9"):
         Problem(grid, jnp.zeros((8, 2)), demos)
+
+
+def test_recommended_configs_follow_the_measurements():
+    from deepirl.train import recommended_configs
+
+    model, opt, train = recommended_configs("discrete", 128)
+    assert not model.standardise and opt.learning_rate == 0.01 and opt.weight_decay == 1e-3
+    assert train.iterations == 2000
+    assert recommended_configs("discrete", 64)[1].weight_decay == 1e-2
+    assert recommended_configs("continuous", 64) == (ModelConfig(), OptimiserConfig(), TrainConfig())
+    with pytest.raises(ValueError, match="num_demonstrations must be positive"):
+        recommended_configs("continuous", 0)

@@ -12,8 +12,9 @@ world of the seed, samples N expert demonstrations (``demonstration_key(seed)``)
 the world and on the run's four transfer worlds (SPEC §2.6: run = seed + 1) and writes
 ``DIR/metrics.json``, the saved model ``DIR/model/`` (:mod:`deepirl.saved`), ``DIR/world.npz`` (as
 ``deepirl world`` writes it), ``DIR/demos.npz`` (states, actions, mask) and ``DIR/reward.png``.
-Trainer options left out keep the defaults of :class:`~deepirl.ModelConfig`,
-:class:`~deepirl.OptimiserConfig` and :class:`~deepirl.TrainConfig`.
+Trainer options left out take the measured recommendation for the feature kind
+(:func:`deepirl.train.recommended_configs`: the config classes' defaults, except raw features, lr 0.01
+and 2000 iterations for Objectworld's discrete indicators).
 
 ``deepirl predict --model DIR/model --features F.npy --out R.npy`` applies a saved model to any
 feature array ``[H, W, D]`` or ``[S, D]``; ``deepirl evaluate --model DIR/model --env … --seed …``
@@ -226,7 +227,7 @@ def _add_train_command(subparsers: Any) -> None:
     parser.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
     parser.add_argument("--expert", choices=EXPERTS, default="soft", help="the demonstrator (default soft)")
     parser.add_argument("--iterations", type=_positive_int, default=None, help="deepirl default 1000, maxent 500")
-    deep = parser.add_argument_group("deepirl only (defaults: deepirl.ModelConfig, OptimiserConfig, TrainConfig)")
+    deep = parser.add_argument_group("deepirl only (defaults: deepirl.train.recommended_configs for the feature kind)")
     deep.add_argument("--model", choices=("mlp", "linear", "conv"), default=None, help="reward network (mlp)")
     deep.add_argument("--hidden", type=_positive_int, nargs="+", default=None, metavar="WIDTH", help="hidden widths (64 64)")
     deep.add_argument("--lr", type=float, default=None, help="learning rate (0.1)")
@@ -246,10 +247,11 @@ def _given(args: argparse.Namespace, dest: str, default: Any) -> Any:
 
 
 def _deep_configs(args: argparse.Namespace) -> tuple[Any, Any, Any]:
-    """ModelConfig, OptimiserConfig, TrainConfig from the options; unset ones keep the config defaults."""
-    from .train import ModelConfig, OptimiserConfig, TrainConfig
+    """ModelConfig, OptimiserConfig, TrainConfig from the options; unset ones take the measured
+    recommendation for the feature kind (:func:`deepirl.train.recommended_configs`)."""
+    from .train import ModelConfig, OptimiserConfig, TrainConfig, recommended_configs
 
-    model_defaults, opt_defaults, train_defaults = ModelConfig(), OptimiserConfig(), TrainConfig()
+    model_defaults, opt_defaults, train_defaults = recommended_configs(args.features, args.demos)
     model = ModelConfig(
         kind=_given(args, "model", model_defaults.kind),
         hidden=tuple(_given(args, "hidden", model_defaults.hidden)),

@@ -51,6 +51,7 @@ __all__ = [
     "TrainConfig",
     "FitResult",
     "fit",
+    "recommended_configs",
 ]
 
 
@@ -187,6 +188,28 @@ class TrainConfig:
                 raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)}")
         if int(self.patience) < 0:
             raise ValueError(f"patience must be >= 0, got {self.patience}")
+
+
+def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[ModelConfig, OptimiserConfig, TrainConfig]:
+    """The measured best settings for a benchmark feature kind (docs/deepirl.md has the tables).
+
+    * Binary threshold indicators (Objectworld ``discrete``): raw (not standardised) features,
+      AdaGrad lr 0.01 (at >= 0.05 the reward spikes, then collapses to a constant) for 2000
+      iterations; weight decay 1e-3 from N = 128 on (measured 0.55 / 1.09 EVD at N = 128), 1e-2 below.
+    * Everything else (Objectworld ``continuous``, Binaryworld ``neighbourhood``): the class
+      defaults — standardised features, AdaGrad lr 0.1, weight decay 1e-2, 1000 iterations
+      (Binaryworld N = 128: 0.92 / 1.22 EVD).
+    """
+    if int(num_demonstrations) < 1:
+        raise ValueError(f"num_demonstrations must be positive, got {num_demonstrations}")
+    if feature_kind == "discrete":
+        decay = 1e-3 if num_demonstrations >= 128 else 1e-2
+        return (
+            ModelConfig(standardise=False),
+            OptimiserConfig(learning_rate=0.01, weight_decay=decay),
+            TrainConfig(iterations=2000),
+        )
+    return ModelConfig(), OptimiserConfig(), TrainConfig()
 
 
 # --- the jitted step -------------------------------------------------------------------------------
