@@ -1,0 +1,102 @@
+"""GPIRL on the GPIRL paper's Objectworld protocol (SPEC §2.5, §2.6, §7, §10.1).
+
+8 runs on 32×32 Objectworld with C = 2, seeds 0–7, N = 32 expert demonstrations of length 8 (by
+default), discrete features (the plain ARD kernel, SPEC §2.3); each run's learned GP reward is
+scored by the standard EVD (SPEC §5.1) on the training world and on its 4 transfer worlds (seeds
+1000·run + t). Reports mean ± standard error as in SPEC §2.6 (``protocol_summary``), the published
+[GP11] Fig. 1 values, and the wall time per fit. The number of inducing points differs between runs
+(it is the number of distinct demonstrated states), so each fit compiles its own shape: the time
+includes compilation (reported separately by ``--warm-up``, which fits every run twice).
+Writes bench/results/gpirl.json and prints a Markdown table.
+
+Usage: ``python bench/gpirl_sweep.py [--seeds 8] [--demos 32] [--warm-up]``. Not part of the test suite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+import deepirl
+from deepirl.baselines.gpirl import GPIRLConfig, fit_gpirl
+from deepirl.metrics import (
+    evaluate_transfer,
+    expected_value_difference,
+    protocol_summary,
+    run_seed,
+)
+from deepirl.sampling import demonstration_key, sample_expert_demonstrations
+
+#: [GP11] Fig. 1, discrete features (SPEC §10.1): N → (training, transfer) EVD.
+PUBLISHED = {4: (5.8, 5.9), 8: (0.5, 0.5), 16: (0.5, 0.5), 32: (0.4, 0.45), 64: (0.25, 0.3), 128: (0.15, 0.1)}
+
+
+def one_run(run: int, num_demos: int, warm_up: bool) -> dict:
+    seed = run_seed(run)
+    world = deepirl.make("objectworld", seed=seed)
+    features = world.features("discrete")
+    demos = sample_expert_demonstrations(world, num_demos, key=demonstration_key(seed))
+    times = []
+    for _ in range(2 if warm_up else 1):
+        start = time.perf_counter()
+        result = fit_gpirl(world.mdp, features, demos, GPIRLConfig())
+        jax.block_until_ready(result.params)
+        times.append(time.perf_counter() - start)
+    training = float(expected_value_difference(world.mdp, world.true_reward, result(features)))
+    transfer = [float(s.evd) for s in evaluate_transfer(result, world.config, run, feature_kind="discrete")]
+    lambdas = np.asarray(result.lambdas)
+    return {
+        "run": run,
+        "seed": seed,
+        "fit_s": times[-1],
+        "first_fit_s": times[0],
+        "inducing": int(result.inducing_states.shape[0]),
+        "iterations": int(result.iterations),
+        "objective": float(result.objective),
+        "gradient_l1": float(result.gradient_norm),
+        "converged": bool(result.converged),
+        "fallback": bool(result.fallback),
+        "beta": float(result.beta),
+        "lambdas_above_0.1": int(np.sum(lambdas > 0.1)),
+        "training_evd": training,
+        "transfer_evd": transfer,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=8)
+    parser.add_argument("--demos", type=int, default=32)
+    parser.add_argument("--warm-up", action="store_true", help="fit each run twice and time the second")
+    args = parser.parse_args()
+    runs = []
+    for run in range(1, args.seeds + 1):
+        runs.append(one_run(run, args.demos, args.warm_up))
+        r = runs[-1]
+        print(f"run {run}: training EVD {r['training_evd']:.2f}, transfer {np.mean(r['transfer_evd']):.2f}, "
+              f"{r['fit_s']:.1f} s, n_u {r['inducing']}", flush=True)
+    summary = protocol_summary([r["training_evd"] for r in runs], [e for r in runs for e in r["transfer_evd"]])
+    out = Path(__file__).parent / "results" / "gpirl.json"
+    out.parent.mkdir(exist_ok=True)
+    meta = {"seeds": args.seeds, "demos": args.demos, "features": "discrete", "platform": platform.platform(),
+            "jax": jax.__version__, "device": str(jax.devices()[0]), "x64": bool(jax.config.jax_enable_x64)}
+    out.write_text(json.dumps({"meta": meta, "summary": summary, "runs": runs}, indent=2))
+    published = PUBLISHED.get(args.demos, ("–", "–"))
+    print("| N | training EVD | published | transfer EVD | published | s / fit | iterations (mean) | converged |")
+    print("|---|---|---|---|---|---|---|---|")
+    print(
+        f"| {args.demos} | {summary['training_mean']:.2f} ± {summary['training_se']:.2f} | {published[0]} "
+        f"| {summary['transfer_mean']:.2f} ± {summary['transfer_se']:.2f} | {published[1]} "
+        f"| {np.mean([r['fit_s'] for r in runs]):.1f} | {np.mean([r['iterations'] for r in runs]):.0f} "
+        f"| {sum(r['converged'] for r in runs)}/{args.seeds} |"
+    )
+
+
+if __name__ == "__main__":
+    main()

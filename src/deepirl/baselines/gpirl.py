@@ -1,0 +1,496 @@
+"""GPIRL (Levine, Popović, Koltun 2011) as the IRL toolkit implements it (SPEC §7, [TK] ``GPIRL/``).
+
+The reward at every state is the deterministic training conditional of a Gaussian process whose
+values ``u`` at a set of inducing feature vectors ``X_u`` are the optimisation variables:
+
+    r = K_ru K_uu⁻¹ u,
+    k(x_i, x_j) = β exp(−½ Σ_k λ_k (x_ik − x_jk)² − 1[i≠j] σ² Σ_k λ_k),   2σ² = 10⁻² (fixed).
+
+The "input noise" factor ``exp(−σ² Σλ)`` multiplies every off-diagonal entry of ``K_uu`` and *every*
+entry of ``K_ru``: a state and an inducing point are always treated as distinct, even when the state is
+an inducing point, so ``r`` does not interpolate ``u`` exactly (SPEC §7.1). The objective maximised
+over ``(u, θ)``, with ``λ_k = exp θ_k`` and ``β = exp θ_β``, is
+
+    log P(D|r) − ½ uᵀK_uu⁻¹u − ½ log|K_uu| − (n_u/2) log 2π − ½ tr(K_uu⁻²) − Σ_k log(λ_k + 1),
+
+and :func:`fit_gpirl` minimises its negative ``J``. ``log P(D|r)`` is
+:func:`deepirl.maxent_gradient` (soft value iteration + visitation, gradient ``μ_D − D``); that
+gradient is pulled back to ``(u, θ)`` by reverse-mode autodiff through the kernel algebra only, never
+through solver iterations.
+
+Choices, and why:
+
+* **Kernel: the plain ARD kernel only.** The warped kernel of SPEC §7.2 (for continuous features) is
+  not implemented; :func:`fit_gpirl` runs the ARD kernel on whatever features it is given, which is the
+  toolkit's pairing for discrete features (SPEC §2.3).
+* **Inverting K_uu.** A Cholesky factorisation of ``K_uu + jitter·β·I`` (``jitter`` = 1e-6, relative
+  to the kernel's scale, so that a float32 factorisation survives nearly duplicate inducing rows; it is
+  part of the objective, so values and gradients stay consistent). If the factor is not finite, the
+  fallback is the eigendecomposition of the (symmetric) matrix — its SVD — with eigenvalues floored at
+  ``n_u · eps · max eigenvalue``, giving a pseudo-inverse and a pseudo-log-determinant (SPEC §7.1
+  "Cholesky with SVD fallback"). :attr:`GPIRLObjective.fallback` reports which branch ran. The noise
+  term keeps ``K_uu`` positive definite by itself (it is ``β e^{−σ²Σλ}`` times a PSD RBF matrix plus
+  ``β(1 − e^{−σ²Σλ}) I``), so the fallback fires only when ``Σλ`` collapses towards 0.
+* **Squared distances** use ``|a|²_λ + |b|²_λ − 2 aᵀΛb`` (one matrix product, no ``[S, n_u, D]``
+  temporary — the "all states" variant on 32×32 would need 130 M entries), clamped at 0; the diagonal
+  of ``K_uu`` is set exactly.
+* **Optimiser: optax L-BFGS, jitted whole, as for linear MaxEnt** (docs/linear_maxent.md measured
+  optax against SciPy's L-BFGS-B there). minFunc's stopping tests are kept as in
+  :mod:`.linear_maxent`: ``Σ|∇J| ≤ tolerance`` or a step with ``max|Δ| < progress_tolerance``;
+  minFunc's ``MaxFunEvals`` is not counted.
+* **Restarts (SPEC §7.3, without warping).** ``initialisations`` (5) runs from ``u ~ Uniform(0, 1)``
+  at the inducing points — the first mean-subtracted, a toolkit quirk kept for fidelity — with the
+  hyperparameters at their initial values (λ = 1, β = 5), each to the loose ``initial_tolerance``
+  (TolFun = 10); the best is kept. Then ``restarts`` (1) run(s) restart L-BFGS (fresh memory) from the
+  best, and a final run goes from the best to ``tolerance`` = 1e-5. Without warping the toolkit's
+  restart is deterministic, so here it only resets the L-BFGS memory.
+* **Inducing points ("examplesplus", the "GPIRL" curve):** the features of all distinct states in the
+  demonstrations (in increasing state order), topped up with uniformly drawn unvisited states until
+  there are ``num_inducing`` = 64; no cap when more are visited. ``inducing="all"`` uses every state
+  ("GPIRL (all states)", [GP11] §5). Inducing points are states of the training world; their features
+  are stored so the model transfers.
+* **Randomness:** ``jax.random.key(config.seed)`` is split into the key that draws the top-up states
+  and one key per initialisation, so the same config and inputs give the same fit.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from ..benchmarks.world import check_int, check_real, resolve_config, set_frozen
+from ..demos import Demonstrations
+from ..maxent import maxent_gradient, maxent_log_likelihood
+from ..mdp import MDP
+from ..planning import _working_dtype
+from ..rewards import _prepare_features
+from .linear_maxent import _state_features
+
+__all__ = [
+    "INDUCING_CHOICES",
+    "GPIRLConfig",
+    "GPIRLObjective",
+    "GPIRLParams",
+    "GPIRLResult",
+    "ard_kernel",
+    "fit_gpirl",
+    "gpirl_objective",
+    "inducing_states",
+]
+
+#: Inducing-point choices: the demonstrated states topped up to ``num_inducing``, or every state.
+INDUCING_CHOICES = ("examplesplus", "all")
+
+
+@dataclass(frozen=True)
+class GPIRLConfig:
+    """Settings of :func:`fit_gpirl`; defaults are the toolkit's (SPEC §7).
+
+    * ``inducing`` — ``"examplesplus"`` (demonstrated states topped up with random unvisited ones, the
+      "GPIRL" curve of [GP11] Fig. 1) or ``"all"`` ("GPIRL (all states)"); SPEC §7.1.
+    * ``num_inducing`` — the count ``"examplesplus"`` tops up to: 64 ([TK]; no cap above it).
+    * ``noise`` — 2σ² of the kernel's input-noise term: 1e-2, fixed, not learned ([TK] ``gpirlkernel``).
+    * ``initial_lambda`` / ``initial_beta`` — initial ARD weights λ_k and scale β: 1 and 5 ([TK]).
+    * ``initialisations`` — random starts ``u ~ Uniform(0, 1)``: 5 ([TK] ``gpirlrun``, SPEC §7.3).
+    * ``restarts`` — restarts from the best start: 1 (the toolkit's deterministic restart without warping).
+    * ``initial_tolerance`` — ``Σ|∇J|`` tolerance of the starts and restarts: 10 (minFunc TolFun there).
+    * ``tolerance`` — ``Σ|∇J|`` tolerance of the final run: 1e-5 (minFunc TolFun).
+    * ``progress_tolerance`` — stop when a step's ``max|Δ|`` falls below it: 1e-9 (minFunc TolX).
+    * ``max_iterations`` — L-BFGS iterations per run: 2000 ([TK] MaxIter).
+    * ``memory_size`` — L-BFGS corrections: 100 (minFunc ``Corr`` default).
+    * ``jitter`` — added to ``K_uu``'s diagonal, relative to β: 1e-6 (ours; see the module docstring).
+    * ``solver_tolerance`` — soft value iteration / visitation tolerance: 1e-4 (SPEC §4.1).
+    * ``seed`` — seed of the top-up states and the initial ``u``: 0 (SPEC §2.6).
+    """
+
+    inducing: str = "examplesplus"
+    num_inducing: int = 64
+    noise: float = 1e-2
+    initial_lambda: float = 1.0
+    initial_beta: float = 5.0
+    initialisations: int = 5
+    restarts: int = 1
+    initial_tolerance: float = 10.0
+    tolerance: float = 1e-5
+    progress_tolerance: float = 1e-9
+    max_iterations: int = 2000
+    memory_size: int = 100
+    jitter: float = 1e-6
+    solver_tolerance: float = 1e-4
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.inducing not in INDUCING_CHOICES:
+            raise ValueError(f"inducing must be one of {', '.join(INDUCING_CHOICES)}, got {self.inducing!r}")
+        set_frozen(self, "num_inducing", check_int("num_inducing", self.num_inducing, 1))
+        positive = {"open_low": True}
+        for name in ("noise", "initial_lambda", "initial_beta", "initial_tolerance", "tolerance", "solver_tolerance"):
+            set_frozen(self, name, check_real(name, getattr(self, name), 0.0, np.inf, **positive))
+        for name in ("progress_tolerance", "jitter"):
+            set_frozen(self, name, check_real(name, getattr(self, name), 0.0, np.inf))
+        set_frozen(self, "initialisations", check_int("initialisations", self.initialisations, 1))
+        set_frozen(self, "restarts", check_int("restarts", self.restarts, 0))
+        set_frozen(self, "max_iterations", check_int("max_iterations", self.max_iterations, 1))
+        set_frozen(self, "memory_size", check_int("memory_size", self.memory_size, 1))
+        set_frozen(self, "seed", check_int("seed", self.seed, 0))
+
+
+class GPIRLParams(eqx.Module):
+    """The optimisation variables: ``u [n_u]``, ``log_lambda [D]`` (λ = exp) and ``log_beta`` (β = exp)."""
+
+    u: jax.Array
+    log_lambda: jax.Array
+    log_beta: jax.Array
+
+
+class GPIRLObjective(eqx.Module):
+    """``J = −log posterior``, its gradient (a :class:`GPIRLParams`) and the solver state at the point."""
+
+    value: jax.Array
+    grad: GPIRLParams
+    log_likelihood: jax.Array  # log P(D | r)
+    v: jax.Array  # soft values [S], a warm start
+    visitation: jax.Array  # D [S], a warm start
+    fallback: jax.Array  # True where K_uu needed the eigendecomposition fallback
+
+
+# --- the kernel ----------------------------------------------------------------------------------
+
+
+def _squared_distances(a: jax.Array, b: jax.Array, lam: jax.Array) -> jax.Array:
+    """``Σ_k λ_k (a_ik − b_jk)²`` as ``[n_a, n_b]``, by one matrix product (clamped at 0 against rounding)."""
+    aw = a * lam
+    sq = jnp.sum(aw * a, axis=1)[:, None] + jnp.sum(b * b * lam, axis=1)[None, :] - 2.0 * aw @ b.T
+    return jnp.maximum(sq, 0.0)
+
+
+def ard_kernel(a: jax.Array, b: jax.Array, log_lambda: jax.Array, log_beta: jax.Array, noise: float, *, same: bool):
+    """ARD kernel matrix ``[n_a, n_b]`` with the input-noise factor (SPEC §7.1, [GP11] eq. 5).
+
+    ``same=True`` builds ``K_uu`` (``a is b``): exact diagonal ``β``, noise on off-diagonal entries only.
+    ``same=False`` builds ``K_ru``: the noise factor ``exp(−½ noise Σλ)`` on every entry.
+    """
+    lam = jnp.exp(log_lambda)
+    beta = jnp.exp(log_beta)
+    penalty = 0.5 * noise * jnp.sum(lam)  # σ² Σλ with 2σ² = noise
+    sq = _squared_distances(a, b, lam)
+    if not same:
+        return beta * jnp.exp(-0.5 * sq - penalty)
+    diagonal = jnp.eye(a.shape[0], dtype=bool)
+    return beta * jnp.exp(jnp.where(diagonal, 0.0, -0.5 * sq - penalty))
+
+
+class _Inverse(NamedTuple):
+    matrix: jax.Array  # K⁻¹ (or the pseudo-inverse)
+    log_det: jax.Array
+    fallback: jax.Array
+
+
+def _cholesky_inverse(k: jax.Array) -> _Inverse:
+    chol = jnp.linalg.cholesky(k)
+    inverse = jax.scipy.linalg.cho_solve((chol, True), jnp.eye(k.shape[0], dtype=k.dtype))
+    return _Inverse(inverse, 2.0 * jnp.sum(jnp.log(jnp.diag(chol))), jnp.asarray(False))
+
+
+def _eigen_inverse(k: jax.Array) -> _Inverse:
+    """Pseudo-inverse from the symmetric eigendecomposition (= SVD of a symmetric PSD matrix)."""
+    values, vectors = jnp.linalg.eigh(0.5 * (k + k.T))
+    floor = k.shape[0] * jnp.finfo(k.dtype).eps * jnp.max(jnp.abs(values))
+    values = jnp.maximum(values, floor)
+    return _Inverse((vectors / values) @ vectors.T, jnp.sum(jnp.log(values)), jnp.asarray(True))
+
+
+def _safe_inverse(k: jax.Array) -> _Inverse:
+    """Cholesky inverse, or the eigendecomposition fallback when the factor is not finite.
+
+    ``lax.cond`` differentiates only the branch taken, so a failed factor's NaNs never reach gradients.
+    """
+    chol_ok = jnp.all(jnp.isfinite(jnp.linalg.cholesky(k)))
+    return jax.lax.cond(chol_ok, _cholesky_inverse, _eigen_inverse, k)
+
+
+def _kernel_uu(inducing, params, noise, jitter):
+    k = ard_kernel(inducing, inducing, params.log_lambda, params.log_beta, noise, same=True)
+    return k + jitter * jnp.exp(params.log_beta) * jnp.eye(k.shape[0], dtype=k.dtype)
+
+
+def _reward_and_log_prior(features, inducing, params, noise, jitter):
+    """``r = K_ru K_uu⁻¹ u`` and the GP + hyperprior terms of the log posterior (SPEC §7.1)."""
+    inverse = _safe_inverse(_kernel_uu(inducing, params, noise, jitter))
+    alpha = inverse.matrix @ params.u
+    k_ru = ard_kernel(features, inducing, params.log_lambda, params.log_beta, noise, same=False)
+    n_u = params.u.shape[0]
+    log_prior = (
+        -0.5 * params.u @ alpha
+        - 0.5 * inverse.log_det
+        - 0.5 * n_u * math.log(2.0 * math.pi)
+        - 0.5 * jnp.sum(inverse.matrix**2)  # tr(K⁻²) = Σ_ij (K⁻¹)²_ij, K⁻¹ symmetric
+        - jnp.sum(jnp.log1p(jnp.exp(params.log_lambda)))  # −Σ log(λ_k + 1)
+    )
+    return k_ru @ alpha, log_prior, inverse.fallback
+
+
+# --- the objective -------------------------------------------------------------------------------
+
+
+def _objective(mdp, features, inducing, demos, params, noise, jitter, init_v, init_d, tol) -> GPIRLObjective:
+    """``J`` and ``∇J``: ``μ_D − D`` from ``maxent_gradient`` pulled back through the kernel algebra."""
+
+    def parts(p):
+        reward, log_prior, fallback = _reward_and_log_prior(features, inducing, p, noise, jitter)
+        return (reward, log_prior), fallback
+
+    (reward, log_prior), pull, fallback = jax.vjp(parts, params, has_aux=True)
+    solve = maxent_gradient(mdp, reward, demos, tol=tol, init_v=init_v, init_d=init_d)
+    (grad,) = pull((solve.grad, jnp.ones_like(log_prior)))
+    value = -(solve.log_likelihood + log_prior)
+    grad = jax.tree_util.tree_map(jnp.negative, grad)
+    return GPIRLObjective(value, grad, solve.log_likelihood, solve.v, solve.visitation, fallback)
+
+
+# Jitted whole so that eager calls (finite differences, diagnostics) compile once per shape.
+_objective_jit = jax.jit(_objective, static_argnums=(5, 6, 9))
+
+
+def _line_search_value(mdp, features, inducing, demos, noise, jitter, init_v, init_d, tol):
+    """``params ↦ J`` for optax's line search (autodiff; the likelihood's custom VJP gives ``μ_D − D``)."""
+
+    def value(params):
+        reward, log_prior, _ = _reward_and_log_prior(features, inducing, params, noise, jitter)
+        log_likelihood = maxent_log_likelihood(mdp, reward, demos, tol=tol, init_v=init_v, init_d=init_d)
+        return -(log_likelihood + log_prior)
+
+    return value
+
+
+def _check_params(params: GPIRLParams, num_inducing: int, depth: int, dtype: Any) -> GPIRLParams:
+    if not isinstance(params, GPIRLParams):
+        raise ValueError(f"params must be a GPIRLParams, got {type(params).__name__}")
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), params)
+    for name, shape in (("u", (num_inducing,)), ("log_lambda", (depth,)), ("log_beta", ())):
+        if getattr(params, name).shape != shape:
+            raise ValueError(f"params.{name} must have shape {shape}, got {tuple(getattr(params, name).shape)}")
+    return params
+
+
+def gpirl_objective(
+    mdp: MDP,
+    features: Any,
+    inducing_features: Any,
+    demos: Demonstrations,
+    params: GPIRLParams,
+    *,
+    noise: float = 1e-2,
+    jitter: float = 1e-6,
+    solver_tolerance: float = 1e-4,
+) -> GPIRLObjective:
+    """The objective ``J = −log posterior`` minimised by :func:`fit_gpirl`, and its gradient, at ``params``.
+
+    ``features`` are the MDP's ``[S, D]`` (or ``[H, W, D]``); ``inducing_features`` are ``[n_u, D]``.
+    """
+    features = _state_features(mdp, features)
+    demos.validate(mdp)
+    inducing = _prepare_features(inducing_features, features.shape[1], (2,), "GPIRL inducing points", features.dtype)
+    params = _check_params(params, inducing.shape[0], features.shape[1], features.dtype)
+    noise = check_real("noise", noise, 0.0, np.inf, open_low=True)
+    jitter = check_real("jitter", jitter, 0.0, np.inf)
+    return _objective_jit(mdp, features, inducing, demos, params, noise, jitter, None, None, solver_tolerance)
+
+
+# --- inducing points -----------------------------------------------------------------------------
+
+
+def inducing_states(
+    demos: Demonstrations, num_states: int, *, choice: str = "examplesplus", count: int = 64, key: Any
+) -> np.ndarray:
+    """Inducing states: the distinct demonstrated states (increasing), topped up to ``count`` (SPEC §7.1).
+
+    The top-up draws unvisited states uniformly without replacement with ``key``; no cap applies when
+    more than ``count`` states are visited. ``choice="all"`` returns every state.
+    """
+    if choice not in INDUCING_CHOICES:
+        raise ValueError(f"choice must be one of {', '.join(INDUCING_CHOICES)}, got {choice!r}")
+    if choice == "all":
+        return np.arange(num_states)
+    visited = np.unique(np.asarray(demos.states)[np.asarray(demos.mask)])
+    missing = min(count, num_states) - visited.size
+    if missing <= 0:
+        return visited
+    unvisited = np.setdiff1d(np.arange(num_states), visited)
+    extra = np.asarray(jax.random.choice(key, unvisited.size, (missing,), replace=False))
+    return np.sort(np.concatenate([visited, unvisited[extra]]))
+
+
+# --- the fit -------------------------------------------------------------------------------------
+
+
+class _LoopState(eqx.Module):
+    iteration: jax.Array
+    params: GPIRLParams
+    optimiser: Any
+    objective: GPIRLObjective
+    progress: jax.Array  # False once a step's max|Δ| fell below progress_tolerance
+
+
+def _gradient_l1(objective: GPIRLObjective) -> jax.Array:
+    return sum(jnp.sum(jnp.abs(g)) for g in jax.tree_util.tree_leaves(objective.grad))
+
+
+def _max_change(new: GPIRLParams, old: GPIRLParams) -> jax.Array:
+    changes = jax.tree_util.tree_map(lambda a, b: jnp.max(jnp.abs(a - b)), new, old)
+    return jnp.max(jnp.stack(jax.tree_util.tree_leaves(changes)))
+
+
+# solver_tolerance, noise and jitter are static: Python floats fold into the compiled kernel algebra,
+# and maxent_log_likelihood takes its tolerance as a static argument.
+@functools.partial(jax.jit, static_argnames=("noise", "jitter", "solver_tolerance", "memory_size"))
+def _run(mdp, features, inducing, demos, start, max_iterations, tolerance, progress_tolerance,
+         noise, jitter, solver_tolerance, memory_size):
+    """One L-BFGS run from ``start`` (fresh memory) until a minFunc-style stopping test."""
+    optimiser = optax.lbfgs(memory_size=memory_size)
+    first = _objective(mdp, features, inducing, demos, start, noise, jitter, None, None, solver_tolerance)
+
+    def keep_going(state):
+        return (state.iteration < max_iterations) & (_gradient_l1(state.objective) > tolerance) & state.progress
+
+    def step(state):
+        obj = state.objective
+        value_fn = _line_search_value(
+            mdp, features, inducing, demos, noise, jitter, obj.v, obj.visitation, solver_tolerance
+        )
+        updates, opt_state = optimiser.update(
+            obj.grad, state.optimiser, state.params, value=obj.value, grad=obj.grad, value_fn=value_fn
+        )
+        params = optax.apply_updates(state.params, updates)
+        new = _objective(mdp, features, inducing, demos, params, noise, jitter, obj.v, obj.visitation, solver_tolerance)
+        progress = _max_change(params, state.params) >= progress_tolerance
+        return _LoopState(state.iteration + 1, params, opt_state, new, progress)
+
+    state = _LoopState(jnp.asarray(0, jnp.int32), start, optimiser.init(start), first, jnp.asarray(True))
+    final = jax.lax.while_loop(keep_going, step, state)
+    norm = _gradient_l1(final.objective)
+    converged = ((norm <= tolerance) | ~final.progress) & jnp.isfinite(final.objective.value)
+    return final.params, final.iteration, final.objective, norm, converged
+
+
+class GPIRLResult(eqx.Module):
+    """A fitted GPIRL reward and how the fit ended.
+
+    ``inducing_features [n_u, D]`` are the training world's inducing feature vectors
+    (``inducing_states`` their state indices there); ``params`` holds ``u`` and the log-hyperparameters.
+    ``iterations`` sums L-BFGS iterations over all runs; ``objective`` is the final ``J``;
+    ``gradient_norm`` is ``Σ|∇J|`` there; ``converged`` says the final run stopped on its gradient or
+    step test; ``fallback`` says the final ``K_uu`` needed the eigendecomposition fallback.
+    """
+
+    inducing_features: jax.Array
+    inducing_states: jax.Array
+    params: GPIRLParams
+    iterations: jax.Array
+    objective: jax.Array
+    gradient_norm: jax.Array
+    converged: jax.Array
+    fallback: jax.Array
+    noise: float = eqx.field(static=True)
+    jitter: float = eqx.field(static=True)
+
+    @property
+    def num_features(self) -> int:
+        return self.inducing_features.shape[1]
+
+    @property
+    def lambdas(self) -> jax.Array:
+        """The ARD weights ``λ_k = exp θ_k``."""
+        return jnp.exp(self.params.log_lambda)
+
+    @property
+    def beta(self) -> jax.Array:
+        return jnp.exp(self.params.log_beta)
+
+    def reward(self, features: Any) -> jax.Array:
+        """``K(X_new, X_u) K_uu⁻¹ u`` on any world's features: ``[S, D] → [S]``, ``[H, W, D] → [H, W]``."""
+        features = _prepare_features(features, self.num_features, (2, 3), "GPIRLResult", self.params.u.dtype)
+        flat = features.reshape(-1, self.num_features)
+        reward, _, _ = _reward_and_log_prior(flat, self.inducing_features, self.params, self.noise, self.jitter)
+        return reward.reshape(features.shape[:-1])
+
+    def __call__(self, features: Any) -> jax.Array:
+        return self.reward(features)
+
+
+def initial_params(num_inducing: int, depth: int, config: GPIRLConfig, key: jax.Array, first: bool, dtype: Any):
+    """``u ~ Uniform(0, 1)`` (mean-subtracted for the first start, [TK]); λ, β at their initial values."""
+    u = jax.random.uniform(key, (num_inducing,), dtype)
+    if first:
+        u = u - jnp.mean(u)
+    return GPIRLParams(
+        u=u,
+        log_lambda=jnp.full((depth,), math.log(config.initial_lambda), dtype),
+        log_beta=jnp.asarray(math.log(config.initial_beta), dtype),
+    )
+
+
+def fit_gpirl(mdp: MDP, features: Any, demos: Demonstrations, config: GPIRLConfig | None = None) -> GPIRLResult:
+    """Fit GPIRL by L-BFGS with the toolkit's restarts (SPEC §7); see the module docstring.
+
+    ``features`` are ``[S, D]`` or, on a grid, ``[H, W, D]``. The same config and inputs give the same
+    result. Runs in the features' floating dtype.
+    """
+    config = resolve_config(config, GPIRLConfig)
+    state_features = _state_features(mdp, features)
+    demos.validate(mdp)
+    dtype = _working_dtype(mdp, state_features)
+    state_features = state_features.astype(dtype)
+    inducing_key, *start_keys = jax.random.split(jax.random.key(config.seed), 1 + config.initialisations)
+    states = inducing_states(
+        demos, mdp.num_states, choice=config.inducing, count=config.num_inducing, key=inducing_key
+    )
+    inducing = state_features[states]
+    static = {"noise": config.noise, "jitter": config.jitter, "solver_tolerance": config.solver_tolerance,
+                  "memory_size": config.memory_size}
+
+    def run(start, tolerance):
+        return _run(mdp, state_features, inducing, demos, start, jnp.asarray(config.max_iterations, jnp.int32),
+                    jnp.asarray(tolerance, dtype), jnp.asarray(config.progress_tolerance, dtype), **static)
+
+    total = 0
+    best = None
+    for i, key in enumerate(start_keys):
+        start = initial_params(inducing.shape[0], state_features.shape[1], config, key, i == 0, dtype)
+        outcome = run(start, config.initial_tolerance)
+        total += int(outcome[1])
+        if best is None or _better(outcome, best):
+            best = outcome
+    for _ in range(config.restarts):
+        outcome = run(best[0], config.initial_tolerance)
+        total += int(outcome[1])
+        if _better(outcome, best):
+            best = outcome
+    params, iterations, objective, norm, converged = run(best[0], config.tolerance)
+    total += int(iterations)
+    return GPIRLResult(
+        inducing_features=inducing,
+        inducing_states=jnp.asarray(states, jnp.int32),
+        params=params,
+        iterations=jnp.asarray(total, jnp.int32),
+        objective=objective.value,
+        gradient_norm=norm,
+        converged=converged,
+        fallback=objective.fallback,
+        noise=config.noise,
+        jitter=config.jitter,
+    )
+
+
+def _better(outcome, best) -> bool:
+    """A finite objective below the best so far (NaN never wins)."""
+    value, best_value = float(outcome[2].value), float(best[2].value)
+    return math.isfinite(value) and not value >= best_value
