@@ -17,6 +17,7 @@ from deepirl.baselines.gpirl import (
     GPIRLParams,
     ard_kernel,
     fit_gpirl,
+    gpirl_kernel,
     gpirl_objective,
     inducing_states,
 )
@@ -31,23 +32,36 @@ from deepirl.sampling import (
 NOISE = 1e-2  # 2σ², SPEC §7.1
 
 
-def _numpy_kernel(a, b, lam, beta, noise, same):
-    """The SPEC §7.1 formula entry by entry: noise off the diagonal of K_uu and on every entry of K_ru."""
+def _numpy_kernel(a, b, lam, beta, noise, same, warp=None):
+    """SPEC §7.1 / §7.2 entry by entry: noise off the diagonal of K_uu and on every entry of K_ru.
+
+    ``warp = (ℓ, m, s)`` warps every coordinate by a sigmoid and scales the noise by ``∂w/∂x + s``.
+    """
     a, b, lam = (np.asarray(x, np.float64) for x in (a, b, lam))
+    noise_a, noise_b = np.ones_like(a), np.ones_like(b)
+    if warp is not None:
+        ell, m, s = (np.asarray(x, np.float64) for x in warp)
+        a, b = (1.0 / (1.0 + np.exp(-(x - m) / ell)) for x in (a, b))
+        noise_a, noise_b = (w * (1.0 - w) / ell + s for w in (a, b))
     k = np.empty((a.shape[0], b.shape[0]))
     for i in range(a.shape[0]):
         for j in range(b.shape[0]):
             distinct = not (same and i == j)
-            k[i, j] = beta * np.exp(-0.5 * np.sum(lam * (a[i] - b[j]) ** 2) - distinct * 0.5 * noise * np.sum(lam))
+            penalty = 0.25 * noise * np.sum(lam * (noise_a[i] + noise_b[j]))
+            k[i, j] = beta * np.exp(-0.5 * np.sum(lam * (a[i] - b[j]) ** 2) - distinct * penalty)
     return k
 
 
-def _numpy_log_prior(u, k_uu, lam):
+def _numpy_log_prior(u, k_uu, lam, warp=None):
     inverse = np.linalg.inv(k_uu)
     _, log_det = np.linalg.slogdet(k_uu)
     n = u.shape[0]
-    return (-0.5 * u @ inverse @ u - 0.5 * log_det - 0.5 * n * math.log(2 * math.pi)
-            - 0.5 * np.trace(inverse @ inverse) - np.sum(np.log(lam + 1.0)))
+    log_prior = (-0.5 * u @ inverse @ u - 0.5 * log_det - 0.5 * n * math.log(2 * math.pi)
+                 - 0.5 * np.trace(inverse @ inverse) - np.sum(np.log(lam + 1.0)))
+    if warp is not None:  # Gaussian ℓ and s, Gamma(shape 2, rate 1/2) m, up to constants
+        ell, m, s = warp
+        log_prior += np.sum(-0.5 * ell**2 - 0.5 * s**2 + np.log(m) - 0.5 * m)
+    return log_prior
 
 
 def _random_problem(size, depth, num_demos, seed):
@@ -59,13 +73,24 @@ def _random_problem(size, depth, num_demos, seed):
     return mdp, features, demos
 
 
-def _random_params(num_inducing, depth, seed, dtype):
+def _random_params(num_inducing, depth, seed, dtype, warp=False):
     rng = np.random.default_rng(seed)
+    warp_params = {}
+    if warp:
+        warp_params = {name: jnp.asarray(rng.normal(scale=0.3, size=depth), dtype)
+                       for name in ("log_scale", "log_centre", "log_noise")}
     return GPIRLParams(
         u=jnp.asarray(rng.normal(size=num_inducing), dtype),
         log_lambda=jnp.asarray(rng.normal(scale=0.5, size=depth), dtype),
         log_beta=jnp.asarray(0.7, dtype),
+        **warp_params,
     )
+
+
+def _warp_values(params):
+    if not params.warped:
+        return None
+    return tuple(np.exp(np.asarray(x)) for x in (params.log_scale, params.log_centre, params.log_noise))
 
 
 def test_kernel_matrices_are_the_spec_formula_and_positive_definite():
@@ -86,6 +111,26 @@ def test_kernel_matrices_are_the_spec_formula_and_positive_definite():
         np.testing.assert_allclose(k_uu[1, 4], k_ru[1, 1], rtol=1e-12)
 
 
+def test_warped_kernel_is_the_spec_formula_and_positive_definite():
+    with jax.enable_x64(True):
+        x = np.random.default_rng(8).uniform(0.0, 5.0, size=(9, 3))
+        x[4] = x[1]
+        params = _random_params(9, 3, seed=9, dtype=jnp.float64, warp=True)
+        lam, beta, warp = np.exp(np.asarray(params.log_lambda)), math.exp(0.7), _warp_values(params)
+        k_uu = np.asarray(gpirl_kernel(x, x, params, NOISE, same=True))
+        np.testing.assert_allclose(k_uu, _numpy_kernel(x, x, lam, beta, NOISE, True, warp), rtol=1e-12)
+        np.testing.assert_array_equal(np.diag(k_uu), beta)
+        np.testing.assert_allclose(k_uu, k_uu.T, rtol=1e-14)
+        assert np.linalg.eigvalsh(k_uu).min() > 0.0
+        y = x[:5] + 0.3
+        np.testing.assert_allclose(np.asarray(gpirl_kernel(y, x, params, NOISE, same=False)),
+                                   _numpy_kernel(y, x, lam, beta, NOISE, False, warp), rtol=1e-12)
+        # With ∂w/∂x + s = 1 everywhere the noise term is the plain kernel's ½·noise·Σλ.
+        plain = GPIRLParams(params.u, params.log_lambda, params.log_beta)
+        np.testing.assert_allclose(np.asarray(gpirl_kernel(x, x, plain, NOISE, same=False)),
+                                   _numpy_kernel(x, x, lam, beta, NOISE, False), rtol=1e-12)
+
+
 def test_cholesky_and_eigen_fallback_agree_and_the_fallback_catches_singular_matrices():
     with jax.enable_x64(True):
         a = np.random.default_rng(1).normal(size=(6, 6))
@@ -100,34 +145,36 @@ def test_cholesky_and_eigen_fallback_agree_and_the_fallback_catches_singular_mat
         assert np.all(np.isfinite(np.asarray(singular.matrix))) and np.isfinite(float(singular.log_det))
 
 
-def test_objective_is_log_likelihood_plus_gp_and_hyperpriors():
+@pytest.mark.parametrize("warp", [False, True])
+def test_objective_is_log_likelihood_plus_gp_and_hyperpriors(warp):
     with jax.enable_x64(True):
         mdp, features, demos = _random_problem(4, 3, 10, seed=2)
         inducing = features[jnp.asarray([0, 3, 5, 9, 12, 15])]
-        params = _random_params(6, 3, seed=3, dtype=jnp.float64)
+        params = _random_params(6, 3, seed=3, dtype=jnp.float64, warp=warp)
         objective = gpirl_objective(mdp, features, inducing, demos, params, jitter=0.0, solver_tolerance=1e-10)
-        lam, beta = np.exp(np.asarray(params.log_lambda)), math.exp(0.7)
-        k_uu = _numpy_kernel(inducing, inducing, lam, beta, NOISE, True)
-        k_ru = _numpy_kernel(features, inducing, lam, beta, NOISE, False)
+        lam, beta, warp_values = np.exp(np.asarray(params.log_lambda)), math.exp(0.7), _warp_values(params)
+        k_uu = _numpy_kernel(inducing, inducing, lam, beta, NOISE, True, warp_values)
+        k_ru = _numpy_kernel(features, inducing, lam, beta, NOISE, False, warp_values)
         u = np.asarray(params.u)
         reward = k_ru @ np.linalg.solve(k_uu, u)
         log_likelihood = float(deepirl.maxent_log_likelihood(mdp, jnp.asarray(reward), demos, tol=1e-10))
         np.testing.assert_allclose(float(objective.log_likelihood), log_likelihood, rtol=1e-8)
-        expected = -(log_likelihood + _numpy_log_prior(u, k_uu, lam))
+        expected = -(log_likelihood + _numpy_log_prior(u, k_uu, lam, warp_values))
         np.testing.assert_allclose(float(objective.value), expected, rtol=1e-9)
         assert not bool(objective.fallback)
 
 
-def test_objective_gradient_matches_central_differences():
+@pytest.mark.parametrize("warp", [False, True])
+def test_objective_gradient_matches_central_differences(warp):
     with jax.enable_x64(True):
         mdp, features, demos = _random_problem(4, 3, 12, seed=4)
         inducing = features[jnp.asarray([1, 2, 6, 7, 10, 14])]
-        params = _random_params(6, 3, seed=5, dtype=jnp.float64)
+        params = _random_params(6, 3, seed=5, dtype=jnp.float64, warp=warp)
         kwargs = {"solver_tolerance": 1e-12}
         objective = gpirl_objective(mdp, features, inducing, demos, params, **kwargs)
         flat, unravel = jax.flatten_util.ravel_pytree(params)
         analytic, _ = jax.flatten_util.ravel_pytree(objective.grad)
-        assert analytic.dtype == jnp.float64 and analytic.shape == (10,)
+        assert analytic.dtype == jnp.float64 and analytic.shape == (10 + 9 * warp,)
         h = 1e-6
         numeric = np.empty(flat.shape[0])
         for k in range(flat.shape[0]):
@@ -180,7 +227,7 @@ def test_recovers_the_nonlinear_objectworld_reward(objectworld_fit):
     np.testing.assert_array_equal(np.asarray(result.inducing_features), np.asarray(features.reshape(64, -1))[
         np.asarray(result.inducing_states)])
     # The fit lowers J well below its value at the first seeded start.
-    start = gpirl.initial_params(64, features.shape[-1], FAST, jax.random.split(jax.random.key(0), 3)[1], True,
+    start = gpirl.initial_params(64, features.shape[-1], FAST, gpirl.fit_keys(FAST)[1][0], True,
                                  features.dtype)
     start_value = gpirl_objective(world.mdp, features, result.inducing_features, demos, start).value
     assert float(result.objective) < float(start_value) - 10.0
@@ -196,6 +243,33 @@ def test_same_seed_same_fit_and_the_seed_sets_the_starts():
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert not np.array_equal(np.asarray(first.params.u), np.asarray(other.params.u))
     assert int(first.iterations) <= (2 + 1 + 1) * 5
+
+
+def test_restarts_redraw_only_the_warp_centres():
+    params = _random_params(6, 3, seed=10, dtype=jnp.float32, warp=True)
+    key = jax.random.key(3)
+    restarted = gpirl.restart_params(params, key)
+    for name in ("u", "log_lambda", "log_beta", "log_scale", "log_noise"):
+        np.testing.assert_array_equal(np.asarray(getattr(restarted, name)), np.asarray(getattr(params, name)))
+    assert not np.allclose(np.asarray(restarted.log_centre), np.asarray(params.log_centre))
+    np.testing.assert_array_equal(np.asarray(gpirl.restart_params(params, key).log_centre),
+                                  np.asarray(restarted.log_centre))
+    plain = GPIRLParams(params.u, params.log_lambda, params.log_beta)
+    assert gpirl.restart_params(plain, key) is plain
+    assert GPIRLConfig().num_restarts == 1 and GPIRLConfig(warp=True).num_restarts == 4
+    assert GPIRLConfig(warp=True, restarts=0).num_restarts == 0
+
+
+def test_warped_kernel_recovers_the_reward_from_continuous_features():
+    world = deepirl.make("objectworld", seed=0, size=8, placement=0.1)
+    demos = sample_expert_demonstrations(world, 32, key=demonstration_key(0))
+    features = world.features("continuous")
+    config = GPIRLConfig(warp=True, initialisations=1, restarts=1, max_iterations=300)
+    result = fit_gpirl(world.mdp, features, demos, config)
+    assert result.params.warped and result.params.log_centre.shape == (4,)
+    evd = float(expected_value_difference(world.mdp, world.true_reward, result(features)))
+    constant = float(expected_value_difference(world.mdp, world.true_reward, jnp.zeros((8, 8))))
+    assert evd < 0.05 * constant  # measured: 0.52 against 48
 
 
 def test_predicts_on_another_world(objectworld_fit):
@@ -230,6 +304,9 @@ def test_bad_inputs_raise_clear_errors():
     params = _random_params(5, 3, seed=0, dtype=features.dtype)
     with pytest.raises(ValueError, match=r"params.u must have shape \(4,\)"):
         gpirl_objective(mdp, features, features[:4], demos, params)
+    half_warped = GPIRLParams(params.u[:4], params.log_lambda, params.log_beta, log_centre=params.log_lambda)
+    with pytest.raises(ValueError, match="all of log_scale, log_centre, log_noise"):
+        gpirl_objective(mdp, features, features[:4], demos, half_warped)
     with pytest.raises(ValueError, match="depth D = 3, got depth 2"):
         gpirl_objective(mdp, features, features[:5, :2], demos, params)
 
@@ -243,6 +320,8 @@ def test_bad_inputs_raise_clear_errors():
         ("initial_beta", -1.0, "initial_beta must lie in"),
         ("initialisations", 0, "initialisations must be at least 1"),
         ("restarts", -1, "restarts must be at least 0"),
+        ("warp", 1, "warp must be True or False"),
+        ("initial_warp_centre", 0.0, "initial_warp_centre must lie in"),
         ("jitter", float("nan"), "jitter must be a finite number"),
         ("max_iterations", 2.5, "max_iterations must be an integer"),
         ("seed", -1, "seed must be at least 0"),

@@ -20,9 +20,12 @@ through solver iterations.
 
 Choices, and why:
 
-* **Kernel: the plain ARD kernel only.** The warped kernel of SPEC §7.2 (for continuous features) is
-  not implemented; :func:`fit_gpirl` runs the ARD kernel on whatever features it is given, which is the
-  toolkit's pairing for discrete features (SPEC §2.3).
+* **Kernels.** ``warp=False`` (default) is the plain ARD kernel, the toolkit's kernel for discrete
+  features; ``warp=True`` is the warped kernel of SPEC §7.2 for continuous features: every coordinate
+  goes through ``w_k(x) = sigmoid((x − m_k)/ℓ_k)`` before the distance, and the noise exponent becomes
+  ``¼·noise·Σ_k λ_k (w^σ_k(x_ik) + w^σ_k(x_jk))`` with ``w^σ_k = ∂w_k/∂x + s_k`` (so ``w^σ = 1``
+  gives back the plain ``½·noise·Σλ``). ``ℓ, m, s`` are learned through exp, start at 1, 2, 1, and
+  carry the priors ``−½ℓ²``, ``−½s²`` and ``log m − ½m`` (Gamma, shape 2, rate ½).
 * **Inverting K_uu.** A Cholesky factorisation of ``K_uu + jitter·β·I`` (``jitter`` = 1e-6, relative
   to the kernel's scale, so that a float32 factorisation survives nearly duplicate inducing rows; it is
   part of the objective, so values and gradients stay consistent). If the factor is not finite, the
@@ -43,14 +46,15 @@ Choices, and why:
   hyperparameters at their initial values (λ = 1, β = 5), each to the loose ``initial_tolerance``
   (TolFun = 10); the best is kept. Then ``restarts`` (1) run(s) restart L-BFGS (fresh memory) from the
   best, and a final run goes from the best to ``tolerance`` = 1e-5. Without warping the toolkit's
-  restart is deterministic, so here it only resets the L-BFGS memory.
+  restart is deterministic, so here it only resets the L-BFGS memory; with warping there are 4
+  restarts, each from the best with the warp centres re-drawn, ``m_k ~ Gamma(shape 2, scale 2)``.
 * **Inducing points ("examplesplus", the "GPIRL" curve):** the features of all distinct states in the
   demonstrations (in increasing state order), topped up with uniformly drawn unvisited states until
   there are ``num_inducing`` = 64; no cap when more are visited. ``inducing="all"`` uses every state
   ("GPIRL (all states)", [GP11] §5). Inducing points are states of the training world; their features
   are stored so the model transfers.
-* **Randomness:** ``jax.random.key(config.seed)`` is split into the key that draws the top-up states
-  and one key per initialisation, so the same config and inputs give the same fit.
+* **Randomness:** ``jax.random.key(config.seed)`` is split into the key that draws the top-up states,
+  one key per initialisation and one per restart, so the same config and inputs give the same fit.
 """
 
 from __future__ import annotations
@@ -66,7 +70,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..benchmarks.world import check_int, check_real, resolve_config, set_frozen
+from ..benchmarks.world import check_bool, check_int, check_real, resolve_config, set_frozen
 from ..demos import Demonstrations
 from ..maxent import maxent_gradient, maxent_log_likelihood
 from ..mdp import MDP
@@ -82,6 +86,7 @@ __all__ = [
     "GPIRLResult",
     "ard_kernel",
     "fit_gpirl",
+    "gpirl_kernel",
     "gpirl_objective",
     "inducing_states",
 ]
@@ -99,8 +104,12 @@ class GPIRLConfig:
     * ``num_inducing`` — the count ``"examplesplus"`` tops up to: 64 ([TK]; no cap above it).
     * ``noise`` — 2σ² of the kernel's input-noise term: 1e-2, fixed, not learned ([TK] ``gpirlkernel``).
     * ``initial_lambda`` / ``initial_beta`` — initial ARD weights λ_k and scale β: 1 and 5 ([TK]).
+    * ``warp`` — the warped kernel of SPEC §7.2 (for continuous features): False ([TK] sets ``warp_x = 1``
+      only in the ``*cont.m`` tests). ``initial_warp_scale`` / ``initial_warp_centre`` /
+      ``initial_warp_noise`` — initial ℓ, m, s: 1, 2, 1 ([TK]).
     * ``initialisations`` — random starts ``u ~ Uniform(0, 1)``: 5 ([TK] ``gpirlrun``, SPEC §7.3).
-    * ``restarts`` — restarts from the best start: 1 (the toolkit's deterministic restart without warping).
+    * ``restarts`` — restarts from the best start; ``None`` means the toolkit's: 1 without warping
+      (deterministic), 4 with warping (warp centres re-drawn), SPEC §7.3.
     * ``initial_tolerance`` — ``Σ|∇J|`` tolerance of the starts and restarts: 10 (minFunc TolFun there).
     * ``tolerance`` — ``Σ|∇J|`` tolerance of the final run: 1e-5 (minFunc TolFun).
     * ``progress_tolerance`` — stop when a step's ``max|Δ|`` falls below it: 1e-9 (minFunc TolX).
@@ -116,8 +125,12 @@ class GPIRLConfig:
     noise: float = 1e-2
     initial_lambda: float = 1.0
     initial_beta: float = 5.0
+    warp: bool = False
+    initial_warp_scale: float = 1.0
+    initial_warp_centre: float = 2.0
+    initial_warp_noise: float = 1.0
     initialisations: int = 5
-    restarts: int = 1
+    restarts: int | None = None
     initial_tolerance: float = 10.0
     tolerance: float = 1e-5
     progress_tolerance: float = 1e-9
@@ -132,23 +145,44 @@ class GPIRLConfig:
             raise ValueError(f"inducing must be one of {', '.join(INDUCING_CHOICES)}, got {self.inducing!r}")
         set_frozen(self, "num_inducing", check_int("num_inducing", self.num_inducing, 1))
         positive = {"open_low": True}
-        for name in ("noise", "initial_lambda", "initial_beta", "initial_tolerance", "tolerance", "solver_tolerance"):
+        set_frozen(self, "warp", check_bool("warp", self.warp))
+        for name in ("noise", "initial_lambda", "initial_beta", "initial_tolerance", "tolerance", "solver_tolerance",
+                     "initial_warp_scale", "initial_warp_centre", "initial_warp_noise"):
             set_frozen(self, name, check_real(name, getattr(self, name), 0.0, np.inf, **positive))
         for name in ("progress_tolerance", "jitter"):
             set_frozen(self, name, check_real(name, getattr(self, name), 0.0, np.inf))
         set_frozen(self, "initialisations", check_int("initialisations", self.initialisations, 1))
-        set_frozen(self, "restarts", check_int("restarts", self.restarts, 0))
+        if self.restarts is not None:
+            set_frozen(self, "restarts", check_int("restarts", self.restarts, 0))
         set_frozen(self, "max_iterations", check_int("max_iterations", self.max_iterations, 1))
         set_frozen(self, "memory_size", check_int("memory_size", self.memory_size, 1))
         set_frozen(self, "seed", check_int("seed", self.seed, 0))
 
+    @property
+    def num_restarts(self) -> int:
+        """``restarts``, or the toolkit's count: 4 with warping, 1 without (SPEC §7.3)."""
+        if self.restarts is not None:
+            return self.restarts
+        return 4 if self.warp else 1
+
 
 class GPIRLParams(eqx.Module):
-    """The optimisation variables: ``u [n_u]``, ``log_lambda [D]`` (λ = exp) and ``log_beta`` (β = exp)."""
+    """The optimisation variables: ``u [n_u]``, ``log_lambda [D]`` (λ = exp) and ``log_beta`` (β = exp).
+
+    With the warped kernel also ``log_scale``, ``log_centre``, ``log_noise`` ``[D]`` (ℓ, m, s = exp);
+    they are ``None`` for the plain ARD kernel.
+    """
 
     u: jax.Array
     log_lambda: jax.Array
     log_beta: jax.Array
+    log_scale: jax.Array | None = None
+    log_centre: jax.Array | None = None
+    log_noise: jax.Array | None = None
+
+    @property
+    def warped(self) -> bool:
+        return self.log_centre is not None
 
 
 class GPIRLObjective(eqx.Module):
@@ -188,6 +222,38 @@ def ard_kernel(a: jax.Array, b: jax.Array, log_lambda: jax.Array, log_beta: jax.
     return beta * jnp.exp(jnp.where(diagonal, 0.0, -0.5 * sq - penalty))
 
 
+def _warp(x: jax.Array, params: GPIRLParams) -> tuple[jax.Array, jax.Array]:
+    """Warped coordinates ``w(x)`` and ``w^σ(x) = ∂w/∂x + s`` (SPEC §7.2), both ``[n, D]``."""
+    scale = jnp.exp(params.log_scale)
+    w = jax.nn.sigmoid((x - jnp.exp(params.log_centre)) / scale)
+    return w, w * (1.0 - w) / scale + jnp.exp(params.log_noise)
+
+
+def gpirl_kernel(a: jax.Array, b: jax.Array, params: GPIRLParams, noise: float, *, same: bool) -> jax.Array:
+    """The fit's kernel: :func:`ard_kernel`, or with ``params.warped`` the warped kernel of SPEC §7.2.
+
+    Warped: ``β exp(−½ Σ_k λ_k (w_k(a_ik) − w_k(b_jk))² − 1[i≠j] ¼·noise·Σ_k λ_k (w^σ_ik + w^σ_jk))``.
+    """
+    if not params.warped:
+        return ard_kernel(a, b, params.log_lambda, params.log_beta, noise, same=same)
+    lam = jnp.exp(params.log_lambda)
+    wa, noise_a = _warp(a, params)
+    wb, noise_b = _warp(b, params)
+    penalty = 0.25 * noise * ((noise_a @ lam)[:, None] + (noise_b @ lam)[None, :])
+    exponent = -0.5 * _squared_distances(wa, wb, lam) - penalty
+    if same:
+        exponent = jnp.where(jnp.eye(a.shape[0], dtype=bool), 0.0, exponent)
+    return jnp.exp(params.log_beta) * jnp.exp(exponent)
+
+
+def _warp_log_prior(params: GPIRLParams) -> jax.Array:
+    """``Σ_k −½ℓ_k² − ½s_k² + log m_k − ½m_k`` (Gaussian ℓ, s; Gamma(2, rate ½) m), SPEC §7.2; 0 unwarped."""
+    if not params.warped:
+        return jnp.asarray(0.0, params.u.dtype)
+    scale, centre, noise = (jnp.exp(x) for x in (params.log_scale, params.log_centre, params.log_noise))
+    return jnp.sum(-0.5 * scale**2 - 0.5 * noise**2 + params.log_centre - 0.5 * centre)
+
+
 class _Inverse(NamedTuple):
     matrix: jax.Array  # K⁻¹ (or the pseudo-inverse)
     log_det: jax.Array
@@ -218,7 +284,7 @@ def _safe_inverse(k: jax.Array) -> _Inverse:
 
 
 def _kernel_uu(inducing, params, noise, jitter):
-    k = ard_kernel(inducing, inducing, params.log_lambda, params.log_beta, noise, same=True)
+    k = gpirl_kernel(inducing, inducing, params, noise, same=True)
     return k + jitter * jnp.exp(params.log_beta) * jnp.eye(k.shape[0], dtype=k.dtype)
 
 
@@ -226,7 +292,7 @@ def _reward_and_log_prior(features, inducing, params, noise, jitter):
     """``r = K_ru K_uu⁻¹ u`` and the GP + hyperprior terms of the log posterior (SPEC §7.1)."""
     inverse = _safe_inverse(_kernel_uu(inducing, params, noise, jitter))
     alpha = inverse.matrix @ params.u
-    k_ru = ard_kernel(features, inducing, params.log_lambda, params.log_beta, noise, same=False)
+    k_ru = gpirl_kernel(features, inducing, params, noise, same=False)
     n_u = params.u.shape[0]
     log_prior = (
         -0.5 * params.u @ alpha
@@ -234,6 +300,7 @@ def _reward_and_log_prior(features, inducing, params, noise, jitter):
         - 0.5 * n_u * math.log(2.0 * math.pi)
         - 0.5 * jnp.sum(inverse.matrix**2)  # tr(K⁻²) = Σ_ij (K⁻¹)²_ij, K⁻¹ symmetric
         - jnp.sum(jnp.log1p(jnp.exp(params.log_lambda)))  # −Σ log(λ_k + 1)
+        + _warp_log_prior(params)
     )
     return k_ru @ alpha, log_prior, inverse.fallback
 
@@ -274,8 +341,14 @@ def _line_search_value(mdp, features, inducing, demos, noise, jitter, init_v, in
 def _check_params(params: GPIRLParams, num_inducing: int, depth: int, dtype: Any) -> GPIRLParams:
     if not isinstance(params, GPIRLParams):
         raise ValueError(f"params must be a GPIRLParams, got {type(params).__name__}")
+    warp_fields = ("log_scale", "log_centre", "log_noise")
+    given = [getattr(params, name) is not None for name in warp_fields]
+    if any(given) and not all(given):
+        raise ValueError(f"params must give all of {', '.join(warp_fields)} (warped kernel) or none of them")
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), params)
-    for name, shape in (("u", (num_inducing,)), ("log_lambda", (depth,)), ("log_beta", ())):
+    shapes = {"u": (num_inducing,), "log_lambda": (depth,), "log_beta": ()}
+    shapes.update({name: (depth,) for name in warp_fields} if all(given) else {})
+    for name, shape in shapes.items():
         if getattr(params, name).shape != shape:
             raise ValueError(f"params.{name} must have shape {shape}, got {tuple(getattr(params, name).shape)}")
     return params
@@ -427,15 +500,36 @@ class GPIRLResult(eqx.Module):
 
 
 def initial_params(num_inducing: int, depth: int, config: GPIRLConfig, key: jax.Array, first: bool, dtype: Any):
-    """``u ~ Uniform(0, 1)`` (mean-subtracted for the first start, [TK]); λ, β at their initial values."""
+    """``u ~ Uniform(0, 1)`` (mean-subtracted for the first start, [TK]); hyperparameters at their initial values."""
     u = jax.random.uniform(key, (num_inducing,), dtype)
     if first:
         u = u - jnp.mean(u)
+
+    def constant(value):
+        return jnp.full((depth,), math.log(value), dtype)
+
+    warp = {}
+    if config.warp:
+        warp = {"log_scale": constant(config.initial_warp_scale), "log_centre": constant(config.initial_warp_centre),
+                "log_noise": constant(config.initial_warp_noise)}
     return GPIRLParams(
-        u=u,
-        log_lambda=jnp.full((depth,), math.log(config.initial_lambda), dtype),
-        log_beta=jnp.asarray(math.log(config.initial_beta), dtype),
+        u=u, log_lambda=constant(config.initial_lambda), log_beta=jnp.asarray(math.log(config.initial_beta), dtype),
+        **warp,
     )
+
+
+def restart_params(best: GPIRLParams, key: jax.Array) -> GPIRLParams:
+    """The restart point of SPEC §7.3: ``best``, with warp centres re-drawn ``m_k ~ Gamma(2, scale 2)``."""
+    if not best.warped:
+        return best  # the toolkit's restart without warping is deterministic
+    centre = 2.0 * jax.random.gamma(key, 2.0, best.log_centre.shape, best.log_centre.dtype)
+    return eqx.tree_at(lambda p: p.log_centre, best, jnp.log(centre))
+
+
+def fit_keys(config: GPIRLConfig) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Keys from ``config.seed``: the top-up states', one per initialisation, one per restart."""
+    keys = jax.random.split(jax.random.key(config.seed), 1 + config.initialisations + config.num_restarts)
+    return keys[0], keys[1 : 1 + config.initialisations], keys[1 + config.initialisations :]
 
 
 def fit_gpirl(mdp: MDP, features: Any, demos: Demonstrations, config: GPIRLConfig | None = None) -> GPIRLResult:
@@ -449,13 +543,17 @@ def fit_gpirl(mdp: MDP, features: Any, demos: Demonstrations, config: GPIRLConfi
     demos.validate(mdp)
     dtype = _working_dtype(mdp, state_features)
     state_features = state_features.astype(dtype)
-    inducing_key, *start_keys = jax.random.split(jax.random.key(config.seed), 1 + config.initialisations)
+    inducing_key, start_keys, restart_keys = fit_keys(config)
     states = inducing_states(
         demos, mdp.num_states, choice=config.inducing, count=config.num_inducing, key=inducing_key
     )
     inducing = state_features[states]
-    static = {"noise": config.noise, "jitter": config.jitter, "solver_tolerance": config.solver_tolerance,
-                  "memory_size": config.memory_size}
+    static = {
+        "noise": config.noise,
+        "jitter": config.jitter,
+        "solver_tolerance": config.solver_tolerance,
+        "memory_size": config.memory_size,
+    }
 
     def run(start, tolerance):
         return _run(mdp, state_features, inducing, demos, start, jnp.asarray(config.max_iterations, jnp.int32),
@@ -469,8 +567,8 @@ def fit_gpirl(mdp: MDP, features: Any, demos: Demonstrations, config: GPIRLConfi
         total += int(outcome[1])
         if best is None or _better(outcome, best):
             best = outcome
-    for _ in range(config.restarts):
-        outcome = run(best[0], config.initial_tolerance)
+    for key in restart_keys:
+        outcome = run(restart_params(best[0], key), config.initial_tolerance)
         total += int(outcome[1])
         if _better(outcome, best):
             best = outcome
