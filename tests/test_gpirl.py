@@ -201,7 +201,7 @@ def test_inducing_states_are_the_demonstrated_ones_topped_up_to_64():
 
 
 #: Short fits keep the file fast; the defaults (5 starts, 2000 iterations) are exercised by the bench.
-FAST = GPIRLConfig(initialisations=2, max_iterations=300)
+FAST = GPIRLConfig(initialisations=1, max_iterations=200)
 
 
 @pytest.fixture(scope="module")
@@ -264,7 +264,7 @@ def test_warped_kernel_recovers_the_reward_from_continuous_features():
     world = deepirl.make("objectworld", seed=0, size=8, placement=0.1)
     demos = sample_expert_demonstrations(world, 32, key=demonstration_key(0))
     features = world.features("continuous")
-    config = GPIRLConfig(warp=True, initialisations=1, restarts=1, max_iterations=300)
+    config = GPIRLConfig(warp=True, initialisations=1, restarts=1, max_iterations=200)
     result = fit_gpirl(world.mdp, features, demos, config)
     assert result.params.warped and result.params.log_centre.shape == (4,)
     evd = float(expected_value_difference(world.mdp, world.true_reward, result(features)))
@@ -330,3 +330,12 @@ def test_bad_inputs_raise_clear_errors():
 def test_config_validation(field, value, message):
     with pytest.raises(ValueError, match=message):
         GPIRLConfig(**{field: value})
+
+
+def test_all_states_variant_uses_every_state_as_an_inducing_point():
+    # The determinism test's problem: same shapes, so the compiled run is reused.
+    mdp, features, demos = _random_problem(5, 3, 20, seed=6)
+    result = fit_gpirl(mdp, features, demos, GPIRLConfig(inducing="all", initialisations=1, max_iterations=3))
+    np.testing.assert_array_equal(np.asarray(result.inducing_states), np.arange(25))
+    np.testing.assert_array_equal(np.asarray(result.inducing_features), np.asarray(features))
+    assert result.params.u.shape == (25,) and int(result.iterations) <= 3 * 3
