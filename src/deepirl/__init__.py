@@ -4,8 +4,11 @@ Public names are re-exported here; everything else is internal. Conventions (axe
 action order, reward and discount) are fixed in docs/conventions.md.
 """
 
+from .baselines import GPIRLConfig as GPIRLConfig
+from .baselines import GPIRLResult as GPIRLResult
 from .baselines import LinearMaxEntConfig as LinearMaxEntConfig
 from .baselines import LinearMaxEntResult as LinearMaxEntResult
+from .baselines import fit_gpirl as fit_gpirl
 from .baselines import fit_linear_maxent as fit_linear_maxent
 from .benchmarks import Binaryworld as Binaryworld
 from .benchmarks import BinaryworldConfig as BinaryworldConfig
