@@ -100,6 +100,29 @@ def test_train_maxent(tmp_path, capsys):
     }
 
 
+@pytest.mark.parametrize("features,warped", [("discrete", False), ("continuous", True)])
+def test_train_gpirl_and_reload_its_model(tmp_path, capsys, features, warped):
+    status, out, err = run(["train", *SMALL, "--features", features, "--algo", "gpirl", "--demos", "8",
+                            "--iterations", "15", "--out", tmp_path], capsys)
+    assert status == 0 and err == "", err
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["config"]["algo"] == "gpirl" and metrics["config"]["gpirl"]["warp"] is warped
+    info = read_model_info(tmp_path / "model")["model"]
+    assert info["class"] == "GPIRLResult" and info["warped"] is warped
+    # The reloaded GP scores exactly what the command scored with the model in memory.
+    train_world = make("objectworld", seed=SEED, size=8)
+    reloaded = predict(load_model(tmp_path / "model"), train_world.features(features))
+    scores = score_reward(train_world.mdp, train_world.true_reward, reloaded)
+    assert float(scores.evd) == pytest.approx(metrics["evd_train"], abs=1e-6)
+    # It transfers to another world (discrete depth depends on the size: keep it) and reloads to the
+    # same predictions bit for bit.
+    world = make("objectworld", seed=5, size=8)
+    reward = predict(load_model(tmp_path / "model"), world.features(features))
+    assert reward.shape == (8, 8) and np.all(np.isfinite(reward))
+    again = predict(load_model(tmp_path / "model"), world.features(features))
+    np.testing.assert_array_equal(reward, again)
+
+
 def test_predict_on_another_size_and_layout(trained, tmp_path, capsys):
     features = np.asarray(make("objectworld", seed=5, size=11).features("continuous"))
     np.save(tmp_path / "f.npy", features)

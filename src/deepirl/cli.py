@@ -8,7 +8,8 @@ field of a registered benchmark's config; each applies only to the benchmarks th
 
 ``deepirl train --env objectworld --features continuous --demos 64 --seed 0 --out DIR`` builds the
 world of the seed, samples N expert demonstrations (``demonstration_key(seed)``), learns a reward
-(``--algo deepirl``: :func:`deepirl.fit`; ``--algo maxent``: the linear-MaxEnt baseline), scores it on
+(``--algo deepirl``: :func:`deepirl.fit`; ``--algo maxent``: the linear-MaxEnt baseline;
+``--algo gpirl``: GPIRL), scores it on
 the world and on the run's four transfer worlds (SPEC §2.6: run = seed + 1) and writes
 ``DIR/metrics.json``, the saved model ``DIR/model/`` (:mod:`deepirl.saved`), ``DIR/world.npz`` (as
 ``deepirl world`` writes it), ``DIR/demos.npz`` (states, actions, mask) and ``DIR/reward.png``.
@@ -177,7 +178,7 @@ def _run_world(args: argparse.Namespace) -> int:
 
 # --- deepirl train ---------------------------------------------------------------------------------
 
-ALGORITHMS = ("deepirl", "maxent")
+ALGORITHMS = ("deepirl", "maxent", "gpirl")
 #: Options of the deep trainer, with their dest; None means "not given" (the config's default is used).
 _DEEP_OPTIONS = {
     "model": "--model",
@@ -222,11 +223,11 @@ def _add_train_command(subparsers: Any) -> None:
         ),
     )
     _add_world_arguments(parser, feature_help="feature kind, e.g. continuous, discrete, neighbourhood", features_required=True)
-    parser.add_argument("--algo", choices=ALGORITHMS, default="deepirl", help="deepirl (default) or linear maxent")
+    parser.add_argument("--algo", choices=ALGORITHMS, default="deepirl", help="deepirl (default), linear maxent or gpirl")
     parser.add_argument("--demos", required=True, type=_positive_int, metavar="N", help="number of demonstrations")
     parser.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
     parser.add_argument("--expert", choices=EXPERTS, default="soft", help="the demonstrator (default soft)")
-    parser.add_argument("--iterations", type=_positive_int, default=None, help="deepirl default 1000, maxent 500")
+    parser.add_argument("--iterations", type=_positive_int, default=None, help="deepirl default 1000, maxent 500, gpirl 2000 (L-BFGS)")
     deep = parser.add_argument_group("deepirl only (defaults: deepirl.train.recommended_configs for the feature kind)")
     deep.add_argument("--model", choices=("mlp", "linear", "conv"), default=None, help="reward network (mlp)")
     deep.add_argument("--hidden", type=_positive_int, nargs="+", default=None, metavar="WIDTH", help="hidden widths (64 64)")
@@ -275,11 +276,15 @@ def _algorithm_configs(args: argparse.Namespace) -> dict[str, Any]:
     if args.algo == "deepirl":
         model, optimiser, train = _deep_configs(args)
         return {"model": model, "optimiser": optimiser, "train": train}
-    from .baselines import LinearMaxEntConfig
+    from .baselines import GPIRLConfig, LinearMaxEntConfig
 
     given = [flag for dest, flag in _DEEP_OPTIONS.items() if getattr(args, dest) is not None]
     if given:
         raise UsageError(f"deepirl train: {given[0]} applies to --algo deepirl only")
+    if args.algo == "gpirl":
+        # The toolkit pairs continuous features with the warped kernel, discrete with plain ARD (SPEC §2.3).
+        iterations = _given(args, "iterations", GPIRLConfig().max_iterations)
+        return {"gpirl": GPIRLConfig(warp=args.features == "continuous", max_iterations=iterations, seed=args.seed)}
     iterations = _given(args, "iterations", LinearMaxEntConfig().max_iterations)
     return {"maxent": LinearMaxEntConfig(max_iterations=iterations, seed=args.seed)}
 
@@ -288,12 +293,13 @@ def _fit(args: argparse.Namespace, configs: dict[str, Any], world: Any, demos: A
     """The trained model and a summary of how its fit ended."""
     import jax
 
-    from .baselines import fit_linear_maxent
+    from .baselines import fit_gpirl, fit_linear_maxent
     from .train import Problem, fit
 
     features = world.features(args.features)
-    if args.algo == "maxent":
-        result = jax.block_until_ready(fit_linear_maxent(world.mdp, features, demos, configs["maxent"]))
+    if args.algo in ("maxent", "gpirl"):
+        fit_baseline = fit_linear_maxent if args.algo == "maxent" else fit_gpirl
+        result = jax.block_until_ready(fit_baseline(world.mdp, features, demos, configs[args.algo]))
         summary = {"objective": float(result.objective), "iterations": int(result.iterations), "converged": bool(result.converged)}
         return result, summary
     problem = Problem(world.mdp, features, demos)

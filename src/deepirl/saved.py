@@ -33,6 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .baselines.gpirl import GPIRLParams, GPIRLResult
 from .baselines.linear_maxent import LinearMaxEntResult
 from .rewards import ConvReward, FeatureScaler, LinearReward, MLPReward, StandardisedReward
 
@@ -55,7 +56,7 @@ FORMAT_VERSION = 1
 MODEL_FILE = "model.json"
 WEIGHTS_FILE = "weights.eqx"
 
-SavedModel = LinearReward | MLPReward | ConvReward | StandardisedReward | LinearMaxEntResult
+SavedModel = LinearReward | MLPReward | ConvReward | StandardisedReward | LinearMaxEntResult | GPIRLResult
 
 
 # --- atomic writes ---------------------------------------------------------------------------------
@@ -115,9 +116,18 @@ def _describe(model: Any) -> dict[str, Any]:
             "in_features": model.num_features,
             "constant_feature": model.constant_feature,
         }
+    if isinstance(model, GPIRLResult):
+        return {
+            "class": "GPIRLResult",
+            "in_features": model.num_features,
+            "num_inducing": int(model.inducing_features.shape[0]),
+            "warped": bool(model.params.warped),
+            "noise": float(model.noise),
+            "jitter": float(model.jitter),
+        }
     raise ValueError(
         f"cannot save a {type(model).__name__}; saved models are LinearReward, MLPReward, ConvReward, "
-        "StandardisedReward or LinearMaxEntResult"
+        "StandardisedReward, LinearMaxEntResult or GPIRLResult"
     )
 
 
@@ -149,6 +159,29 @@ def _build(spec: dict[str, Any], dtype: Any) -> Any:
             converged=jnp.zeros((), bool),
             constant_feature=constant,
             num_features=depth,
+        )
+    if kind == "GPIRLResult":
+        inducing, warped = int(spec["num_inducing"]), bool(spec["warped"])
+        per_feature = (lambda: jnp.zeros(depth, dtype)) if warped else (lambda: None)  # noqa: E731
+        params = GPIRLParams(
+            u=jnp.zeros(inducing, dtype),
+            log_lambda=jnp.zeros(depth, dtype),
+            log_beta=jnp.zeros((), dtype),
+            log_scale=per_feature(),
+            log_centre=per_feature(),
+            log_noise=per_feature(),
+        )
+        return GPIRLResult(
+            inducing_features=jnp.zeros((inducing, depth), dtype),
+            inducing_states=jnp.zeros(inducing, jnp.int32),
+            params=params,
+            iterations=jnp.zeros((), jnp.int32),
+            objective=jnp.zeros((), dtype),
+            gradient_norm=jnp.zeros((), dtype),
+            converged=jnp.zeros((), bool),
+            fallback=jnp.zeros((), bool),
+            noise=float(spec["noise"]),
+            jitter=float(spec["jitter"]),
         )
     raise ValueError(f"unknown model class {kind!r}")
 
@@ -243,7 +276,7 @@ def load_model(directory: str | os.PathLike) -> SavedModel:
 
 def feature_depth(model: SavedModel) -> int:
     """The feature depth ``D`` the model expects."""
-    return model.num_features if isinstance(model, LinearMaxEntResult) else model.in_features
+    return model.num_features if isinstance(model, (LinearMaxEntResult, GPIRLResult)) else model.in_features
 
 
 def predict(model: SavedModel, features: Any) -> np.ndarray:
