@@ -7,6 +7,12 @@ they converged; called eagerly, they also warn (:class:`NotConvergedWarning`) wh
 Inside the loops the per-action quantities are kept as tuples of ``[S]`` arrays and combined
 elementwise: this lets XLA fuse a whole sweep into one pass over the states (stacking them into one
 ``[S, A]`` array and reducing was several times slower on the grid).
+
+The discounted solvers (soft value iteration, policy evaluation, visitation) use Anderson
+acceleration on problems of up to ``ANDERSON_MAX_STATES`` states — about a third of the sweeps, with
+the same stopping test and returned point as plain iteration — and plain iteration above, where the
+extra passes over its history cost more than they save (docs/performance.md). Hard value iteration
+(a max, not smooth) and the goal-conditioned solver (values from -inf) always iterate plainly.
 """
 
 from __future__ import annotations
