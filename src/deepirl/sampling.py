@@ -56,22 +56,17 @@ def demonstration_key(seed: int) -> jax.Array:
 
 
 def _successor_table(mdp: MDP) -> tuple[jax.Array, jax.Array]:
-    """Successors and probabilities ``[S, A, K]`` of every ``(s, a)``, traceable for grids.
+    """Successors and probabilities ``[S, A, K]`` of every ``(s, a)``; traceable for grids.
 
-    A grid's successors are the intended cells of the 5 moves (a static table); the probability of
-    move ``k`` under action ``a`` is ``d`` if ``k == a`` else ``(1 - d) / 4``. Built here from the
-    ``determinism`` leaf so sampling can be jitted and vmapped over worlds; other MDPs use their
-    (eager) tabular form.
+    A grid's probabilities are cast back to its ``determinism`` dtype: ``to_tabular`` stores them in
+    the default float dtype, and the draws must not depend on the x64 mode (d and (1 − d) / 4 are
+    exact in both). Successors take the default integer dtype, that of the sampled states.
     """
-    if isinstance(mdp, GridMDP):
-        moves = jnp.asarray(mdp.successor_table())  # [S, K]: intended cell of move k
-        num_actions = mdp.num_actions
-        successors = jnp.broadcast_to(moves[:, None, :], (mdp.num_states, num_actions, num_actions))
-        slip = (1.0 - mdp.determinism) / 4.0
-        probs = jnp.where(jnp.eye(num_actions, dtype=bool), mdp.determinism, slip)
-        return successors, jnp.broadcast_to(probs, successors.shape)
     tabular = mdp.to_tabular()
-    return tabular.successors, tabular.probs
+    successors = tabular.successors.astype(jnp.result_type(int))
+    if isinstance(mdp, GridMDP):
+        return successors, tabular.probs.astype(mdp.determinism.dtype)
+    return successors, tabular.probs
 
 
 def _log(p: jax.Array) -> jax.Array:

@@ -224,7 +224,6 @@ class TrainState(eqx.Module):
     d: jax.Array  # visitation of the last solve: the next warm start
     best_params: Any
     best_objective: jax.Array
-    iteration: jax.Array
 
 
 class StepRecord(eqx.Module):
@@ -264,7 +263,6 @@ def _make_step(problem: Problem, static: Any, optimiser, stats: MaxEntStatistics
             solved.visitation,
             best_params,
             jnp.maximum(objective, state.best_objective),
-            state.iteration + 1,
         )
         record = StepRecord(objective, solved.log_likelihood, solved.converged, solved.value_sweeps + solved.visitation_sweeps)
         return new_state, record
@@ -384,7 +382,7 @@ def _initial_state(models, optimiser, problem: Problem, stats: MaxEntStatistics,
     dtype = stats.state_counts.dtype
     v = jnp.zeros(shape + (problem.mdp.num_states,), dtype)
     d = jnp.broadcast_to(stats.state_counts, shape + stats.state_counts.shape)
-    return TrainState(params, opt_state, v, d, params, jnp.full(shape, -jnp.inf, dtype), jnp.zeros(shape, jnp.int32))
+    return TrainState(params, opt_state, v, d, params, jnp.full(shape, -jnp.inf, dtype))
 
 
 def fit(
