@@ -39,6 +39,8 @@ from typing import Any
 
 import numpy as np
 
+from .methods import METHODS
+
 __all__ = ["main", "build_parser", "COMMANDS", "UsageError"]
 
 
@@ -178,7 +180,8 @@ def _run_world(args: argparse.Namespace) -> int:
 
 # --- deepirl train ---------------------------------------------------------------------------------
 
-ALGORITHMS = ("deepirl", "maxent", "gpirl")
+#: The methods ``--algo`` accepts (the registry in :mod:`deepirl.methods`).
+ALGORITHMS = METHODS
 #: Options of the deep trainer, with their dest; None means "not given" (the config's default is used).
 _DEEP_OPTIONS = {
     "model": "--model",
@@ -247,70 +250,48 @@ def _given(args: argparse.Namespace, dest: str, default: Any) -> Any:
     return default if value is None else value
 
 
-def _deep_configs(args: argparse.Namespace) -> tuple[Any, Any, Any]:
-    """ModelConfig, OptimiserConfig, TrainConfig from the options; unset ones take the measured
-    recommendation for the feature kind (:func:`deepirl.train.recommended_configs`)."""
-    from .train import ModelConfig, OptimiserConfig, TrainConfig, recommended_configs
-
-    model_defaults, opt_defaults, train_defaults = recommended_configs(args.features, args.demos)
-    model = ModelConfig(
-        kind=_given(args, "model", model_defaults.kind),
-        hidden=tuple(_given(args, "hidden", model_defaults.hidden)),
-        standardise=_given(args, "standardise", model_defaults.standardise),
-    )
-    optimiser = OptimiserConfig(
-        name=_given(args, "optimiser", opt_defaults.name),
-        learning_rate=_given(args, "lr", opt_defaults.learning_rate),
-        weight_decay=_given(args, "weight_decay", opt_defaults.weight_decay),
-    )
-    train = TrainConfig(
-        iterations=_given(args, "iterations", train_defaults.iterations),
-        restarts=_given(args, "restarts", train_defaults.restarts),
-        seed=args.seed,
-    )
-    return model, optimiser, train
-
-
 def _algorithm_configs(args: argparse.Namespace) -> dict[str, Any]:
-    """The configs of the chosen algorithm, built (and so checked) before any work is done."""
-    if args.algo == "deepirl":
-        model, optimiser, train = _deep_configs(args)
-        return {"model": model, "optimiser": optimiser, "train": train}
-    from .baselines import GPIRLConfig, LinearMaxEntConfig
+    """The configs of the chosen algorithm, built (and so checked) before any work is done: the
+    method's defaults for the feature kind (:func:`deepirl.methods.default_configs`), with the
+    options given on the command line replacing their fields."""
+    from .methods import default_configs
 
+    configs = default_configs(args.algo, args.features, args.demos, seed=args.seed)
+    if args.algo == "deepirl":
+        model, optimiser, train = configs["model"], configs["optimiser"], configs["train"]
+        model = dataclasses.replace(
+            model,
+            kind=_given(args, "model", model.kind),
+            hidden=tuple(_given(args, "hidden", model.hidden)),
+            standardise=_given(args, "standardise", model.standardise),
+        )
+        optimiser = dataclasses.replace(
+            optimiser,
+            name=_given(args, "optimiser", optimiser.name),
+            learning_rate=_given(args, "lr", optimiser.learning_rate),
+            weight_decay=_given(args, "weight_decay", optimiser.weight_decay),
+        )
+        train = dataclasses.replace(
+            train,
+            iterations=_given(args, "iterations", train.iterations),
+            restarts=_given(args, "restarts", train.restarts),
+        )
+        return {"model": model, "optimiser": optimiser, "train": train}
     given = [flag for dest, flag in _DEEP_OPTIONS.items() if getattr(args, dest) is not None]
     if given:
         raise UsageError(f"deepirl train: {given[0]} applies to --algo deepirl only")
-    if args.algo == "gpirl":
-        # The toolkit pairs continuous features with the warped kernel, discrete with plain ARD (SPEC §2.3).
-        iterations = _given(args, "iterations", GPIRLConfig().max_iterations)
-        return {"gpirl": GPIRLConfig(warp=args.features == "continuous", max_iterations=iterations, seed=args.seed)}
-    iterations = _given(args, "iterations", LinearMaxEntConfig().max_iterations)
-    return {"maxent": LinearMaxEntConfig(max_iterations=iterations, seed=args.seed)}
+    (name, config), = configs.items()
+    return {name: dataclasses.replace(config, max_iterations=_given(args, "iterations", config.max_iterations))}
 
 
 def _fit(args: argparse.Namespace, configs: dict[str, Any], world: Any, demos: Any) -> tuple[Any, dict[str, Any]]:
     """The trained model and a summary of how its fit ended."""
-    import jax
+    from .methods import fit_method
 
-    from .baselines import fit_gpirl, fit_linear_maxent
-    from .train import Problem, fit
-
-    features = world.features(args.features)
-    if args.algo in ("maxent", "gpirl"):
-        fit_baseline = fit_linear_maxent if args.algo == "maxent" else fit_gpirl
-        result = jax.block_until_ready(fit_baseline(world.mdp, features, demos, configs[args.algo]))
-        summary = {"objective": float(result.objective), "iterations": int(result.iterations), "converged": bool(result.converged)}
-        return result, summary
-    problem = Problem(world.mdp, features, demos)
-    result = fit(problem, *configs.values(), checkpoint_dir=args.out / "checkpoint", progress=None)
-    summary = {
-        "objective": result.objective,
-        "iterations": result.iterations,
-        "stopped_early": result.stopped_early,
-        "solver_converged": result.solver_converged,
-    }
-    return result.model, summary
+    return fit_method(
+        args.algo, world.mdp, world.features(args.features), demos, configs,
+        checkpoint_dir=args.out / "checkpoint", progress=None,
+    )
 
 
 def _finite(value: Any) -> Any:
