@@ -8,9 +8,9 @@ scored by the standard EVD (SPEC §5.1) on the training world and on its 4 trans
 [GP11] Fig. 1 values, and the wall time per fit. The number of inducing points differs between runs
 (it is the number of distinct demonstrated states), so each fit compiles its own shape: the time
 includes compilation (reported separately by ``--warm-up``, which fits every run twice).
-Writes bench/results/gpirl_<features>.json and prints a Markdown table.
+Writes bench/results/gpirl_<features>_N<N>.json per N and prints a Markdown table.
 
-Usage: ``python bench/gpirl_sweep.py [--seeds 8] [--demos 32] [--features discrete] [--warm-up]``. Not part of the test suite.
+Usage: ``python bench/gpirl_sweep.py [--seeds 8] [--demos 32 [64 ...]] [--features discrete] [--warm-up]``. Not part of the test suite.
 """
 
 from __future__ import annotations
@@ -77,32 +77,37 @@ def one_run(run: int, num_demos: int, kind: str, warm_up: bool) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=8)
-    parser.add_argument("--demos", type=int, default=32)
+    parser.add_argument("--demos", type=int, nargs="+", default=[32], help="one sweep per N")
     parser.add_argument("--features", choices=("discrete", "continuous"), default="discrete")
     parser.add_argument("--warm-up", action="store_true", help="fit each run twice and time the second")
     args = parser.parse_args()
-    runs = []
-    for run in range(1, args.seeds + 1):
-        runs.append(one_run(run, args.demos, args.features, args.warm_up))
-        r = runs[-1]
-        print(f"run {run}: training EVD {r['training_evd']:.2f}, transfer {np.mean(r['transfer_evd']):.2f}, "
-              f"{r['fit_s']:.1f} s, n_u {r['inducing']}", flush=True)
-    summary = protocol_summary([r["training_evd"] for r in runs], [e for r in runs for e in r["transfer_evd"]])
-    out = Path(__file__).parent / "results" / f"gpirl_{args.features}.json"
-    out.parent.mkdir(exist_ok=True)
-    meta = {"seeds": args.seeds, "demos": args.demos, "features": args.features, "platform": platform.platform(),
-            "jax": jax.__version__, "device": str(jax.devices()[0]), "x64": bool(jax.config.jax_enable_x64)}
-    out.write_text(json.dumps({"meta": meta, "summary": summary, "runs": runs}, indent=2))
-    published = PUBLISHED[args.features].get(args.demos, ("–", "–"))
     print("| features | N | training EVD | published | transfer EVD | published | s / fit | iterations (mean) | converged |")
     print("|---|---|---|---|---|---|---|---|---|")
-    print(
-        f"| {args.features} | {args.demos} | {summary['training_mean']:.2f} ± {summary['training_se']:.2f} | {published[0]} "
+    for num_demos in args.demos:
+        print(sweep(args, num_demos), flush=True)
+
+
+def sweep(args: argparse.Namespace, num_demos: int) -> str:
+    """All runs at one N: writes bench/results/gpirl_<features>_N<N>.json, returns the table row."""
+    runs = []
+    for run in range(1, args.seeds + 1):
+        runs.append(one_run(run, num_demos, args.features, args.warm_up))
+        r = runs[-1]
+        print(f"N {num_demos} run {run}: training EVD {r['training_evd']:.2f}, transfer {np.mean(r['transfer_evd']):.2f}, "
+              f"{r['fit_s']:.1f} s, n_u {r['inducing']}", flush=True)
+    summary = protocol_summary([r["training_evd"] for r in runs], [e for r in runs for e in r["transfer_evd"]])
+    out = Path(__file__).parent / "results" / f"gpirl_{args.features}_N{num_demos}.json"
+    out.parent.mkdir(exist_ok=True)
+    meta = {"seeds": args.seeds, "demos": num_demos, "features": args.features, "platform": platform.platform(),
+            "jax": jax.__version__, "device": str(jax.devices()[0]), "x64": bool(jax.config.jax_enable_x64)}
+    out.write_text(json.dumps({"meta": meta, "summary": summary, "runs": runs}, indent=2))
+    published = PUBLISHED[args.features].get(num_demos, ("–", "–"))
+    return (
+        f"| {args.features} | {num_demos} | {summary['training_mean']:.2f} ± {summary['training_se']:.2f} | {published[0]} "
         f"| {summary['transfer_mean']:.2f} ± {summary['transfer_se']:.2f} | {published[1]} "
         f"| {np.mean([r['fit_s'] for r in runs]):.1f} | {np.mean([r['iterations'] for r in runs]):.0f} "
         f"| {sum(r['converged'] for r in runs)}/{args.seeds} |"
     )
-
 
 if __name__ == "__main__":
     main()

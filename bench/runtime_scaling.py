@@ -1,0 +1,125 @@
+"""GPIRL against DeepIRL: time of one fit as the number of demonstrations and of states grows.
+
+The DeepIRL paper's central practical claim (SPEC §10.4, issue 5) is that DeepIRL's cost per
+iteration does not depend on the number of demonstrations N — they enter only through the
+visitation counts μ_D — while GPIRL's grows with N, because its inducing points are the demonstrated
+states (an ``[S, n_u]`` kernel, an ``n_u × n_u`` Cholesky and ``n_u`` more optimisation variables).
+
+Two scans, on Objectworld (C = 2, discrete features: the toolkit's GPIRL pairing, plain ARD kernel),
+world seed 0, expert demonstrations of length 8 from ``demonstration_key(0)``:
+
+* N ∈ {8, 16, 32, 64, 128, 256} on 32×32;
+* n × n ∈ {16², 32², 48², 64²} states at N = 32.
+
+For every setting, side by side in one process:
+
+* **GPIRL**: one full ``fit_gpirl`` with the default config (5 starts at the loose tolerance, the
+  restart, the final tight run), cold — its shapes depend on n_u, so every setting compiles anew and
+  the time includes that; plus the warm time of one objective-and-gradient evaluation (median of 5)
+  at the first start's parameters.
+* **DeepIRL**: ``deepirl.fit`` with the recommended configs for discrete features
+  (:func:`deepirl.train.recommended_configs`: MLP (64, 64), AdaGrad lr 0.01, 2000 iterations), run
+  twice: the first includes compilation, the second is warm; per-iteration time from the warm run.
+
+Writes bench/results/runtime_scaling.json and prints a Markdown table. Takes 20–40 minutes on the
+2-core CPU. Usage: ``python bench/runtime_scaling.py [--demos 8 16 ...] [--sizes 16 32 ...]``.
+Not part of the test suite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+import deepirl
+from deepirl.baselines.gpirl import GPIRLConfig, fit_gpirl, fit_keys, gpirl_objective, inducing_states, initial_params
+from deepirl.sampling import demonstration_key, sample_expert_demonstrations
+from deepirl.train import Problem, fit, recommended_configs
+
+FEATURES = "discrete"
+SEED = 0
+
+
+def _time(thunk) -> tuple[float, object]:
+    start = time.perf_counter()
+    out = jax.block_until_ready(thunk())
+    return time.perf_counter() - start, out
+
+
+def gpirl_timings(world, features, demos) -> dict:
+    config = GPIRLConfig()
+    fit_s, result = _time(lambda: fit_gpirl(world.mdp, features, demos, config))
+    # One objective + gradient evaluation at the first start, warm: what each L-BFGS step costs.
+    inducing_key, start_keys, _ = fit_keys(config)
+    states = inducing_states(demos, world.mdp.num_states, count=config.num_inducing, key=inducing_key)
+    flat = features.reshape(world.mdp.num_states, -1)
+    params = initial_params(len(states), flat.shape[1], config, start_keys[0], True, flat.dtype)
+
+    def evaluate():
+        return gpirl_objective(world.mdp, flat, flat[states], demos, params)
+
+    _time(evaluate)  # compile
+    evaluation_s = statistics.median(_time(evaluate)[0] for _ in range(5))
+    return {"fit_s": fit_s, "iterations": int(result.iterations), "inducing": int(len(states)),
+            "evaluation_s": evaluation_s}
+
+
+def deepirl_timings(world, features, demos, num_demos) -> dict:
+    model, optimiser, train = recommended_configs(FEATURES, num_demos)
+    problem = Problem(world.mdp, features, demos)
+    cold_s, _ = _time(lambda: fit(problem, model, optimiser, train, progress=False).model)
+    warm_s, result = _time(lambda: fit(problem, model, optimiser, train, progress=False))
+    return {"fit_s": warm_s, "cold_fit_s": cold_s, "iterations": int(result.iterations),
+            "iteration_s": warm_s / max(int(result.iterations), 1)}
+
+
+def one_setting(size: int, num_demos: int) -> dict:
+    world = deepirl.make("objectworld", seed=SEED, size=size)
+    features = world.features(FEATURES)
+    demos = sample_expert_demonstrations(world, num_demos, key=demonstration_key(SEED))
+    row = {"size": size, "states": size * size, "demos": num_demos, "depth": int(features.shape[-1])}
+    row["gpirl"] = gpirl_timings(world, features, demos)
+    row["deepirl"] = deepirl_timings(world, features, demos, num_demos)
+    return row
+
+
+def _row(r: dict) -> str:
+    g, d = r["gpirl"], r["deepirl"]
+    return (
+        f"| {r['size']}² | {r['demos']} | {g['inducing']} | {g['fit_s']:.1f} | {g['iterations']} | "
+        f"{1e3 * g['evaluation_s']:.1f} | {d['fit_s']:.1f} | {d['cold_fit_s']:.1f} | {1e3 * d['iteration_s']:.2f} | "
+        f"{g['fit_s'] / d['fit_s']:.1f} |"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--demos", type=int, nargs="+", default=[8, 16, 32, 64, 128, 256], help="N scan on 32x32")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[16, 32, 48, 64], help="size scan at N = 32")
+    args = parser.parse_args()
+    settings = [(32, n) for n in args.demos] + [(s, 32) for s in args.sizes if (s, 32) not in [(32, n) for n in args.demos]]
+    print("| states | N | GPIRL n_u | GPIRL fit s | GPIRL iterations | GPIRL ms / evaluation "
+          "| DeepIRL fit s (warm) | DeepIRL fit s (cold) | DeepIRL ms / iteration | fit-time ratio |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    rows = []
+    for size, num_demos in settings:
+        rows.append(one_setting(size, num_demos))
+        print(_row(rows[-1]), flush=True)
+    out = Path(__file__).parent / "results" / "runtime_scaling.json"
+    out.parent.mkdir(exist_ok=True)
+    meta = {"features": FEATURES, "seed": SEED, "platform": platform.platform(), "jax": jax.__version__,
+            "device": str(jax.devices()[0]), "x64": bool(jax.config.jax_enable_x64)}
+    out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
+    print(f"-> {out}")
+
+
+if __name__ == "__main__":
+    np.set_printoptions(precision=3)
+    main()
