@@ -283,3 +283,89 @@ def test_accelerated_and_plain_iteration_reach_the_same_fixed_point(x64):
     assert bool(plain_ok) and bool(fast_ok)
     np.testing.assert_allclose(fast, plain, atol=1e-9)
     assert int(fast_sweeps) < 0.6 * int(plain_sweeps)
+
+
+# --- exact hard policy iteration -------------------------------------------------------------------
+
+
+def _numpy_policy_iteration(p, reward, discount, terminal):
+    """Howard's policy iteration with dense exact solves: V*, Q* and the optimal actions."""
+    num_states, num_actions, _ = p.shape
+    actions = np.zeros(num_states, int)
+    for _ in range(1000):
+        policy = np.eye(num_actions)[actions]
+        v = oracles.policy_evaluation(p, reward, policy, discount, terminal)
+        q = reward[:, None] + discount * np.einsum("sat,t->sa", p, v)
+        best = np.argmax(q, axis=1)
+        better = (q[np.arange(num_states), best] > q[np.arange(num_states), actions] + 1e-13) & ~terminal
+        if not better.any():
+            return v, q
+        actions = np.where(better, best, actions)
+    raise AssertionError("the oracle's policy iteration did not stop")
+
+
+@pytest.mark.parametrize("terminal", [False, True])
+def test_policy_iteration_matches_dense_oracle(x64, terminal):
+    for rng, p, discount, term in random_cases(terminal):
+        mdp = tabular_from_dense(p, discount, term)
+        reward = rng.normal(size=p.shape[0])
+        sol = deepirl.policy_iteration(mdp, jnp.asarray(reward), tol=TIGHT)
+        v, q = _numpy_policy_iteration(p, reward, discount, term)
+        assert bool(sol.converged)
+        np.testing.assert_allclose(sol.v, v, atol=ORACLE_ATOL)
+        np.testing.assert_allclose(sol.q, q, atol=ORACLE_ATOL)
+        live = ~term
+        np.testing.assert_array_equal(np.asarray(sol.actions)[live], np.argmax(q, axis=1)[live])
+        # Any warm start reaches the same optimum; from the optimal policy one evaluation suffices.
+        start = rng.integers(p.shape[1], size=p.shape[0])
+        warm = deepirl.policy_iteration(mdp, jnp.asarray(reward), init_policy=jnp.asarray(start), tol=TIGHT)
+        np.testing.assert_allclose(warm.q, q, atol=ORACLE_ATOL)
+        again = deepirl.policy_iteration(mdp, jnp.asarray(reward), init_policy=sol.actions, init_v=sol.v, tol=TIGHT)
+        assert int(again.iterations) == 1
+
+
+def test_policy_iteration_matches_value_iteration_on_grids(x64):
+    for height, width, seed in ((5, 6, 0), (8, 8, 1)):
+        grid = deepirl.grid_mdp(height, width, determinism=0.7, discount=0.9)
+        reward = jnp.asarray(np.random.default_rng(seed).normal(scale=3.0, size=height * width))
+        pi = deepirl.policy_iteration(grid, reward, tol=TIGHT)
+        vi = deepirl.value_iteration(grid, reward, tol=TIGHT)
+        assert bool(pi.converged) and 1 < int(pi.iterations) < 20
+        np.testing.assert_allclose(pi.v, vi.v, atol=ORACLE_ATOL)
+        np.testing.assert_allclose(pi.q, vi.q, atol=ORACLE_ATOL)
+        np.testing.assert_array_equal(pi.actions, vi.actions)
+        np.testing.assert_allclose(pi.v, oracles.value_iteration(oracles.grid_dense(height, width, 0.7), np.asarray(reward), 0.9)[0], atol=ORACLE_ATOL)
+
+
+def test_policy_iteration_float32_grid_ties_and_warm_start():
+    grid = deepirl.grid_mdp(32, 32)
+    # Constant reward: every action ties, the greedy policy is "stay" everywhere.
+    flat = deepirl.policy_iteration(grid, jnp.full(1024, 2.0, jnp.float32))
+    assert np.all(np.asarray(flat.actions) == 0) and bool(flat.converged)
+    np.testing.assert_allclose(flat.v, 20.0, rtol=1e-5)
+    rng = np.random.default_rng(5)
+    reward = jnp.asarray(5.0 * (rng.random(1024) < 0.1) - 10.0 * (rng.random(1024) < 0.2), jnp.float32)
+    cold = deepirl.policy_iteration(grid, reward)
+    vi = deepirl.value_iteration(grid, reward, tol=1e-6)
+    np.testing.assert_allclose(cold.v, vi.v, atol=1e-3)
+    nearby = reward.at[500:505].add(2.0)
+    warm = deepirl.policy_iteration(grid, nearby, init_policy=cold.actions, init_v=cold.v)
+    fresh = deepirl.policy_iteration(grid, nearby)
+    np.testing.assert_allclose(warm.q, fresh.q, atol=1e-3)
+    assert int(warm.iterations) < int(fresh.iterations)
+
+
+def test_policy_iteration_reports_non_convergence_and_rejects_bad_policies():
+    grid = deepirl.grid_mdp(6, 6)
+    reward = jnp.asarray(np.random.default_rng(0).normal(size=36), jnp.float32)
+    with pytest.warns(deepirl.NotConvergedWarning, match="policy iteration"):
+        sol = deepirl.policy_iteration(grid, reward, max_policy_iter=1)
+    assert not bool(sol.converged) and int(sol.iterations) == 1
+    with pytest.raises(ValueError, match=r"init_policy must be integer actions of shape \(36,\)"):
+        deepirl.policy_iteration(grid, reward, init_policy=jnp.zeros(35, jnp.int32))
+    with pytest.raises(ValueError, match="init_policy has action 5 at state 3, outside 0..4"):
+        deepirl.policy_iteration(grid, reward, init_policy=jnp.zeros(36, jnp.int32).at[3].set(5))
+    with pytest.raises(ValueError, match="init_policy must be integer actions"):
+        deepirl.policy_iteration(grid, reward, init_policy=jnp.zeros(36))
+    with pytest.raises(ValueError, match="max_policy_iter must be at least 1"):
+        deepirl.policy_iteration(grid, reward, max_policy_iter=0)

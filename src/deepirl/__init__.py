@@ -35,6 +35,7 @@ from .planning import Visitation as Visitation
 from .planning import goal_policy_propagation as goal_policy_propagation
 from .planning import goal_soft_value_iteration as goal_soft_value_iteration
 from .planning import policy_evaluation as policy_evaluation
+from .planning import policy_iteration as policy_iteration
 from .planning import soft_value_iteration as soft_value_iteration
 from .planning import state_visitation as state_visitation
 from .planning import value_iteration as value_iteration

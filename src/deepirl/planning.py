@@ -35,6 +35,7 @@ __all__ = [
     "NotConvergedWarning",
     "soft_value_iteration",
     "value_iteration",
+    "policy_iteration",
     "policy_evaluation",
     "state_visitation",
     "goal_soft_value_iteration",
@@ -578,3 +579,123 @@ def goal_policy_propagation(
         start = (jnp.arange(mdp.num_states) == start).astype(policy.dtype)
     _check_state_vector(mdp, start, "start")
     return _goal_policy_propagation(mdp, policy, start, _goal_mask(mdp, goal), int(horizon))
+
+
+# --- exact hard policy iteration (SPEC §8.1, the NPB-FIRL likelihood's solver) ---------------------
+
+#: Cap on policy-improvement rounds. From a cold start a 32x32 grid needs ~5-10 rounds; warm-started
+#: from a nearby reward's policy, 1-3. The cap only stops a policy that keeps changing.
+DEFAULT_MAX_POLICY_ITER = 1_000
+
+
+def _select_action_values(actions: jax.Array, q: tuple[jax.Array, ...]) -> jax.Array:
+    """``q[actions[s]][s]`` for a deterministic policy, elementwise (fuses into the sweep)."""
+    return functools.reduce(jnp.add, [jnp.where(actions == a, qa, 0.0) for a, qa in enumerate(q)])
+
+
+def _improvement_margin(v: jax.Array, tol: jax.Array, discount: jax.Array) -> jax.Array:
+    """How much better than the current action another must be before policy iteration switches.
+
+    The evaluation stops at ``max|ΔV| <= tol`` plus the dtype allowance of :func:`_change`, so ``V^π``
+    is off by at most ``(tol + allowance) γ / (1 − γ)`` and Q by about as much. Switching only on a
+    gain above twice that bound keeps rounding noise between (near-)tied actions from changing the
+    policy forever; the policy is then optimal to within that margin, ``V^π ≥ V* − margin / (1 − γ)``.
+    ``1 − γ`` is floored at 0.01 for episodic problems with ``γ = 1``.
+    """
+    info = jnp.finfo(v.dtype)
+    allowance = _ULPS * info.eps * jnp.max(jnp.abs(v))
+    return 2.0 * (tol + allowance) / jnp.maximum(1.0 - discount, 0.01)
+
+
+@functools.partial(jax.jit, static_argnames=("max_iter", "max_policy_iter"))
+def _policy_iteration(mdp, reward, init_actions, init_v, tol, max_iter, max_policy_iter):
+    dtype = init_v.dtype
+    reward = reward.astype(dtype)
+    discount = mdp.discount.astype(dtype)
+    tol = jnp.asarray(tol, dtype)
+
+    def evaluate(actions, v0):
+        def step(v):
+            v_new = _select_action_values(actions, _q_values(mdp, reward, v, discount))
+            return jnp.where(mdp.terminal, 0.0, v_new)
+
+        return _solve_fixed_point(step, v0, tol, max_iter)
+
+    def cond(state):
+        rounds, _, _, changed, _ = state
+        return changed & (rounds < max_policy_iter)
+
+    def body(state):
+        rounds, actions, v, _, evaluated = state
+        v, _, ok = evaluate(actions, v)
+        q = _q_values(mdp, reward, v, discount)
+        best_value = functools.reduce(jnp.maximum, q)
+        best = jnp.argmax(jnp.stack(q, axis=1), axis=1).astype(jnp.int32)
+        gain = best_value - _select_action_values(actions, q)
+        improve = (gain > _improvement_margin(v, tol, discount)) & ~mdp.terminal
+        return rounds + 1, jnp.where(improve, best, actions), v, jnp.any(improve), evaluated & ok
+
+    init = (jnp.asarray(0, jnp.int32), init_actions, init_v, jnp.asarray(True), jnp.asarray(True))
+    rounds, _, v, changed, evaluated = jax.lax.while_loop(cond, body, init)
+    q = jnp.stack(_q_values(mdp, reward, v, discount), axis=1)
+    actions = jnp.argmax(q, axis=1).astype(jnp.int32)  # first maximum: ties to the lowest index
+    return HardSolution(v, q, actions, rounds, ~changed & evaluated)
+
+
+def _check_actions(mdp: MDP, actions: jax.Array, name: str) -> None:
+    if actions.shape != (mdp.num_states,) or not jnp.issubdtype(actions.dtype, jnp.integer):
+        raise ValueError(
+            f"{name} must be integer actions of shape ({mdp.num_states},) = [S], "
+            f"got {actions.dtype} of shape {tuple(actions.shape)}"
+        )
+    if _is_concrete(actions):
+        a = np.asarray(actions)
+        bad = (a < 0) | (a >= mdp.num_actions)
+        if bad.any():
+            s = int(np.argmax(bad))
+            raise ValueError(f"{name} has action {a[s]} at state {s}, outside 0..{mdp.num_actions - 1}")
+
+
+def policy_iteration(
+    mdp: MDP,
+    reward: jax.Array,
+    *,
+    init_policy: jax.Array | None = None,
+    init_v: jax.Array | None = None,
+    tol: float = 1e-10,
+    max_iter: int = DEFAULT_MAX_ITER,
+    max_policy_iter: int = DEFAULT_MAX_POLICY_ITER,
+) -> HardSolution:
+    """Exact hard policy iteration: the optimal values, Q and greedy deterministic policy (SPEC §8.1).
+
+    Alternates exact policy evaluation ``V^π = r + γ P_π V^π`` with greedy improvement until no state
+    changes its action. ``init_policy`` (integer actions ``[S]``, default all 0) warm-starts the
+    policy — from the policy of a nearby reward this takes 1-3 rounds — and ``init_v`` (default 0)
+    the first evaluation. Each evaluation iterates the linear fixed point to ``max|ΔV| <= tol``
+    (default 1e-10, or the dtype's resolution), Anderson-accelerated like :func:`policy_evaluation`:
+    on a 32×32 grid that is ≈ 0.4 ms against ≈ 180 ms for a dense ``[S, S]`` LU solve (2-core CPU,
+    docs/npbfirl.md). A state switches action only when another action beats the current one by more
+    than the evaluation's error bound (:func:`_improvement_margin`), so near-ties cannot make the
+    policy cycle. Terminal states keep ``V = 0``.
+
+    Returns :class:`HardSolution` ``(v, q, actions, iterations, converged)``: ``v`` the value of the
+    final policy, ``q = r + γ P v``, ``actions`` the first maximiser of ``q`` (ties to the lowest action
+    index, ``stay`` on grids, as :func:`value_iteration`), ``iterations`` the number of policy
+    evaluations and ``converged`` whether the policy stopped changing with every evaluation converged.
+    """
+    reward = jnp.asarray(reward)
+    _check_reward(mdp, reward)
+    dtype = _working_dtype(mdp, reward)
+    if init_policy is None:
+        init_policy = jnp.zeros((mdp.num_states,), jnp.int32)
+    init_policy = jnp.asarray(init_policy)
+    _check_actions(mdp, init_policy, "init_policy")
+    init_v = jnp.zeros((mdp.num_states,), dtype) if init_v is None else jnp.asarray(init_v, dtype)
+    _check_state_vector(mdp, init_v, "init_v")
+    if int(max_policy_iter) < 1:
+        raise ValueError(f"max_policy_iter must be at least 1, got {max_policy_iter}")
+    result = _policy_iteration(
+        mdp, reward, init_policy.astype(jnp.int32), init_v, tol, int(max_iter), int(max_policy_iter)
+    )
+    _warn_if_not_converged(result, "policy iteration")
+    return result
