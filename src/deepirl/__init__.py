@@ -8,8 +8,11 @@ from .baselines import GPIRLConfig as GPIRLConfig
 from .baselines import GPIRLResult as GPIRLResult
 from .baselines import LinearMaxEntConfig as LinearMaxEntConfig
 from .baselines import LinearMaxEntResult as LinearMaxEntResult
+from .baselines import NPBFIRLConfig as NPBFIRLConfig
+from .baselines import NPBFIRLResult as NPBFIRLResult
 from .baselines import fit_gpirl as fit_gpirl
 from .baselines import fit_linear_maxent as fit_linear_maxent
+from .baselines import fit_npbfirl as fit_npbfirl
 from .benchmarks import Binaryworld as Binaryworld
 from .benchmarks import BinaryworldConfig as BinaryworldConfig
 from .benchmarks import Objectworld as Objectworld

@@ -9,7 +9,7 @@ field of a registered benchmark's config; each applies only to the benchmarks th
 ``deepirl train --env objectworld --features continuous --demos 64 --seed 0 --out DIR`` builds the
 world of the seed, samples N expert demonstrations (``demonstration_key(seed)``), learns a reward
 (``--algo deepirl``: :func:`deepirl.fit`; ``--algo maxent``: the linear-MaxEnt baseline;
-``--algo gpirl``: GPIRL), scores it on
+``--algo gpirl``: GPIRL; ``--algo npbfirl``: NPB-FIRL, binary features only), scores it on
 the world and on the run's four transfer worlds (SPEC §2.6: run = seed + 1) and writes
 ``DIR/metrics.json``, the saved model ``DIR/model/`` (:mod:`deepirl.saved`), ``DIR/world.npz`` (as
 ``deepirl world`` writes it), ``DIR/demos.npz`` (states, actions, mask) and ``DIR/reward.png``.
@@ -220,17 +220,17 @@ def _add_train_command(subparsers: Any) -> None:
         "train",
         help="learn a reward from expert demonstrations on a benchmark world and score it",
         description=(
-            "Build a world, sample N expert demonstrations, learn a reward (deep MaxEnt IRL or linear MaxEnt), "
+            "Build a world, sample N expert demonstrations, learn a reward (deep MaxEnt IRL or a baseline), "
             "score it on the world and on its 4 transfer worlds (SPEC 2.6); write DIR/metrics.json, DIR/model/, "
             "DIR/world.npz, DIR/demos.npz and DIR/reward.png."
         ),
     )
     _add_world_arguments(parser, feature_help="feature kind, e.g. continuous, discrete, neighbourhood", features_required=True)
-    parser.add_argument("--algo", choices=ALGORITHMS, default="deepirl", help="deepirl (default), linear maxent or gpirl")
+    parser.add_argument("--algo", choices=ALGORITHMS, default="deepirl", help="deepirl (default), linear maxent, gpirl or npbfirl (binary features)")
     parser.add_argument("--demos", required=True, type=_positive_int, metavar="N", help="number of demonstrations")
     parser.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
     parser.add_argument("--expert", choices=EXPERTS, default="soft", help="the demonstrator (default soft)")
-    parser.add_argument("--iterations", type=_positive_int, default=None, help="deepirl default 1000, maxent 500, gpirl 2000 (L-BFGS)")
+    parser.add_argument("--iterations", type=_positive_int, default=None, help="deepirl default 1000, maxent 500, gpirl 2000 (L-BFGS), npbfirl 300 (MCMC sweeps)")
     deep = parser.add_argument_group("deepirl only (defaults: deepirl.train.recommended_configs for the feature kind)")
     deep.add_argument("--model", choices=("mlp", "linear", "conv"), default=None, help="reward network (mlp)")
     deep.add_argument("--hidden", type=_positive_int, nargs="+", default=None, metavar="WIDTH", help="hidden widths (64 64)")

@@ -20,7 +20,7 @@ from typing import Any
 __all__ = ["METHODS", "default_configs", "fit_method"]
 
 #: The method names, in the order the paper's figures list them.
-METHODS = ("deepirl", "maxent", "gpirl")
+METHODS = ("deepirl", "maxent", "gpirl", "npbfirl")
 
 
 def _check_method(method: str) -> None:
@@ -40,6 +40,16 @@ def default_configs(method: str, feature_kind: str, num_demos: int, *, seed: int
 
         model, optimiser, train = recommended_configs(feature_kind, num_demos)
         return {"model": model, "optimiser": optimiser, "train": dataclasses.replace(train, seed=seed)}
+    if method == "npbfirl":
+        from .baselines import NPBFIRLConfig
+
+        # Conjunctions of atomic binary features (SPEC §8.1): the toolkit runs FIRL on discrete features only.
+        if feature_kind == "continuous":
+            raise ValueError(
+                "npbfirl needs binary features (conjunctions of 0/1 features, SPEC 8.1); "
+                "use --features discrete on objectworld or neighbourhood on binaryworld, not continuous"
+            )
+        return {"npbfirl": NPBFIRLConfig(seed=seed)}
     if method == "gpirl":
         from .baselines import GPIRLConfig
 
@@ -62,8 +72,8 @@ def fit_method(
 ) -> tuple[Any, dict[str, Any]]:
     """Fit ``method`` with ``configs`` (from :func:`default_configs`); the model and a summary.
 
-    ``checkpoint_dir`` and ``progress`` apply to DeepIRL (:func:`deepirl.fit`); the baselines' fits
-    are single jitted L-BFGS runs.
+    ``checkpoint_dir`` applies to DeepIRL (:func:`deepirl.fit`), ``progress`` to DeepIRL and NPB-FIRL
+    (whose MCMC reports each sweep); the other baselines' fits are single jitted L-BFGS runs.
     """
     _check_method(method)
     import jax
@@ -82,9 +92,12 @@ def fit_method(
             "solver_converged": result.solver_converged,
         }
         return result.model, summary
-    from .baselines import fit_gpirl, fit_linear_maxent
+    from .baselines import fit_gpirl, fit_linear_maxent, fit_npbfirl
 
-    fit_baseline = fit_linear_maxent if method == "maxent" else fit_gpirl
-    result = jax.block_until_ready(fit_baseline(mdp, features, demos, configs[method]))
+    config = configs[method]
+    if method == "npbfirl" and progress is not None:
+        config = dataclasses.replace(config, progress=progress)
+    fit_baseline = {"maxent": fit_linear_maxent, "gpirl": fit_gpirl, "npbfirl": fit_npbfirl}[method]
+    result = jax.block_until_ready(fit_baseline(mdp, features, demos, config))
     summary = {"objective": float(result.objective), "iterations": int(result.iterations), "converged": bool(result.converged)}
     return result, summary

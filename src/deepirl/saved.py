@@ -14,8 +14,9 @@ Both files are written to temporary names and moved into place with ``os.replace
 save leaves the previous pair (or nothing), never a half-written file under the final name.
 
 Supported: :class:`~deepirl.LinearReward`, :class:`~deepirl.MLPReward`, :class:`~deepirl.ConvReward`,
-:class:`~deepirl.StandardisedReward` around any of them, and the linear-MaxEnt baseline's
-:class:`~deepirl.baselines.LinearMaxEntResult`.
+:class:`~deepirl.StandardisedReward` around any of them, and the baselines'
+:class:`~deepirl.baselines.LinearMaxEntResult`, :class:`~deepirl.baselines.GPIRLResult` and
+:class:`~deepirl.baselines.NPBFIRLResult` (its kept samples and chain history).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ import numpy as np
 
 from .baselines.gpirl import GPIRLParams, GPIRLResult
 from .baselines.linear_maxent import LinearMaxEntResult
+from .baselines.npbfirl import NPBFIRLResult
 from .rewards import ConvReward, FeatureScaler, LinearReward, MLPReward, StandardisedReward
 
 __all__ = [
@@ -56,7 +58,7 @@ FORMAT_VERSION = 1
 MODEL_FILE = "model.json"
 WEIGHTS_FILE = "weights.eqx"
 
-SavedModel = LinearReward | MLPReward | ConvReward | StandardisedReward | LinearMaxEntResult | GPIRLResult
+SavedModel = LinearReward | MLPReward | ConvReward | StandardisedReward | LinearMaxEntResult | GPIRLResult | NPBFIRLResult
 
 
 # --- atomic writes ---------------------------------------------------------------------------------
@@ -125,9 +127,19 @@ def _describe(model: Any) -> dict[str, Any]:
             "noise": float(model.noise),
             "jitter": float(model.jitter),
         }
+    if isinstance(model, NPBFIRLResult):
+        samples, atoms, width = model.literals.shape
+        return {
+            "class": "NPBFIRLResult",
+            "in_features": model.num_features,
+            "samples": int(samples),
+            "max_composites": int(width),
+            "history": int(model.log_posterior.shape[0]),
+            "estimate": model.estimate,
+        }
     raise ValueError(
         f"cannot save a {type(model).__name__}; saved models are LinearReward, MLPReward, ConvReward, "
-        "StandardisedReward, LinearMaxEntResult or GPIRLResult"
+        "StandardisedReward, LinearMaxEntResult, GPIRLResult or NPBFIRLResult"
     )
 
 
@@ -182,6 +194,30 @@ def _build(spec: dict[str, Any], dtype: Any) -> Any:
             fallback=jnp.zeros((), bool),
             noise=float(spec["noise"]),
             jitter=float(spec["jitter"]),
+        )
+    if kind == "NPBFIRLResult":
+        samples, width, history = int(spec["samples"]), int(spec["max_composites"]), int(spec["history"])
+        atoms = depth + 1  # the features and the constant column
+
+        def flags(*shape):
+            return jnp.zeros(shape, bool)
+
+        return NPBFIRLResult(
+            selected=flags(samples, atoms),
+            literals=flags(samples, atoms, width),
+            polarity=flags(samples, atoms, width),
+            weights=jnp.zeros((samples, width), dtype),
+            mask=flags(samples, width),
+            log_posterior=jnp.zeros(history, dtype),
+            log_likelihood=jnp.zeros(history, dtype),
+            num_composites=jnp.zeros(history, jnp.int32),
+            num_selected=jnp.zeros(history, jnp.int32),
+            objective=jnp.zeros((), dtype),
+            iterations=jnp.zeros((), jnp.int32),
+            evaluations=jnp.zeros((), jnp.int32),
+            converged=jnp.zeros((), bool),
+            num_features=depth,
+            estimate=str(spec["estimate"]),
         )
     raise ValueError(f"unknown model class {kind!r}")
 
@@ -276,7 +312,9 @@ def load_model(directory: str | os.PathLike) -> SavedModel:
 
 def feature_depth(model: SavedModel) -> int:
     """The feature depth ``D`` the model expects."""
-    return model.num_features if isinstance(model, (LinearMaxEntResult, GPIRLResult)) else model.in_features
+    if isinstance(model, (LinearMaxEntResult, GPIRLResult, NPBFIRLResult)):
+        return model.num_features
+    return model.in_features
 
 
 def predict(model: SavedModel, features: Any) -> np.ndarray:
