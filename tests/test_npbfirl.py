@@ -197,6 +197,16 @@ def test_warm_up_sweeps_under_the_empirical_policy_seed_the_chain(conjunction_fi
     assert result.log_posterior.shape == (5,) and bool(result.converged)
 
 
+def test_fits_a_tabular_mdp_like_its_grid(conjunction_fit):
+    mdp, features, reward, demos, config, _ = conjunction_fit
+    short = dataclasses.replace(config, max_iterations=3)
+    tabular = fit_npbfirl(mdp.to_tabular(), features, demos, short)
+    grid = fit_npbfirl(mdp, features, demos, short)
+    # the same chain: stencil and gather backups agree to rounding, far below any acceptance margin
+    np.testing.assert_allclose(tabular.log_posterior, grid.log_posterior, rtol=1e-5)
+    np.testing.assert_array_equal(tabular.num_composites, grid.num_composites)
+
+
 def test_save_and_load_give_identical_predictions(conjunction_fit, tmp_path):
     _, features, _, _, _, result = conjunction_fit
     save_model(result, tmp_path / "model", metadata={"algo": "npbfirl"})

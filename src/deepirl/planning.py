@@ -1,4 +1,4 @@
-"""Planning on an MDP: soft and hard value iteration, policy evaluation and state visitation.
+"""Planning on an MDP: soft and hard value iteration, policy evaluation and iteration, state visitation.
 
 Every solver is a pure function of ``(mdp, reward, ...)``, jitted, and loops with ``lax.while_loop``
 until the update falls below ``tol`` (max-norm). Solvers return how many sweeps they used and whether
@@ -8,10 +8,11 @@ Inside the loops the per-action quantities are kept as tuples of ``[S]`` arrays 
 elementwise: this lets XLA fuse a whole sweep into one pass over the states (stacking them into one
 ``[S, A]`` array and reducing was several times slower on the grid).
 
-The discounted solvers (soft value iteration, policy evaluation, visitation) use Anderson
-acceleration on problems of up to ``ANDERSON_MAX_STATES`` states — about a third of the sweeps, with
-the same stopping test and returned point as plain iteration — and plain iteration above, where the
-extra passes over its history cost more than they save (docs/performance.md). Hard value iteration
+The discounted solvers (soft value iteration, policy evaluation — also inside policy iteration —
+and visitation) use Anderson acceleration on problems of up to ``ANDERSON_MAX_STATES`` states —
+about a third of the sweeps, with the same stopping test and returned point as plain iteration — and
+plain iteration above, where the extra passes over its history cost more than they save
+(docs/performance.md). Hard value iteration
 (a max, not smooth) and the goal-conditioned solver (values from -inf) always iterate plainly.
 """
 
