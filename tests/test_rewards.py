@@ -169,6 +169,29 @@ def test_mlp_parameter_gradient_matches_central_differences(x64):
     np.testing.assert_allclose(grad, numeric, rtol=1e-6, atol=1e-8)
 
 
+@pytest.mark.parametrize("shape", [(2500, DEPTH), (50, 41, DEPTH), (3, 1000, DEPTH)])
+def test_mlp_in_blocks_equals_the_whole_map_in_value_and_gradient(x64, monkeypatch, shape):
+    """Large maps run through the MLP in checkpointed blocks of states; padding must not leak."""
+    import deepirl.rewards as rewards
+
+    model = MLPReward(DEPTH, hidden=(6, 5), key=jax.random.key(7))
+    model = eqx.tree_at(lambda m: m.biases, model, tuple(0.1 * jnp.ones_like(b) for b in model.biases))
+    features = _features(8, shape).astype(jnp.float64)
+    weights = jax.random.normal(jax.random.key(9), shape[:-1], jnp.float64)
+
+    def value_and_grad(block):
+        monkeypatch.setattr(rewards, "CPU_STATE_BLOCK", block)
+        return eqx.filter_value_and_grad(lambda m: jnp.sum(jnp.sin(m(features)) * weights))(model)
+
+    (whole, whole_grad), (blocked, blocked_grad) = value_and_grad(0), value_and_grad(512)
+    np.testing.assert_allclose(blocked, whole, rtol=1e-12)
+    for a, b in zip(jax.tree.leaves(blocked_grad), jax.tree.leaves(whole_grad)):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
+    monkeypatch.setattr(rewards, "CPU_STATE_BLOCK", 512)
+    assert model(features).shape == shape[:-1]
+    np.testing.assert_allclose(model(features), eqx.filter_jit(lambda m, x: m(x))(model, features), rtol=1e-12)
+
+
 def test_scaler_statistics_get_zero_gradient():
     model = _per_state_models()["standardised mlp"]
     params, static = eqx.partition(model, eqx.is_inexact_array)

@@ -138,6 +138,31 @@ def _apply_layers(h: jax.Array, weights: Sequence[jax.Array], biases: Sequence[j
     return _apply_layer(h, weights[-1], biases[-1])[..., 0]
 
 
+#: States per block when a per-state network runs on the CPU (:func:`_apply_per_state`).
+CPU_STATE_BLOCK = 1024
+
+
+def _apply_per_state(network: Any, features: jax.Array, block: int) -> jax.Array:
+    """``network`` (a per-state map ``[S, D] → [S]``) on ``features [..., D]``, in blocks of ``block`` states.
+
+    Evaluated whole, a width-64 MLP on a million states keeps ~1 GB of activations for the backward
+    pass and streams each through memory several times. In blocks under ``jax.checkpoint`` only the
+    inputs are kept and every block's activations stay in cache: measured side by side on the 2-core
+    CPU (forward + backward, hidden (64, 64)), peak memory 1.47 → 0.48 GB and 2–3× faster at 1024²
+    (bench/bench_planning.py has the step's numbers). A GPU wants the opposite — one big matmul —
+    so blocks are used on the CPU backend only. Rows are padded to a multiple of ``block`` with zeros,
+    whose rewards are dropped.
+    """
+    flat = features.reshape(-1, features.shape[-1])
+    num_states = flat.shape[0]
+    if block <= 0 or num_states <= block or jax.default_backend() != "cpu":
+        return network(flat).reshape(features.shape[:-1])
+    blocks = -(-num_states // block)
+    padded = jnp.pad(flat, ((0, blocks * block - num_states), (0, 0)))
+    rewards = jax.lax.map(jax.checkpoint(network), padded.reshape(blocks, block, flat.shape[1]))
+    return rewards.reshape(-1)[:num_states].reshape(features.shape[:-1])
+
+
 # --- the models ----------------------------------------------------------------------------------
 
 
@@ -189,7 +214,7 @@ class MLPReward(eqx.Module):
     def __call__(self, features: jax.Array) -> jax.Array:
         """``[S, D] → [S]`` or ``[H, W, D] → [H, W]``."""
         features = _prepare_features(features, self.in_features, (2, 3), "MLPReward", self.weights[0].dtype)
-        return _apply_layers(features, self.weights, self.biases)
+        return _apply_per_state(lambda f: _apply_layers(f, self.weights, self.biases), features, CPU_STATE_BLOCK)
 
     def weight_arrays(self) -> tuple[jax.Array, ...]:
         """The arrays the weight-decay prior penalises (weight matrices, not biases)."""
