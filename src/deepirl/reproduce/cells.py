@@ -1,0 +1,138 @@
+"""One cell of a sweep: world → demonstrations → fit → scores, as ``deepirl train`` does, without files.
+
+:func:`run_cell` is a pure function of the cell: the world of seed ``run − 1``, its N expert
+demonstrations from ``demonstration_key(seed)``, the method's default configs seeded with the same
+seed (as ``deepirl train --seed``) with the cell's options applied, then every score of
+:func:`deepirl.metrics.score_reward` on the training world and the run's transfer worlds. Only the
+``seconds`` fields depend on the machine.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import traceback
+from typing import Any
+
+import numpy as np
+
+from ..methods import default_configs, fit_method
+from ..metrics import TRANSFER_WORLDS, evaluate_transfer, held_out_log_likelihood, score_reward, transfer_seeds
+from ..saved import predict
+from ..sampling import DEFAULT_LENGTH, demonstration_key, sample_expert_demonstrations
+from ..benchmarks import build_world
+from .presets import Cell, digest
+
+__all__ = ["cell_configs", "cell_fingerprint", "run_cell", "run_cell_safely", "SCORE_NAMES"]
+
+#: The per-world scores of :func:`deepirl.metrics.score_reward`, in table order.
+SCORE_NAMES = ("evd", "evd_soft", "misprediction", "misprediction_soft", "correlation")
+#: The demonstrator of every cell (SPEC §2.5: the soft-optimal expert).
+EXPERT = "soft"
+
+
+def cell_configs(cell: Cell) -> dict[str, Any]:
+    """The method's default configs for the cell's setting with the cell's options applied."""
+    configs = default_configs(cell.method, cell.features, cell.demos, seed=cell.seed)
+    for name, field, value in cell.options:
+        if name not in configs:
+            raise ValueError(f"cell {cell.id}: {cell.method} has no config {name!r}; configs: {', '.join(configs)}")
+        fields = {f.name for f in dataclasses.fields(configs[name])}
+        if field not in fields:
+            raise ValueError(f"cell {cell.id}: config {name!r} has no field {field!r}; fields: {', '.join(sorted(fields))}")
+        configs[name] = dataclasses.replace(configs[name], **{field: value})
+    return configs
+
+
+def _jsonable(value: Any) -> Any:
+    return json_ready(dataclasses.asdict(value)) if dataclasses.is_dataclass(value) else json_ready(value)
+
+
+def json_ready(value: Any) -> Any:
+    """Tuples as lists and non-finite floats as None, so records stay strict JSON and compare after a round trip."""
+    if isinstance(value, dict):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def cell_fingerprint(cell: Cell) -> str:
+    """A digest of everything the cell's result depends on: the cell, its world config, the method's
+    resolved configs and the demonstration protocol. A stored result with another fingerprint was
+    computed under other settings (other defaults, another version) and is not reused."""
+    return digest({
+        "cell": cell.as_dict(),
+        "world": _jsonable(cell.world_config()),
+        "configs": {name: _jsonable(config) for name, config in cell_configs(cell).items()},
+        "expert": EXPERT,
+        "length": DEFAULT_LENGTH,
+        "transfer_worlds": TRANSFER_WORLDS,
+    })
+
+
+def _scores_row(split: str, index: int, seed: int, scores: dict[str, float]) -> dict[str, Any]:
+    return {"split": split, "transfer": index, "world_seed": seed, **{name: scores[name] for name in SCORE_NAMES}}
+
+
+def run_cell(cell: Cell) -> dict[str, Any]:
+    """Compute one cell: ``{"record": JSON-ready result, "arrays": {"learned", "truth"} reward maps}``.
+
+    The record holds the cell, its fingerprint and configs, the fit summary, the training
+    log-likelihood per pair, ``fit_seconds`` / ``seconds`` and one score row per world: the training
+    world (``transfer`` 0) and the transfer worlds 1–4 (SPEC §2.6).
+    """
+    started = time.perf_counter()
+    config = cell.world_config()
+    world = build_world(config, seed=cell.seed)
+    features = world.features(cell.features)
+    configs = cell_configs(cell)
+    demos = sample_expert_demonstrations(world, cell.demos, key=demonstration_key(cell.seed), expert=EXPERT)
+    fit_started = time.perf_counter()
+    model, summary = fit_method(cell.method, world.mdp, features, demos, configs, progress=False)
+    fit_seconds = time.perf_counter() - fit_started
+
+    learned = predict(model, features)
+    rows = [_scores_row("training", 0, cell.seed, score_reward(world.mdp, world.true_reward, learned).as_dict())]
+    transfer = evaluate_transfer(lambda f: predict(model, f), config, cell.run, feature_kind=cell.features)
+    seeds = transfer_seeds(cell.run)
+    rows += [_scores_row("transfer", t, seed, s.as_dict()) for t, (seed, s) in enumerate(zip(seeds, transfer), start=1)]
+    record = {
+        "id": cell.id,
+        "status": "done",
+        "cell": cell.as_dict(),
+        "fingerprint": cell_fingerprint(cell),
+        "configs": {name: _jsonable(c) for name, c in configs.items()},
+        "fit": json_ready(summary),
+        "log_likelihood": float(held_out_log_likelihood(world.mdp, learned, demos, mean=True)),
+        "fit_seconds": fit_seconds,
+        "seconds": time.perf_counter() - started,
+        "scores": json_ready(rows),
+    }
+    arrays = {"learned": np.asarray(learned, np.float64).reshape(world.height, world.width),
+              "truth": np.asarray(world.reward_map, np.float64)}
+    return {"record": record, "arrays": arrays}
+
+
+def run_cell_safely(cell: Cell) -> dict[str, Any]:
+    """:func:`run_cell`, or a ``"failed"`` record with the error and traceback: one cell's failure
+    (a diverging fit, a bug in one method) must not stop a sweep's other cells."""
+    started = time.perf_counter()
+    try:
+        return run_cell(cell)
+    except Exception as error:  # noqa: BLE001 - every failure is recorded and retried on the next run
+        record = {
+            "id": cell.id,
+            "status": "failed",
+            "cell": cell.as_dict(),
+            "error": f"{type(error).__name__}: {error}",
+            "traceback": traceback.format_exc(),
+            "seconds": time.perf_counter() - started,
+        }
+        return {"record": record, "arrays": {}}

@@ -1,0 +1,105 @@
+"""``deepirl reproduce PRESET ... | all --out DIR [--quick] [--executor local|ray] [--workers K]``.
+
+:func:`add_parser` adds the subcommand to ``deepirl``'s subparsers; :func:`main` runs it alone.
+Errors a user can cause (an unknown preset, a directory of another profile, a stored result of
+other settings) raise ``ValueError`` with a message naming what is wrong, before any cell runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from .executors import EXECUTORS, LocalExecutor, RayExecutor, run_sweep
+from .presets import FULL, PRESETS, QUICK, check_methods, get_preset, preset_cells
+from .report import write_report
+from .store import ResultStore
+
+__all__ = ["add_parser", "run", "main", "build_parser"]
+
+DESCRIPTION = (
+    "Run the paper's experiments as a resumable sweep: every (method, setting, N, run) cell is written to "
+    "DIR/cells/ as soon as it finishes, a rerun skips finished cells and retries failed ones; then write "
+    "DIR/results.csv (and .parquet), one PNG per figure and DIR/report.md. Presets: "
+    + ", ".join(PRESETS) + "; all runs every one."
+)
+
+
+def _configure(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    parser.add_argument("presets", nargs="+", metavar="PRESET", help=f"{', '.join(PRESETS)} or all")
+    parser.add_argument("--out", required=True, type=Path, help="the sweep directory (created if missing)")
+    parser.add_argument("--quick", action="store_true", help="a first look in minutes: fewer runs, N and colours, 16x16 worlds (the report lists every change)")
+    parser.add_argument("--methods", nargs="+", default=None, metavar="METHOD", help="compute only these methods' cells (default: every method of the presets)")
+    parser.add_argument("--executor", choices=EXECUTORS, default="local", help="local (default): this process, one cell after another; ray: Ray tasks")
+    parser.add_argument("--workers", type=int, default=None, help="ray: at most K cells at once (default: one per CPU)")
+    parser.add_argument("--address", default=None, help="ray: a running cluster's address (default: start a local Ray instance)")
+    parser.set_defaults(run=run)
+    return parser
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``reproduce`` to a ``deepirl`` subparsers object (``parser.add_subparsers()``)."""
+    parser = subparsers.add_parser(
+        "reproduce", help="run the paper's experiments as a resumable sweep and write the report", description=DESCRIPTION,
+    )
+    return _configure(parser)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    return _configure(argparse.ArgumentParser(prog="deepirl reproduce", description=DESCRIPTION))
+
+
+def _preset_names(requested: Sequence[str]) -> list[str]:
+    names = list(PRESETS) if "all" in requested else list(dict.fromkeys(requested))
+    for name in names:
+        get_preset(name)  # an unknown name raises, listing the presets
+    return names
+
+
+def _executor(args: argparse.Namespace) -> Any:
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be a positive integer, got {args.workers}")
+    if args.executor == "local":
+        given = [flag for flag, value in (("--workers", args.workers), ("--address", args.address)) if value is not None]
+        if given:
+            raise ValueError(f"{given[0]} applies to --executor ray only")
+        return LocalExecutor()
+    return RayExecutor(address=args.address, workers=args.workers)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the sweep of ``args`` (from :func:`add_parser`); 0 if every cell finished, 1 if any failed."""
+    names = _preset_names(args.presets)
+    if args.methods is not None:
+        check_methods(args.methods)
+    profile = QUICK if args.quick else FULL
+    executor = _executor(args)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cells = preset_cells(names, profile, None if args.methods is None else tuple(args.methods))
+    notes = list(dict.fromkeys(str(w.message) for w in caught))
+    for note in notes:
+        print(f"deepirl reproduce: note: {note}", file=sys.stderr)
+    store = ResultStore.open(args.out, profile, names)
+    outcome = run_sweep(cells, store, executor)
+    report = write_report(store, profile)
+    for cell, error in outcome.failed:
+        print(f"deepirl reproduce: cell {cell.id} failed: {error}", file=sys.stderr)
+    print(
+        f"{len(cells)} cells ({', '.join(names)}, {profile.name} profile): {len(outcome.skipped)} already done, "
+        f"{len(outcome.computed)} computed, {len(outcome.failed)} failed -> {report}"
+    )
+    return 1 if outcome.failed else 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``deepirl reproduce`` on its own: parse ``argv``, run, report errors in one line."""
+    try:
+        return run(build_parser().parse_args(argv))
+    except ValueError as error:
+        print(f"deepirl reproduce: error: {error}", file=sys.stderr)
+        return 1

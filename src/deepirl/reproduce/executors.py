@@ -1,0 +1,184 @@
+"""Running a sweep's pending cells: on this machine, or as Ray tasks.
+
+An executor maps :func:`~deepirl.reproduce.cells.run_cell_safely` over cells and hands each result
+to a callback the moment it arrives; :func:`run_sweep` stores it there, so whatever finished is on
+disk even if the sweep is stopped. Results are computed by the same function either way, so the
+executor changes where a cell runs, never what it computes.
+
+The local executor runs cells one after another. DeepIRL could batch the runs of one setting
+under ``vmap`` (same-size worlds share every shape), but :func:`deepirl.fit` builds its jitted step
+around one problem; docs/reproduce.md says what batching would need.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import warnings
+from collections.abc import Callable, Iterable
+from typing import Any, Protocol, TextIO
+
+from .cells import run_cell_safely
+from .presets import Cell
+from .store import ResultStore
+
+__all__ = ["Executor", "LocalExecutor", "RayExecutor", "Progress", "run_sweep", "SweepOutcome", "EXECUTORS"]
+
+OnResult = Callable[[Cell, dict[str, Any]], None]
+
+
+class Executor(Protocol):
+    def run(self, cells: list[Cell], on_result: OnResult) -> None: ...
+
+
+def _duration(seconds: float) -> str:
+    seconds = int(round(seconds))
+    hours, rest = divmod(seconds, 3600)
+    return f"{hours}:{rest // 60:02d}:{rest % 60:02d}" if hours else f"{rest // 60}:{rest % 60:02d}"
+
+
+class Progress:
+    """One line for the whole sweep — done / total, failed, elapsed, estimated remaining — redrawn
+    after every cell; silent unless ``stream`` is a terminal (or ``enabled`` is forced)."""
+
+    def __init__(self, total: int, *, already_done: int = 0, stream: TextIO | None = None, enabled: bool | None = None):
+        self.stream = sys.stderr if stream is None else stream
+        self.enabled = self.stream.isatty() if enabled is None else enabled
+        self.total, self.done, self.failed = total, already_done, 0
+        self._first = already_done  # the ETA extrapolates from the cells computed in this session
+        self.start = time.perf_counter()
+
+    def line(self) -> str:
+        elapsed = time.perf_counter() - self.start
+        computed = self.done - self._first
+        remaining = self.total - self.done
+        eta = _duration(elapsed / computed * remaining) if computed else "?"
+        width = 24
+        filled = int(width * self.done / max(self.total, 1))
+        failed = f", {self.failed} failed" if self.failed else ""
+        return f"[{'#' * filled}{'-' * (width - filled)}] {self.done}/{self.total} cells{failed}  elapsed {_duration(elapsed)}  remaining ~{eta}"
+
+    def advance(self, failed: bool) -> None:
+        self.done += 1
+        self.failed += failed
+        self._draw()
+
+    def _draw(self) -> None:
+        if self.enabled:
+            self.stream.write("\r" + self.line())
+            self.stream.flush()
+
+    def __enter__(self) -> Progress:
+        self._draw()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+class LocalExecutor:
+    """Cells one after another in this process."""
+
+    def run(self, cells: list[Cell], on_result: OnResult) -> None:
+        for cell in cells:
+            on_result(cell, run_cell_safely(cell))
+
+
+class RayExecutor:
+    """Each cell a Ray task; results are stored by this process as they arrive.
+
+    ``address``: a running cluster (``"auto"``, ``"ray://host:10001"`` …), or None for a local
+    Ray instance started here and shut down afterwards. ``workers``: at most this many tasks at
+    once (a local instance gets that many CPUs); None lets Ray schedule one per CPU. Each task asks
+    for ``cpus_per_task`` CPUs: XLA parallelises one fit over several cores itself.
+    """
+
+    def __init__(self, address: str | None = None, workers: int | None = None, cpus_per_task: float = 1.0):
+        self.address, self.workers, self.cpus_per_task = address, workers, cpus_per_task
+
+    def _init(self, ray: Any) -> bool:
+        """Connect or start; True if this call started the instance (and so must stop it)."""
+        if ray.is_initialized():
+            return False
+        options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
+        if self.address is None and self.workers is not None:
+            options["num_cpus"] = self.workers * self.cpus_per_task
+        with warnings.catch_warnings():
+            # Ray starts its processes with fork + exec, which JAX's fork warning does not tell apart.
+            warnings.filterwarnings("ignore", message="os.fork", category=RuntimeWarning)
+            ray.init(address=self.address, **options)
+        return True
+
+    def run(self, cells: list[Cell], on_result: OnResult) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise ValueError("--executor ray needs Ray: pip install 'deepirl[ray]'") from None
+        started = self._init(ray)
+        try:
+            task = ray.remote(num_cpus=self.cpus_per_task)(run_cell_safely)
+            limit = self.workers or len(cells)
+            queue = list(cells)
+            in_flight: dict[Any, Cell] = {}
+            while queue or in_flight:
+                while queue and len(in_flight) < limit:
+                    cell = queue.pop(0)
+                    in_flight[task.remote(cell)] = cell
+                ready, _ = ray.wait(list(in_flight), num_returns=1)
+                cell = in_flight.pop(ready[0])
+                on_result(cell, _fetch(ray, ready[0], cell))
+        finally:
+            if started:
+                ray.shutdown()
+
+
+def _fetch(ray: Any, ref: Any, cell: Cell) -> dict[str, Any]:
+    """A task's result; a worker that died (killed, out of memory) is recorded as the cell's failure."""
+    try:
+        return ray.get(ref)
+    except Exception as error:  # noqa: BLE001 - a lost worker fails its cell, not the sweep
+        record = {"id": cell.id, "status": "failed", "cell": cell.as_dict(),
+                  "error": f"{type(error).__name__}: {error}", "traceback": "", "seconds": 0.0}
+        return {"record": record, "arrays": {}}
+
+
+EXECUTORS = ("local", "ray")
+
+
+class SweepOutcome:
+    """What :func:`run_sweep` did: the cells it skipped (already done), computed and saw fail."""
+
+    def __init__(self, skipped: list[Cell]):
+        self.skipped = skipped
+        self.computed: list[Cell] = []
+        self.failed: list[tuple[Cell, str]] = []
+
+
+def run_sweep(
+    cells: Iterable[Cell],
+    store: ResultStore,
+    executor: Executor | None = None,
+    *,
+    progress: bool | None = None,
+) -> SweepOutcome:
+    """Compute every cell of ``cells`` that ``store`` has no finished result for, storing each on arrival."""
+    cells = list(dict.fromkeys(cells))
+    pending = store.pending(cells)  # raises first if a stored result belongs to other settings
+    pending_ids = {cell.id for cell in pending}
+    outcome = SweepOutcome([cell for cell in cells if cell.id not in pending_ids])
+    executor = LocalExecutor() if executor is None else executor
+    with Progress(len(cells), already_done=len(outcome.skipped), enabled=progress) as bar:
+
+        def on_result(cell: Cell, result: dict[str, Any]) -> None:
+            store.write(cell, result)
+            failed = result["record"]["status"] != "done"
+            if failed:
+                outcome.failed.append((cell, result["record"]["error"]))
+            else:
+                outcome.computed.append(cell)
+            bar.advance(failed)
+
+        executor.run(pending, on_result)
+    return outcome

@@ -1,0 +1,251 @@
+"""`deepirl reproduce`: presets, cells, the resumable store, the executors and the report, on 8x8 worlds."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import shutil
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+import deepirl.reproduce.cells as cells_module
+from deepirl.metrics import protocol_summary, transfer_seeds
+from deepirl.reproduce import FULL, QUICK, PRESETS, Cell, Profile, RayExecutor, ResultStore, main, preset_cells, run_sweep, write_report
+from deepirl.reproduce.cells import SCORE_NAMES
+from deepirl.reproduce.executors import Progress
+from deepirl.reproduce.presets import get_preset
+from deepirl.reproduce.report import COLUMNS
+
+# 8x8 worlds, few iterations: every cell is seconds, mostly compilation.
+TINY = Profile(
+    "tiny",
+    runs=2,
+    demos=(8,),
+    colours=(2, 3),
+    world=(("size", 8),),
+    options=(
+        ("deepirl", (("train", "iterations", 20), ("model", "hidden", (8, 8)))),
+        ("maxent", (("maxent", "max_iterations", 20),)),
+    ),
+    changes=("8x8 worlds, 20 iterations: a test profile",),
+)
+METHODS = ("deepirl", "maxent")
+PRESET = "objectworld-demos"
+
+
+class CountingFit:
+    """Wraps ``fit_method``: counts calls per cell and raises for the cells in ``fail``."""
+
+    def __init__(self, fit, fail=()):
+        self.fit, self.fail, self.calls = fit, set(fail), []
+
+    def __call__(self, method, mdp, features, demos, configs, **kwargs):
+        self.calls.append((method, int(demos.states.shape[0]), configs))
+        if method in self.fail:
+            raise RuntimeError(f"{method} diverged (test)")
+        return self.fit(method, mdp, features, demos, configs, **kwargs)
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    """The tiny objectworld-demos sweep for DeepIRL and MaxEnt, computed once: 2 kinds x 2 methods x 2 runs."""
+    out = tmp_path_factory.mktemp("sweep")
+    cells = preset_cells([PRESET], TINY, METHODS)
+    store = ResultStore.open(out, TINY, [PRESET])
+    outcome = run_sweep(cells, store, progress=False)
+    return out, cells, outcome
+
+
+# --- presets and cells -------------------------------------------------------------------------------
+
+
+def test_cells_validate_at_construction():
+    with pytest.raises(ValueError, match="unknown method 'svm'"):
+        Cell("svm", "objectworld", "continuous", 8, 1)
+    with pytest.raises(ValueError, match="unknown benchmark 'gridworld'"):
+        Cell("deepirl", "gridworld", "continuous", 8, 1)
+    with pytest.raises(ValueError, match="no feature kind 'pixels'"):
+        Cell("deepirl", "objectworld", "pixels", 8, 1)
+    with pytest.raises(ValueError, match="has no option 'colors'"):
+        Cell("deepirl", "objectworld", "continuous", 8, 1, world=(("colors", 4),))
+    with pytest.raises(ValueError, match="run must be a positive integer"):
+        Cell("deepirl", "objectworld", "continuous", 8, 0)
+    with pytest.raises(ValueError, match="npbfirl needs binary features"):
+        Cell("npbfirl", "objectworld", "continuous", 8, 1)
+
+
+def test_cell_ids_are_stable_and_defaults_do_not_change_them():
+    plain = Cell("gpirl", "objectworld", "discrete", 32, 3)
+    assert plain.id == "gpirl_objectworld_discrete_N32_run3" and plain.seed == 2
+    assert Cell("gpirl", "objectworld", "discrete", 32, 3, world=(("colours", 2),)) == plain  # C = 2 is the default
+    assert Cell("gpirl", "objectworld", "discrete", 32, 3, world=(("colours", 4),)).id == "gpirl_objectworld-colours4_discrete_N32_run3"
+    with_options = Cell("deepirl", "binaryworld", "raw", 8, 1, options=(("model", "kind", "conv"), ("model", "hidden", [4, 4])))
+    again = Cell.from_dict(json.loads(json.dumps(with_options.as_dict())))
+    assert again == with_options and again.id == with_options.id and with_options.model_kind == "conv"
+    assert with_options.id.startswith("deepirl_binaryworld_raw_N8_run1_")
+
+
+def test_full_profile_is_the_papers_protocol():
+    cells = get_preset("objectworld-demos").cells(FULL)
+    # 4 methods on discrete, 3 on continuous (NPB-FIRL needs binary features), 6 N, 8 runs.
+    assert len(cells) == (4 + 3) * 6 * 8
+    assert {c.run for c in cells} == set(range(1, 9)) and {c.demos for c in cells} == {4, 8, 16, 32, 64, 128}
+    assert all(c.world == () and c.options == () for c in cells)
+    distractors = get_preset("distractors").cells(FULL)
+    assert {c.world_config().colours for c in distractors} == {2, 4, 6, 8, 10, 12} and {c.demos for c in distractors} == {32}
+    # The reconstructions are cells of the demonstration sweeps: computed once in a shared directory.
+    every = set(preset_cells(list(PRESETS), FULL))
+    demos = set(preset_cells(["objectworld-demos", "binaryworld-demos"], FULL))
+    assert set(get_preset("reconstructions").cells(FULL)) <= demos <= every
+    spatial = get_preset("spatial").cells(FULL)
+    assert {c.model_kind for c in spatial} == {"mlp", "conv"} and {c.features for c in spatial if c.model_kind == "conv"} == {"raw"}
+
+
+def test_quick_profile_lists_what_it_changes():
+    assert QUICK.runs < FULL.runs and set(QUICK.demos) < set(FULL.demos) and QUICK.changes
+    assert all(cell.world_config().size == 16 for cell in preset_cells(list(PRESETS), QUICK))
+    with pytest.raises(ValueError, match="say how in `changes`"):
+        Profile("silent", runs=2, demos=(8,), colours=(2,), world=(("size", 8),))
+
+
+def test_run_cell_follows_the_protocol(sweep):
+    out, cells, _ = sweep
+    cell = cells[0]
+    record = json.loads((out / "cells" / f"{cell.id}.json").read_text())
+    assert record["status"] == "done" and record["cell"] == cell.as_dict()
+    assert [s["world_seed"] for s in record["scores"]] == [cell.seed, *transfer_seeds(cell.run)]
+    assert [s["transfer"] for s in record["scores"]] == [0, 1, 2, 3, 4]
+    assert record["configs"]["train"]["iterations"] == 20 and record["configs"]["train"]["seed"] == cell.seed
+    assert all(s["evd"] >= -1e-4 for s in record["scores"]) and record["fit_seconds"] > 0
+    with np.load(out / "cells" / f"{cell.id}.npz") as maps:
+        assert maps["learned"].shape == maps["truth"].shape == (8, 8)
+
+
+# --- the store: resume, failures, configuration changes ----------------------------------------------
+
+
+def test_rerun_skips_finished_cells(sweep, monkeypatch):
+    out, cells, outcome = sweep
+    assert len(outcome.computed) == len(cells) == 8 and not outcome.failed
+    counting = CountingFit(cells_module.fit_method)
+    monkeypatch.setattr(cells_module, "fit_method", counting)
+    again = run_sweep(cells, ResultStore.open(out, TINY, [PRESET]), progress=False)
+    assert counting.calls == [] and len(again.skipped) == 8 and not again.computed
+
+
+def test_a_failing_cell_is_recorded_and_retried(tmp_path, monkeypatch):
+    cells = preset_cells([PRESET], TINY, METHODS)
+    maxent = [c for c in cells if c.method == "maxent"]
+    failing = next(c for c in cells if c.method == "deepirl")
+    counting = CountingFit(cells_module.fit_method, fail={"deepirl"})
+    monkeypatch.setattr(cells_module, "fit_method", counting)
+    store = ResultStore.open(tmp_path, TINY, [PRESET])
+    outcome = run_sweep([failing, *maxent], store, progress=False)
+    assert [c for c, _ in outcome.failed] == [failing] and outcome.computed == maxent
+    assert "RuntimeError: deepirl diverged (test)" in outcome.failed[0][1]
+    record = store.record(failing)
+    assert record["status"] == "failed" and "diverged" in record["traceback"] and not store.is_done(failing)
+
+    # Resume after deleting one finished result: only that cell and the failed one run again.
+    (tmp_path / "cells" / f"{maxent[0].id}.json").unlink()
+    counting.calls.clear()
+    again = run_sweep([failing, *maxent], store, progress=False)
+    assert len(counting.calls) == 2 and {c.id for c in again.computed} == {maxent[0].id}
+    assert [c for c, _ in again.failed] == [failing]
+
+
+def test_changed_settings_are_refused(sweep, tmp_path):
+    out, cells, _ = sweep
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    path = copy / "cells" / f"{cells[0].id}.json"
+    record = json.loads(path.read_text())
+    record["fingerprint"] = "0" * 64  # as if the method's defaults had changed since
+    path.write_text(json.dumps(record))
+    with pytest.raises(ValueError, match=f"{cells[0].id}.json was computed with other settings"):
+        run_sweep(cells, ResultStore.open(copy, TINY, [PRESET]), progress=False)
+    with pytest.raises(ValueError, match="holds a sweep of profile 'tiny' with other settings than the 'quick'"):
+        ResultStore.open(copy, QUICK, [PRESET])
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="not empty and holds no sweep.json"):
+        ResultStore.open(tmp_path / "other", TINY, [PRESET])
+
+
+def test_command_errors_name_the_problem(tmp_path, capsys):
+    assert main(["figure9", "--out", str(tmp_path / "a")]) == 1
+    assert "unknown preset 'figure9'; presets: objectworld-demos" in capsys.readouterr().err
+    assert main(["spatial", "--out", str(tmp_path / "a"), "--methods", "svm"]) == 1
+    assert "unknown method 'svm'" in capsys.readouterr().err
+    assert main(["spatial", "--out", str(tmp_path / "a"), "--workers", "2"]) == 1
+    assert "--workers applies to --executor ray only" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists()  # nothing is written before the arguments are checked
+
+
+def test_progress_line_counts_cells_and_estimates_the_rest():
+    stream = io.StringIO()
+    with Progress(4, already_done=1, stream=stream, enabled=True) as bar:
+        bar.advance(failed=False)
+        bar.advance(failed=True)
+    text = stream.getvalue()
+    assert "1/4 cells" in text and "3/4 cells, 1 failed" in text and "remaining ~0:" in text
+    silent = io.StringIO()
+    with Progress(2, stream=silent) as bar:  # StringIO is not a terminal
+        bar.advance(failed=False)
+    assert silent.getvalue() == ""
+
+
+# --- the report ---------------------------------------------------------------------------------------
+
+
+def test_report_has_the_table_figures_and_means(sweep):
+    out, cells, _ = sweep
+    store = ResultStore.open(out, TINY, [PRESET])
+    report = write_report(store, TINY).read_text()
+    with open(out / "results.csv", newline="") as file:
+        rows = list(csv.DictReader(file))
+    assert len(rows) == 8 * 5 and tuple(rows[0]) == COLUMNS  # training world + 4 transfer worlds per cell
+    assert {(r["method"], r["features"], r["run"]) for r in rows} == {
+        (m, k, r) for m in METHODS for k in ("continuous", "discrete") for r in ("1", "2")
+    }
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(out / "results.parquet")
+    assert table.num_rows == 40 and table.column_names == list(COLUMNS)
+    image = imread(out / f"{PRESET}.png")
+    assert image.ndim == 3 and min(image.shape[:2]) > 200
+    # The means in report.md are SPEC 2.6's, from the stored scores.
+    chosen = [r for r in rows if r["method"] == "maxent" and r["features"] == "continuous"]
+    expected = protocol_summary([float(r["evd"]) for r in chosen if r["split"] == "training"],
+                                [float(r["evd"]) for r in chosen if r["split"] == "transfer"])
+    line = f"| objectworld, continuous | MaxEnt | 8 | 2 | {expected['training_mean']:.2f} ± {expected['training_se']:.2f} "
+    assert line in report
+    assert "8x8 worlds, 20 iterations: a test profile" in report and "8 of 14 cells finished" in report
+
+
+# --- Ray ------------------------------------------------------------------------------------------------
+
+
+def _scores(record):
+    return np.array([[np.nan if s[name] is None else s[name] for name in SCORE_NAMES] for s in record["scores"]], float)
+
+
+def test_ray_executor_gives_the_local_results(sweep, tmp_path):
+    pytest.importorskip("ray", reason="Ray is an optional extra: pip install 'deepirl[ray]'")
+    out, cells, _ = sweep
+    chosen = [next(c for c in cells if c.method == m and c.features == "continuous") for m in METHODS]
+    store = ResultStore.open(tmp_path, TINY, [PRESET])
+    outcome = run_sweep(chosen, store, RayExecutor(workers=2), progress=False)
+    assert not outcome.failed and {c.id for c in outcome.computed} == {c.id for c in chosen}
+    local = ResultStore.open(out, TINY, [PRESET])
+    for cell in chosen:
+        remote, here = store.record(cell), local.record(cell)
+        assert remote["fingerprint"] == here["fingerprint"]
+        # Another process may split XLA's reductions over another number of threads: equal to rounding.
+        assert [(s["split"], s["world_seed"]) for s in remote["scores"]] == [(s["split"], s["world_seed"]) for s in here["scores"]]
+        np.testing.assert_allclose(_scores(remote), _scores(here), rtol=1e-6, atol=1e-6)  # NaN (None) equals NaN
+        np.testing.assert_allclose(store.arrays(cell)["learned"], local.arrays(cell)["learned"], rtol=1e-6, atol=1e-6)
+
