@@ -7,7 +7,8 @@ each run's posterior-mean reward (default ``NPBFIRLConfig()``: η = 5, α = β =
 transfer worlds (seeds 1000·run + t). Reports mean ± standard error (``protocol_summary``), the wall
 time per fit (the first run's includes compilation), the number of likelihood evaluations (policy
 iterations) and the
-chain's composite and selected-feature counts after burn-in. The runs go one after another in one process.
+chain's composite and selected-feature counts after burn-in, and for reference the EVD of a constant
+reward (the greedy policy stays put everywhere). The runs go one after another in one process.
 Writes bench/results/npbfirl_<env>_N<demos>.json and prints a Markdown table.
 
 Usage: ``python bench/npbfirl_sweep.py [--env objectworld] [--seeds 8] [--demos 32] [--iterations 300]``.
@@ -23,6 +24,7 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 import deepirl
@@ -46,6 +48,9 @@ def one_run(env: str, run: int, num_demos: int, iterations: int) -> dict:
     seconds = time.perf_counter() - begin
     training = float(expected_value_difference(world.mdp, world.true_reward, result(features)))
     transfer = [float(s.evd) for s in evaluate_transfer(result, world.config, run, feature_kind=kind)]
+    # The trivial reference: a constant reward, whose greedy policy stays put everywhere (SPEC §2.4, §3.2).
+    constant = lambda maps: jnp.zeros(maps.shape[:-1])  # noqa: E731
+    stay_transfer = [float(s.evd) for s in evaluate_transfer(constant, world.config, run, feature_kind=kind)]
     burn = NPBFIRLConfig(max_iterations=iterations).burn_in + 1  # history[0] is the initial state
     return {
         "run": run,
@@ -58,6 +63,8 @@ def one_run(env: str, run: int, num_demos: int, iterations: int) -> dict:
         "log_likelihood_last": float(result.log_likelihood[-1]),
         "training_evd": training,
         "transfer_evd": transfer,
+        "stay_training_evd": float(expected_value_difference(world.mdp, world.true_reward, constant(features))),
+        "stay_transfer_evd": stay_transfer,
     }
 
 
@@ -76,17 +83,20 @@ def main() -> None:
               f"{r['fit_s']:.1f} s ({r['evaluations']} likelihood evaluations), "
               f"K {r['composites_mean']:.1f}, selected {r['selected_mean']:.1f}", flush=True)
     summary = protocol_summary([r["training_evd"] for r in runs], [e for r in runs for e in r["transfer_evd"]])
+    stay = protocol_summary([r["stay_training_evd"] for r in runs], [e for r in runs for e in r["stay_transfer_evd"]])
     out = Path(__file__).parent / "results" / f"npbfirl_{args.env}_N{args.demos}.json"
     out.parent.mkdir(exist_ok=True)
     meta = {"env": args.env, "features": FEATURES[args.env], "seeds": args.seeds, "demos": args.demos,
             "iterations": args.iterations, "platform": platform.platform(), "jax": jax.__version__,
             "device": str(jax.devices()[0]), "x64": bool(jax.config.jax_enable_x64)}
-    out.write_text(json.dumps({"meta": meta, "summary": summary, "runs": runs}, indent=2))
-    print("| world | features | N | training EVD | transfer EVD | s / fit | evaluations / fit | converged |")
-    print("|---|---|---|---|---|---|---|---|")
+    out.write_text(json.dumps({"meta": meta, "summary": summary, "stay": stay, "runs": runs}, indent=2))
+    print("| world | features | N | training EVD | transfer EVD | \"stay\" training / transfer | s / fit "
+          "| evaluations / fit | converged |")
+    print("|---|---|---|---|---|---|---|---|---|")
     print(
         f"| {args.env} | {FEATURES[args.env]} | {args.demos} | {summary['training_mean']:.2f} ± {summary['training_se']:.2f} "
-        f"| {summary['transfer_mean']:.2f} ± {summary['transfer_se']:.2f} | {np.mean([r['fit_s'] for r in runs]):.0f} "
+        f"| {summary['transfer_mean']:.2f} ± {summary['transfer_se']:.2f} "
+        f"| {stay['training_mean']:.1f} / {stay['transfer_mean']:.1f} | {np.mean([r['fit_s'] for r in runs]):.0f} "
         f"| {np.mean([r['evaluations'] for r in runs]):.0f} | {sum(r['converged'] for r in runs)}/{args.seeds} |"
     )
 
