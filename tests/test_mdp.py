@@ -82,6 +82,20 @@ def test_sparse_tabular_grid_matches_stencil():
     np.testing.assert_allclose(np.stack(grid.backup(v), 1), np.stack(tabular.backup(v), 1), atol=1e-5)
 
 
+@pytest.mark.parametrize("height, width", [(1, 1), (1, 5), (4, 5), (6, 3)])
+def test_transitions_of_pairs_are_the_rows_of_the_table(height, width):
+    grid = deepirl.grid_mdp(height, width, determinism=0.6)
+    tabular = grid.to_tabular()
+    states, actions = np.meshgrid(np.arange(grid.num_states), np.arange(grid.num_actions), indexing="ij")
+    for mdp in (grid, tabular):
+        successors, probs = jax.jit(lambda m, s, a: m.transitions(s, a))(mdp, jnp.asarray(states), jnp.asarray(actions))
+        np.testing.assert_array_equal(successors, tabular.successors)
+        np.testing.assert_array_equal(probs, tabular.probs)
+    # Any batch shape: a [2, 3] block of pairs gives [2, 3, K].
+    successors, probs = grid.transitions(jnp.zeros((2, 3), int), jnp.ones((2, 3), int))
+    assert successors.shape == probs.shape == (2, 3, grid.num_actions)
+
+
 def test_vmap_over_grids_of_one_shape():
     grids = jax.vmap(lambda d: deepirl.GridMDP(3, 3, determinism=d))(jnp.array([0.5, 0.7, 1.0]))
     values = jax.vmap(lambda g: jnp.stack(g.backup(jnp.arange(9.0)), 1))(grids)

@@ -62,6 +62,21 @@ def test_starts_are_uniform_and_a_given_start_is_honoured():
     assert within(np.bincount(starts, minlength=9)[[2, 7]], [0.25, 0.75], 4000)
 
 
+def test_large_maps_draw_starts_by_inverse_cdf_from_the_same_distribution():
+    from deepirl.sampling import GUMBEL_MAX_DRAWS, _draw_starts, _inverse_cdf_draws
+
+    start = np.zeros(12)
+    start[[0, 3, 4, 10]] = [0.1, 0.2, 0.3, 0.4]  # the last state has probability 0
+    draws = np.asarray(jax.jit(_inverse_cdf_draws, static_argnums=2)(jax.random.key(4), jnp.asarray(start), 8000))
+    assert set(np.unique(draws)) == {0, 3, 4, 10}
+    assert within(np.bincount(draws, minlength=12)[[0, 3, 4, 10]], [0.1, 0.2, 0.3, 0.4], 8000)
+    # A million-state map with 64 trajectories takes this path; small worlds keep Gumbel-max draws.
+    assert 64 * 1024 * 1024 > GUMBEL_MAX_DRAWS >= 256 * 64 * 64
+    uniform = jnp.full(1024 * 1024, 1.0 / (1024 * 1024))
+    big = np.asarray(_draw_starts(jax.random.key(5), uniform, 64))
+    assert big.shape == (64,) and big.min() >= 0 and big.max() < 1024 * 1024 and len(set(big)) > 60
+
+
 @pytest.mark.parametrize("kind", ["grid", "tabular"])
 def test_actions_follow_the_policy_and_moves_the_transitions(kind):
     rng = np.random.default_rng(7)

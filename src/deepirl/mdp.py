@@ -145,6 +145,15 @@ class MDP(eqx.Module):
         """Dense transition array ``P[s, a, s']`` as NumPy; for tests and small problems only."""
         return self.to_tabular().to_dense()
 
+    def transitions(self, states: jax.Array, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Successors and probabilities ``[..., K]`` of the pairs ``(states, actions)`` (same shapes).
+
+        The rows of :meth:`to_tabular` for just these pairs; subclasses compute them without
+        building the whole table (a sampler needs a few rows of a million-state grid). Traceable.
+        """
+        tabular = self.to_tabular()
+        return tabular.successors[states, actions], tabular.probs[states, actions]
+
     def soft_backup(self, reward: jax.Array, v: jax.Array, discount: jax.Array) -> jax.Array:
         """One soft Bellman backup ``V'(s) = log Σ_a exp(r(s) + γ Σ_s' P(s'|s,a) V(s'))`` ``[S]``.
 
@@ -415,6 +424,25 @@ class GridMDP(MDP):
             (rows, np.maximum(cols - 1, 0)),
         ]
         return np.stack([r * self.width + c for r, c in targets], axis=1)
+
+    def transitions(self, states: jax.Array, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
+        # Successor k is the intended cell of action k (as in to_tabular), from the coordinates.
+        states, actions = jnp.asarray(states), jnp.asarray(actions)
+        rows, cols = jnp.divmod(states, self.width)
+        last_row, last_col = self.height - 1, self.width - 1
+        successors = jnp.stack(
+            [
+                states,
+                jnp.minimum(rows + 1, last_row) * self.width + cols,
+                rows * self.width + jnp.minimum(cols + 1, last_col),
+                jnp.maximum(rows - 1, 0) * self.width + cols,
+                rows * self.width + jnp.maximum(cols - 1, 0),
+            ],
+            axis=-1,
+        )
+        slip = (1.0 - self.determinism) / 4.0
+        intended = actions[..., None] == jnp.arange(self.num_actions)
+        return successors, jnp.where(intended, self.determinism, slip).astype(float_dtype())
 
     def to_tabular(self) -> TabularMDP:
         """The same grid as successor lists; traceable (usable under ``jit`` and ``vmap``)."""

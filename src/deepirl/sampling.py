@@ -55,18 +55,17 @@ def demonstration_key(seed: int) -> jax.Array:
     return jax.random.fold_in(jax.random.key(int(seed)), DEMONSTRATION_STREAM)
 
 
-def _successor_table(mdp: MDP) -> tuple[jax.Array, jax.Array]:
-    """Successors and probabilities ``[S, A, K]`` of every ``(s, a)``; traceable for grids.
+def _transitions(mdp: MDP, states: jax.Array, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Successors and probabilities ``[N, K]`` of the pairs being sampled (:meth:`MDP.transitions`).
 
-    A grid's probabilities are cast back to its ``determinism`` dtype: ``to_tabular`` stores them in
-    the default float dtype, and the draws must not depend on the x64 mode (d and (1 − d) / 4 are
-    exact in both). Successors take the default integer dtype, that of the sampled states.
+    A grid's probabilities are cast back to its ``determinism`` dtype: the MDP gives them in the
+    default float dtype, and the draws must not depend on the x64 mode (d and (1 − d) / 4 are
+    exact in both). Successors take the dtype of the sampled states.
     """
-    tabular = mdp.to_tabular()
-    successors = tabular.successors.astype(jnp.result_type(int))
+    successors, probs = mdp.transitions(states, actions)
     if isinstance(mdp, GridMDP):
-        return successors, tabular.probs.astype(mdp.determinism.dtype)
-    return successors, tabular.probs
+        probs = probs.astype(mdp.determinism.dtype)
+    return successors.astype(states.dtype), probs
 
 
 def _log(p: jax.Array) -> jax.Array:
@@ -78,19 +77,49 @@ def _log(p: jax.Array) -> jax.Array:
     return jnp.where(p > 0, jnp.log(jnp.where(p > 0, p, 1.0)), -jnp.inf)
 
 
+#: Start states are drawn by Gumbel-max (``jax.random.categorical``) while ``N · S`` is at most this;
+#: above it, by inverse CDF (see :func:`_draw_starts`).
+GUMBEL_MAX_DRAWS = 2**24
+
+
+def _draw_starts(key: jax.Array, start: jax.Array, num_trajectories: int) -> jax.Array:
+    """``num_trajectories`` states drawn from the distribution ``start [S]``.
+
+    Gumbel-max draws one noise value per (trajectory, state): 64 trajectories on a million-state
+    map would hold 64 M of them (about 1 GB with its temporaries). Up to :data:`GUMBEL_MAX_DRAWS`
+    it is used — every benchmark world, so their demonstrations stay as they are — and above it one
+    uniform per trajectory is looked up in the cumulative distribution (exact up to float32
+    rounding of the cumulative sums; a state of probability 0 is never drawn).
+    """
+    if num_trajectories * start.shape[0] <= GUMBEL_MAX_DRAWS:
+        return jax.random.categorical(key, _log(start), shape=(num_trajectories,))
+    return _inverse_cdf_draws(key, start, num_trajectories)
+
+
+def _inverse_cdf_draws(key: jax.Array, start: jax.Array, num_trajectories: int) -> jax.Array:
+    """``num_trajectories`` states from ``start [S]``: one uniform each, looked up in the CDF."""
+    num_states = start.shape[0]
+    weights = start.astype(jnp.float32)
+    cumulative = jnp.cumsum(weights)
+    uniform = jax.random.uniform(key, (num_trajectories,), jnp.float32)
+    drawn = jnp.searchsorted(cumulative, uniform * cumulative[-1], side="right")
+    # Rounding can put u·total at the very top: take the last state that has any probability.
+    last_possible = num_states - 1 - jnp.argmax(weights[::-1] > 0)
+    return jnp.minimum(drawn, last_possible).astype(jnp.result_type(int))
+
+
 @functools.partial(jax.jit, static_argnames=("num_trajectories", "length"))
 def _sample(mdp, policy, start, key, num_trajectories, length):
-    successors, probs = _successor_table(mdp)
-    log_policy = _log(policy)
-    log_probs = _log(probs)
     start_key, steps_key = jax.random.split(key)
-    first = jax.random.categorical(start_key, _log(start), shape=(num_trajectories,))
+    first = _draw_starts(start_key, start, num_trajectories)
 
     def step(states, step_key):
         action_key, move_key = jax.random.split(step_key)
-        actions = jax.random.categorical(action_key, log_policy[states])
-        k = jax.random.categorical(move_key, log_probs[states, actions])
-        return successors[states, actions, k], (states, actions)
+        # Only the rows of the states being visited: a million-state map needs no [S, A, K] table.
+        actions = jax.random.categorical(action_key, _log(policy[states]))
+        successors, probs = _transitions(mdp, states, actions)
+        k = jax.random.categorical(move_key, _log(probs))
+        return jnp.take_along_axis(successors, k[:, None], axis=1)[:, 0], (states, actions)
 
     _, (states, actions) = jax.lax.scan(step, first, jax.random.split(steps_key, length))
     states, actions = states.T, actions.T  # [T, N] -> [N, T]
