@@ -13,22 +13,27 @@ world seed 0, expert demonstrations of length 8 from ``demonstration_key(0)``:
 
 For every setting, side by side in one process:
 
-* **GPIRL**: one full ``fit_gpirl`` with the default config (5 starts at the loose tolerance, the
-  restart, the final tight run), cold — its shapes depend on n_u, so every setting compiles anew and
-  the time includes that; plus the warm time of one objective-and-gradient evaluation (median of 5)
-  at the first start's parameters.
-* **DeepIRL**: ``deepirl.fit`` with the recommended configs for discrete features
-  (:func:`deepirl.train.recommended_configs`: MLP (64, 64), AdaGrad lr 0.01, 2000 iterations), run
-  twice: the first includes compilation, the second is warm; per-iteration time from the warm run.
+* **GPIRL**: the warm time of one objective-and-gradient evaluation (median of 5) at the first
+  start's parameters — what every L-BFGS iteration costs (plus line-search evaluations); with
+  ``--full-fits`` also one whole ``fit_gpirl`` with the default config (5 starts at the loose
+  tolerance, the restart, the final tight run), cold: its shapes depend on n_u, so every setting
+  compiles anew and the time includes that.
+* **DeepIRL**: the warm time of one Algorithm 1 iteration, from ``deepirl.fit`` with the recommended
+  configs for discrete features (:func:`deepirl.train.recommended_configs`: MLP (64, 64), AdaGrad
+  lr 0.01) run for 100 iterations twice (the first compiles); with ``--full-fits`` also the whole
+  recommended fit (2000 iterations), warm.
 
-Writes bench/results/runtime_scaling.json and prints a Markdown table. Takes 20–40 minutes on the
-2-core CPU. Usage: ``python bench/runtime_scaling.py [--demos 8 16 ...] [--sizes 16 32 ...]``.
+The whole fit's time is iterations × cost per iteration; the iteration counts of GPIRL's fits vary
+by a factor of 5 between worlds (bench/gpirl_sweep.py records them), so the per-iteration costs are
+the scaling the claim is about. Writes bench/results/runtime_scaling.json and prints a Markdown
+table. Usage: ``python bench/runtime_scaling.py [--demos 8 16 ...] [--sizes 16 32 ...] [--full-fits]``.
 Not part of the test suite.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import platform
 import statistics
@@ -53,9 +58,8 @@ def _time(thunk) -> tuple[float, object]:
     return time.perf_counter() - start, out
 
 
-def gpirl_timings(world, features, demos) -> dict:
+def gpirl_timings(world, features, demos, full_fit: bool) -> dict:
     config = GPIRLConfig()
-    fit_s, result = _time(lambda: fit_gpirl(world.mdp, features, demos, config))
     # One objective + gradient evaluation at the first start, warm: what each L-BFGS step costs.
     inducing_key, start_keys, _ = fit_keys(config)
     states = inducing_states(demos, world.mdp.num_states, count=config.num_inducing, key=inducing_key)
@@ -66,51 +70,64 @@ def gpirl_timings(world, features, demos) -> dict:
         return gpirl_objective(world.mdp, flat, flat[states], demos, params)
 
     _time(evaluate)  # compile
-    evaluation_s = statistics.median(_time(evaluate)[0] for _ in range(5))
-    return {"fit_s": fit_s, "iterations": int(result.iterations), "inducing": int(len(states)),
-            "evaluation_s": evaluation_s}
+    row = {"inducing": int(len(states)), "evaluation_s": statistics.median(_time(evaluate)[0] for _ in range(5))}
+    if full_fit:
+        fit_s, result = _time(lambda: fit_gpirl(world.mdp, features, demos, config))
+        row.update(fit_s=fit_s, iterations=int(result.iterations))
+    return row
 
 
-def deepirl_timings(world, features, demos, num_demos) -> dict:
+def deepirl_timings(world, features, demos, num_demos, full_fit: bool) -> dict:
     model, optimiser, train = recommended_configs(FEATURES, num_demos)
     problem = Problem(world.mdp, features, demos)
-    cold_s, _ = _time(lambda: fit(problem, model, optimiser, train, progress=False).model)
-    warm_s, result = _time(lambda: fit(problem, model, optimiser, train, progress=False))
-    return {"fit_s": warm_s, "cold_fit_s": cold_s, "iterations": int(result.iterations),
-            "iteration_s": warm_s / max(int(result.iterations), 1)}
+    short = dataclasses.replace(train, iterations=100, patience=0)
+
+    def run(config):
+        return fit(problem, model, optimiser, config, progress=False)
+
+    _time(lambda: run(short).model)  # compile
+    short_s, result = _time(lambda: run(short).model)
+    row = {"iteration_s": short_s / 100}
+    if full_fit:
+        fit_s, result = _time(lambda: run(train))
+        row.update(fit_s=fit_s, iterations=int(result.iterations))
+    return row
 
 
-def one_setting(size: int, num_demos: int) -> dict:
+def one_setting(size: int, num_demos: int, full_fits: bool) -> dict:
     world = deepirl.make("objectworld", seed=SEED, size=size)
     features = world.features(FEATURES)
     demos = sample_expert_demonstrations(world, num_demos, key=demonstration_key(SEED))
     row = {"size": size, "states": size * size, "demos": num_demos, "depth": int(features.shape[-1])}
-    row["gpirl"] = gpirl_timings(world, features, demos)
-    row["deepirl"] = deepirl_timings(world, features, demos, num_demos)
+    row["gpirl"] = gpirl_timings(world, features, demos, full_fits)
+    row["deepirl"] = deepirl_timings(world, features, demos, num_demos, full_fits)
     return row
 
 
 def _row(r: dict) -> str:
     g, d = r["gpirl"], r["deepirl"]
-    return (
-        f"| {r['size']}² | {r['demos']} | {g['inducing']} | {g['fit_s']:.1f} | {g['iterations']} | "
-        f"{1e3 * g['evaluation_s']:.1f} | {d['fit_s']:.1f} | {d['cold_fit_s']:.1f} | {1e3 * d['iteration_s']:.2f} | "
-        f"{g['fit_s'] / d['fit_s']:.1f} |"
-    )
+    cells = [f"{r['size']}²", str(r["demos"]), str(g["inducing"]), f"{1e3 * g['evaluation_s']:.1f}",
+             f"{1e3 * d['iteration_s']:.2f}", f"{g['evaluation_s'] / d['iteration_s']:.1f}"]
+    if "fit_s" in g:
+        cells += [f"{g['fit_s']:.1f} ({g['iterations']})", f"{d['fit_s']:.1f} ({d['iterations']})"]
+    return "| " + " | ".join(cells) + " |"
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--demos", type=int, nargs="+", default=[8, 16, 32, 64, 128, 256], help="N scan on 32x32")
     parser.add_argument("--sizes", type=int, nargs="+", default=[16, 32, 48, 64], help="size scan at N = 32")
+    parser.add_argument("--full-fits", action="store_true", help="also time whole fits (tens of minutes)")
     args = parser.parse_args()
     settings = [(32, n) for n in args.demos] + [(s, 32) for s in args.sizes if (s, 32) not in [(32, n) for n in args.demos]]
-    print("| states | N | GPIRL n_u | GPIRL fit s | GPIRL iterations | GPIRL ms / evaluation "
-          "| DeepIRL fit s (warm) | DeepIRL fit s (cold) | DeepIRL ms / iteration | fit-time ratio |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    header = ["states", "N", "GPIRL n_u", "GPIRL ms / evaluation", "DeepIRL ms / iteration", "ratio"]
+    if args.full_fits:
+        header += ["GPIRL fit s (iterations)", "DeepIRL fit s (iterations)"]
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
     rows = []
     for size, num_demos in settings:
-        rows.append(one_setting(size, num_demos))
+        rows.append(one_setting(size, num_demos, args.full_fits))
         print(_row(rows[-1]), flush=True)
     out = Path(__file__).parent / "results" / "runtime_scaling.json"
     out.parent.mkdir(exist_ok=True)
