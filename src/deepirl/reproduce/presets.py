@@ -189,11 +189,19 @@ QUICK = Profile(
     demos=(8, 32),
     colours=(2, 8),
     world=(("size", 16),),
+    # GPIRL's random starts and NPB-FIRL's MCMC sweeps were 66 % and 20 % of the time at full settings.
+    options=(
+        ("gpirl", (("gpirl", "initialisations", 1), ("gpirl", "restarts", 0))),
+        ("npbfirl", (("npbfirl", "max_iterations", 100),)),
+    ),
     changes=(
         "2 runs (world seeds 0–1) instead of 8; standard errors over 2 runs are rough",
         "N ∈ {8, 32} instead of {4, 8, 16, 32, 64, 128}; the reconstructions use N = 32",
         "distractors: C ∈ {2, 8} instead of {2, 4, 6, 8, 10, 12}",
-        "16×16 worlds instead of 32×32 (Objectworld and Binaryworld); method settings are the full profile's",
+        "16×16 worlds instead of 32×32 (Objectworld and Binaryworld)",
+        "GPIRL: 1 random start and no restarts instead of the toolkit's 5 starts and 1 (ARD) or 4 (warped) restarts",
+        "NPB-FIRL: 100 MCMC sweeps (50 burn-in) instead of 300 (150 burn-in)",
+        "DeepIRL and MaxEnt: unchanged (the full profile's settings)",
     ),
 )
 PROFILES = {profile.name: profile for profile in (FULL, QUICK)}

@@ -129,8 +129,15 @@ def method_label(row: dict[str, Any]) -> str:
 
 def network_label(row: dict[str, Any]) -> str:
     """The spatial experiment's curves: both DeepIRL, told apart by network and input."""
-    network = "ConvReward" if row["model"] == "conv" else "MLPReward"
-    return f"{network} on {row['features']} features"
+    return "ConvReward on raw inputs" if row["model"] == "conv" else "MLPReward on designed features"
+
+
+#: One colour per curve label in every figure, whichever curves a panel has.
+LABEL_ORDER = (*METHOD_LABELS.values(), "MLPReward on designed features", "ConvReward on raw inputs")
+
+
+def _colour(label: str) -> str:
+    return f"C{LABEL_ORDER.index(label) % 10}" if label in LABEL_ORDER else "C9"
 
 
 @dataclass(frozen=True)
@@ -158,8 +165,8 @@ def _draw_panel(ax: Any, rows: list[dict[str, Any]], panel: Panel) -> None:
         stats = [summarise(points[v]) for v in xs]
         mean = np.array([s[f"{panel.split}_mean"] for s in stats])
         se = np.array([s[f"{panel.split}_se"] for s in stats])
-        (line,) = ax.plot(xs, mean, marker="o", label=label)
-        ax.fill_between(xs, mean - se, mean + se, color=line.get_color(), alpha=0.2, linewidth=0)
+        ax.plot(xs, mean, marker="o", label=label, color=_colour(label))
+        ax.fill_between(xs, mean - se, mean + se, color=_colour(label), alpha=0.2, linewidth=0)
     if panel.x == "demos":
         ax.set_xscale("log", base=2)
         ax.set_xlabel("N (demonstrations)")
@@ -209,8 +216,8 @@ PANELS: dict[str, list[Panel]] = {
     "objectworld-demos": _split_panels("continuous", _is(features="continuous"), "demos")
     + _split_panels("discrete", _is(features="discrete"), "demos"),
     "binaryworld-demos": _split_panels("Binaryworld", _is(env="binaryworld"), "demos"),
-    "spatial": _split_panels("Objectworld", _is(env="objectworld"), "demos", network_label)
-    + _split_panels("Binaryworld", _is(env="binaryworld"), "demos", network_label),
+    "spatial": _split_panels("Objectworld (continuous / raw)", _is(env="objectworld"), "demos", network_label)
+    + _split_panels("Binaryworld (neighbourhood / raw)", _is(env="binaryworld"), "demos", network_label),
     "distractors": _split_panels(f"continuous, N = {DISTRACTOR_DEMOS}", _is(features="continuous"), "colours")
     + _split_panels(f"discrete, N = {DISTRACTOR_DEMOS}", _is(features="discrete"), "colours"),
 }
