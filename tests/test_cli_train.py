@@ -170,6 +170,9 @@ def test_evaluate(trained, tmp_path, capsys):
          "expects features [H, W, 4] or [S, 4], got shape (3, 3, 5)"),
         (["predict", "--model", "{model}", "--features", "{tmp}/absent.npy", "--out", "{tmp}/r.npy"],
          "No such file or directory"),
+        (["reproduce", "figure-9", "--out", "{tmp}/out"], "unknown preset 'figure-9'"),
+        (["reproduce", "distractors", "--out", "{tmp}/out", "--workers", "2"], "--workers applies to --executor ray only"),
+        (["reproduce", "distractors", "--out", "{tmp}/out", "--methods", "deepirl", "svm"], "svm"),
     ],
 )
 def test_user_errors_are_one_line(trained, tmp_path, capsys, args, message):

@@ -21,6 +21,9 @@ and 2000 iterations for Objectworld's discrete indicators).
 feature array ``[H, W, D]`` or ``[S, D]``; ``deepirl evaluate --model DIR/model --env … --seed …``
 scores it on any benchmark world (EVD standard and soft, misprediction, correlation).
 
+``deepirl reproduce PRESET|all --out DIR [--quick] [--executor local|ray]`` runs the paper's
+experiments as a resumable sweep (:mod:`deepirl.reproduce`, docs/reproduce.md).
+
 Errors a user can cause print one line to stderr and exit non-zero, without a traceback.
 """
 
@@ -449,11 +452,18 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 # --- entry point -----------------------------------------------------------------------------------
 
 #: Subcommands: name -> function adding its parser to the subparsers.
+def _add_reproduce_command(subparsers: Any) -> None:
+    from .reproduce import add_parser
+
+    add_parser(subparsers)
+
+
 COMMANDS: dict[str, Callable[[Any], None]] = {
     "world": _add_world_command,
     "train": _add_train_command,
     "predict": _add_predict_command,
     "evaluate": _add_evaluate_command,
+    "reproduce": _add_reproduce_command,
 }
 
 
