@@ -13,15 +13,17 @@ world seed 0, expert demonstrations of length 8 from ``demonstration_key(0)``:
 
 For every setting, side by side in one process:
 
-* **GPIRL**: the warm time of one objective-and-gradient evaluation (median of 5) at the first
-  start's parameters — what every L-BFGS iteration costs (plus line-search evaluations); with
+* **GPIRL**: the warm time of one objective-and-gradient evaluation (median of 5) at the initial
+  hyperparameters with ``u = 0`` — what every L-BFGS iteration costs (plus line-search
+  evaluations), with the MDP solves inside made equal across N (reward 0); with
   ``--full-fits`` also one whole ``fit_gpirl`` with the default config (5 starts at the loose
   tolerance, the restart, the final tight run), cold: its shapes depend on n_u, so every setting
   compiles anew and the time includes that.
 * **DeepIRL**: the warm time of one Algorithm 1 iteration, from ``deepirl.fit`` with the recommended
   configs for discrete features (:func:`deepirl.train.recommended_configs`: MLP (64, 64), AdaGrad
-  lr 0.01) run for 100 iterations twice (the first compiles); with ``--full-fits`` also the whole
-  recommended fit (2000 iterations), warm.
+  lr 0.01): the jitted 50-iteration chunk that ``deepirl.fit`` runs, compiled once, warm, median of
+  5 chunks after a first one; with ``--full-fits`` also the whole recommended fit (2000 iterations),
+  compilation included (``deepirl.fit`` compiles its loop on every call).
 
 The whole fit's time is iterations × cost per iteration; the iteration counts of GPIRL's fits vary
 by a factor of 5 between worlds (bench/gpirl_sweep.py records them), so the per-iteration costs are
@@ -40,15 +42,20 @@ import statistics
 import time
 from pathlib import Path
 
+import equinox as eqx
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 import deepirl
 from deepirl.baselines.gpirl import GPIRLConfig, fit_gpirl, fit_keys, gpirl_objective, inducing_states, initial_params
 from deepirl.sampling import demonstration_key, sample_expert_demonstrations
-from deepirl.train import Problem, fit, recommended_configs
+from deepirl.maxent import maxent_statistics
+from deepirl.rewards import trainable_filter
+from deepirl.train import Problem, _initial_state, _make_runner, _make_step, fit, recommended_configs
 
 FEATURES = "discrete"
+CHUNK = 50
 SEED = 0
 
 
@@ -65,6 +72,9 @@ def gpirl_timings(world, features, demos, full_fit: bool) -> dict:
     states = inducing_states(demos, world.mdp.num_states, count=config.num_inducing, key=inducing_key)
     flat = features.reshape(world.mdp.num_states, -1)
     params = initial_params(len(states), flat.shape[1], config, start_keys[0], True, flat.dtype)
+    # u = 0 (reward 0): the soft VI and visitation inside then take the same sweeps at every N, so
+    # the evaluations differ only by what depends on n_u — kernels, Cholesky, their gradients.
+    params = eqx.tree_at(lambda p: p.u, params, jnp.zeros_like(params.u))
 
     def evaluate():
         return gpirl_objective(world.mdp, flat, flat[states], demos, params)
@@ -80,16 +90,22 @@ def gpirl_timings(world, features, demos, full_fit: bool) -> dict:
 def deepirl_timings(world, features, demos, num_demos, full_fit: bool) -> dict:
     model, optimiser, train = recommended_configs(FEATURES, num_demos)
     problem = Problem(world.mdp, features, demos)
-    short = dataclasses.replace(train, iterations=100, patience=0)
-
-    def run(config):
-        return fit(problem, model, optimiser, config, progress=False)
-
-    _time(lambda: run(short).model)  # compile
-    short_s, result = _time(lambda: run(short).model)
-    row = {"iteration_s": short_s / 100}
+    # The jitted chunk of iterations that deepirl.fit runs, compiled once and timed warm (each call
+    # of deepirl.fit traces and compiles its loop anew, which would swamp 100 iterations).
+    stats = maxent_statistics(problem.mdp, problem.demos)
+    transform = optimiser.build()
+    template = model.build(problem.features, key=jax.random.key(train.seed))
+    _, static = eqx.partition(template, trainable_filter(template))
+    state = _initial_state(template, transform, problem, stats, False)
+    run = _make_runner(_make_step(problem, static, transform, stats, optimiser, train), False, CHUNK)
+    state, _ = jax.block_until_ready(run(state))  # compiles; the first 50 iterations settle
+    times = []
+    for _ in range(5):
+        seconds, (state, _) = _time(lambda: run(state))
+        times.append(seconds)
+    row = {"iteration_s": statistics.median(times) / CHUNK}
     if full_fit:
-        fit_s, result = _time(lambda: run(train))
+        fit_s, result = _time(lambda: fit(problem, model, optimiser, train, progress=False))
         row.update(fit_s=fit_s, iterations=int(result.iterations))
     return row
 
