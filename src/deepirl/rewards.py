@@ -148,8 +148,8 @@ def _apply_per_state(network: Any, features: jax.Array, block: int) -> jax.Array
     Evaluated whole, a width-64 MLP on a million states keeps ~1 GB of activations for the backward
     pass and streams each through memory several times. In blocks under ``jax.checkpoint`` only the
     inputs are kept and every block's activations stay in cache: measured side by side on the 2-core
-    CPU (forward + backward, hidden (64, 64)), peak memory 1.47 → 0.48 GB and 2–3× faster at 1024²
-    (bench/bench_planning.py has the step's numbers). A GPU wants the opposite — one big matmul —
+    CPU (forward + backward, hidden (64, 64), 1024²), peak memory 1.47 → 0.48 GB at equal speed on
+    an idle machine, 2–3× faster on a loaded one (docs/performance.md). A GPU wants one big matmul —
     so blocks are used on the CPU backend only. Rows are padded to a multiple of ``block`` with zeros,
     whose rewards are dropped.
     """
