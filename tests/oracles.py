@@ -52,6 +52,22 @@ def policy_evaluation(p, reward, policy, discount, terminal=None):
     return np.linalg.solve(np.eye(num_states) - discount * p_pi, r)
 
 
+def policy_iteration(p, reward, discount, terminal):
+    """Howard's policy iteration with dense exact solves: V*, Q* and the optimal actions."""
+    num_states, num_actions, _ = p.shape
+    actions = np.zeros(num_states, int)
+    for _ in range(1000):
+        policy = np.eye(num_actions)[actions]
+        v = policy_evaluation(p, reward, policy, discount, terminal)
+        q = reward[:, None] + discount * np.einsum("sat,t->sa", p, v)
+        best = np.argmax(q, axis=1)
+        better = (q[np.arange(num_states), best] > q[np.arange(num_states), actions] + 1e-13) & ~terminal
+        if not better.any():
+            return v, q
+        actions = np.where(better, best, actions)
+    raise AssertionError("the oracle's policy iteration did not stop")
+
+
 def state_visitation(p, policy, init, discount, terminal=None):
     """Solves D = init + γ P_πᵀ D with D = 0 at terminal states."""
     num_states = p.shape[0]

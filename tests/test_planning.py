@@ -288,29 +288,13 @@ def test_accelerated_and_plain_iteration_reach_the_same_fixed_point(x64):
 # --- exact hard policy iteration -------------------------------------------------------------------
 
 
-def _numpy_policy_iteration(p, reward, discount, terminal):
-    """Howard's policy iteration with dense exact solves: V*, Q* and the optimal actions."""
-    num_states, num_actions, _ = p.shape
-    actions = np.zeros(num_states, int)
-    for _ in range(1000):
-        policy = np.eye(num_actions)[actions]
-        v = oracles.policy_evaluation(p, reward, policy, discount, terminal)
-        q = reward[:, None] + discount * np.einsum("sat,t->sa", p, v)
-        best = np.argmax(q, axis=1)
-        better = (q[np.arange(num_states), best] > q[np.arange(num_states), actions] + 1e-13) & ~terminal
-        if not better.any():
-            return v, q
-        actions = np.where(better, best, actions)
-    raise AssertionError("the oracle's policy iteration did not stop")
-
-
 @pytest.mark.parametrize("terminal", [False, True])
 def test_policy_iteration_matches_dense_oracle(x64, terminal):
     for rng, p, discount, term in random_cases(terminal):
         mdp = tabular_from_dense(p, discount, term)
         reward = rng.normal(size=p.shape[0])
         sol = deepirl.policy_iteration(mdp, jnp.asarray(reward), tol=TIGHT)
-        v, q = _numpy_policy_iteration(p, reward, discount, term)
+        v, q = oracles.policy_iteration(p, reward, discount, term)
         assert bool(sol.converged)
         np.testing.assert_allclose(sol.v, v, atol=ORACLE_ATOL)
         np.testing.assert_allclose(sol.q, q, atol=ORACLE_ATOL)

@@ -297,21 +297,10 @@ def _fit(args: argparse.Namespace, configs: dict[str, Any], world: Any, demos: A
     )
 
 
-def _finite(value: Any) -> Any:
-    """``value`` with every non-finite float replaced by None, so the JSON stays strict."""
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {key: _finite(item) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(item) for item in value]
-    return value
-
-
 def _write_metrics(path: Path, record: dict[str, Any]) -> None:
-    from .saved import write_json
+    from .saved import json_ready, write_json
 
-    write_json(path, _finite(record))
+    write_json(path, json_ready(record))
 
 
 def _transfer_scores(model: Any, config: Any, seed: int, kind: str) -> tuple[tuple[int, ...], list[dict[str, float]]]:

@@ -50,6 +50,7 @@ __all__ = [
     "feature_depth",
     "atomic_write",
     "write_json",
+    "json_ready",
 ]
 
 FORMAT = "deepirl-model"
@@ -78,6 +79,21 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any]) -> 
     finally:
         tmp.unlink(missing_ok=True)
     return path
+
+
+def json_ready(value: Any) -> Any:
+    """Tuples as lists and non-finite floats as None, so records stay strict JSON and compare after a round trip."""
+    if isinstance(value, dict):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
 
 
 def write_json(path: str | os.PathLike, record: Any) -> Path:

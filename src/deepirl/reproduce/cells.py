@@ -18,7 +18,7 @@ import numpy as np
 
 from ..methods import default_configs, fit_method
 from ..metrics import TRANSFER_WORLDS, evaluate_transfer, held_out_log_likelihood, score_reward, transfer_seeds
-from ..saved import predict
+from ..saved import json_ready, predict
 from ..sampling import DEFAULT_LENGTH, demonstration_key, sample_expert_demonstrations
 from ..benchmarks import build_world
 from .presets import Cell, digest
@@ -46,21 +46,6 @@ def cell_configs(cell: Cell) -> dict[str, Any]:
 
 def _jsonable(value: Any) -> Any:
     return json_ready(dataclasses.asdict(value)) if dataclasses.is_dataclass(value) else json_ready(value)
-
-
-def json_ready(value: Any) -> Any:
-    """Tuples as lists and non-finite floats as None, so records stay strict JSON and compare after a round trip."""
-    if isinstance(value, dict):
-        return {str(k): json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_ready(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        return float(value) if np.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
 
 
 def cell_fingerprint(cell: Cell) -> str:
