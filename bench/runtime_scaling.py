@@ -52,7 +52,7 @@ from deepirl.baselines.gpirl import GPIRLConfig, fit_gpirl, fit_keys, gpirl_obje
 from deepirl.sampling import demonstration_key, sample_expert_demonstrations
 from deepirl.maxent import maxent_statistics
 from deepirl.rewards import trainable_filter
-from deepirl.train import Problem, _initial_state, _make_runner, _make_step, fit, recommended_configs
+from deepirl.train import Problem, _initial_state, fit, recommended_configs, run_steps, step_data, step_settings
 
 FEATURES = "discrete"
 CHUNK = 50
@@ -90,14 +90,14 @@ def gpirl_timings(world, features, demos, full_fit: bool) -> dict:
 def deepirl_timings(world, features, demos, num_demos, full_fit: bool) -> dict:
     model, optimiser, train = recommended_configs(FEATURES, num_demos)
     problem = Problem(world.mdp, features, demos)
-    # The jitted chunk of iterations that deepirl.fit runs, compiled once and timed warm (each call
-    # of deepirl.fit traces and compiles its loop anew, which would swamp 100 iterations).
+    # The jitted chunk of iterations that deepirl.fit runs, timed warm: the first call compiles it.
     stats = maxent_statistics(problem.mdp, problem.demos)
     transform = optimiser.build()
     template = model.build(problem.features, key=jax.random.key(train.seed))
     _, static = eqx.partition(template, trainable_filter(template))
     state = _initial_state(template, transform, problem, stats, False)
-    run = _make_runner(_make_step(problem, static, transform, stats, optimiser, train), False, CHUNK)
+    data, settings = step_data(problem, static, stats, optimiser, train), step_settings(optimiser, train)
+    run = lambda state: run_steps(state, data, None, settings, CHUNK, False, False)  # noqa: E731
     state, _ = jax.block_until_ready(run(state))  # compiles; the first 50 iterations settle
     times = []
     for _ in range(5):

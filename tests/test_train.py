@@ -15,7 +15,18 @@ from deepirl.maxent import maxent_statistics
 from deepirl.metrics import expected_value_difference
 from deepirl.rewards import trainable_filter
 from deepirl.sampling import demonstration_key, sample_expert_demonstrations
-from deepirl.train import ModelConfig, OptimiserConfig, Problem, TrainConfig, _initial_state, _make_step, fit
+from deepirl.train import (
+    ModelConfig,
+    OptimiserConfig,
+    Problem,
+    TrainConfig,
+    _initial_state,
+    fit,
+    fit_many,
+    step_data,
+    step_settings,
+    train_step,
+)
 
 
 def _small_problem(seed: int = 0, size: int = 8, n: int = 32):
@@ -34,9 +45,8 @@ def test_linear_model_gradient_is_the_linear_maxent_formula(x64):
     cfg = TrainConfig(objective="sum", tol=1e-12)
     opt = OptimiserConfig(name="sgd", learning_rate=1.0, weight_decay=0.0)
     _, static = eqx.partition(model, trainable_filter(model))
-    step = _make_step(problem, static, opt.build(), stats, opt, cfg)
     state = _initial_state(model, opt.build(), problem, stats, batched=False)
-    new_state, record = step(state)
+    new_state, record = train_step(state, step_data(problem, static, stats, opt, cfg), step_settings(opt, cfg))
     applied = np.asarray(new_state.params.weights - state.params.weights)  # sgd lr 1: + gradient
     result = deepirl.maxent_gradient(problem.mdp, features @ model.weights, problem.demos, tol=1e-12)
     np.testing.assert_allclose(applied, np.asarray(features.T @ result.grad), atol=1e-8)
@@ -51,9 +61,9 @@ def test_weight_decay_enters_the_step():
     moves = []
     for decay in (0.0, 10.0):
         opt = OptimiserConfig(name="sgd", learning_rate=1e-3, weight_decay=decay)
-        step = _make_step(problem, static, opt.build(), stats, opt, TrainConfig())
         state = _initial_state(model, opt.build(), problem, stats, batched=False)
-        moves.append(np.asarray(step(state)[0].params.weights[0] - state.params.weights[0]))
+        data, settings = step_data(problem, static, stats, opt, TrainConfig()), step_settings(opt, TrainConfig())
+        moves.append(np.asarray(train_step(state, data, settings)[0].params.weights[0] - state.params.weights[0]))
     # Strong decay pulls every weight towards zero on top of the data gradient.
     w = np.asarray(model.weights[0])
     np.testing.assert_allclose(moves[1] - moves[0], -1e-3 * 10.0 * w, rtol=1e-3, atol=1e-7)
@@ -102,6 +112,45 @@ def test_checkpoint_resume_continues_the_same_run(tmp_path):
     np.testing.assert_allclose(np.asarray(resumed.model(problem.features)), np.asarray(full.model(problem.features)), atol=1e-5)
     with pytest.raises(ValueError, match="belongs to a different run"):
         fit(problem, ModelConfig(hidden=(4, 4)), config=TrainConfig(iterations=80), checkpoint_dir=tmp_path, progress=False)
+
+
+def test_a_second_fit_of_the_same_shape_reuses_the_compiled_step(monkeypatch):
+    """Fits differing only in data, seed, learning rate and decay trace the step once."""
+    import deepirl.train as train
+
+    traced = []
+    original = train.train_step
+    monkeypatch.setattr(train, "train_step", lambda *a, **k: (traced.append(1), original(*a, **k))[1])
+    _, first = _small_problem(seed=11)
+    _, second = _small_problem(seed=12)
+    cfg = TrainConfig(iterations=20, chunk=20)
+    fit(first, ModelConfig(hidden=(4, 4)), OptimiserConfig(learning_rate=0.1, weight_decay=1e-2), cfg, progress=False)
+    after_first = len(traced)
+    assert after_first > 0
+    fit(second, ModelConfig(hidden=(4, 4)), OptimiserConfig(learning_rate=0.05, weight_decay=1e-3), dataclasses.replace(cfg, seed=3), progress=False)
+    assert len(traced) == after_first
+
+
+def test_fit_many_equals_fit_world_by_world_with_its_own_early_stop(x64):
+    problems = [_small_problem(seed=s, n=16 + 8 * s)[1] for s in range(3)]  # unequal numbers of demonstrations
+    model, opt = ModelConfig(hidden=(8, 8)), OptimiserConfig()
+    cfg = TrainConfig(iterations=200, chunk=20, patience=20, min_improvement=1e-2, tol=1e-10)  # stops at 140, 120, 160
+    singles = [fit(p, model, opt, dataclasses.replace(cfg, seed=10 + i), progress=False) for i, p in enumerate(problems)]
+    batch = fit_many(problems, model, opt, cfg, seeds=[10, 11, 12], progress=False)
+    assert len({r.iterations for r in singles}) > 1, "the check needs worlds that stop at different iterations"
+    for single, batched, problem in zip(singles, batch, problems):
+        assert batched.iterations == single.iterations and batched.stopped_early == single.stopped_early
+        np.testing.assert_allclose(batched.history["objective"], single.history["objective"], rtol=1e-9)
+        np.testing.assert_allclose(np.asarray(batched.model(problem.features)), np.asarray(single.model(problem.features)), atol=1e-8)
+
+
+def test_fit_many_refuses_problems_of_different_shapes():
+    _, small = _small_problem(size=8)
+    _, large = _small_problem(size=10)
+    with pytest.raises(ValueError, match="problem 1's initial state differs"):
+        fit_many([small, large], ModelConfig(hidden=(4,)), config=TrainConfig(iterations=20), progress=False)
+    with pytest.raises(ValueError, match="2 seeds for 1 problems"):
+        fit_many([small], seeds=[1, 2])
 
 
 def test_any_optax_optimiser_and_custom_model():

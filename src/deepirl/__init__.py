@@ -58,6 +58,7 @@ from .train import OptimiserConfig as OptimiserConfig
 from .train import Problem as Problem
 from .train import TrainConfig as TrainConfig
 from .train import fit as fit
+from .train import fit_many as fit_many
 from .sampling import sample_demonstrations as sample_demonstrations
 
 __version__ = "0.1.0"

@@ -13,6 +13,7 @@ under ``jax.vmap`` and the best (highest final objective) is kept.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -21,7 +22,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import equinox as eqx
 import jax
@@ -51,6 +52,7 @@ __all__ = [
     "TrainConfig",
     "FitResult",
     "fit",
+    "fit_many",
     "recommended_configs",
 ]
 
@@ -213,6 +215,11 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
 
 
 # --- the jitted step -------------------------------------------------------------------------------
+#
+# The step is a module-level function of (state, data, settings): everything that varies between
+# runs of one shape — the MDP, the features, the demonstration statistics, the scaler statistics,
+# the learning rate and weight decay — is an array argument, so a second fit of the same shape reuses
+# the compiled program instead of tracing and compiling its loop again (~3 s on a 32×32 world).
 
 
 class TrainState(eqx.Module):
@@ -226,6 +233,26 @@ class TrainState(eqx.Module):
     best_objective: jax.Array
 
 
+class StepData(eqx.Module):
+    """The arrays a run's steps read and never change; one world's (stacked for several worlds)."""
+
+    mdp: MDP
+    features: jax.Array
+    stats: MaxEntStatistics
+    frozen: Any  # the model less its trainable arrays: structure and scaler statistics
+    scale: jax.Array  # 1 / demonstrated pairs for the mean objective, 1 for the sum
+    learning_rate: jax.Array
+    weight_decay: jax.Array
+
+
+class StepSettings(NamedTuple):
+    """The static part of a step: a change here compiles a new program."""
+
+    optimiser: str
+    tol: float
+    max_iter: int
+
+
 class StepRecord(eqx.Module):
     objective: jax.Array  # L_D (mean or sum) + L_θ, before the update
     log_likelihood: jax.Array  # L_D summed over pairs
@@ -233,51 +260,87 @@ class StepRecord(eqx.Module):
     sweeps: jax.Array  # soft VI + visitation sweeps
 
 
-def _make_step(problem: Problem, static: Any, optimiser, stats: MaxEntStatistics, opt: OptimiserConfig, cfg: TrainConfig):
-    num_pairs = jnp.maximum(stats.pair_counts.sum(), 1.0)
-    scale = 1.0 / num_pairs if cfg.objective == "mean" else 1.0
+def _optimiser(settings: StepSettings, learning_rate: Any) -> optax.GradientTransformation:
+    return getattr(optax, settings.optimiser)(learning_rate)
+
+
+def train_step(state: TrainState, data: StepData, settings: StepSettings) -> tuple[TrainState, StepRecord]:
+    """One iteration of Algorithm 1 for one restart on one world (pure; jit and vmap it)."""
 
     def rewards(params):
-        return eqx.combine(params, static)(problem.features).reshape(-1)
+        return eqx.combine(params, data.frozen)(data.features).reshape(-1)
 
     def penalty(params):
-        return weight_decay_penalty(eqx.combine(params, static))
+        return weight_decay_penalty(eqx.combine(params, data.frozen))
 
-    def step(state: TrainState) -> tuple[TrainState, StepRecord]:
-        reward, pullback = jax.vjp(rewards, state.params)
-        solved = _solve(problem.mdp, reward, stats, state.v, state.d, cfg.tol, cfg.max_iter)
-        (data_grad,) = pullback((solved.grad * scale).astype(reward.dtype))
-        prior, prior_grad = jax.value_and_grad(penalty)(state.params)
-        objective = solved.log_likelihood * scale - opt.weight_decay * prior
-        # Optax minimises: hand it the negative of the ascent direction of L_D + L_θ.
-        descent = jax.tree.map(lambda g, p: -(g - opt.weight_decay * p), data_grad, prior_grad)
-        updates, opt_state = optimiser.update(descent, state.opt_state, state.params)
-        improved = objective > state.best_objective
-        best_params = jax.tree.map(
-            lambda new, old: jnp.where(improved, new, old), state.params, state.best_params
-        )
-        new_state = TrainState(
-            optax.apply_updates(state.params, updates),
-            opt_state,
-            solved.v,
-            solved.visitation,
-            best_params,
-            jnp.maximum(objective, state.best_objective),
-        )
-        record = StepRecord(objective, solved.log_likelihood, solved.converged, solved.value_sweeps + solved.visitation_sweeps)
-        return new_state, record
-
-    return step
+    reward, pullback = jax.vjp(rewards, state.params)
+    solved = _solve(data.mdp, reward, data.stats, state.v, state.d, settings.tol, settings.max_iter)
+    (data_grad,) = pullback((solved.grad * data.scale).astype(reward.dtype))
+    prior, prior_grad = jax.value_and_grad(penalty)(state.params)
+    objective = solved.log_likelihood * data.scale - data.weight_decay * prior
+    # Optax minimises: hand it the negative of the ascent direction of L_D + L_θ.
+    descent = jax.tree.map(lambda g, p: -(g - data.weight_decay * p), data_grad, prior_grad)
+    updates, opt_state = _optimiser(settings, data.learning_rate).update(descent, state.opt_state, state.params)
+    improved = objective > state.best_objective
+    best_params = jax.tree.map(lambda new, old: jnp.where(improved, new, old), state.params, state.best_params)
+    new_state = TrainState(
+        optax.apply_updates(state.params, updates),
+        opt_state,
+        solved.v,
+        solved.visitation,
+        best_params,
+        jnp.maximum(objective, state.best_objective),
+    )
+    record = StepRecord(objective, solved.log_likelihood, solved.converged, solved.value_sweeps + solved.visitation_sweeps)
+    return new_state, record
 
 
-def _make_runner(step, batched: bool, chunk: int):
-    """A jitted function running ``chunk`` steps: (state) -> (state, records [chunk, (R)])."""
-    one = jax.vmap(step) if batched else step
+@eqx.filter_jit
+def run_steps(
+    state: TrainState,
+    data: StepData,
+    active: jax.Array | None,
+    settings: StepSettings,
+    length: int,
+    restarts: bool,
+    worlds: bool,
+) -> tuple[TrainState, StepRecord]:
+    """``length`` steps in one compiled call: (state, records ``[length, (W), (R)]``).
 
-    def run(state):
-        return jax.lax.scan(lambda s, _: one(s), state, None, length=chunk)
+    ``restarts``: the state has a leading restart axis (the data is shared); ``worlds``: state and
+    data have a leading world axis outside it, and ``active [W]`` keeps the state of the worlds that
+    have stopped (they are computed with the others, then their old state is put back).
+    """
+    step = functools.partial(train_step, settings=settings)
+    if restarts:
+        step = jax.vmap(step, in_axes=(0, None))
+    if worlds:
+        step = jax.vmap(step, in_axes=(0, 0))
+    new_state, records = jax.lax.scan(lambda s, _: step(s, data), state, None, length=length)
+    if worlds:
+        keep = lambda new, old: jnp.where(active.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)  # noqa: E731
+        new_state = jax.tree.map(keep, new_state, state)
+    return new_state, records
 
-    return jax.jit(run)
+
+def step_data(problem: Problem, frozen: Any, stats: MaxEntStatistics, optimiser: OptimiserConfig, cfg: TrainConfig) -> StepData:
+    """The fixed arrays of a run of ``problem``."""
+    dtype = stats.state_counts.dtype
+    num_pairs = jnp.maximum(stats.pair_counts.sum(), 1.0)
+    scale = 1.0 / num_pairs if cfg.objective == "mean" else jnp.ones((), dtype)
+    return StepData(
+        problem.mdp,
+        problem.features,
+        stats,
+        frozen,
+        jnp.asarray(scale, dtype),
+        jnp.asarray(optimiser.learning_rate, dtype),
+        jnp.asarray(optimiser.weight_decay, dtype),
+    )
+
+
+def step_settings(optimiser: OptimiserConfig, cfg: TrainConfig) -> StepSettings:
+    return StepSettings(optimiser.name, float(cfg.tol), int(cfg.max_iter))
 
 
 # --- progress ----------------------------------------------------------------------------------------
@@ -385,6 +448,20 @@ def _initial_state(models, optimiser, problem: Problem, stats: MaxEntStatistics,
     return TrainState(params, opt_state, v, d, params, jnp.full(shape, -jnp.inf, dtype))
 
 
+def _start(problem: Problem, build: Callable[..., RewardModel], optimiser: OptimiserConfig, config: TrainConfig, seed: int):
+    """The initial state and the fixed data of one run of ``problem`` from ``seed``."""
+    stats = maxent_statistics(problem.mdp, problem.demos)
+    transform = optimiser.build()
+    batched = config.restarts > 1
+    keys = jax.random.split(jax.random.key(seed), config.restarts)
+    # The step is written for one model; restarts differ only in their parameters.
+    template = build(problem.features, key=keys[0])
+    _, frozen = eqx.partition(template, trainable_filter(template))
+    models = eqx.filter_vmap(lambda k: build(problem.features, key=k))(keys) if batched else template
+    state = _initial_state(models, transform, problem, stats, batched)
+    return state, step_data(problem, frozen, stats, optimiser, config)
+
+
 def fit(
     problem: Problem,
     model: ModelConfig | Callable[..., RewardModel] = ModelConfig(),
@@ -398,21 +475,14 @@ def fit(
 
     ``model`` is a :class:`ModelConfig` or any callable ``(features, *, key) -> model`` returning an
     Equinox module that maps the features to rewards. With ``checkpoint_dir`` the run saves its state
-    every ``config.checkpoint_every`` iterations and resumes from there when started again.
+    every ``config.checkpoint_every`` iterations and resumes from there when started again. Fits of
+    the same shapes and settings share one compiled program (:func:`run_steps`).
     """
     build = model.build if isinstance(model, ModelConfig) else model
-    stats = maxent_statistics(problem.mdp, problem.demos)
-    transform = optimiser.build()
+    state, data = _start(problem, build, optimiser, config, config.seed)
+    settings = step_settings(optimiser, config)
     batched = config.restarts > 1
-    keys = jax.random.split(jax.random.key(config.seed), config.restarts)
-    # The step is written for one model; restarts differ only in their parameters.
-    template = build(problem.features, key=keys[0])
-    _, static = eqx.partition(template, trainable_filter(template))
-    models = eqx.filter_vmap(lambda k: build(problem.features, key=k))(keys) if batched else template
-    state = _initial_state(models, transform, problem, stats, batched)
-    step = _make_step(problem, static, transform, stats, optimiser, config)
     chunk = min(config.chunk, config.iterations)
-    run = _make_runner(step, batched, chunk)
 
     fingerprint = _fingerprint(problem, model if isinstance(model, ModelConfig) else build, optimiser, config)
     directory = None if checkpoint_dir is None else Path(checkpoint_dir)
@@ -427,7 +497,7 @@ def fit(
     stopped_early = False
     since_checkpoint = 0
     while len(history["objective"]) < config.iterations:
-        state, records = run(state)
+        state, records = run_steps(state, data, None, settings, chunk, batched, False)
         take = min(chunk, config.iterations - len(history["objective"]))
         for name in _RECORDED:
             history[name].extend(np.asarray(getattr(records, name))[:take].tolist())
@@ -446,7 +516,85 @@ def fit(
     bar.close()
     if directory is not None:
         _write_checkpoint(directory, state, history, fingerprint)
-    return _result(static, state, history, batched, stopped_early, time.perf_counter() - start)
+    return _result(data.frozen, state, history, batched, stopped_early, time.perf_counter() - start)
+
+
+def _stack(trees: list[Any], what: str) -> Any:
+    """``trees`` stacked on a new leading axis; a ``ValueError`` names the first one that differs."""
+    structure = jax.tree.structure(trees[0])
+    shapes = [jnp.shape(leaf) for leaf in jax.tree.leaves(trees[0])]
+    for index, tree in enumerate(trees[1:], start=1):
+        if jax.tree.structure(tree) != structure or [jnp.shape(x) for x in jax.tree.leaves(tree)] != shapes:
+            raise ValueError(
+                f"fit_many: problem {index}'s {what} differs in structure or shape from problem 0's; "
+                "batched problems need one MDP kind and size and one feature depth"
+            )
+    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *trees)
+
+
+def fit_many(
+    problems: list[Problem] | tuple[Problem, ...],
+    model: ModelConfig | Callable[..., RewardModel] = ModelConfig(),
+    optimiser: OptimiserConfig = OptimiserConfig(),
+    config: TrainConfig = TrainConfig(),
+    *,
+    seeds: list[int] | tuple[int, ...] | None = None,
+    progress: bool | None = None,
+) -> list[FitResult]:
+    """:func:`fit` on several problems of one shape at once, batched with ``vmap``; one result each.
+
+    Problem ``i`` is initialised from ``seeds[i]`` (default: ``config.seed`` for all) and its result
+    is :func:`fit`'s with that seed, up to float rounding: each problem keeps its own early stop
+    (a stopped problem's state is frozen while the others go on). The problems share an MDP kind and
+    size and a feature depth; their demonstrations may differ in number and length. Batching pays
+    where one problem is too small to keep the cores busy (a 32×32 world spends most of a solver
+    sweep on loop overhead). No checkpoints: the batch is one short job. Each result's ``seconds`` is
+    the batch's wall time divided by the number of problems.
+    """
+    problems = list(problems)
+    if not problems:
+        raise ValueError("fit_many needs at least one problem")
+    seeds = [config.seed] * len(problems) if seeds is None else [int(s) for s in seeds]
+    if len(seeds) != len(problems):
+        raise ValueError(f"fit_many: {len(seeds)} seeds for {len(problems)} problems")
+    build = model.build if isinstance(model, ModelConfig) else model
+    starts = [_start(problem, build, optimiser, config, seed) for problem, seed in zip(problems, seeds)]
+    state = _stack([s for s, _ in starts], "initial state")
+    data = _stack([d for _, d in starts], "data")
+    settings = step_settings(optimiser, config)
+    batched = config.restarts > 1
+    chunk = min(config.chunk, config.iterations)
+    count = len(problems)
+    histories = [{name: [] for name in _RECORDED} for _ in range(count)]
+    active = np.ones(count, bool)
+    stopped_early = np.zeros(count, bool)
+
+    bar = _Progress(count * config.iterations, progress)
+    start = time.perf_counter()
+    while active.any():
+        state, records = run_steps(state, data, jnp.asarray(active), settings, chunk, batched, True)
+        host = {name: np.asarray(getattr(records, name)) for name in _RECORDED}  # [chunk, W, (R)]
+        for w in np.flatnonzero(active):
+            history = histories[w]
+            take = min(chunk, config.iterations - len(history["objective"]))
+            for name in _RECORDED:
+                history[name].extend(host[name][:take, w].tolist())
+            if len(history["objective"]) >= config.iterations:
+                active[w] = False
+            elif config.patience and _stalled(history["objective"], config.patience, config.min_improvement):
+                active[w], stopped_early[w] = False, True
+        bar.update(
+            sum(len(h["objective"]) for h in histories),
+            float(np.mean([np.max(h["objective"][-1]) for h in histories])),
+            float(np.mean([np.max(h["log_likelihood"][-1]) for h in histories])),
+        )
+    bar.close()
+    seconds = (time.perf_counter() - start) / count
+    pick = lambda tree, w: jax.tree.map(lambda x: x[w], tree)  # noqa: E731
+    return [
+        _result(pick(data.frozen, w), pick(state, w), histories[w], batched, bool(stopped_early[w]), seconds)
+        for w in range(count)
+    ]
 
 
 _RECORDED = ("objective", "log_likelihood", "sweeps", "converged")
