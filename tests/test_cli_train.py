@@ -54,7 +54,8 @@ def test_train_writes_every_file(trained):
     assert config["env"] == "objectworld" and config["world"]["size"] == 8 and config["features"] == "continuous"
     assert config["algo"] == "deepirl" and config["demos"] == 8 and config["seed"] == SEED
     assert config["model"]["hidden"] == [8, 8] and config["train"]["iterations"] == 30 and config["train"]["seed"] == SEED
-    assert config["optimiser"] == {"name": "adagrad", "learning_rate": 0.1, "weight_decay": 0.01}
+    assert config["optimiser"] == {"name": "adagrad", "learning_rate": 0.1, "weight_decay": 0.003}
+    assert config["model"]["feature_transform"] == "log1p" and config["model"]["standardise"]
     image = imread(trained / "reward.png")
     assert image.ndim == 3 and image.shape[1] > image.shape[0]  # two panels side by side
 
@@ -162,6 +163,8 @@ def test_evaluate(trained, tmp_path, capsys):
         (["train", *SMALL, "--features", "raw", "--demos", "4", "--algo", "maxent", "--hidden", "4"],
          "--hidden applies to --algo deepirl only"),
         (["train", *SMALL, "--features", "raw", "--demos", "4", "--optimiser", "nope"], "unknown optimiser 'nope'"),
+        (["train", *SMALL, "--features", "continuous", "--demos", "4", "--no-standardise", "--feature-transform", "log1p"],
+         "feature_transform 'log1p' is part of standardisation: needs standardise=True"),
         (["train", "--env", "binaryworld", "--seed", "0", "--colours", "3", "--features", "raw", "--demos", "4"],
          "--colours does not apply to binaryworld"),
         (["evaluate", "--model", "{tmp}/none", *SMALL], "no saved model at {tmp}/none"),

@@ -225,6 +225,19 @@ def test_scaler_fit_standardises_over_states():
     np.testing.assert_array_equal(StandardisedReward(scaler, model)(features), model(scaler(features)))
 
 
+def test_log1p_scaler_standardises_the_transformed_features():
+    distances = jnp.abs(_features(8)) * 10.0
+    scaler = FeatureScaler.fit(distances, transform="log1p")
+    assert scaler.transform == "log1p"
+    logs = np.log1p(np.asarray(distances)).reshape(-1, DEPTH)
+    np.testing.assert_allclose(scaler.mean, logs.mean(0), rtol=1e-5)
+    np.testing.assert_allclose(np.asarray(scaler(distances)).reshape(-1, DEPTH), (logs - logs.mean(0)) / logs.std(0), rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match=r"needs features > -1, got -1.5 at index \(0, 2, 1\)"):
+        FeatureScaler.fit(distances.at[0, 2, 1].set(-1.5), transform="log1p")
+    with pytest.raises(ValueError, match="unknown feature transform 'exp'"):
+        FeatureScaler(jnp.zeros(DEPTH), jnp.ones(DEPTH), "exp")
+
+
 def test_scaler_only_centres_a_constant_feature():
     features = _features(8).at[..., 1].set(0.7)
     scaler = FeatureScaler.fit(features)

@@ -57,6 +57,9 @@ MODELS = {
     "standardised-linear": lambda: StandardisedReward(_scaler(), LinearReward(DEPTH, key=KEY)),
     "standardised-mlp": lambda: StandardisedReward(_scaler(), MLPReward(DEPTH, (6,), key=KEY)),
     "standardised-conv": lambda: StandardisedReward(_scaler(), ConvReward(DEPTH, (4, 4), key=KEY)),
+    "log1p-standardised-mlp": lambda: StandardisedReward(
+        FeatureScaler(jnp.array([0.5, -1.0, 2.0]), jnp.array([2.0, 0.25, 1.5]), "log1p"), MLPReward(DEPTH, (6,), key=KEY)
+    ),
     "maxent-constant": lambda: _maxent_result(True),
     "maxent-no-constant": lambda: _maxent_result(False),
 }
@@ -72,7 +75,7 @@ def test_round_trip_is_bit_identical(tmp_path, name):
     for saved_leaf, loaded_leaf in zip(jax.tree.leaves(model), jax.tree.leaves(loaded)):
         assert loaded_leaf.dtype == saved_leaf.dtype
         np.testing.assert_array_equal(np.asarray(loaded_leaf), np.asarray(saved_leaf))
-    features = _features((5, 6, DEPTH))
+    features = np.abs(_features((5, 6, DEPTH)))  # >= 0: in the domain of the log1p transform
     np.testing.assert_array_equal(predict(loaded, features), predict(model, features))
     assert read_model_info(tmp_path / "m")["metadata"] == {"note": name}
     assert sorted(p.name for p in (tmp_path / "m").iterdir()) == ["model.json", "weights.eqx"]

@@ -173,6 +173,18 @@ def test_configuration_errors():
         Problem(grid, jnp.zeros((8, 2)), demos)
 
 
+def test_log1p_transform_is_built_into_the_model_and_needs_standardisation():
+    _, problem = _small_problem()
+    model = ModelConfig(hidden=(4,), feature_transform="log1p").build(problem.features, key=jax.random.key(0))
+    assert model.scaler.transform == "log1p"
+    standardised = (np.log1p(np.asarray(problem.features)) - np.asarray(model.scaler.mean)) / np.asarray(model.scaler.std)
+    np.testing.assert_allclose(np.asarray(model.scaler(problem.features)), standardised, rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="needs standardise=True"):
+        ModelConfig(standardise=False, feature_transform="log1p")
+    with pytest.raises(ValueError, match="unknown feature_transform 'sqrt'"):
+        ModelConfig(feature_transform="sqrt")
+
+
 def test_recommended_configs_follow_the_measurements():
     from deepirl.train import recommended_configs
 
@@ -180,6 +192,9 @@ def test_recommended_configs_follow_the_measurements():
     assert not model.standardise and opt.learning_rate == 0.01 and opt.weight_decay == 1e-3
     assert train.iterations == 2000
     assert recommended_configs("discrete", 64)[1].weight_decay == 1e-2
-    assert recommended_configs("continuous", 64) == (ModelConfig(), OptimiserConfig(), TrainConfig())
+    model, opt, train = recommended_configs("continuous", 64)
+    assert model == ModelConfig(feature_transform="log1p") and opt.weight_decay == 3e-3 and train.iterations == 3000
+    assert recommended_configs("continuous", 128)[1].weight_decay == 2e-3
+    assert recommended_configs("neighbourhood", 64) == (ModelConfig(), OptimiserConfig(), TrainConfig())
     with pytest.raises(ValueError, match="num_demonstrations must be positive"):
         recommended_configs("continuous", 0)

@@ -194,6 +194,7 @@ _DEEP_OPTIONS = {
     "optimiser": "--optimiser",
     "restarts": "--restarts",
     "standardise": "--no-standardise",
+    "feature_transform": "--feature-transform",
 }
 
 
@@ -217,6 +218,7 @@ def _add_world_arguments(parser: argparse.ArgumentParser, *, feature_help: str, 
 
 
 def _add_train_command(subparsers: Any) -> None:
+    from .rewards import FEATURE_TRANSFORMS
     from .sampling import EXPERTS
 
     parser = subparsers.add_parser(
@@ -245,6 +247,10 @@ def _add_train_command(subparsers: Any) -> None:
         "--no-standardise", dest="standardise", action="store_const", const=False, default=None,
         help="feed raw features (default: standardise with the training world's statistics)",
     )
+    deep.add_argument(
+        "--feature-transform", choices=FEATURE_TRANSFORMS, default=None,
+        help="applied before standardising: identity, or log1p for distances (continuous: log1p)",
+    )
     parser.set_defaults(run=_run_train)
 
 
@@ -262,11 +268,15 @@ def _algorithm_configs(args: argparse.Namespace) -> dict[str, Any]:
     configs = default_configs(args.algo, args.features, args.demos, seed=args.seed)
     if args.algo == "deepirl":
         model, optimiser, train = configs["model"], configs["optimiser"], configs["train"]
+        standardise = _given(args, "standardise", model.standardise)
+        # Raw features (--no-standardise) drop the default transform, which is part of standardising.
+        transform = model.feature_transform if standardise else "identity"
         model = dataclasses.replace(
             model,
             kind=_given(args, "model", model.kind),
             hidden=tuple(_given(args, "hidden", model.hidden)),
-            standardise=_given(args, "standardise", model.standardise),
+            standardise=standardise,
+            feature_transform=_given(args, "feature_transform", transform),
         )
         optimiser = dataclasses.replace(
             optimiser,

@@ -11,7 +11,8 @@ cast to the model's dtype.
   MLP applied to each state's features, computed as plain matmuls over the last axis.
 * :class:`ConvReward` — the spatial network for raw inputs: 3×3 convolutions in the first two of five
   layers, 1×1 after, same padding.
-* :class:`FeatureScaler`, :class:`StandardisedReward` — feature standardisation inside the model.
+* :class:`FeatureScaler`, :class:`StandardisedReward` — feature standardisation (after an optional
+  ``log1p`` transform) inside the model.
 * :func:`weight_decay_penalty` — the weight-decay prior ``L_θ``; :func:`trainable_filter` — the leaves
   an optimiser may update.
 
@@ -40,6 +41,7 @@ __all__ = [
     "MLPReward",
     "ConvReward",
     "FeatureScaler",
+    "FEATURE_TRANSFORMS",
     "StandardisedReward",
     "RewardModel",
     "weight_decay_penalty",
@@ -275,49 +277,68 @@ class ConvReward(eqx.Module):
 # --- feature standardisation ---------------------------------------------------------------------
 
 
+#: Element-wise transforms a :class:`FeatureScaler` may apply before standardising.
+#: ``log1p`` — ``log(1 + f)``, for non-negative distances: it spreads the short distances a reward
+#: usually depends on (measured on continuous Objectworld, docs/deepirl.md).
+FEATURE_TRANSFORMS = ("identity", "log1p")
+
+
+def _transform(features: jax.Array, transform: str) -> jax.Array:
+    return jnp.log1p(features) if transform == "log1p" else features
+
+
 class FeatureScaler(eqx.Module):
-    """``(f - mean) / std`` per feature; the statistics are fixed, never trained.
+    """``(t(f) - mean) / std`` per feature, ``t`` an element-wise transform; the statistics are fixed, never trained.
 
     ``mean`` and ``std`` are array leaves (so the scaler moves with the model through ``jit``, ``vmap``
     and serialisation), but ``__call__`` wraps them in ``jax.lax.stop_gradient``: an optimiser given
     ``eqx.partition(model, eqx.is_inexact_array)`` sees zero gradients for them, so gradient-only
     updates (SGD, AdaGrad, Adam) leave them unchanged. Decoupled weight decay (``optax.adamw``,
     ``optax.add_decayed_weights``) would still shrink them — use :func:`trainable_filter` there.
+    ``transform`` (one of :data:`FEATURE_TRANSFORMS`, default ``identity``) is applied first; the
+    statistics are those of the transformed features.
     """
 
     mean: jax.Array  # [D]
     std: jax.Array  # [D], positive
+    transform: str = eqx.field(static=True)
 
-    def __init__(self, mean: Any, std: Any):
+    def __init__(self, mean: Any, std: Any, transform: str = "identity"):
         mean = jnp.asarray(mean, float_dtype())
         std = jnp.asarray(std, float_dtype())
         if mean.ndim != 1 or mean.shape != std.shape:
             raise ValueError(f"mean and std must both be [D], got shapes {mean.shape} and {std.shape}")
         if _is_concrete(std) and not bool(jnp.all(std > 0)):
             raise ValueError(f"std must be positive, got {std}")
-        self.mean, self.std = mean, std
+        if transform not in FEATURE_TRANSFORMS:
+            raise ValueError(f"unknown feature transform {transform!r}; transforms: {', '.join(FEATURE_TRANSFORMS)}")
+        self.mean, self.std, self.transform = mean, std, transform
 
     @classmethod
-    def fit(cls, features: Any, *, min_std: float = DEFAULT_MIN_STD) -> FeatureScaler:
-        """Mean and std of each feature over all states (and over maps, when several are stacked).
+    def fit(cls, features: Any, *, min_std: float = DEFAULT_MIN_STD, transform: str = "identity") -> FeatureScaler:
+        """Mean and std of each (transformed) feature over all states (and over maps, when several are stacked).
 
         ``features`` is ``[..., D]``: ``[S, D]``, ``[H, W, D]`` or a batch ``[B, H, W, D]``. A std at or
         below ``min_std`` — a feature (nearly) constant over the fitting states — is replaced by 1, so
         that feature is only centred instead of divided by zero (as scikit-learn's StandardScaler does).
+        ``transform="log1p"`` needs features > -1 (distances are >= 0); others raise ``ValueError``.
         """
         features = jnp.asarray(features, float_dtype())
         if features.ndim < 2:
             raise ValueError(f"FeatureScaler.fit expects features [..., D] over states, got shape {features.shape}")
-        per_state = features.reshape(-1, features.shape[-1])
+        if transform == "log1p" and _is_concrete(features) and not bool(jnp.all(features > -1)):
+            index = tuple(int(i) for i in jnp.argwhere(features <= -1)[0])
+            raise ValueError(f"transform 'log1p' needs features > -1, got {float(features[index])} at index {index}")
+        per_state = _transform(features, transform).reshape(-1, features.shape[-1])
         std = per_state.std(axis=0)
-        return cls(per_state.mean(axis=0), jnp.where(std > min_std, std, 1.0))
+        return cls(per_state.mean(axis=0), jnp.where(std > min_std, std, 1.0), transform)
 
     @property
     def in_features(self) -> int:
         return self.mean.shape[0]
 
     def __call__(self, features: jax.Array) -> jax.Array:
-        """Standardise ``[..., D]`` features; the leading axes are kept."""
+        """Transform and standardise ``[..., D]`` features; the leading axes are kept."""
         features = jnp.asarray(features)
         if features.ndim < 1 or features.shape[-1] != self.in_features:
             raise ValueError(
@@ -325,7 +346,7 @@ class FeatureScaler(eqx.Module):
             )
         mean = jax.lax.stop_gradient(self.mean)
         std = jax.lax.stop_gradient(self.std)
-        return (features - mean) / std
+        return (_transform(features, self.transform) - mean) / std
 
 
 class StandardisedReward(eqx.Module):

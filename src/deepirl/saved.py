@@ -113,7 +113,12 @@ def _layer_widths(weights: tuple[jax.Array, ...]) -> list[int]:
 def _describe(model: Any) -> dict[str, Any]:
     """The JSON description from which :func:`_skeleton` rebuilds ``model``'s structure."""
     if isinstance(model, StandardisedReward):
-        return {"class": "StandardisedReward", "in_features": model.in_features, "model": _describe(model.model)}
+        return {
+            "class": "StandardisedReward",
+            "in_features": model.in_features,
+            "transform": model.scaler.transform,
+            "model": _describe(model.model),
+        }
     if isinstance(model, LinearReward):
         return {"class": "LinearReward", "in_features": model.in_features}
     if isinstance(model, MLPReward):
@@ -164,7 +169,8 @@ def _build(spec: dict[str, Any], dtype: Any) -> Any:
     kind, depth = spec["class"], int(spec["in_features"])
     key = jax.random.key(0)
     if kind == "StandardisedReward":
-        scaler = FeatureScaler(jnp.zeros(depth, dtype), jnp.ones(depth, dtype))
+        # Models saved before feature transforms existed had none.
+        scaler = FeatureScaler(jnp.zeros(depth, dtype), jnp.ones(depth, dtype), spec.get("transform", "identity"))
         return StandardisedReward(scaler, _build(spec["model"], dtype))
     if kind == "LinearReward":
         return LinearReward(depth, key=key, dtype=dtype)

@@ -35,6 +35,7 @@ from .maxent import MaxEntStatistics, _solve, maxent_statistics
 from .mdp import MDP, _is_concrete
 from .planning import DEFAULT_MAX_ITER
 from .rewards import (
+    FEATURE_TRANSFORMS,
     ConvReward,
     FeatureScaler,
     LinearReward,
@@ -101,15 +102,25 @@ class ModelConfig:
       prototype of issue 4 used (non-paper default, see docs/deepirl.md).
     * ``standardise``: standardise features with the training world's mean and std, stored in the
       model (issue 4's calibration: raw continuous distances gave 1.2–1.6× higher EVD).
+    * ``feature_transform``: ``"identity"`` or ``"log1p"`` — ``log(1 + f)`` before standardising
+      (needs ``standardise``), for distances: measured on continuous Objectworld it lowers the EVD
+      (docs/deepirl.md).
     """
 
     kind: str = "mlp"
     hidden: tuple[int, ...] = (64, 64)
     standardise: bool = True
+    feature_transform: str = "identity"
 
     def __post_init__(self):
         if self.kind not in ("mlp", "linear", "conv"):
             raise ValueError(f"unknown model kind {self.kind!r}; kinds: mlp, linear, conv")
+        if self.feature_transform not in FEATURE_TRANSFORMS:
+            raise ValueError(
+                f"unknown feature_transform {self.feature_transform!r}; transforms: {', '.join(FEATURE_TRANSFORMS)}"
+            )
+        if self.feature_transform != "identity" and not self.standardise:
+            raise ValueError(f"feature_transform {self.feature_transform!r} is part of standardisation: needs standardise=True")
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
 
     def build(self, features: jax.Array, *, key: jax.Array) -> RewardModel:
@@ -122,7 +133,7 @@ class ModelConfig:
         else:
             model = ConvReward(depth, self.hidden, key=key)
         if self.standardise:
-            model = StandardisedReward(FeatureScaler.fit(features), model)
+            model = StandardisedReward(FeatureScaler.fit(features, transform=self.feature_transform), model)
         return model
 
 
@@ -198,9 +209,11 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
     * Binary threshold indicators (Objectworld ``discrete``): raw (not standardised) features,
       AdaGrad lr 0.01 (at >= 0.05 the reward spikes, then collapses to a constant) for 2000
       iterations; weight decay 1e-3 from N = 128 on (measured 0.55 / 1.09 EVD at N = 128), 1e-2 below.
-    * Everything else (Objectworld ``continuous``, Binaryworld ``neighbourhood``): the class
-      defaults — standardised features, AdaGrad lr 0.1, weight decay 1e-2, 1000 iterations
-      (Binaryworld N = 128: 0.92 / 1.22 EVD).
+    * Distances (Objectworld ``continuous``): ``log1p`` then standardised, AdaGrad lr 0.1, 3000
+      iterations, weight decay 3e-3 below N = 128 and 2e-3 from there (measured 1.47 / 2.35 EVD at
+      N = 64 and 0.99 / 2.27 at N = 128, against 2.11 / 2.73 and 1.38 / 3.14 with the class defaults).
+    * Everything else (Binaryworld ``neighbourhood``): the class defaults — standardised features,
+      AdaGrad lr 0.1, weight decay 1e-2, 1000 iterations (Binaryworld N = 128: 0.92 / 1.22 EVD).
     """
     if int(num_demonstrations) < 1:
         raise ValueError(f"num_demonstrations must be positive, got {num_demonstrations}")
@@ -211,6 +224,9 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
             OptimiserConfig(learning_rate=0.01, weight_decay=decay),
             TrainConfig(iterations=2000),
         )
+    if feature_kind == "continuous":
+        decay = 2e-3 if num_demonstrations >= 128 else 3e-3
+        return ModelConfig(feature_transform="log1p"), OptimiserConfig(weight_decay=decay), TrainConfig(iterations=3000)
     return ModelConfig(), OptimiserConfig(), TrainConfig()
 
 
