@@ -104,6 +104,26 @@ def test_conv_receptive_field_is_the_5x5_square(x64):
         np.testing.assert_array_equal(changed_by_cell, within, err_msg=f"perturbing cell {cell}")
 
 
+@pytest.mark.parametrize("size, shape", [(1, (5, 7, 3)), (3, (6, 4, 3)), (3, (1, 2, 3)), (5, (7, 6, 2))])
+def test_shifted_matmul_convolution_equals_lax_conv(x64, size, shape):
+    """The CPU convolution (k² shifted matmuls) is XLA's same-padded convolution, values and gradients."""
+    from deepirl.rewards import _conv_same_by_shifts
+
+    h = jax.random.normal(jax.random.key(size), shape, jnp.float64)
+    kernel = jax.random.normal(jax.random.key(size + 1), (size, size, shape[-1], 4), jnp.float64)
+    weights = jax.random.normal(jax.random.key(size + 2), shape[:2] + (4,), jnp.float64)
+
+    def lax_conv(h, kernel):
+        return jax.lax.conv_general_dilated(h[None], kernel, (1, 1), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC"))[0]
+
+    np.testing.assert_allclose(np.asarray(_conv_same_by_shifts(h, kernel)), np.asarray(lax_conv(h, kernel)), atol=1e-12)
+    loss = lambda conv: lambda h, k: jnp.sum(jnp.tanh(conv(h, k)) * weights)  # noqa: E731
+    ours = jax.grad(loss(_conv_same_by_shifts), argnums=(0, 1))(h, kernel)
+    theirs = jax.grad(loss(lax_conv), argnums=(0, 1))(h, kernel)
+    for a, b in zip(ours, theirs):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-12)
+
+
 def test_dtype_follows_the_default_float():
     for model in _all_models().values():
         assert all(leaf.dtype == jnp.float32 for leaf in jax.tree.leaves(model))

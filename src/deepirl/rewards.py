@@ -123,9 +123,34 @@ def _matmul_last_axis(h: jax.Array, weight: jax.Array) -> jax.Array:
     return out.reshape(h.shape[:-1] + weight.shape[1:])
 
 
+def _conv_same_by_shifts(h: jax.Array, kernel: jax.Array) -> jax.Array:
+    """A same-padded ``k×k`` convolution of ``h [H, W, D_in]`` as ``k²`` shifted matmuls: ``[H, W, D_out]``.
+
+    Equal to ``lax.conv_general_dilated`` with ``"SAME"`` padding (zeros beyond the border), but on
+    the CPU about 8× faster inside a training loop: XLA's CPU convolution (and its gradient) is
+    slow when it runs in a ``while`` loop (``lax.scan`` of the trainer), measured as a whole DeepIRL
+    step with ``ConvReward`` (32, 32, 32, 32) on a 32×32 map: 45 ms against 5.6 ms. Accumulating
+    the shifted products keeps one padded copy of the input, not the ``k²``-times larger im2col matrix
+    (5.1 ms, but 9× the memory on a large map).
+    """
+    size = kernel.shape[0]
+    pad = size // 2
+    height, width, depth = h.shape
+    padded = jnp.pad(h, ((pad, pad), (pad, pad), (0, 0)))
+    out = None
+    for dy in range(size):
+        for dx in range(size):
+            window = padded[dy : dy + height, dx : dx + width].reshape(height * width, depth)
+            term = window @ kernel[dy, dx]
+            out = term if out is None else out + term
+    return out.reshape(height, width, kernel.shape[-1])
+
+
 def _apply_layer(h: jax.Array, weight: jax.Array, bias: jax.Array) -> jax.Array:
     if weight.ndim == 2:
         return _matmul_last_axis(h, weight) + bias
+    if jax.default_backend() == "cpu":
+        return _conv_same_by_shifts(h, weight) + bias
     # A single map as a batch of one; NHWC/HWIO match the [H, W, D] layout, so nothing is transposed.
     out = jax.lax.conv_general_dilated(
         h[None], weight, window_strides=(1, 1), padding="SAME", dimension_numbers=("NHWC", "HWIO", "NHWC")
