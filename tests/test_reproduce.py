@@ -249,3 +249,17 @@ def test_ray_executor_gives_the_local_results(sweep, tmp_path):
         np.testing.assert_allclose(_scores(remote), _scores(here), rtol=1e-6, atol=1e-6)  # NaN (None) equals NaN
         np.testing.assert_allclose(store.arrays(cell)["learned"], local.arrays(cell)["learned"], rtol=1e-6, atol=1e-6)
 
+
+
+def test_means_table_orders_colours_numerically():
+    from deepirl.reproduce.report import means_table
+
+    def rows(colours):
+        common = {"env": "objectworld", "colours": colours, "features": "continuous", "method": "deepirl", "model": "mlp",
+                  "demos": 32, "seconds": 1.0}
+        return [{**common, "split": "training", "evd": 1.0, "run": run} for run in (1, 2)] + [
+            {**common, "split": "transfer", "evd": 2.0, "run": run} for run in (1, 2)]
+
+    table = means_table(rows(10) + rows(4) + rows(2))
+    settings = [line.split("|")[1].strip() for line in table[2:]]
+    assert settings == ["objectworld, continuous", "objectworld C = 4, continuous", "objectworld C = 10, continuous"]

@@ -261,9 +261,12 @@ def means_table(rows: list[dict[str, Any]]) -> list[str]:
     """Markdown rows: setting, method, N, C, runs, training and transfer EVD mean ± s.e."""
     groups: dict[tuple, list[dict[str, Any]]] = defaultdict(list)
     for row in rows:
-        groups[(_setting(row), method_label(row), row["demos"], row["colours"])].append(row)
+        # World, colours as a number (C = 4 before C = 10), features, method, N.
+        key = (row["env"], row["colours"] or 0, row["features"], method_label(row), row["demos"])
+        groups[key].append(row)
     lines = ["| setting | method | N | runs | training EVD | transfer EVD | s / cell |", "|---|---|---|---|---|---|---|"]
-    for (setting, label, demos, _), group in sorted(groups.items(), key=lambda item: (item[0][0], item[0][1], item[0][2], item[0][3] or 0)):
+    for (_, _, _, label, demos), group in sorted(groups.items(), key=lambda item: item[0]):
+        setting = _setting(group[0])
         s = summarise(group)
         seconds = np.mean([r["seconds"] for r in group if r["split"] == "training"])
         lines.append(
