@@ -53,7 +53,8 @@ def cell(rs, split):
     s = summarise(rs)
     runs = s['runs']; m = s[f'{split}_mean']; se = s[f'{split}_se']
     txt = f"{m:.2f}" + ("" if math.isnan(se) else f" ± {se:.2f}")
-    return txt + ("" if runs == 8 else f" ({runs} runs)")
+    plural = '' if runs == 1 else 's'
+    return txt + ('' if runs == 8 else f' ({runs} run{plural})')
 def demos_table(env, kind, split):
     print(f"\n{env}, {kind}, **{split}** EVD — ours (published in brackets)\n")
     print("| method | " + " | ".join(f"N = {n}" for n in NS) + " |"); print("|---|" + "---|" * len(NS))
