@@ -46,8 +46,6 @@ PD = {
  ('continuous','transfer','gpirl'): [0.3,0.6,0.5,0.5,0.7,1.5], ('continuous','transfer','maxent'): [15.1,18.5,19.2,18.8,21.2,23.9],
 }
 LABEL = {'deepirl': 'DeepIRL', 'gpirl': 'GPIRL', 'maxent': 'MaxEnt', 'npbfirl': 'NPB-FIRL'}
-def group(**kw):
-    return [r for r in rows if all(r[k] == v for k, v in kw.items())]
 def cell(rs, split):
     if not rs: return '–'
     s = summarise(rs)

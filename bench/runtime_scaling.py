@@ -23,7 +23,7 @@ For every setting, side by side in one process:
   configs for discrete features (:func:`deepirl.train.recommended_configs`: MLP (64, 64), AdaGrad
   lr 0.01): the jitted 50-iteration chunk that ``deepirl.fit`` runs, compiled once, warm, median of
   5 chunks after a first one; with ``--full-fits`` also the whole recommended fit (2000 iterations),
-  compilation included (``deepirl.fit`` compiles its loop on every call).
+  which reuses that compiled chunk.
 
 The whole fit's time is iterations × cost per iteration; the iteration counts of GPIRL's fits vary
 by a factor of 5 between worlds (bench/gpirl_sweep.py records them), so the per-iteration costs are
@@ -50,9 +50,7 @@ import numpy as np
 import deepirl
 from deepirl.baselines.gpirl import GPIRLConfig, fit_gpirl, fit_keys, gpirl_objective, inducing_states, initial_params
 from deepirl.sampling import demonstration_key, sample_expert_demonstrations
-from deepirl.maxent import maxent_statistics
-from deepirl.rewards import trainable_filter
-from deepirl.train import Problem, _initial_state, fit, recommended_configs, run_steps, step_data, step_settings
+from deepirl.train import Problem, _start, fit, recommended_configs, run_steps, step_settings
 
 FEATURES = "discrete"
 CHUNK = 50
@@ -91,12 +89,8 @@ def deepirl_timings(world, features, demos, num_demos, full_fit: bool) -> dict:
     model, optimiser, train = recommended_configs(FEATURES, num_demos)
     problem = Problem(world.mdp, features, demos)
     # The jitted chunk of iterations that deepirl.fit runs, timed warm: the first call compiles it.
-    stats = maxent_statistics(problem.mdp, problem.demos)
-    transform = optimiser.build()
-    template = model.build(problem.features, key=jax.random.key(train.seed))
-    _, static = eqx.partition(template, trainable_filter(template))
-    state = _initial_state(template, transform, problem, stats, False)
-    data, settings = step_data(problem, static, stats, optimiser, train), step_settings(optimiser, train)
+    state, data = _start(problem, model.build, optimiser, train, train.seed)
+    settings = step_settings(optimiser, train)
     run = lambda state: run_steps(state, data, None, settings, CHUNK, False, False)  # noqa: E731
     state, _ = jax.block_until_ready(run(state))  # compiles; the first 50 iterations settle
     times = []

@@ -450,13 +450,13 @@ def _run_evaluate(args: argparse.Namespace) -> int:
 
 # --- entry point -----------------------------------------------------------------------------------
 
-#: Subcommands: name -> function adding its parser to the subparsers.
 def _add_reproduce_command(subparsers: Any) -> None:
     from .reproduce import add_parser
 
     add_parser(subparsers)
 
 
+#: Subcommands: name -> function adding its parser to the subparsers.
 COMMANDS: dict[str, Callable[[Any], None]] = {
     "world": _add_world_command,
     "train": _add_train_command,

@@ -562,9 +562,9 @@ def fit_many(
     Problem ``i`` is initialised from ``seeds[i]`` (default: ``config.seed`` for all) and its result
     is :func:`fit`'s with that seed, up to float rounding: each problem keeps its own early stop
     (a stopped problem's state is frozen while the others go on). The problems share an MDP kind and
-    size and a feature depth; their demonstrations may differ in number and length. Batching pays
-    where one problem is too small to keep the cores busy (a 32×32 world spends most of a solver
-    sweep on loop overhead). No checkpoints: the batch is one short job. Each result's ``seconds`` is
+    size and a feature depth; their demonstrations may differ in number and length. Meant for
+    accelerators, where one small world leaves the device idle; on the CPU it measured slower than
+    fitting the problems one after another (docs/reproduce.md). No checkpoints: the batch is one short job. Each result's ``seconds`` is
     the batch's wall time divided by the number of problems.
     """
     problems = list(problems)
