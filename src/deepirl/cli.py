@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from . import runtime
 from .methods import METHODS
 
 __all__ = ["main", "build_parser", "COMMANDS", "UsageError"]
@@ -466,11 +467,67 @@ COMMANDS: dict[str, Callable[[Any], None]] = {
 }
 
 
+def _cpu_threads(text: str) -> str | int:
+    if text in ("auto", "all"):
+        return text
+    try:
+        threads = int(text)
+    except ValueError:
+        threads = 0
+    if threads < 1:
+        raise argparse.ArgumentTypeError(f"expected auto, all or a positive integer, got {text!r}")
+    return threads
+
+
+def _problem_states(args: argparse.Namespace) -> int | None:
+    """States of the command's largest map where the arguments tell it before any computation."""
+    size = getattr(args, "size", None)
+    if size is not None:
+        return int(size) ** 2
+    return None  # the benchmarks' default, 32×32
+
+
+def _automatic_cpu_threads(args: argparse.Namespace) -> int | None:
+    """``--cpu-threads auto``: a thread count, or None for JAX's default (one per core)."""
+    # Only DeepIRL training is one long loop of small kernels, where one thread is faster; the
+    # baselines call jitted functions many times from SciPy, which one thread makes slower.
+    if not (args.command == "train" and args.algo == "deepirl"):
+        return None
+    return runtime.automatic_threads(_problem_states(args))
+
+
+def _configure_cpu_threads(args: argparse.Namespace) -> None:
+    """Apply ``--cpu-threads`` before the command computes anything (:mod:`deepirl.runtime`)."""
+    choice = args.cpu_threads
+    if choice == "all":
+        return
+    if choice != "auto":
+        try:
+            runtime.set_cpu_threads(choice)
+        except (RuntimeError, NotImplementedError, ValueError) as error:
+            raise ValueError(f"--cpu-threads {choice}: {error}") from None
+        return
+    threads = _automatic_cpu_threads(args)
+    # auto is an optimisation: where it cannot apply (another platform, a backend already started
+    # by a caller of main(), one core) the command runs with JAX's default.
+    if threads is None or threads >= runtime.available_cores() or not runtime.can_set_threads():
+        return
+    if not runtime.backend_started():
+        runtime.set_cpu_threads(threads)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="deepirl", description="Maximum Entropy Deep Inverse Reinforcement Learning in JAX.")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in COMMANDS.values():
         add(subparsers)
+    for command in subparsers.choices.values():
+        command.add_argument(
+            "--cpu-threads", type=_cpu_threads, default="auto", metavar="auto|all|K",
+            help="threads XLA computes with on the CPU: auto (default) uses one for DeepIRL training "
+            "on maps up to 256x256, where it is faster, and JAX's default (one per core) otherwise; "
+            "all: one per core; K: K threads",
+        )
     return parser
 
 
@@ -478,6 +535,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``deepirl`` command; returns the exit status (0 on success)."""
     try:
         args = build_parser().parse_args(argv)
+        _configure_cpu_threads(args)
         return args.run(args)
     except UsageError as error:
         print(f"{error}", file=sys.stderr)
