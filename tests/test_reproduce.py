@@ -15,7 +15,7 @@ import deepirl.reproduce.cells as cells_module
 from deepirl.metrics import protocol_summary, transfer_seeds
 from deepirl.reproduce import FULL, QUICK, PRESETS, Cell, Profile, RayExecutor, ResultStore, main, preset_cells, run_sweep, write_report
 from deepirl.reproduce.cells import SCORE_NAMES
-from deepirl.reproduce.executors import Progress
+from deepirl.reproduce.executors import LocalExecutor, Progress
 from deepirl.reproduce.presets import get_preset
 from deepirl.reproduce.report import COLUMNS
 
@@ -180,8 +180,10 @@ def test_command_errors_name_the_problem(tmp_path, capsys):
     assert "unknown preset 'figure9'; presets: objectworld-demos" in capsys.readouterr().err
     assert main(["spatial", "--out", str(tmp_path / "a"), "--methods", "svm"]) == 1
     assert "unknown method 'svm'" in capsys.readouterr().err
-    assert main(["spatial", "--out", str(tmp_path / "a"), "--workers", "2"]) == 1
-    assert "--workers applies to --executor ray only" in capsys.readouterr().err
+    assert main(["spatial", "--out", str(tmp_path / "a"), "--address", "auto"]) == 1
+    assert "--address applies to --executor ray only" in capsys.readouterr().err
+    assert main(["spatial", "--out", str(tmp_path / "a"), "--workers", "0"]) == 1
+    assert "--workers must be a positive integer" in capsys.readouterr().err
     assert not (tmp_path / "a").exists()  # nothing is written before the arguments are checked
 
 
@@ -233,12 +235,11 @@ def _scores(record):
     return np.array([[np.nan if s[name] is None else s[name] for name in SCORE_NAMES] for s in record["scores"]], float)
 
 
-def test_ray_executor_gives_the_local_results(sweep, tmp_path):
-    pytest.importorskip("ray", reason="Ray is an optional extra: pip install 'deepirl[ray]'")
+def _assert_executor_gives_the_in_process_results(sweep, tmp_path, executor):
     out, cells, _ = sweep
     chosen = [next(c for c in cells if c.method == m and c.features == "continuous") for m in METHODS]
     store = ResultStore.open(tmp_path, TINY, [PRESET])
-    outcome = run_sweep(chosen, store, RayExecutor(workers=2), progress=False)
+    outcome = run_sweep(chosen, store, executor, progress=False)
     assert not outcome.failed and {c.id for c in outcome.computed} == {c.id for c in chosen}
     local = ResultStore.open(out, TINY, [PRESET])
     for cell in chosen:
@@ -248,6 +249,22 @@ def test_ray_executor_gives_the_local_results(sweep, tmp_path):
         assert [(s["split"], s["world_seed"]) for s in remote["scores"]] == [(s["split"], s["world_seed"]) for s in here["scores"]]
         np.testing.assert_allclose(_scores(remote), _scores(here), rtol=1e-6, atol=1e-6)  # NaN (None) equals NaN
         np.testing.assert_allclose(store.arrays(cell)["learned"], local.arrays(cell)["learned"], rtol=1e-6, atol=1e-6)
+
+
+def test_ray_executor_gives_the_local_results(sweep, tmp_path):
+    pytest.importorskip("ray", reason="Ray is an optional extra: pip install 'deepirl[ray]'")
+    _assert_executor_gives_the_in_process_results(sweep, tmp_path, RayExecutor(workers=2))
+
+
+def test_local_workers_give_the_in_process_results(sweep, tmp_path):
+    # Two spawned worker processes (pinned to a core each where there are two) compute the cells.
+    _assert_executor_gives_the_in_process_results(sweep, tmp_path, LocalExecutor(workers=2))
+
+
+def test_local_executor_refuses_a_bad_worker_count():
+    for workers in (0, -2, 1.5, True):
+        with pytest.raises(ValueError, match="workers must be a positive integer"):
+            LocalExecutor(workers=workers)
 
 
 

@@ -34,8 +34,8 @@ def _configure(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--out", required=True, type=Path, help="the sweep directory (created if missing)")
     parser.add_argument("--quick", action="store_true", help="a first look in minutes: fewer runs, N and colours, 16x16 worlds (the report lists every change)")
     parser.add_argument("--methods", nargs="+", default=None, metavar="METHOD", help="compute only these methods' cells (default: every method of the presets)")
-    parser.add_argument("--executor", choices=EXECUTORS, default="local", help="local (default): this process, one cell after another; ray: Ray tasks")
-    parser.add_argument("--workers", type=int, default=None, help="ray: at most K cells at once (default: one per CPU)")
+    parser.add_argument("--executor", choices=EXECUTORS, default="local", help="local (default): this machine, one cell after another in each worker; ray: Ray tasks")
+    parser.add_argument("--workers", type=int, default=None, help="local: K worker processes, each pinned to a core of its own where there are K (default 1: this process); ray: at most K cells at once (default: one per CPU)")
     parser.add_argument("--address", default=None, help="ray: a running cluster's address (default: start a local Ray instance)")
     parser.set_defaults(run=run)
     return parser
@@ -64,10 +64,9 @@ def _executor(args: argparse.Namespace) -> Any:
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers must be a positive integer, got {args.workers}")
     if args.executor == "local":
-        given = [flag for flag, value in (("--workers", args.workers), ("--address", args.address)) if value is not None]
-        if given:
-            raise ValueError(f"{given[0]} applies to --executor ray only")
-        return LocalExecutor()
+        if args.address is not None:
+            raise ValueError("--address applies to --executor ray only")
+        return LocalExecutor(workers=args.workers or 1)
     return RayExecutor(address=args.address, workers=args.workers)
 
 

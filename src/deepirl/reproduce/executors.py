@@ -5,19 +5,24 @@ to a callback the moment it arrives; :func:`run_sweep` stores it there, so whate
 disk even if the sweep is stopped. Results are computed by the same function either way, so the
 executor changes where a cell runs, never what it computes.
 
-The local executor runs cells one after another. DeepIRL could batch the runs of one setting
+The local executor runs cells one after another, in this process or in ``workers`` processes pinned
+to a core each. DeepIRL could batch the runs of one setting
 under ``vmap`` (same-size worlds share every shape), but :func:`deepirl.fit` builds its jitted step
 around one problem; docs/reproduce.md says what batching would need.
 """
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import sys
 import time
 import warnings
 from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Protocol, TextIO
 
+from .. import runtime
 from .cells import run_cell_safely
 from .presets import Cell
 from .store import ResultStore
@@ -79,11 +84,66 @@ class Progress:
 
 
 class LocalExecutor:
-    """Cells one after another in this process."""
+    """Cells on this machine: one after another in this process, or in ``workers`` processes at once.
+
+    Each worker is a fresh (spawned) process computing one cell at a time, handed the next pending
+    cell when it finishes one; results come back to this process, which stores them as they arrive.
+    When the machine has a core per worker, each worker is pinned to its own core: a process on one
+    core runs JAX's CPU pool with one thread beside its Python thread, the fastest arrangement for
+    every method here (docs/performance.md), and two workers on two cores do not compete.
+    """
+
+    def __init__(self, workers: int = 1):
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ValueError(f"workers must be a positive integer, got {workers!r}")
+        self.workers = workers
 
     def run(self, cells: list[Cell], on_result: OnResult) -> None:
-        for cell in cells:
-            on_result(cell, run_cell_safely(cell))
+        if self.workers == 1 or len(cells) <= 1:
+            for cell in cells:
+                on_result(cell, run_cell_safely(cell))
+            return
+        context = multiprocessing.get_context("spawn")  # fork would copy this process's JAX threads
+        workers = min(self.workers, len(cells))
+        cores = _cores_for(workers)
+        free_cores = context.Queue()
+        for core in cores or ():
+            free_cores.put(core)
+        pool = ProcessPoolExecutor(
+            max_workers=workers, mp_context=context, initializer=_start_worker,
+            initargs=(free_cores if cores else None,),
+        )
+        try:
+            futures = {pool.submit(run_cell_safely, cell): cell for cell in cells}
+            for future in as_completed(futures):
+                cell = futures[future]
+                try:
+                    result = future.result()
+                except Exception as error:  # noqa: BLE001 - a lost worker fails its cell, not the sweep
+                    result = _lost_worker_result(cell, error)
+                on_result(cell, result)
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _cores_for(workers: int) -> list[int] | None:
+    """One core per worker, or None where the machine has fewer cores or cannot pin processes."""
+    if not runtime.can_set_threads() or workers > runtime.available_cores():
+        return None
+    return sorted(os.sched_getaffinity(0))[:workers]
+
+
+def _start_worker(free_cores: Any) -> None:
+    """A local worker's first step, before JAX starts: take a core of its own (if there are enough)."""
+    if free_cores is not None:
+        os.sched_setaffinity(0, {free_cores.get()})
+
+
+def _lost_worker_result(cell: Cell, error: BaseException) -> dict[str, Any]:
+    """The failed record of a cell whose worker died (killed, out of memory) before returning."""
+    record = {"id": cell.id, "status": "failed", "cell": cell.as_dict(),
+              "error": f"{type(error).__name__}: {error}", "traceback": "", "seconds": 0.0}
+    return {"record": record, "arrays": {}}
 
 
 class RayExecutor:
@@ -139,9 +199,7 @@ def _fetch(ray: Any, ref: Any, cell: Cell) -> dict[str, Any]:
     try:
         return ray.get(ref)
     except Exception as error:  # noqa: BLE001 - a lost worker fails its cell, not the sweep
-        record = {"id": cell.id, "status": "failed", "cell": cell.as_dict(),
-                  "error": f"{type(error).__name__}: {error}", "traceback": "", "seconds": 0.0}
-        return {"record": record, "arrays": {}}
+        return _lost_worker_result(cell, error)
 
 
 EXECUTORS = ("local", "ray")
