@@ -24,6 +24,10 @@ scores it on any benchmark world (EVD standard and soft, misprediction, correlat
 ``deepirl reproduce PRESET|all --out DIR [--quick] [--executor local|ray]`` runs the paper's
 experiments as a resumable sweep (:mod:`deepirl.reproduce`, docs/reproduce.md).
 
+Every command takes ``--cpu-threads auto|all|K``: the size of XLA's CPU thread pool
+(:mod:`deepirl.runtime`); ``auto`` gives DeepIRL training on maps up to 256×256 one thread, where
+it is faster, and leaves JAX's default elsewhere.
+
 Errors a user can cause print one line to stderr and exit non-zero, without a traceback.
 """
 
