@@ -174,7 +174,7 @@ def test_evaluate(trained, tmp_path, capsys):
         (["predict", "--model", "{model}", "--features", "{tmp}/absent.npy", "--out", "{tmp}/r.npy"],
          "No such file or directory"),
         (["reproduce", "figure-9", "--out", "{tmp}/out"], "unknown preset 'figure-9'"),
-        (["reproduce", "distractors", "--out", "{tmp}/out", "--workers", "2"], "--workers applies to --executor ray only"),
+        (["reproduce", "distractors", "--out", "{tmp}/out", "--address", "auto"], "--address applies to --executor ray only"),
         (["reproduce", "distractors", "--out", "{tmp}/out", "--methods", "deepirl", "svm"], "svm"),
     ],
 )
