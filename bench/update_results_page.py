@@ -10,7 +10,6 @@ stays as it is: edit it by hand to match the new tables. Not part of the test su
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 from pathlib import Path
@@ -47,8 +46,8 @@ def replace_between(text: str, start_marker: str, end_marker: str, body: str) ->
 
 
 def main() -> None:
-    manifest = json.loads((SWEEP / "sweep.json").read_text())
-    write_report(ResultStore.open(SWEEP, FULL, manifest["presets"]), FULL)
+    # No presets named: the store keeps the ones its manifest records.
+    write_report(ResultStore.open(SWEEP, FULL, []), FULL)
     page = PAGE.read_text()
     for start_marker, end_marker, kind in SECTIONS:
         page = replace_between(page, start_marker, end_marker, tables(kind))

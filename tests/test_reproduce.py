@@ -267,7 +267,6 @@ def test_local_executor_refuses_a_bad_worker_count():
             LocalExecutor(workers=workers)
 
 
-
 def test_means_table_orders_colours_numerically():
     from deepirl.reproduce.report import means_table
 

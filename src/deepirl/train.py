@@ -564,8 +564,8 @@ def fit_many(
     (a stopped problem's state is frozen while the others go on). The problems share an MDP kind and
     size and a feature depth; their demonstrations may differ in number and length. Meant for
     accelerators, where one small world leaves the device idle; on the CPU it measured slower than
-    fitting the problems one after another (docs/reproduce.md). No checkpoints: the batch is one short job. Each result's ``seconds`` is
-    the batch's wall time divided by the number of problems.
+    fitting the problems one after another (docs/reproduce.md). No checkpoints: the batch is one
+    short job. Each result's ``seconds`` is the batch's wall time divided by the number of problems.
     """
     problems = list(problems)
     if not problems:

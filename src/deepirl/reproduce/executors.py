@@ -106,12 +106,13 @@ class LocalExecutor:
         context = multiprocessing.get_context("spawn")  # fork would copy this process's JAX threads
         workers = min(self.workers, len(cells))
         cores = _cores_for(workers)
-        free_cores = context.Queue()
-        for core in cores or ():
-            free_cores.put(core)
+        free_cores = None
+        if cores is not None:
+            free_cores = context.Queue()
+            for core in cores:
+                free_cores.put(core)
         pool = ProcessPoolExecutor(
-            max_workers=workers, mp_context=context, initializer=_start_worker,
-            initargs=(free_cores if cores else None,),
+            max_workers=workers, mp_context=context, initializer=_start_worker, initargs=(free_cores,)
         )
         try:
             futures = {pool.submit(run_cell_safely, cell): cell for cell in cells}
