@@ -19,6 +19,10 @@ from .benchmarks import Objectworld as Objectworld
 from .benchmarks import ObjectworldConfig as ObjectworldConfig
 from .benchmarks import make as make
 from .demos import Demonstrations as Demonstrations
+from .errors import DeepIRLError as DeepIRLError
+from .errors import DeepIRLWarning as DeepIRLWarning
+from .errors import DivergedError as DivergedError
+from .errors import InputError as InputError
 from .maxent import MaxEntGradient as MaxEntGradient
 from .maxent import MaxEntStatistics as MaxEntStatistics
 from .maxent import maxent_gradient as maxent_gradient
@@ -32,7 +36,7 @@ from .mdp import GridMDP as GridMDP
 from .mdp import TabularMDP as TabularMDP
 from .mdp import grid_mdp as grid_mdp
 from .planning import HardSolution as HardSolution
-from .planning import NotConvergedWarning as NotConvergedWarning
+from .errors import NotConvergedWarning as NotConvergedWarning
 from .planning import SoftSolution as SoftSolution
 from .planning import Visitation as Visitation
 from .planning import goal_policy_propagation as goal_policy_propagation

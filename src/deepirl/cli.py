@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from . import runtime
+from .errors import DeepIRLError, InputError
 from .methods import METHODS
 
 __all__ = ["main", "build_parser", "COMMANDS", "UsageError"]
@@ -509,7 +510,7 @@ def _configure_cpu_threads(args: argparse.Namespace) -> None:
         try:
             runtime.set_cpu_threads(choice)
         except (RuntimeError, NotImplementedError, ValueError) as error:
-            raise ValueError(f"--cpu-threads {choice}: {error}") from None
+            raise InputError(f"--cpu-threads {choice}: {error}") from None
         return
     threads = _automatic_cpu_threads(args)
     # auto is an optimisation: where it cannot apply (another platform, a backend already started
@@ -544,7 +545,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as error:
         print(f"{error}", file=sys.stderr)
         return 2
-    except ValueError as error:
+    except DeepIRLError as error:  # bad input; anything else is a bug and keeps its traceback
         print(f"deepirl: error: {error}", file=sys.stderr)
         return 1
     except OSError as error:

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .errors import InputError
 from .mdp import MDP, _is_concrete
 
 __all__ = ["Demonstrations"]
@@ -32,17 +33,17 @@ class Demonstrations(eqx.Module):
         states = jnp.asarray(states)
         actions = jnp.asarray(actions)
         if states.ndim != 2:
-            raise ValueError(f"states must have shape [N, T], got {tuple(states.shape)}")
+            raise InputError(f"states must have shape [N, T], got {tuple(states.shape)}")
         if actions.shape != states.shape:
-            raise ValueError(f"actions must have the shape of states {tuple(states.shape)}, got {tuple(actions.shape)}")
+            raise InputError(f"actions must have the shape of states {tuple(states.shape)}, got {tuple(actions.shape)}")
         for name, x in (("states", states), ("actions", actions)):
             if not jnp.issubdtype(x.dtype, jnp.integer):
-                raise ValueError(f"{name} must be integers, got dtype {x.dtype}")
+                raise InputError(f"{name} must be integers, got dtype {x.dtype}")
         mask = jnp.ones(states.shape, bool) if mask is None else jnp.asarray(mask)
         if mask.shape != states.shape:
-            raise ValueError(f"mask must have the shape of states {tuple(states.shape)}, got {tuple(mask.shape)}")
+            raise InputError(f"mask must have the shape of states {tuple(states.shape)}, got {tuple(mask.shape)}")
         if mask.dtype != bool:
-            raise ValueError(f"mask must be boolean, got dtype {mask.dtype}")
+            raise InputError(f"mask must be boolean, got dtype {mask.dtype}")
         self.states = states.astype(jnp.int32)
         self.actions = actions.astype(jnp.int32)
         self.mask = mask
@@ -55,7 +56,7 @@ class Demonstrations(eqx.Module):
             bad = (x < 0) & m
             if bad.any():
                 i, t = np.argwhere(bad)[0]
-                raise ValueError(f"trajectory {i}, step {t}: {name} {x[i, t]} is negative")
+                raise InputError(f"trajectory {i}, step {t}: {name} {x[i, t]} is negative")
 
     @classmethod
     def from_lengths(cls, states: Any, actions: Any, lengths: Any) -> "Demonstrations":
@@ -63,10 +64,10 @@ class Demonstrations(eqx.Module):
         states = np.asarray(states)
         lengths = np.asarray(lengths)
         if states.ndim != 2 or lengths.shape != states.shape[:1]:
-            raise ValueError(f"lengths must have shape [N] = ({states.shape[0] if states.ndim else '?'},), got {lengths.shape}")
+            raise InputError(f"lengths must have shape [N] = ({states.shape[0] if states.ndim else '?'},), got {lengths.shape}")
         if np.any(lengths < 0) or np.any(lengths > states.shape[1]):
             i = int(np.argmax((lengths < 0) | (lengths > states.shape[1])))
-            raise ValueError(f"trajectory {i} has length {lengths[i]}, outside 0..{states.shape[1]}")
+            raise InputError(f"trajectory {i} has length {lengths[i]}, outside 0..{states.shape[1]}")
         mask = np.arange(states.shape[1])[None, :] < lengths[:, None]
         return cls(states, actions, mask)
 
@@ -74,12 +75,12 @@ class Demonstrations(eqx.Module):
     def from_trajectories(cls, trajectories: Sequence[tuple[Sequence[int], Sequence[int]]]) -> "Demonstrations":
         """From a list of ``(states, actions)`` pairs of equal-length sequences, one per trajectory."""
         if len(trajectories) == 0:
-            raise ValueError("no trajectories given: demonstrations must hold at least one (state, action) pair")
+            raise InputError("no trajectories given: demonstrations must hold at least one (state, action) pair")
         lengths = []
         for i, traj in enumerate(trajectories):
             s, a = traj
             if len(s) != len(a):
-                raise ValueError(f"trajectory {i} has {len(s)} states but {len(a)} actions")
+                raise InputError(f"trajectory {i} has {len(s)} states but {len(a)} actions")
             lengths.append(len(s))
         width = max(lengths)
         states = np.zeros((len(trajectories), width), np.int32)
@@ -106,18 +107,18 @@ class Demonstrations(eqx.Module):
             return
         m = np.asarray(self.mask)
         if not m.any():
-            raise ValueError("demonstrations are empty: no (state, action) pair is marked in the mask")
+            raise InputError("demonstrations are empty: no (state, action) pair is marked in the mask")
         states, actions = np.asarray(self.states), np.asarray(self.actions)
         for name, x, size in (("state", states, mdp.num_states), ("action", actions, mdp.num_actions)):
             bad = (x >= size) & m
             if bad.any():
                 i, t = np.argwhere(bad)[0]
-                raise ValueError(f"trajectory {i}, step {t}: {name} {x[i, t]} is outside 0..{size - 1}")
+                raise InputError(f"trajectory {i}, step {t}: {name} {x[i, t]} is outside 0..{size - 1}")
         terminal = np.asarray(mdp.terminal)
         bad = terminal[np.where(m, states, 0)] & m
         if bad.any():
             i, t = np.argwhere(bad)[0]
-            raise ValueError(f"trajectory {i}, step {t}: state {states[i, t]} is terminal, where no action is taken")
+            raise InputError(f"trajectory {i}, step {t}: state {states[i, t]} is terminal, where no action is taken")
 
     def state_action_counts(self, num_states: int, num_actions: int, dtype: Any = None) -> jax.Array:
         """Empirical counts ``μ_D(s, a) [S, A]``: how often each pair occurs (undiscounted)."""

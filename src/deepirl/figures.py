@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 from .benchmarks.binaryworld import Binaryworld
 from .benchmarks.objectworld import Objectworld
 from .benchmarks.world import GridWorld
+from .errors import InputError
 
 __all__ = ["draw_reward_map", "draw_world", "world_figure", "reward_maps_figure", "save_figure", "colour_palette"]
 
@@ -52,9 +53,9 @@ def _as_map(reward: Any, shape: tuple[int, int] | None, name: str) -> np.ndarray
         reward = reward.reshape(shape)
     if reward.ndim != 2 or (shape is not None and reward.shape != shape):
         expected = f"{shape}" if shape is not None else "[H, W]"
-        raise ValueError(f"{name} must be a reward map of shape {expected}, got {reward.shape}")
+        raise InputError(f"{name} must be a reward map of shape {expected}, got {reward.shape}")
     if not np.all(np.isfinite(reward)):
-        raise ValueError(f"{name} holds non-finite values")
+        raise InputError(f"{name} holds non-finite values")
     return reward
 
 

@@ -30,6 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .errors import InputError
+
 __all__ = [
     "MDP",
     "logsumexp_arrays",
@@ -65,7 +67,7 @@ def _validate_discount(discount: np.ndarray, allow_one: bool) -> None:
     d = float(discount)
     if not np.isfinite(d) or d < 0.0 or d > 1.0 or (d == 1.0 and not allow_one):
         bound = "[0, 1]" if allow_one else "[0, 1)"
-        raise ValueError(
+        raise InputError(
             f"discount must lie in {bound}, got {d}"
             + ("" if allow_one else " (a discount of 1 needs terminal states)")
         )
@@ -73,18 +75,18 @@ def _validate_discount(discount: np.ndarray, allow_one: bool) -> None:
 
 def _validate_start(start: np.ndarray, num_states: int) -> None:
     if start.shape != (num_states,):
-        raise ValueError(f"start must have shape ({num_states},), got {start.shape}")
+        raise InputError(f"start must have shape ({num_states},), got {start.shape}")
     if not np.all(np.isfinite(start)):
-        raise ValueError(f"start holds a non-finite value at state {int(np.argmin(np.isfinite(start)))}")
+        raise InputError(f"start holds a non-finite value at state {int(np.argmin(np.isfinite(start)))}")
     if np.any(start < 0):
-        raise ValueError(f"start is negative at state {int(np.argmax(start < 0))}")
+        raise InputError(f"start is negative at state {int(np.argmax(start < 0))}")
     if abs(start.sum() - 1.0) > ROW_SUM_TOL:
-        raise ValueError(f"start must sum to 1, sums to {start.sum():.9g}")
+        raise InputError(f"start must sum to 1, sums to {start.sum():.9g}")
 
 
 def _validate_terminal(terminal: np.ndarray, num_states: int) -> None:
     if terminal.shape != (num_states,):
-        raise ValueError(f"terminal must have shape ({num_states},), got {terminal.shape}")
+        raise InputError(f"terminal must have shape ({num_states},), got {terminal.shape}")
 
 
 def _shared_fields(num_states: int, discount: Any, start: Any, terminal: Any):
@@ -188,7 +190,7 @@ class TabularMDP(MDP):
         successors = jnp.asarray(successors, dtype=jnp.int32)
         probs = jnp.asarray(probs, dtype=float_dtype())
         if successors.ndim != 3 or successors.shape != probs.shape:
-            raise ValueError(
+            raise InputError(
                 "successors and probs must both have shape [S, A, K]; got "
                 f"{tuple(successors.shape)} and {tuple(probs.shape)}"
             )
@@ -204,20 +206,20 @@ class TabularMDP(MDP):
         probs = np.asarray(self.probs, dtype=np.float64)
         num_states, num_actions, _ = succ.shape
         if num_states == 0 or num_actions == 0:
-            raise ValueError(f"an MDP needs at least one state and one action, got S={num_states}, A={num_actions}")
+            raise InputError(f"an MDP needs at least one state and one action, got S={num_states}, A={num_actions}")
         bad = ~np.isfinite(probs) | (probs < 0)
         if bad.any():
             s, a, k = np.argwhere(bad)[0]
-            raise ValueError(f"transition probability P(.|s={s}, a={a}) entry {k} is {probs[s, a, k]}: must be finite and >= 0")
+            raise InputError(f"transition probability P(.|s={s}, a={a}) entry {k} is {probs[s, a, k]}: must be finite and >= 0")
         bad = ((succ < 0) | (succ >= num_states)) & (probs > 0)
         if bad.any():
             s, a, k = np.argwhere(bad)[0]
-            raise ValueError(f"successor of (s={s}, a={a}) is state {succ[s, a, k]}, outside 0..{num_states - 1}")
+            raise InputError(f"successor of (s={s}, a={a}) is state {succ[s, a, k]}, outside 0..{num_states - 1}")
         row_sums = probs.sum(axis=2)
         bad = np.abs(row_sums - 1.0) > ROW_SUM_TOL
         if bad.any():
             s, a = np.argwhere(bad)[0]
-            raise ValueError(f"transition row (s={s}, a={a}) sums to {row_sums[s, a]:.6g}, not 1")
+            raise InputError(f"transition row (s={s}, a={a}) sums to {row_sums[s, a]:.6g}, not 1")
         _validate_shared_fields(self)
 
     @classmethod
@@ -232,10 +234,10 @@ class TabularMDP(MDP):
         """Build from a dense ``P[s, a, s']``; keeps, per ``(s, a)``, only successors with ``P > 0``."""
         p = np.asarray(transitions, dtype=np.float64)
         if p.ndim != 3 or p.shape[0] != p.shape[2]:
-            raise ValueError(f"dense transitions must have shape [S, A, S], got {p.shape}")
+            raise InputError(f"dense transitions must have shape [S, A, S], got {p.shape}")
         if not np.all(np.isfinite(p)) or np.any(p < 0):
             s, a, s2 = np.argwhere(~np.isfinite(p) | (p < 0))[0]
-            raise ValueError(f"transition P(s'={s2} | s={s}, a={a}) is {p[s, a, s2]}: must be finite and >= 0")
+            raise InputError(f"transition P(s'={s2} | s={s}, a={a}) is {p[s, a, s2]}: must be finite and >= 0")
         num_successors = max(1, int((p > 0).sum(axis=2).max()))
         # Sort each row by descending probability so the non-zero entries come first.
         order = np.argsort(-p, axis=2, kind="stable")[:, :, :num_successors]
@@ -258,17 +260,17 @@ class TabularMDP(MDP):
         rows: dict[tuple[int, int], dict[int, float]] = {}
         for i, entry in enumerate(transitions):
             if len(entry) != 4:
-                raise ValueError(f"transition {i} must be (s, a, s', p), got {entry!r}")
+                raise InputError(f"transition {i} must be (s, a, s', p), got {entry!r}")
             s, a, s2, p = entry
             for name, value, size in (("s", s, num_states), ("a", a, num_actions), ("s'", s2, num_states)):
                 if not 0 <= int(value) < size:
-                    raise ValueError(f"transition {i}: {name} = {value} is outside 0..{size - 1}")
+                    raise InputError(f"transition {i}: {name} = {value} is outside 0..{size - 1}")
             row = rows.setdefault((int(s), int(a)), {})
             row[int(s2)] = row.get(int(s2), 0.0) + float(p)
         missing = [(s, a) for s in range(num_states) for a in range(num_actions) if (s, a) not in rows]
         if missing:
             s, a = missing[0]
-            raise ValueError(f"no transitions given for (s={s}, a={a}) ({len(missing)} state-action pairs lack them)")
+            raise InputError(f"no transitions given for (s={s}, a={a}) ({len(missing)} state-action pairs lack them)")
         k = max(len(row) for row in rows.values())
         successors = np.zeros((num_states, num_actions, k), np.int32)
         probs = np.zeros((num_states, num_actions, k), np.float64)
@@ -374,7 +376,7 @@ class GridMDP(MDP):
         terminal: Any | None = None,
     ):
         if int(height) < 1 or int(width) < 1:
-            raise ValueError(f"grid must be at least 1 x 1, got height={height}, width={width}")
+            raise InputError(f"grid must be at least 1 x 1, got height={height}, width={width}")
         self.height = int(height)
         self.width = int(width)
         num_states = self.height * self.width
@@ -383,7 +385,7 @@ class GridMDP(MDP):
         if _is_concrete(self.determinism, self.discount, self.start, self.terminal):
             d = float(self.determinism)
             if not np.isfinite(d) or not 0.0 <= d <= 1.0:
-                raise ValueError(f"determinism must lie in [0, 1], got {d}")
+                raise InputError(f"determinism must lie in [0, 1], got {d}")
             _validate_shared_fields(self)
 
     @property

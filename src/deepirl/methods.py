@@ -17,6 +17,8 @@ import dataclasses
 import os
 from typing import Any
 
+from .errors import InputError
+
 __all__ = ["METHODS", "default_configs", "fit_method"]
 
 #: The method names, in the order the paper's figures list them.
@@ -25,7 +27,7 @@ METHODS = ("deepirl", "maxent", "gpirl", "npbfirl")
 
 def _check_method(method: str) -> None:
     if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
+        raise InputError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
 
 
 def default_configs(method: str, feature_kind: str, num_demos: int, *, seed: int = 0) -> dict[str, Any]:
@@ -45,7 +47,7 @@ def default_configs(method: str, feature_kind: str, num_demos: int, *, seed: int
 
         # Conjunctions of atomic binary features (SPEC §8.1): the toolkit runs FIRL on discrete features only.
         if feature_kind == "continuous":
-            raise ValueError(
+            raise InputError(
                 "npbfirl needs binary features (conjunctions of 0/1 features, SPEC 8.1); "
                 "use --features discrete on objectworld or neighbourhood on binaryworld, not continuous"
             )

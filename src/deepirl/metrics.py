@@ -21,6 +21,7 @@ import numpy as np
 from .benchmarks.registry import build_world
 from .benchmarks.world import GridWorld
 from .demos import Demonstrations
+from .errors import InputError
 from .mdp import MDP, GridMDP
 from .planning import policy_evaluation, soft_value_iteration, value_iteration
 
@@ -56,13 +57,13 @@ def _state_reward(mdp: MDP, reward: Any, name: str) -> jax.Array:
         return reward.reshape(-1)
     if reward.shape != (mdp.num_states,):
         grid = f" or ({mdp.height}, {mdp.width})" if isinstance(mdp, GridMDP) else ""
-        raise ValueError(f"{name} must have shape ({mdp.num_states},){grid}, got {tuple(reward.shape)}")
+        raise InputError(f"{name} must have shape ({mdp.num_states},){grid}, got {tuple(reward.shape)}")
     return reward
 
 
 def _check_model(model: str) -> None:
     if model not in TEST_MODELS:
-        raise ValueError(f"unknown test model {model!r}; models: {', '.join(TEST_MODELS)}")
+        raise InputError(f"unknown test model {model!r}; models: {', '.join(TEST_MODELS)}")
 
 
 def optimal_policy(mdp: MDP, reward: Any, *, model: str = "standard") -> jax.Array:
@@ -119,7 +120,7 @@ def reward_correlation(true_reward: Any, learned_reward: Any) -> jax.Array:
     x = jnp.ravel(jnp.asarray(true_reward))
     y = jnp.ravel(jnp.asarray(learned_reward))
     if x.shape != y.shape:
-        raise ValueError(f"rewards must have the same number of states, got {x.shape[0]} and {y.shape[0]}")
+        raise InputError(f"rewards must have the same number of states, got {x.shape[0]} and {y.shape[0]}")
     x = x - jnp.mean(x)
     y = y - jnp.mean(y)
     norm = jnp.sqrt(jnp.sum(x * x) * jnp.sum(y * y))
@@ -175,7 +176,7 @@ def score_reward(mdp: MDP, true_reward: Any, learned_reward: Any) -> RewardScore
 
 def _check_run(run: int) -> None:
     if isinstance(run, bool) or not isinstance(run, int) or run < 1:
-        raise ValueError(f"run must be a positive integer (runs are numbered from 1, as in SPEC §2.6), got {run!r}")
+        raise InputError(f"run must be a positive integer (runs are numbered from 1, as in SPEC §2.6), got {run!r}")
 
 
 def run_seed(run: int, *, base_seed: int = 0) -> int:
@@ -191,7 +192,7 @@ def transfer_seeds(run: int, *, base_seed: int = 0, count: int = TRANSFER_WORLDS
     """
     _check_run(run)
     if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count < TRANSFER_SEED_STRIDE:
-        raise ValueError(f"count must be an integer in 1..{TRANSFER_SEED_STRIDE - 1}, got {count!r}")
+        raise InputError(f"count must be an integer in 1..{TRANSFER_SEED_STRIDE - 1}, got {count!r}")
     return tuple(base_seed + TRANSFER_SEED_STRIDE * run + t for t in range(1, count + 1))
 
 
@@ -232,7 +233,7 @@ def protocol_summary(training_evd: Any, transfer_evd: Any) -> dict[str, float]:
     training = np.asarray(training_evd, dtype=np.float64).ravel()
     transfer = np.asarray(transfer_evd, dtype=np.float64).ravel()
     if training.size < 2 or transfer.size < 1:
-        raise ValueError(f"need at least 2 runs and 1 transfer pair, got {training.size} and {transfer.size}")
+        raise InputError(f"need at least 2 runs and 1 transfer pair, got {training.size} and {transfer.size}")
     return {
         "training_mean": float(training.mean()),
         "training_se": float(training.std(ddof=1) / np.sqrt(training.size)),

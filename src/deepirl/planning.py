@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .errors import InputError, NotConvergedWarning
 from .mdp import MDP, _is_concrete
 
 __all__ = [
@@ -53,10 +54,6 @@ DEFAULT_MAX_ITER = 10_000
 # can still meet tol = 1e-4, and a tight tol (1e-10) stops at the dtype's resolution instead of
 # cycling on rounding. Values below -sqrt(max) are the goal solver's stand-ins for -inf: ignored.
 _ULPS = 8.0
-
-
-class NotConvergedWarning(RuntimeWarning):
-    """A fixed-point iteration stopped at ``max_iter`` before reaching its tolerance."""
 
 
 class SoftSolution(eqx.Module):
@@ -105,38 +102,38 @@ def _working_dtype(mdp: MDP, *arrays: Any) -> Any:
 
 def _check_reward(mdp: MDP, reward: jax.Array) -> None:
     if reward.shape != (mdp.num_states,):
-        raise ValueError(f"reward must have shape ({mdp.num_states},) = [S], got {tuple(reward.shape)}")
+        raise InputError(f"reward must have shape ({mdp.num_states},) = [S], got {tuple(reward.shape)}")
     if _is_concrete(reward):
         r = np.asarray(reward)
         bad = ~np.isfinite(r)
         if bad.any():
-            raise ValueError(f"reward is {r[bad][0]} at state {int(np.argmax(bad))}: rewards must be finite")
+            raise InputError(f"reward is {r[bad][0]} at state {int(np.argmax(bad))}: rewards must be finite")
 
 
 def _check_policy(mdp: MDP, policy: jax.Array) -> None:
     expected = (mdp.num_states, mdp.num_actions)
     if policy.shape != expected:
-        raise ValueError(f"policy must have shape {expected} = [S, A], got {tuple(policy.shape)}")
+        raise InputError(f"policy must have shape {expected} = [S, A], got {tuple(policy.shape)}")
     if _is_concrete(policy):
         p = np.asarray(policy, np.float64)
         bad = ~np.isfinite(p) | (p < 0)
         if bad.any():
             s, a = np.argwhere(bad)[0]
-            raise ValueError(f"policy(a={a} | s={s}) is {p[s, a]}: must be finite and >= 0")
+            raise InputError(f"policy(a={a} | s={s}) is {p[s, a]}: must be finite and >= 0")
         sums = p.sum(axis=1)
         bad = np.abs(sums - 1.0) > 1e-5
         if bad.any():
             s = int(np.argmax(bad))
-            raise ValueError(f"policy row of state {s} sums to {sums[s]:.9g}, not 1")
+            raise InputError(f"policy row of state {s} sums to {sums[s]:.9g}, not 1")
 
 
 def _check_state_vector(mdp: MDP, x: jax.Array, name: str) -> None:
     if x.shape != (mdp.num_states,):
-        raise ValueError(f"{name} must have shape ({mdp.num_states},) = [S], got {tuple(x.shape)}")
+        raise InputError(f"{name} must have shape ({mdp.num_states},) = [S], got {tuple(x.shape)}")
     if _is_concrete(x):
         bad = ~np.isfinite(np.asarray(x))
         if bad.any():
-            raise ValueError(f"{name} is not finite at state {int(np.argmax(bad))}")
+            raise InputError(f"{name} is not finite at state {int(np.argmax(bad))}")
 
 
 def _warn_if_not_converged(result: Any, what: str) -> None:
@@ -469,10 +466,10 @@ def _goal_mask(mdp: MDP, goal: Any) -> jax.Array:
     goal = jnp.asarray(goal)
     if goal.ndim == 0:
         if _is_concrete(goal) and not 0 <= int(goal) < mdp.num_states:
-            raise ValueError(f"goal state {int(goal)} is outside 0..{mdp.num_states - 1}")
+            raise InputError(f"goal state {int(goal)} is outside 0..{mdp.num_states - 1}")
         return jnp.arange(mdp.num_states) == goal
     if goal.shape != (mdp.num_states,):
-        raise ValueError(f"goal must be a state index or a mask of shape ({mdp.num_states},), got {goal.shape}")
+        raise InputError(f"goal must be a state index or a mask of shape ({mdp.num_states},), got {goal.shape}")
     return goal.astype(bool)
 
 
@@ -535,11 +532,11 @@ def goal_soft_value_iteration(
     reward = jnp.asarray(reward)
     _check_reward(mdp, reward)
     if not 0.0 <= float(discount) <= 1.0:
-        raise ValueError(f"discount must lie in [0, 1], got {discount}")
+        raise InputError(f"discount must lie in [0, 1], got {discount}")
     if horizon is not None and int(horizon) < 1:
-        raise ValueError(f"horizon must be a positive number of steps, got {horizon}")
+        raise InputError(f"horizon must be a positive number of steps, got {horizon}")
     if np.isnan(init_value) or init_value == np.inf:
-        raise ValueError(f"init_value must be finite or -inf, got {init_value}")
+        raise InputError(f"init_value must be finite or -inf, got {init_value}")
     goal_mask = _goal_mask(mdp, goal)
     result = _goal_soft_value_iteration(mdp, reward, goal_mask, discount, init_value, tol, horizon, max_iter)
     _warn_if_not_converged(result, "goal-conditioned soft value iteration")
@@ -572,11 +569,11 @@ def goal_policy_propagation(
     policy = jnp.asarray(policy)
     _check_policy(mdp, policy)
     if int(horizon) < 1:
-        raise ValueError(f"horizon must be a positive number of steps, got {horizon}")
+        raise InputError(f"horizon must be a positive number of steps, got {horizon}")
     start = jnp.asarray(start)
     if start.ndim == 0:
         if _is_concrete(start) and not 0 <= int(start) < mdp.num_states:
-            raise ValueError(f"start state {int(start)} is outside 0..{mdp.num_states - 1}")
+            raise InputError(f"start state {int(start)} is outside 0..{mdp.num_states - 1}")
         start = (jnp.arange(mdp.num_states) == start).astype(policy.dtype)
     _check_state_vector(mdp, start, "start")
     return _goal_policy_propagation(mdp, policy, start, _goal_mask(mdp, goal), int(horizon))
@@ -645,7 +642,7 @@ def _policy_iteration(mdp, reward, init_actions, init_v, tol, max_iter, max_poli
 
 def _check_actions(mdp: MDP, actions: jax.Array, name: str) -> None:
     if actions.shape != (mdp.num_states,) or not jnp.issubdtype(actions.dtype, jnp.integer):
-        raise ValueError(
+        raise InputError(
             f"{name} must be integer actions of shape ({mdp.num_states},) = [S], "
             f"got {actions.dtype} of shape {tuple(actions.shape)}"
         )
@@ -654,7 +651,7 @@ def _check_actions(mdp: MDP, actions: jax.Array, name: str) -> None:
         bad = (a < 0) | (a >= mdp.num_actions)
         if bad.any():
             s = int(np.argmax(bad))
-            raise ValueError(f"{name} has action {a[s]} at state {s}, outside 0..{mdp.num_actions - 1}")
+            raise InputError(f"{name} has action {a[s]} at state {s}, outside 0..{mdp.num_actions - 1}")
 
 
 def policy_iteration(
@@ -694,7 +691,7 @@ def policy_iteration(
     init_v = jnp.zeros((mdp.num_states,), dtype) if init_v is None else jnp.asarray(init_v, dtype)
     _check_state_vector(mdp, init_v, "init_v")
     if int(max_policy_iter) < 1:
-        raise ValueError(f"max_policy_iter must be at least 1, got {max_policy_iter}")
+        raise InputError(f"max_policy_iter must be at least 1, got {max_policy_iter}")
     result = _policy_iteration(
         mdp, reward, init_policy.astype(jnp.int32), init_v, tol, int(max_iter), int(max_policy_iter)
     )

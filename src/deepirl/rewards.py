@@ -34,6 +34,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from .errors import InputError
 from .mdp import _is_concrete, float_dtype
 
 __all__ = [
@@ -63,7 +64,7 @@ def _check_positive_ints(name: str, values: Sequence[int]) -> tuple[int, ...]:
     values = tuple(values)
     # bool is an Integral too, but True as a width is surely a mistake.
     if not all(isinstance(v, numbers.Integral) and not isinstance(v, bool) and v > 0 for v in values):
-        raise ValueError(f"{name} must be positive integers, got {values}")
+        raise InputError(f"{name} must be positive integers, got {values}")
     return tuple(int(v) for v in values)
 
 
@@ -72,11 +73,11 @@ def _prepare_features(features: Any, in_features: int, ranks: tuple[int, ...], m
     features = jnp.asarray(features)
     if features.ndim not in ranks:
         expected = " or ".join(_SHAPE_NAMES[r] for r in ranks)
-        raise ValueError(
+        raise InputError(
             f"{model} expects features {expected} with D = {in_features}, got shape {tuple(features.shape)}"
         )
     if features.shape[-1] != in_features:
-        raise ValueError(
+        raise InputError(
             f"{model} expects feature depth D = {in_features}, got depth {features.shape[-1]} "
             f"(features of shape {tuple(features.shape)})"
         )
@@ -276,10 +277,10 @@ class ConvReward(eqx.Module):
         widths = (in_features, *_check_positive_ints("hidden", hidden), 1)
         num_layers = len(widths) - 1
         if not (isinstance(spatial_layers, int) and 0 <= spatial_layers <= num_layers):
-            raise ValueError(f"spatial_layers must be an integer in [0, {num_layers}], got {spatial_layers}")
+            raise InputError(f"spatial_layers must be an integer in [0, {num_layers}], got {spatial_layers}")
         if not (isinstance(kernel_size, int) and kernel_size > 0 and kernel_size % 2 == 1):
             # Same padding centred on the cell needs an odd kernel.
-            raise ValueError(f"kernel_size must be a positive odd integer, got {kernel_size}")
+            raise InputError(f"kernel_size must be a positive odd integer, got {kernel_size}")
         kernel_sizes = (kernel_size,) * spatial_layers + (1,) * (num_layers - spatial_layers)
         dtype = float_dtype() if dtype is None else dtype
         self.weights, self.biases = _init_layers(key, widths, kernel_sizes, dtype)
@@ -332,11 +333,11 @@ class FeatureScaler(eqx.Module):
         mean = jnp.asarray(mean, float_dtype())
         std = jnp.asarray(std, float_dtype())
         if mean.ndim != 1 or mean.shape != std.shape:
-            raise ValueError(f"mean and std must both be [D], got shapes {mean.shape} and {std.shape}")
+            raise InputError(f"mean and std must both be [D], got shapes {mean.shape} and {std.shape}")
         if _is_concrete(std) and not bool(jnp.all(std > 0)):
-            raise ValueError(f"std must be positive, got {std}")
+            raise InputError(f"std must be positive, got {std}")
         if transform not in FEATURE_TRANSFORMS:
-            raise ValueError(f"unknown feature transform {transform!r}; transforms: {', '.join(FEATURE_TRANSFORMS)}")
+            raise InputError(f"unknown feature transform {transform!r}; transforms: {', '.join(FEATURE_TRANSFORMS)}")
         self.mean, self.std, self.transform = mean, std, transform
 
     @classmethod
@@ -350,10 +351,10 @@ class FeatureScaler(eqx.Module):
         """
         features = jnp.asarray(features, float_dtype())
         if features.ndim < 2:
-            raise ValueError(f"FeatureScaler.fit expects features [..., D] over states, got shape {features.shape}")
+            raise InputError(f"FeatureScaler.fit expects features [..., D] over states, got shape {features.shape}")
         if transform == "log1p" and _is_concrete(features) and not bool(jnp.all(features > -1)):
             index = tuple(int(i) for i in jnp.argwhere(features <= -1)[0])
-            raise ValueError(f"transform 'log1p' needs features > -1, got {float(features[index])} at index {index}")
+            raise InputError(f"transform 'log1p' needs features > -1, got {float(features[index])} at index {index}")
         per_state = _transform(features, transform).reshape(-1, features.shape[-1])
         std = per_state.std(axis=0)
         return cls(per_state.mean(axis=0), jnp.where(std > min_std, std, 1.0), transform)
@@ -366,7 +367,7 @@ class FeatureScaler(eqx.Module):
         """Transform and standardise ``[..., D]`` features; the leading axes are kept."""
         features = jnp.asarray(features)
         if features.ndim < 1 or features.shape[-1] != self.in_features:
-            raise ValueError(
+            raise InputError(
                 f"FeatureScaler expects feature depth D = {self.in_features}, got features of shape {features.shape}"
             )
         mean = jax.lax.stop_gradient(self.mean)
@@ -386,7 +387,7 @@ class StandardisedReward(eqx.Module):
 
     def __init__(self, scaler: FeatureScaler, model: LinearReward | MLPReward | ConvReward):
         if scaler.in_features != model.in_features:
-            raise ValueError(
+            raise InputError(
                 f"scaler has depth D = {scaler.in_features} but the model expects D = {model.in_features}"
             )
         self.scaler, self.model = scaler, model

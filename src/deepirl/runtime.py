@@ -35,6 +35,8 @@ from __future__ import annotations
 
 import os
 
+from .errors import InputError
+
 #: Largest problem (states) for which ``--cpu-threads auto`` uses one thread (measured, table above).
 SINGLE_THREAD_MAX_STATES = 256 * 256
 
@@ -71,7 +73,7 @@ def set_cpu_threads(threads: int) -> None:
     """
     cores = available_cores()
     if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= cores:
-        raise ValueError(f"threads must be an integer from 1 to {cores} (this process's cores), got {threads!r}")
+        raise InputError(f"threads must be an integer from 1 to {cores} (this process's cores), got {threads!r}")
     if not can_set_threads():
         raise NotImplementedError("set_cpu_threads needs os.sched_setaffinity, which this platform lacks")
     if backend_started():

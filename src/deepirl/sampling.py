@@ -17,6 +17,7 @@ import numpy as np
 
 from .benchmarks.world import GridWorld, check_key
 from .demos import Demonstrations
+from .errors import InputError
 from .mdp import MDP, GridMDP
 from .planning import _check_policy, soft_value_iteration, value_iteration
 
@@ -51,7 +52,7 @@ def demonstration_key(seed: int) -> jax.Array:
     the demonstrations never reuse the world's random numbers.
     """
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        raise InputError(f"seed must be a non-negative integer, got {seed!r}")
     return jax.random.fold_in(jax.random.key(int(seed)), DEMONSTRATION_STREAM)
 
 
@@ -146,12 +147,12 @@ def sample_demonstrations(
     check_key(key)
     for name, value in (("num_trajectories", num_trajectories), ("length", length)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+            raise InputError(f"{name} must be a positive integer, got {value!r}")
     policy = jnp.asarray(policy)
     _check_policy(mdp, policy)
     start = mdp.start if start is None else jnp.asarray(start)
     if start.shape != (mdp.num_states,):
-        raise ValueError(f"start must have shape ({mdp.num_states},) = [S], got {tuple(start.shape)}")
+        raise InputError(f"start must have shape ({mdp.num_states},) = [S], got {tuple(start.shape)}")
     states, actions, mask = _sample(mdp, policy, start, key, int(num_trajectories), int(length))
     return Demonstrations(states, actions, mask)
 
@@ -174,10 +175,10 @@ def expert_policy(
         return soft_value_iteration(mdp, reward).policy
     if expert == "noisy_greedy":
         if not 0.0 <= float(random_action_prob) <= 1.0:
-            raise ValueError(f"random_action_prob must lie in [0, 1], got {random_action_prob}")
+            raise InputError(f"random_action_prob must lie in [0, 1], got {random_action_prob}")
         greedy = value_iteration(mdp, reward).policy
         return (1.0 - random_action_prob) * greedy + random_action_prob / mdp.num_actions
-    raise ValueError(f"unknown expert {expert!r}; experts: {', '.join(EXPERTS)}")
+    raise InputError(f"unknown expert {expert!r}; experts: {', '.join(EXPERTS)}")
 
 
 def sample_expert_demonstrations(

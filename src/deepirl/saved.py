@@ -37,6 +37,7 @@ import numpy as np
 from .baselines.gpirl import GPIRLParams, GPIRLResult
 from .baselines.linear_maxent import LinearMaxEntResult
 from .baselines.npbfirl import NPBFIRLResult
+from .errors import InputError
 from .rewards import ConvReward, FeatureScaler, LinearReward, MLPReward, StandardisedReward
 
 __all__ = [
@@ -158,7 +159,7 @@ def _describe(model: Any) -> dict[str, Any]:
             "history": int(model.log_posterior.shape[0]),
             "estimate": model.estimate,
         }
-    raise ValueError(
+    raise InputError(
         f"cannot save a {type(model).__name__}; saved models are LinearReward, MLPReward, ConvReward, "
         "StandardisedReward, LinearMaxEntResult, GPIRLResult or NPBFIRLResult"
     )
@@ -241,7 +242,7 @@ def _build(spec: dict[str, Any], dtype: Any) -> Any:
             num_features=depth,
             estimate=str(spec["estimate"]),
         )
-    raise ValueError(f"unknown model class {kind!r}")
+    raise InputError(f"unknown model class {kind!r}")
 
 
 def _skeleton(spec: dict[str, Any], dtype: Any) -> Any:
@@ -274,7 +275,7 @@ def save_model(model: SavedModel, directory: str | os.PathLike, *, metadata: dic
     }
     json.dumps(record)  # fail on unserialisable metadata before anything is written
     if directory.exists() and not directory.is_dir():
-        raise ValueError(f"cannot save a model to {directory}: it exists and is not a directory")
+        raise InputError(f"cannot save a model to {directory}: it exists and is not a directory")
     directory.mkdir(parents=True, exist_ok=True)
     buffer = io.BytesIO()
     eqx.tree_serialise_leaves(buffer, model)
@@ -291,18 +292,18 @@ def read_model_info(directory: str | os.PathLike) -> dict[str, Any]:
     """The checked contents of a saved model's ``model.json`` (format, model description, metadata)."""
     directory = Path(directory)
     if not directory.is_dir():
-        raise ValueError(f"no saved model at {directory}: not a directory")
+        raise InputError(f"no saved model at {directory}: not a directory")
     path = directory / MODEL_FILE
     if not path.is_file():
-        raise ValueError(f"no saved model at {directory}: {path} is missing")
+        raise InputError(f"no saved model at {directory}: {path} is missing")
     try:
         record = json.loads(path.read_text())
     except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not valid JSON ({error})") from None
+        raise InputError(f"{path} is not valid JSON ({error})") from None
     if not isinstance(record, dict) or record.get("format") != FORMAT:
-        raise ValueError(f"{path} is not a deepirl model description (no \"format\": \"{FORMAT}\")")
+        raise InputError(f"{path} is not a deepirl model description (no \"format\": \"{FORMAT}\")")
     if record.get("version") != FORMAT_VERSION:
-        raise ValueError(
+        raise InputError(
             f"{path} has format version {record.get('version')!r}; this deepirl reads version {FORMAT_VERSION}"
         )
     return record
@@ -314,19 +315,19 @@ def load_model(directory: str | os.PathLike) -> SavedModel:
     record = read_model_info(directory)
     weights = directory / WEIGHTS_FILE
     if not weights.is_file():
-        raise ValueError(f"no saved model at {directory}: {weights} is missing")
+        raise InputError(f"no saved model at {directory}: {weights} is missing")
     data = weights.read_bytes()
     if hashlib.sha256(data).hexdigest() != record.get("weights_sha256"):
-        raise ValueError(f"{weights} does not match {directory / MODEL_FILE} (an interrupted or mixed save)")
+        raise InputError(f"{weights} does not match {directory / MODEL_FILE} (an interrupted or mixed save)")
     try:
         skeleton = _skeleton(record["model"], jnp.dtype(record["dtype"]))
     except (KeyError, TypeError) as error:
-        raise ValueError(f"{directory / MODEL_FILE} has an incomplete model description ({error!r})") from None
+        raise InputError(f"{directory / MODEL_FILE} has an incomplete model description ({error!r})") from None
     try:
         # Equinox refuses a stored array whose shape differs from the skeleton's.
         return eqx.tree_deserialise_leaves(io.BytesIO(data), skeleton)
     except (RuntimeError, EOFError, OSError, ValueError) as error:
-        raise ValueError(f"{weights} does not fit {directory / MODEL_FILE}: {error.__cause__ or error}") from None
+        raise InputError(f"{weights} does not fit {directory / MODEL_FILE}: {error.__cause__ or error}") from None
 
 
 # --- prediction ------------------------------------------------------------------------------------
@@ -347,9 +348,9 @@ def predict(model: SavedModel, features: Any) -> np.ndarray:
     features = np.asarray(features)
     depth = feature_depth(model)
     if features.ndim not in (2, 3) or features.shape[-1] != depth:
-        raise ValueError(
+        raise InputError(
             f"the model expects features [H, W, {depth}] or [S, {depth}], got shape {tuple(features.shape)}"
         )
     if not np.issubdtype(features.dtype, np.number) and features.dtype != bool:
-        raise ValueError(f"features must be numbers, got dtype {features.dtype}")
+        raise InputError(f"features must be numbers, got dtype {features.dtype}")
     return np.asarray(model(jnp.asarray(features)))

@@ -31,6 +31,7 @@ import numpy as np
 import optax
 
 from .demos import Demonstrations
+from .errors import InputError
 from .maxent import MaxEntStatistics, _solve, maxent_statistics
 from .mdp import MDP, _is_concrete
 from .planning import DEFAULT_MAX_ITER
@@ -74,13 +75,13 @@ class Problem(eqx.Module):
     def __init__(self, mdp: MDP, features: Any, demos: Demonstrations):
         features = jnp.asarray(features)
         if features.ndim not in (2, 3):
-            raise ValueError(f"features must be [S, D] or [H, W, D], got shape {tuple(features.shape)}")
+            raise InputError(f"features must be [S, D] or [H, W, D], got shape {tuple(features.shape)}")
         states = math.prod(features.shape[:-1])
         if states != mdp.num_states:
-            raise ValueError(f"features describe {states} states but the MDP has {mdp.num_states}")
+            raise InputError(f"features describe {states} states but the MDP has {mdp.num_states}")
         if _is_concrete(features) and not bool(jnp.all(jnp.isfinite(features))):
             bad = np.argwhere(~np.isfinite(np.asarray(features)))[0]
-            raise ValueError(f"features are not finite at index {tuple(int(i) for i in bad)}")
+            raise InputError(f"features are not finite at index {tuple(int(i) for i in bad)}")
         demos.validate(mdp)
         self.mdp, self.features, self.demos = mdp, features, demos
 
@@ -114,13 +115,13 @@ class ModelConfig:
 
     def __post_init__(self):
         if self.kind not in ("mlp", "linear", "conv"):
-            raise ValueError(f"unknown model kind {self.kind!r}; kinds: mlp, linear, conv")
+            raise InputError(f"unknown model kind {self.kind!r}; kinds: mlp, linear, conv")
         if self.feature_transform not in FEATURE_TRANSFORMS:
-            raise ValueError(
+            raise InputError(
                 f"unknown feature_transform {self.feature_transform!r}; transforms: {', '.join(FEATURE_TRANSFORMS)}"
             )
         if self.feature_transform != "identity" and not self.standardise:
-            raise ValueError(f"feature_transform {self.feature_transform!r} is part of standardisation: needs standardise=True")
+            raise InputError(f"feature_transform {self.feature_transform!r} is part of standardisation: needs standardise=True")
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
 
     def build(self, features: jax.Array, *, key: jax.Array) -> RewardModel:
@@ -156,11 +157,11 @@ class OptimiserConfig:
     def __post_init__(self):
         factory = getattr(optax, self.name, None)
         if not callable(factory):
-            raise ValueError(f"unknown optimiser {self.name!r}: not an optax optimiser")
+            raise InputError(f"unknown optimiser {self.name!r}: not an optax optimiser")
         if not self.learning_rate > 0:
-            raise ValueError(f"learning_rate must be positive, got {self.learning_rate}")
+            raise InputError(f"learning_rate must be positive, got {self.learning_rate}")
         if not self.weight_decay >= 0:
-            raise ValueError(f"weight_decay must be >= 0, got {self.weight_decay}")
+            raise InputError(f"weight_decay must be >= 0, got {self.weight_decay}")
 
     def build(self) -> optax.GradientTransformation:
         return getattr(optax, self.name)(self.learning_rate)
@@ -195,12 +196,12 @@ class TrainConfig:
 
     def __post_init__(self):
         if self.objective not in ("mean", "sum"):
-            raise ValueError(f"objective must be 'mean' or 'sum', got {self.objective!r}")
+            raise InputError(f"objective must be 'mean' or 'sum', got {self.objective!r}")
         for name in ("iterations", "restarts", "chunk", "checkpoint_every"):
             if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)}")
+                raise InputError(f"{name} must be a positive integer, got {getattr(self, name)}")
         if int(self.patience) < 0:
-            raise ValueError(f"patience must be >= 0, got {self.patience}")
+            raise InputError(f"patience must be >= 0, got {self.patience}")
 
 
 def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[ModelConfig, OptimiserConfig, TrainConfig]:
@@ -216,7 +217,7 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
       AdaGrad lr 0.1, weight decay 1e-2, 1000 iterations (Binaryworld N = 128: 0.92 / 1.22 EVD).
     """
     if int(num_demonstrations) < 1:
-        raise ValueError(f"num_demonstrations must be positive, got {num_demonstrations}")
+        raise InputError(f"num_demonstrations must be positive, got {num_demonstrations}")
     if feature_kind == "discrete":
         decay = 1e-3 if num_demonstrations >= 128 else 1e-2
         return (
@@ -424,7 +425,7 @@ def _read_checkpoint(directory: Path, like: TrainState, fingerprint: str) -> tup
         return None
     meta = json.loads(meta_path.read_text())
     if meta.get("fingerprint") != fingerprint:
-        raise ValueError(
+        raise InputError(
             f"checkpoint in {directory} belongs to a different run (other data or configuration); "
             "remove it or choose another directory"
         )
@@ -541,7 +542,7 @@ def _stack(trees: list[Any], what: str) -> Any:
     shapes = [jnp.shape(leaf) for leaf in jax.tree.leaves(trees[0])]
     for index, tree in enumerate(trees[1:], start=1):
         if jax.tree.structure(tree) != structure or [jnp.shape(x) for x in jax.tree.leaves(tree)] != shapes:
-            raise ValueError(
+            raise InputError(
                 f"fit_many: problem {index}'s {what} differs in structure or shape from problem 0's; "
                 "batched problems need one MDP kind and size and one feature depth"
             )
@@ -569,10 +570,10 @@ def fit_many(
     """
     problems = list(problems)
     if not problems:
-        raise ValueError("fit_many needs at least one problem")
+        raise InputError("fit_many needs at least one problem")
     seeds = [config.seed] * len(problems) if seeds is None else [int(s) for s in seeds]
     if len(seeds) != len(problems):
-        raise ValueError(f"fit_many: {len(seeds)} seeds for {len(problems)} problems")
+        raise InputError(f"fit_many: {len(seeds)} seeds for {len(problems)} problems")
     build = model.build if isinstance(model, ModelConfig) else model
     starts = [_start(problem, build, optimiser, config, seed) for problem, seed in zip(problems, seeds)]
     state = _stack([s for s, _ in starts], "initial state")

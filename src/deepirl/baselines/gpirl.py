@@ -72,6 +72,7 @@ import optax
 
 from ..benchmarks.world import check_bool, check_int, check_real, resolve_config, set_frozen
 from ..demos import Demonstrations
+from ..errors import InputError
 from ..maxent import maxent_gradient, maxent_log_likelihood
 from ..mdp import MDP
 from ..planning import _working_dtype
@@ -142,7 +143,7 @@ class GPIRLConfig:
 
     def __post_init__(self) -> None:
         if self.inducing not in INDUCING_CHOICES:
-            raise ValueError(f"inducing must be one of {', '.join(INDUCING_CHOICES)}, got {self.inducing!r}")
+            raise InputError(f"inducing must be one of {', '.join(INDUCING_CHOICES)}, got {self.inducing!r}")
         set_frozen(self, "num_inducing", check_int("num_inducing", self.num_inducing, 1))
         positive = {"open_low": True}
         set_frozen(self, "warp", check_bool("warp", self.warp))
@@ -340,17 +341,17 @@ def _line_search_value(mdp, features, inducing, demos, noise, jitter, init_v, in
 
 def _check_params(params: GPIRLParams, num_inducing: int, depth: int, dtype: Any) -> GPIRLParams:
     if not isinstance(params, GPIRLParams):
-        raise ValueError(f"params must be a GPIRLParams, got {type(params).__name__}")
+        raise InputError(f"params must be a GPIRLParams, got {type(params).__name__}")
     warp_fields = ("log_scale", "log_centre", "log_noise")
     given = [getattr(params, name) is not None for name in warp_fields]
     if any(given) and not all(given):
-        raise ValueError(f"params must give all of {', '.join(warp_fields)} (warped kernel) or none of them")
+        raise InputError(f"params must give all of {', '.join(warp_fields)} (warped kernel) or none of them")
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), params)
     shapes = {"u": (num_inducing,), "log_lambda": (depth,), "log_beta": ()}
     shapes.update({name: (depth,) for name in warp_fields} if all(given) else {})
     for name, shape in shapes.items():
         if getattr(params, name).shape != shape:
-            raise ValueError(f"params.{name} must have shape {shape}, got {tuple(getattr(params, name).shape)}")
+            raise InputError(f"params.{name} must have shape {shape}, got {tuple(getattr(params, name).shape)}")
     return params
 
 
@@ -390,7 +391,7 @@ def inducing_states(
     more than ``count`` states are visited. ``choice="all"`` returns every state.
     """
     if choice not in INDUCING_CHOICES:
-        raise ValueError(f"choice must be one of {', '.join(INDUCING_CHOICES)}, got {choice!r}")
+        raise InputError(f"choice must be one of {', '.join(INDUCING_CHOICES)}, got {choice!r}")
     if choice == "all":
         return np.arange(num_states)
     visited = np.unique(np.asarray(demos.states)[np.asarray(demos.mask)])

@@ -58,6 +58,7 @@ import optax
 
 from ..benchmarks.world import check_bool, check_int, check_real, resolve_config, set_frozen
 from ..demos import Demonstrations
+from ..errors import InputError
 from ..maxent import maxent_gradient, maxent_log_likelihood
 from ..mdp import MDP, GridMDP, _is_concrete
 from ..planning import _working_dtype
@@ -161,20 +162,20 @@ def _state_features(mdp: MDP, features: Any) -> jax.Array:
         grid = (mdp.height, mdp.width) if isinstance(mdp, GridMDP) else None
         if features.shape[:2] != grid:
             where = f"the grid's ({grid[0]}, {grid[1]}, D)" if grid else "[S, D] for a non-grid MDP"
-            raise ValueError(f"features must be {where}, got shape {tuple(features.shape)}")
+            raise InputError(f"features must be {where}, got shape {tuple(features.shape)}")
         features = features.reshape(-1, features.shape[-1])
     if features.ndim != 2 or features.shape[0] != mdp.num_states:
-        raise ValueError(
+        raise InputError(
             f"features must have shape ({mdp.num_states}, D) = [S, D] (or [H, W, D] on a grid), "
             f"got {tuple(features.shape)}"
         )
     if features.shape[1] == 0:
-        raise ValueError("features have depth D = 0: at least one feature is needed")
+        raise InputError("features have depth D = 0: at least one feature is needed")
     if _is_concrete(features):
         bad = ~np.isfinite(np.asarray(features))
         if bad.any():
             s, k = np.argwhere(bad)[0]
-            raise ValueError(f"feature {k} of state {s} is {np.asarray(features)[s, k]}: features must be finite")
+            raise InputError(f"feature {k} of state {s} is {np.asarray(features)[s, k]}: features must be finite")
     return features
 
 
@@ -223,7 +224,7 @@ def linear_maxent_objective(
     design = design_matrix(_state_features(mdp, features), check_bool("constant_feature", constant_feature))
     weights = jnp.asarray(weights, design.dtype)
     if weights.shape != (design.shape[1],):
-        raise ValueError(
+        raise InputError(
             f"weights must have shape ({design.shape[1]},): {design.shape[1] - constant_feature} features"
             f"{' and the constant' if constant_feature else ''}, got {tuple(weights.shape)}"
         )

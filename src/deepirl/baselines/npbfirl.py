@@ -68,6 +68,7 @@ import numpy as np
 
 from ..benchmarks.world import check_bool, check_int, check_real, resolve_config, set_frozen
 from ..demos import Demonstrations
+from ..errors import InputError
 from ..mdp import MDP, _is_concrete
 from ..planning import (
     DEFAULT_MAX_ITER,
@@ -138,7 +139,7 @@ class NPBFIRLConfig:
         set_frozen(self, "max_iterations", check_int("max_iterations", self.max_iterations, 1))
         set_frozen(self, "max_pre_iters", check_int("max_pre_iters", self.max_pre_iters, 0))
         if self.estimate not in ESTIMATES:
-            raise ValueError(f"estimate must be one of {', '.join(ESTIMATES)}, got {self.estimate!r}")
+            raise InputError(f"estimate must be one of {', '.join(ESTIMATES)}, got {self.estimate!r}")
         set_frozen(self, "seed", check_int("seed", self.seed, 0))
         if self.progress is not None:
             set_frozen(self, "progress", check_bool("progress", self.progress))
@@ -180,11 +181,11 @@ def ibp_log_prior(z: Any, alpha: float, beta: float) -> float:
     """
     z = np.asarray(z, bool)
     if z.ndim != 2:
-        raise ValueError(f"Z must be a matrix [M, K], got shape {z.shape}")
+        raise InputError(f"Z must be a matrix [M, K], got shape {z.shape}")
     rows, columns = z.shape
     counts = z.sum(axis=0)
     if np.any(counts == 0):
-        raise ValueError(f"column {int(np.argmin(counts))} of Z is empty: IBP matrices have no empty columns")
+        raise InputError(f"column {int(np.argmin(counts))} of Z is empty: IBP matrices have no empty columns")
     rate = alpha * sum(beta / (beta + n - 1) for n in range(1, rows + 1))
     log_p = columns * math.log(alpha * beta) - rate
     if columns:
@@ -213,7 +214,7 @@ def atomic_features(features: Any) -> Any:
         bad = (values != 0) & (values != 1)
         if bad.any():
             s, k = np.argwhere(bad)[0]
-            raise ValueError(
+            raise InputError(
                 f"NPB-FIRL needs binary features (0 or 1): feature {k} of state {s} is {values[s, k]:g}"
             )
     return design_matrix(jnp.asarray(features), True)

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..errors import InputError
 from ..mdp import ROW_SUM_TOL, GridMDP
 from .registry import BenchmarkEntry, get_benchmark
 from .world import GridWorld
@@ -169,11 +170,11 @@ def check_benchmark(
     entry = get_benchmark(benchmark) if isinstance(benchmark, str) else benchmark
     config = entry.config() if config is None else config
     if len(seeds) < 2:
-        raise ValueError(f"the contract needs at least two seeds, got {list(seeds)}")
+        raise InputError(f"the contract needs at least two seeds, got {list(seeds)}")
     names = list(CHECKS) if checks is None else list(checks)
     unknown = [n for n in names if n not in CHECKS]
     if unknown:
-        raise ValueError(f"unknown contract check {unknown[0]!r}; checks: {', '.join(CHECKS)}")
+        raise InputError(f"unknown contract check {unknown[0]!r}; checks: {', '.join(CHECKS)}")
     keys = [jax.random.key(int(s)) for s in seeds]
     for name in names:
         try:

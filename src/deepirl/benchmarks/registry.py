@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .world import GridWorld, as_key
+from ..errors import InputError
 
 __all__ = ["BenchmarkEntry", "register", "registered", "get_benchmark", "world_config", "build_world", "make"]
 
@@ -31,7 +32,7 @@ class BenchmarkEntry:
         options = [f.name for f in dataclasses.fields(self.config_type)]
         unknown = [name for name in overrides if name not in options]
         if unknown:
-            raise ValueError(f"{self.name} has no option {unknown[0]!r}; options: {', '.join(options)}")
+            raise InputError(f"{self.name} has no option {unknown[0]!r}; options: {', '.join(options)}")
         return self.config_type(**overrides)
 
 
@@ -48,11 +49,11 @@ def register(
 ) -> BenchmarkEntry:
     """Register a benchmark under ``name``; ``build(config, *, key)`` must return a :class:`GridWorld`."""
     if not isinstance(name, str) or not name:
-        raise ValueError(f"a benchmark name must be a non-empty string, got {name!r}")
+        raise InputError(f"a benchmark name must be a non-empty string, got {name!r}")
     if not dataclasses.is_dataclass(config_type) or not config_type.__dataclass_params__.frozen:
-        raise ValueError(f"config_type of {name!r} must be a frozen dataclass, got {config_type!r}")
+        raise InputError(f"config_type of {name!r} must be a frozen dataclass, got {config_type!r}")
     if name in _REGISTRY and not replace:
-        raise ValueError(f"a benchmark named {name!r} is already registered (pass replace=True to override it)")
+        raise InputError(f"a benchmark named {name!r} is already registered (pass replace=True to override it)")
     entry = BenchmarkEntry(name, config_type, build, description)
     _REGISTRY[name] = entry
     return entry
@@ -65,7 +66,7 @@ def registered() -> tuple[str, ...]:
 
 def get_benchmark(name: str) -> BenchmarkEntry:
     if name not in _REGISTRY:
-        raise ValueError(f"unknown benchmark {name!r}; registered: {', '.join(_REGISTRY) or 'none'}")
+        raise InputError(f"unknown benchmark {name!r}; registered: {', '.join(_REGISTRY) or 'none'}")
     return _REGISTRY[name]
 
 
@@ -78,7 +79,7 @@ def _entry_for_config(config: Any) -> BenchmarkEntry:
     for entry in _REGISTRY.values():
         if type(config) is entry.config_type:
             return entry
-    raise ValueError(f"no registered benchmark takes a config of type {type(config).__name__}")
+    raise InputError(f"no registered benchmark takes a config of type {type(config).__name__}")
 
 
 def build_world(config: Any, *, key: Any = None, seed: int | None = None) -> GridWorld:

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..errors import InputError
 from ..mdp import GridMDP, grid_mdp
 
 __all__ = ["GridWorld", "as_key", "check_key"]
@@ -51,7 +52,7 @@ class GridWorld(eqx.Module):
         """Feature map ``[H, W, D]`` of one kind (default: ``default_feature_kind``)."""
         kind = self.default_feature_kind if kind is None else kind
         if kind not in self.feature_kinds:
-            raise ValueError(
+            raise InputError(
                 f"{type(self).__name__} has no feature kind {kind!r}; kinds: {', '.join(self.feature_kinds)}"
             )
         return self._features(kind)
@@ -73,26 +74,26 @@ class GridWorld(eqx.Module):
 def check_key(key: Any) -> None:
     """Raise ``ValueError`` unless ``key`` is a JAX PRNG key (typed, or a raw ``uint32[2]``)."""
     if isinstance(key, numbers.Integral):
-        raise ValueError(f"key must be a JAX PRNG key, got the integer {key}; pass seed={key} or jax.random.key({key})")
+        raise InputError(f"key must be a JAX PRNG key, got the integer {key}; pass seed={key} or jax.random.key({key})")
     dtype = getattr(key, "dtype", None)
     if dtype is not None and jnp.issubdtype(dtype, jax.dtypes.prng_key):
         if key.shape != ():
-            raise ValueError(f"expected one PRNG key, got an array of keys with shape {key.shape}; vmap over them instead")
+            raise InputError(f"expected one PRNG key, got an array of keys with shape {key.shape}; vmap over them instead")
         return
     if dtype == np.uint32 and getattr(key, "shape", None) == (2,):
         return
-    raise ValueError(f"key must be a JAX PRNG key such as jax.random.key(0), got {type(key).__name__} {getattr(key, 'shape', '')}")
+    raise InputError(f"key must be a JAX PRNG key such as jax.random.key(0), got {type(key).__name__} {getattr(key, 'shape', '')}")
 
 
 def as_key(*, key: Any = None, seed: Any = None) -> Any:
     """The key from exactly one of ``key`` (a PRNG key) or ``seed`` (a non-negative integer)."""
     if (key is None) == (seed is None):
-        raise ValueError("give exactly one of key= (a JAX PRNG key) or seed= (an integer)")
+        raise InputError("give exactly one of key= (a JAX PRNG key) or seed= (an integer)")
     if key is not None:
         check_key(key)
         return key
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        raise InputError(f"seed must be a non-negative integer, got {seed!r}")
     return jax.random.key(int(seed))
 
 
@@ -108,35 +109,35 @@ def resolve_config(config: Any, config_type: type) -> Any:
     """``config``, or the defaults when ``None``; ``ValueError`` if it is of another type."""
     config = config_type() if config is None else config
     if not isinstance(config, config_type):
-        raise ValueError(f"config must be of type {config_type.__name__}, got {type(config).__name__}")
+        raise InputError(f"config must be of type {config_type.__name__}, got {type(config).__name__}")
     return config
 
 
 
 def check_int(name: str, value: Any, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
+        raise InputError(f"{name} must be an integer, got {value!r}")
     if value < minimum:
-        raise ValueError(f"{name} must be at least {minimum}, got {value}")
+        raise InputError(f"{name} must be at least {minimum}, got {value}")
     return int(value)
 
 
 def check_real(name: str, value: Any, low: float, high: float, *, open_low: bool = False, open_high: bool = False) -> float:
     """A float in ``[low, high]`` (ends excluded where ``open_*``); ``ValueError`` naming ``name`` otherwise."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(float(value)):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
+        raise InputError(f"{name} must be a finite number, got {value!r}")
     value = float(value)
     too_low = value <= low if open_low else value < low
     too_high = value >= high if open_high else value > high
     if too_low or too_high:
         interval = f"{'(' if open_low else '['}{low:g}, {high:g}{')' if open_high else ']'}"
-        raise ValueError(f"{name} must lie in {interval}, got {value:g}")
+        raise InputError(f"{name} must lie in {interval}, got {value:g}")
     return value
 
 
 def check_bool(name: str, value: Any) -> bool:
     if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be True or False, got {value!r}")
+        raise InputError(f"{name} must be True or False, got {value!r}")
     return bool(value)
 
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
 from ..methods import default_configs, fit_method
 from ..metrics import TRANSFER_WORLDS, evaluate_transfer, held_out_log_likelihood, score_reward, transfer_seeds
 from ..saved import json_ready, predict
@@ -36,10 +37,10 @@ def cell_configs(cell: Cell) -> dict[str, Any]:
     configs = default_configs(cell.method, cell.features, cell.demos, seed=cell.seed)
     for name, field, value in cell.options:
         if name not in configs:
-            raise ValueError(f"cell {cell.id}: {cell.method} has no config {name!r}; configs: {', '.join(configs)}")
+            raise InputError(f"cell {cell.id}: {cell.method} has no config {name!r}; configs: {', '.join(configs)}")
         fields = {f.name for f in dataclasses.fields(configs[name])}
         if field not in fields:
-            raise ValueError(f"cell {cell.id}: config {name!r} has no field {field!r}; fields: {', '.join(sorted(fields))}")
+            raise InputError(f"cell {cell.id}: config {name!r} has no field {field!r}; fields: {', '.join(sorted(fields))}")
         configs[name] = dataclasses.replace(configs[name], **{field: value})
     return configs
 

@@ -18,6 +18,7 @@ from .executors import EXECUTORS, LocalExecutor, RayExecutor, run_sweep
 from .presets import FULL, PRESETS, QUICK, check_methods, get_preset, preset_cells
 from .report import write_report
 from .store import ResultStore
+from ..errors import DeepIRLError, InputError
 
 __all__ = ["add_parser", "run", "main", "build_parser"]
 
@@ -62,10 +63,10 @@ def _preset_names(requested: Sequence[str]) -> list[str]:
 
 def _executor(args: argparse.Namespace) -> Any:
     if args.workers is not None and args.workers < 1:
-        raise ValueError(f"--workers must be a positive integer, got {args.workers}")
+        raise InputError(f"--workers must be a positive integer, got {args.workers}")
     if args.executor == "local":
         if args.address is not None:
-            raise ValueError("--address applies to --executor ray only")
+            raise InputError("--address applies to --executor ray only")
         return LocalExecutor(workers=args.workers or 1)
     return RayExecutor(address=args.address, workers=args.workers)
 
@@ -99,6 +100,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``deepirl reproduce`` on its own: parse ``argv``, run, report errors in one line."""
     try:
         return run(build_parser().parse_args(argv))
-    except ValueError as error:
+    except DeepIRLError as error:  # bad input; anything else is a bug and keeps its traceback
         print(f"deepirl reproduce: error: {error}", file=sys.stderr)
         return 1

@@ -26,6 +26,7 @@ from .. import runtime
 from .cells import run_cell_safely
 from .presets import Cell
 from .store import ResultStore
+from ..errors import InputError
 
 __all__ = ["Executor", "LocalExecutor", "RayExecutor", "Progress", "run_sweep", "SweepOutcome", "EXECUTORS"]
 
@@ -95,7 +96,7 @@ class LocalExecutor:
 
     def __init__(self, workers: int = 1):
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-            raise ValueError(f"workers must be a positive integer, got {workers!r}")
+            raise InputError(f"workers must be a positive integer, got {workers!r}")
         self.workers = workers
 
     def run(self, cells: list[Cell], on_result: OnResult) -> None:
@@ -176,7 +177,7 @@ class RayExecutor:
         try:
             import ray
         except ImportError:
-            raise ValueError("--executor ray needs Ray: pip install 'deepirl[ray]'") from None
+            raise InputError("--executor ray needs Ray: pip install 'deepirl[ray]'") from None
         started = self._init(ray)
         try:
             task = ray.remote(num_cpus=self.cpus_per_task)(run_cell_safely)

@@ -25,6 +25,7 @@ from typing import Any
 import jax
 
 from ..benchmarks import get_benchmark, world_config
+from ..errors import InputError
 from ..methods import METHODS
 from ..metrics import run_seed
 
@@ -90,13 +91,13 @@ class Cell:
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
-            raise ValueError(f"unknown method {self.method!r}; methods: {', '.join(METHODS)}")
+            raise InputError(f"unknown method {self.method!r}; methods: {', '.join(METHODS)}")
         entry = get_benchmark(self.env)  # names the registered benchmarks when unknown
         kinds = feature_kinds(self.env)
         if self.features not in kinds:
-            raise ValueError(f"{self.env} has no feature kind {self.features!r}; kinds: {', '.join(kinds)}")
+            raise InputError(f"{self.env} has no feature kind {self.features!r}; kinds: {', '.join(kinds)}")
         if isinstance(self.demos, bool) or not isinstance(self.demos, int) or self.demos < 1:
-            raise ValueError(f"demos must be a positive integer, got {self.demos!r}")
+            raise InputError(f"demos must be a positive integer, got {self.demos!r}")
         run_seed(self.run)  # a positive integer
         defaults = dataclasses.asdict(entry.config_type())
         world = tuple(sorted((str(k), _hashable(v)) for k, v in self.world if defaults.get(k, object()) != v))
@@ -104,7 +105,7 @@ class Cell:
         object.__setattr__(self, "world", world)
         object.__setattr__(self, "options", tuple(sorted((str(c), str(f), _hashable(v)) for c, f, v in self.options)))
         if not applicable(self.method, self.env, self.features):
-            raise ValueError(f"{self.method} needs binary features; {self.env} {self.features!r} features are not")
+            raise InputError(f"{self.method} needs binary features; {self.env} {self.features!r} features are not")
 
     @property
     def seed(self) -> int:
@@ -169,9 +170,9 @@ class Profile:
 
     def __post_init__(self) -> None:
         if self.runs < 1 or not self.demos or not self.colours:
-            raise ValueError(f"profile {self.name!r} needs at least one run, one N and one colour count")
+            raise InputError(f"profile {self.name!r} needs at least one run, one N and one colour count")
         if (self.world or self.options) and not self.changes:
-            raise ValueError(f"profile {self.name!r} changes worlds or configs: say how in `changes`")
+            raise InputError(f"profile {self.name!r} changes worlds or configs: say how in `changes`")
 
     def method_options(self, method: str) -> tuple[ConfigOption, ...]:
         return dict(self.options).get(method, ())
@@ -320,14 +321,14 @@ PRESETS: dict[str, Preset] = {
 
 def get_preset(name: str) -> Preset:
     if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; presets: {', '.join(PRESETS)}, or all")
+        raise InputError(f"unknown preset {name!r}; presets: {', '.join(PRESETS)}, or all")
     return PRESETS[name]
 
 
 def check_methods(methods: tuple[str, ...] | list[str]) -> tuple[str, ...]:
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
-        raise ValueError(f"unknown method {unknown[0]!r}; methods: {', '.join(METHODS)}")
+        raise InputError(f"unknown method {unknown[0]!r}; methods: {', '.join(METHODS)}")
     return tuple(methods)
 
 

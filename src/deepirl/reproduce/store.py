@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
 from ..saved import atomic_write, write_json
 from .cells import cell_fingerprint
 from .presets import Cell, Profile
@@ -38,7 +39,7 @@ def _read_json(path: Path) -> Any:
     try:
         return json.loads(path.read_text())
     except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not valid JSON ({error}); it was not written by deepirl reproduce") from None
+        raise InputError(f"{path} is not valid JSON ({error}); it was not written by deepirl reproduce") from None
 
 
 class ResultStore:
@@ -57,20 +58,20 @@ class ResultStore:
         """
         root = Path(root)
         if root.exists() and not root.is_dir():
-            raise ValueError(f"--out {root} exists and is not a directory")
+            raise InputError(f"--out {root} exists and is not a directory")
         path = root / MANIFEST
         if path.exists():
             manifest = _read_json(path)
             if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-                raise ValueError(f"{path} is not a deepirl sweep manifest")
+                raise InputError(f"{path} is not a deepirl sweep manifest")
             if manifest.get("profile") != profile.as_dict():
-                raise ValueError(
+                raise InputError(
                     f"{root} holds a sweep of profile {manifest.get('profile', {}).get('name')!r} with other settings "
                     f"than the {profile.name!r} profile asked for now; use another --out (results of two profiles "
                     "do not mix in one report)"
                 )
         elif root.exists() and any(root.iterdir()):
-            raise ValueError(f"--out {root} is not empty and holds no {MANIFEST}: not a sweep directory")
+            raise InputError(f"--out {root} is not empty and holds no {MANIFEST}: not a sweep directory")
         else:
             manifest = {"format": FORMAT, "version": FORMAT_VERSION, "profile": profile.as_dict(), "presets": []}
         manifest["presets"] = list(dict.fromkeys([*manifest["presets"], *presets]))
@@ -105,7 +106,7 @@ class ResultStore:
         if record is None or record.get("status") != "done":
             return False
         if record.get("fingerprint") != cell_fingerprint(cell):
-            raise ValueError(
+            raise InputError(
                 f"{self._json(cell)} was computed with other settings than cell {cell.id} has now "
                 "(changed method defaults or options); use another --out or delete that file to recompute it"
             )
@@ -119,7 +120,7 @@ class ResultStore:
         """Store a result of :func:`~deepirl.reproduce.cells.run_cell_safely`: maps first, then the record."""
         record = result["record"]
         if record["id"] != cell.id:
-            raise ValueError(f"result of cell {record['id']} handed in for cell {cell.id}")
+            raise InputError(f"result of cell {record['id']} handed in for cell {cell.id}")
         if result["arrays"]:
             buffer = io.BytesIO()
             np.savez(buffer, **result["arrays"])
