@@ -1,8 +1,24 @@
-"""Demonstrations: trajectories of (state, action) pairs, padded to a common length with a mask."""
+"""Demonstrations: trajectories of (state, action) pairs, padded to a common length with a mask.
+
+Builders, from the strictest to the most convenient:
+
+* ``Demonstrations(states, actions, mask)`` — integer arrays ``[N, T]`` (a float dtype is refused);
+* :meth:`Demonstrations.from_lengths` — padded ``[N, T]`` arrays and a length per trajectory;
+* :meth:`Demonstrations.from_trajectories` — a list of ``(states, actions)`` pairs; with ``grid=``
+  the states may be ``(row, col)`` cells;
+* :meth:`Demonstrations.from_paths` — on a grid, a list of paths of cells, the actions inferred;
+* :meth:`Demonstrations.from_pairs` — independent ``(state, action)`` pairs with no order.
+
+The builders accept integers and integer-valued numbers (``2.0``) and refuse anything else —
+``1.5``, NaN, a negative value, a bool, a string — naming the trajectory and the step, never
+truncating. :meth:`Demonstrations.validate` checks the pairs against an MDP: indices in range, no
+action in a terminal state, and every recorded move possible under the MDP's dynamics.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import itertools
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import equinox as eqx
@@ -11,9 +27,256 @@ import jax.numpy as jnp
 import numpy as np
 
 from .errors import InputError
-from .mdp import MDP, _is_concrete
+from .mdp import GRID_ACTIONS, MDP, GridMDP, TabularMDP, _is_concrete
 
 __all__ = ["Demonstrations"]
+
+#: States and actions are stored as int32.
+_INDEX_MAX = int(np.iinfo(np.int32).max)
+
+#: Grid moves (drow, dcol) of GRID_ACTIONS, in index order.
+_GRID_MOVES = ((0, 0), (1, 0), (0, 1), (-1, 0), (0, -1))
+
+
+# --- parsing helpers -----------------------------------------------------------------------------
+
+
+def _short(x: Any, limit: int = 60) -> str:
+    text = repr(_plain(x))
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _plain(x: Any) -> Any:
+    """NumPy scalars (and cells of them) as Python values, for messages: ``True``, not ``np.True_``."""
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, (tuple, list)):
+        return type(x)(_plain(v) for v in x)
+    return x
+
+
+def _is_sequence(x: Any) -> bool:
+    """A sized, indexable container of elements (not a string, a mapping or a 0-d array)."""
+    if isinstance(x, (np.ndarray, jax.Array)):
+        return x.ndim >= 1
+    if isinstance(x, (str, bytes, Mapping)):
+        return False
+    return isinstance(x, (Sequence, range)) or (hasattr(x, "__len__") and hasattr(x, "__getitem__"))
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) or (
+        isinstance(x, (np.ndarray, jax.Array)) and x.ndim == 0
+    )
+
+
+def _as_array(x: Any, name: str) -> Any:
+    """``x`` as a NumPy array (JAX arrays and tracers pass through), refusing ragged input clearly."""
+    if isinstance(x, jax.Array):
+        return x
+    try:
+        return np.asarray(x)
+    except (ValueError, TypeError):
+        raise InputError(
+            f"{name} must be a rectangular [N, T] array, got ragged or mixed input {_short(x)}; for "
+            "trajectories of different lengths use Demonstrations.from_trajectories or from_lengths"
+        ) from None
+
+
+def _integral(values: np.ndarray, valid: np.ndarray, what: str, where: Any, *, negative_ok: bool = False) -> np.ndarray:
+    """``values`` as int64 where ``valid`` (0 elsewhere), refusing what is not a usable integer.
+
+    ``where(index)`` names the offending element (``"trajectory i, step t"``). Integers and
+    integer-valued floats pass; bools, non-integer or non-finite floats, negative values (unless
+    ``negative_ok``), values beyond int32 and any other dtype are an error.
+    """
+    values = np.asarray(values)
+    valid = np.broadcast_to(np.asarray(valid, bool), values.shape)
+
+    def fail(bad: np.ndarray, why: str) -> None:
+        index = tuple(int(j) for j in np.argwhere(bad)[0])
+        raise InputError(f"{where(index)}: {what} {values[index].item()!r} {why}")
+
+    kind = values.dtype.kind
+    if kind == "b":
+        if valid.any():
+            fail(valid, f"is a bool, not an integer {what} index")
+        return np.zeros(values.shape, np.int64)
+    if kind == "f":
+        finite = np.isfinite(values)
+        if (valid & ~finite).any():
+            fail(valid & ~finite, "is not a finite number")
+        integral = finite & (values == np.round(np.where(finite, values, 0)))
+        if (valid & ~integral).any():
+            fail(valid & ~integral, "is not an integer (it would be truncated)")
+    elif kind not in "iu":
+        if valid.any():
+            index = tuple(int(j) for j in np.argwhere(valid)[0])
+            raise InputError(f"{where(index)}: {what} {_short(values[index])} is not an integer (dtype {values.dtype})")
+        return np.zeros(values.shape, np.int64)
+    if not negative_ok and (valid & (values < 0)).any():
+        fail(valid & (values < 0), "is negative")
+    huge = valid & ((values > _INDEX_MAX) | (values < -_INDEX_MAX))
+    if huge.any():
+        fail(huge, f"is too large (indices are int32, at most {_INDEX_MAX})")
+    if kind == "f":
+        return np.where(valid, values, 0).astype(np.int64)  # padding may hold NaN
+    return values.astype(np.int64)  # integers: padding kept as given
+
+
+def _element_error(label: str, i: int, seq: Any, expected: str) -> InputError:
+    """The error for the first element of trajectory/path ``i`` that is not what is ``expected``."""
+    elements = list(seq)
+    cells = [_is_sequence(e) for e in elements]
+    for t, e in enumerate(elements):
+        if cells[t]:
+            if len(e) != 2 or not all(_is_number(v) for v in e):
+                return InputError(f"{label} {i}, step {t}: expected {expected}, got {_short(e)}")
+        elif not _is_number(e):
+            return InputError(f"{label} {i}, step {t}: expected {expected}, got {_short(e)}")
+    if len(set(cells)) > 1:
+        t = cells.index(not cells[0])
+        return InputError(
+            f"{label} {i}, step {t}: mixes state indices and (row, col) cells; give every state of a "
+            f"trajectory the same way (got {_short(elements[t])} after {_short(elements[0])})"
+        )
+    return InputError(f"{label} {i}: expected {expected} at every step, got {_short(seq)}")
+
+
+def _step_namer(label: str, i: int):
+    return lambda index: f"{label} {i}, step {index[-1] if index else 0}"
+
+
+def _has_bool(seq: Any, nested: bool = False) -> int | None:
+    """Step of the first Python/NumPy bool in a plain sequence (``np.asarray`` would make it 0/1).
+
+    ``nested``: the elements are cells, whose entries are looked at.
+    """
+    if isinstance(seq, (np.ndarray, jax.Array)):
+        return None
+    types = set(map(type, itertools.chain.from_iterable(seq) if nested else seq))
+    if bool not in types and np.bool_ not in types:
+        return None
+    for t, e in enumerate(seq):
+        if isinstance(e, (bool, np.bool_)):
+            return t
+        if _is_sequence(e) and not isinstance(e, (np.ndarray, jax.Array)) and any(isinstance(v, (bool, np.bool_)) for v in e):
+            return t
+    return None
+
+
+def _cells_to_states(label: str, i: int, cells: np.ndarray, grid: GridMDP) -> np.ndarray:
+    """``[L, 2]`` (row, col) cells as state indices ``row * width + col``; off-grid cells are errors."""
+    where = _step_namer(label, i)
+    rows = _integral(cells[:, 0], True, "row", where, negative_ok=True)
+    cols = _integral(cells[:, 1], True, "column", where, negative_ok=True)
+    outside = (rows < 0) | (rows >= grid.height) | (cols < 0) | (cols >= grid.width)
+    if outside.any():
+        t = int(np.argmax(outside))
+        raise InputError(
+            f"{label} {i}, step {t}: cell ({rows[t]}, {cols[t]}) is outside the {grid.height} x {grid.width} grid "
+            f"(rows 0..{grid.height - 1}, columns 0..{grid.width - 1}); a column past the edge does not wrap "
+            "into the next row"
+        )
+    return rows * grid.width + cols
+
+
+def _parse_states(label: str, i: int, seq: Any, grid: GridMDP | None) -> np.ndarray:
+    """The states of trajectory ``i``: integer indices, or (row, col) cells when ``grid`` is given."""
+    expected = "a state index (an integer) or a (row, col) cell" if grid is not None else "a state index (an integer)"
+    if len(seq) == 0:
+        return np.zeros((0,), np.int64)
+    try:
+        arr = np.asarray(seq)
+    except (ValueError, TypeError):
+        raise _element_error(label, i, seq, expected) from None
+    if arr.dtype == object or arr.ndim not in (1, 2) or (arr.ndim == 2 and arr.shape[1] != 2):
+        raise _element_error(label, i, seq, expected)
+    t = _has_bool(seq, nested=arr.ndim == 2)
+    if t is not None:
+        element = _short(list(seq)[t])
+        if arr.ndim == 2:
+            raise InputError(f"{label} {i}, step {t}: cell {element} holds a bool, not a row or column")
+        raise InputError(f"{label} {i}, step {t}: state {element} is a bool, not a state index")
+    if arr.ndim == 1:
+        return _integral(arr, True, "state", _step_namer(label, i))
+    if grid is None:
+        raise InputError(
+            f"{label} {i}: the states are (row, col) cells (step 0 is {_short(list(seq)[0])}); pass grid= "
+            "(the GridMDP) to Demonstrations.from_trajectories to convert them to state indices "
+            "row * width + col, or give state indices"
+        )
+    return _cells_to_states(label, i, arr, grid)
+
+
+def _parse_actions(label: str, i: int, seq: Any) -> np.ndarray:
+    if len(seq) == 0:
+        return np.zeros((0,), np.int64)
+    try:
+        arr = np.asarray(seq)
+    except (ValueError, TypeError):
+        arr = np.asarray([None])
+    if arr.dtype == object or arr.ndim != 1:
+        for t, e in enumerate(seq):
+            if not _is_number(e):
+                raise InputError(f"{label} {i}, step {t}: expected an action index (an integer), got {_short(e)}")
+        raise InputError(f"{label} {i}: expected a sequence of action indices (integers), got {_short(seq)}")
+    t = _has_bool(seq)
+    if t is not None:
+        raise InputError(f"{label} {i}, step {t}: action {_short(list(seq)[t])} is a bool, not an action index")
+    return _integral(arr, True, "action", _step_namer(label, i))
+
+
+def _check_grid(grid: Any, method: str) -> GridMDP:
+    if not isinstance(grid, GridMDP):
+        raise InputError(f"{method}: grid must be a GridMDP (it gives height and width), got {type(grid).__name__}")
+    return grid
+
+
+# --- dynamics --------------------------------------------------------------------------------------
+
+
+def _grid_transitions_numpy(mdp: GridMDP, states: np.ndarray, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`GridMDP.transitions` in NumPy (successor ``k`` is the intended cell of action ``k``).
+
+    The same successors and probabilities without compiling anything for a new shape; the tests
+    check it against ``GridMDP.transitions``.
+    """
+    successors = mdp.successor_table()[states]  # [..., A]: row k is the intended cell of action k
+    determinism = np.asarray(mdp.determinism)
+    slip = (1.0 - determinism) / 4.0
+    intended = actions[..., None] == np.arange(mdp.num_actions)
+    return successors, np.where(intended, determinism, slip)
+
+
+@eqx.filter_jit
+def _transitions_jax(mdp: MDP, states: jax.Array, actions: jax.Array, successors: jax.Array) -> jax.Array:
+    found, probs = mdp.transitions(states, actions)
+    return jnp.sum(jnp.where(found == successors[..., None], probs, 0), axis=-1)
+
+
+def _move_probabilities(mdp: MDP, states: np.ndarray, actions: np.ndarray, successors: np.ndarray) -> np.ndarray:
+    """``P(successors | states, actions)`` elementwise, summing a successor listed more than once.
+
+    Uses ``mdp.transitions``; for the two built-in kinds (when a subclass does not redefine their
+    dynamics) the same rows are read in NumPy, which needs no compilation for a new shape.
+    """
+    kind = type(mdp)
+    if isinstance(mdp, TabularMDP) and kind.transitions is TabularMDP.transitions and kind.to_tabular is TabularMDP.to_tabular:
+        # P(s'|s, a) = sum_k probs[s, a, k] [successors[s, a, k] == s'] (TabularMDP's definition).
+        found = np.asarray(mdp.successors)[states, actions]
+        probs = np.asarray(mdp.probs)[states, actions]
+    elif isinstance(mdp, GridMDP) and kind.transitions is GridMDP.transitions:
+        found, probs = _grid_transitions_numpy(mdp, states, actions)
+    else:
+        as_int = lambda x: jnp.asarray(x, jnp.int32)
+        return np.asarray(_transitions_jax(mdp, as_int(states), as_int(actions), as_int(successors)))
+    return np.where(found == successors[..., None], probs, 0).sum(axis=-1)
+
+
+def _cell(s: int, width: int) -> tuple[int, int]:
+    row, col = divmod(int(s), width)
+    return row, col
 
 
 class Demonstrations(eqx.Module):
@@ -21,8 +284,10 @@ class Demonstrations(eqx.Module):
 
     ``actions[i, t]`` is the action taken in ``states[i, t]``; ``mask[i, t]`` says whether the pair
     is part of trajectory ``i`` (padding is ``False``). Unequal lengths are given by ``mask`` or, in
-    :meth:`from_lengths` / :meth:`from_trajectories`, by lengths. Construction checks shapes and
-    signs; :meth:`validate` checks indices against an MDP.
+    :meth:`from_lengths` / :meth:`from_trajectories`, by lengths. The statistics use the pairs only,
+    so a mask may also leave gaps (an unobserved step): only moves between two consecutive in-mask
+    steps are checked against the dynamics. Construction checks shapes, dtypes (integers) and signs;
+    :meth:`validate` checks indices and moves against an MDP.
     """
 
     states: jax.Array
@@ -30,8 +295,8 @@ class Demonstrations(eqx.Module):
     mask: jax.Array
 
     def __init__(self, states: Any, actions: Any, mask: Any | None = None):
-        states = jnp.asarray(states)
-        actions = jnp.asarray(actions)
+        states = _as_array(states, "states")
+        actions = _as_array(actions, "actions")
         if states.ndim != 2:
             raise InputError(f"states must have shape [N, T], got {tuple(states.shape)}")
         if actions.shape != states.shape:
@@ -39,56 +304,164 @@ class Demonstrations(eqx.Module):
         for name, x in (("states", states), ("actions", actions)):
             if not jnp.issubdtype(x.dtype, jnp.integer):
                 raise InputError(f"{name} must be integers, got dtype {x.dtype}")
-        mask = jnp.ones(states.shape, bool) if mask is None else jnp.asarray(mask)
+        mask = np.ones(states.shape, bool) if mask is None else _as_array(mask, "mask")
         if mask.shape != states.shape:
             raise InputError(f"mask must have the shape of states {tuple(states.shape)}, got {tuple(mask.shape)}")
         if mask.dtype != bool:
             raise InputError(f"mask must be boolean, got dtype {mask.dtype}")
-        self.states = states.astype(jnp.int32)
-        self.actions = actions.astype(jnp.int32)
-        self.mask = mask
-        if _is_concrete(self.states, self.actions, self.mask):
-            self._check_signs()
+        if _is_concrete(states, actions, mask):
+            # Before the cast to int32, which would wrap 2**32 + 1 to 1.
+            self._check_range(np.asarray(states), np.asarray(actions), np.asarray(mask))
+        self.states = jnp.asarray(states).astype(jnp.int32)
+        self.actions = jnp.asarray(actions).astype(jnp.int32)
+        self.mask = jnp.asarray(mask)
 
-    def _check_signs(self) -> None:
-        m = np.asarray(self.mask)
-        for name, x in (("state", np.asarray(self.states)), ("action", np.asarray(self.actions))):
-            bad = (x < 0) & m
-            if bad.any():
-                i, t = np.argwhere(bad)[0]
-                raise InputError(f"trajectory {i}, step {t}: {name} {x[i, t]} is negative")
+    @staticmethod
+    def _check_range(states: np.ndarray, actions: np.ndarray, m: np.ndarray) -> None:
+        for name, x in (("state", states), ("action", actions)):
+            for bad, why in (((x < 0) & m, "is negative"), ((x > _INDEX_MAX) & m, f"is too large (indices are int32, at most {_INDEX_MAX})")):
+                if bad.any():
+                    i, t = np.argwhere(bad)[0]
+                    raise InputError(f"trajectory {i}, step {t}: {name} {x[i, t]} {why}")
 
     @classmethod
     def from_lengths(cls, states: Any, actions: Any, lengths: Any) -> "Demonstrations":
-        """Padded ``[N, T]`` arrays whose trajectory ``i`` is its first ``lengths[i]`` steps."""
-        states = np.asarray(states)
-        lengths = np.asarray(lengths)
+        """Padded ``[N, T]`` arrays whose trajectory ``i`` is its first ``lengths[i]`` steps.
+
+        Values within the lengths must be integers or integer-valued numbers (``2.0``); anything
+        else (``1.5``, NaN, negative, a bool) is an error naming the trajectory and step. Padding is
+        ignored, whatever it holds (NaN included).
+        """
+        states = _as_array(states, "states")
+        actions = _as_array(actions, "actions")
+        lengths = _as_array(lengths, "lengths")
         if states.ndim != 2 or lengths.shape != states.shape[:1]:
             raise InputError(f"lengths must have shape [N] = ({states.shape[0] if states.ndim else '?'},), got {lengths.shape}")
+        if actions.shape != states.shape:
+            raise InputError(f"actions must have the shape of states {tuple(states.shape)}, got {tuple(actions.shape)}")
+        lengths = _integral(lengths, True, "length", lambda index: f"trajectory {index[0]}", negative_ok=True)
         if np.any(lengths < 0) or np.any(lengths > states.shape[1]):
             i = int(np.argmax((lengths < 0) | (lengths > states.shape[1])))
             raise InputError(f"trajectory {i} has length {lengths[i]}, outside 0..{states.shape[1]}")
         mask = np.arange(states.shape[1])[None, :] < lengths[:, None]
+        where = lambda index: f"trajectory {index[0]}, step {index[1]}"
+        states = _integral(np.asarray(states), mask, "state", where)
+        actions = _integral(np.asarray(actions), mask, "action", where)
         return cls(states, actions, mask)
 
     @classmethod
-    def from_trajectories(cls, trajectories: Sequence[tuple[Sequence[int], Sequence[int]]]) -> "Demonstrations":
-        """From a list of ``(states, actions)`` pairs of equal-length sequences, one per trajectory."""
+    def from_trajectories(cls, trajectories: Sequence[Any], *, grid: GridMDP | None = None) -> "Demonstrations":
+        """From a list of ``(states, actions)`` pairs of equal-length sequences, one per trajectory.
+
+        ``states[t]`` is a state index and ``actions[t]`` the action taken there (integers, or
+        integer-valued numbers such as ``2.0``; ``1.5``, NaN, negative values and bools are errors
+        naming the trajectory and step). With ``grid`` (a :class:`~deepirl.GridMDP`) a trajectory's
+        states may instead be ``(row, col)`` cells, converted to ``s = row * width + col`` after
+        checking ``0 <= row < height`` and ``0 <= col < width``: a column past the edge is an error,
+        never a wrap into the next row. Without ``grid``, cells are an error that says to pass it.
+        Trajectories may differ in length (padded, masked); an empty one holds no pair.
+
+        For example, ``from_trajectories([([(0, 0), (0, 1), (1, 1)], [2, 1, 0])], grid=grid)`` is the
+        trajectory of states ``0, 1, width + 1`` with actions right, down, stay.
+        """
+        if grid is not None:
+            grid = _check_grid(grid, "from_trajectories")
+        if not _is_sequence(trajectories):
+            raise InputError(f"trajectories must be a list of (states, actions) pairs, got {_short(trajectories)}")
         if len(trajectories) == 0:
             raise InputError("no trajectories given: demonstrations must hold at least one (state, action) pair")
-        lengths = []
+        parsed = []
         for i, traj in enumerate(trajectories):
+            if not _is_sequence(traj) or len(traj) != 2 or not all(_is_sequence(x) for x in traj):
+                hint = ""
+                if _is_sequence(traj) and len(traj) and all(_is_sequence(c) and len(c) == 2 for c in traj):
+                    hint = "; for a path of (row, col) cells without actions use Demonstrations.from_paths(grid, paths)"
+                raise InputError(
+                    f"trajectory {i}: expected a (states, actions) pair of equal-length sequences, got {_short(traj)}{hint}"
+                )
             s, a = traj
             if len(s) != len(a):
                 raise InputError(f"trajectory {i} has {len(s)} states but {len(a)} actions")
-            lengths.append(len(s))
-        width = max(lengths)
-        states = np.zeros((len(trajectories), width), np.int32)
-        actions = np.zeros((len(trajectories), width), np.int32)
-        for i, (s, a) in enumerate(trajectories):
+            parsed.append((_parse_states("trajectory", i, s, grid), _parse_actions("trajectory", i, a)))
+        lengths = np.asarray([len(s) for s, _ in parsed])
+        width = int(lengths.max())
+        states = np.zeros((len(parsed), width), np.int64)
+        actions = np.zeros((len(parsed), width), np.int64)
+        for i, (s, a) in enumerate(parsed):
             states[i, : len(s)] = s
             actions[i, : len(a)] = a
-        return cls.from_lengths(states, actions, np.asarray(lengths))
+        return cls.from_lengths(states, actions, lengths)
+
+    @classmethod
+    def from_paths(cls, grid: GridMDP, paths: Sequence[Any]) -> "Demonstrations":
+        """From paths on ``grid``: each a sequence of ``(row, col)`` cells visited in order.
+
+        The action of step ``t`` is the grid action (:data:`~deepirl.GRID_ACTIONS`) whose intended
+        move goes from cell ``t`` to cell ``t + 1``: *stay* if they are equal, else *down*, *right*,
+        *up* or *left*; cells that are not 4-connected neighbours are an error naming the path and
+        step. The last cell of a path has no action and is not a pair: a path of ``L`` cells gives a
+        trajectory of ``L - 1`` pairs, so it needs at least 2 cells (its last cell may be terminal).
+        Cells outside the grid are errors, never wrapped into the next row. Trajectory ``i`` of the
+        result is path ``i``.
+        """
+        grid = _check_grid(grid, "from_paths")
+        if not _is_sequence(paths):
+            raise InputError(f"paths must be a list of paths, each a sequence of (row, col) cells, got {_short(paths)}")
+        if len(paths) == 0:
+            raise InputError("no paths given: demonstrations must hold at least one (state, action) pair")
+        trajectories = []
+        for i, path in enumerate(paths):
+            if not _is_sequence(path):
+                raise InputError(f"path {i}: expected a sequence of (row, col) cells, got {_short(path)}")
+            if len(path) < 2:
+                raise InputError(
+                    f"path {i} has {len(path)} cell(s): a path needs at least 2, since its last cell only ends the "
+                    "final move and is not a (state, action) pair"
+                )
+            try:
+                cells = np.asarray(path)
+            except (ValueError, TypeError):
+                cells = np.asarray([None])
+            if cells.dtype == object or cells.ndim != 2 or cells.shape[1] != 2:
+                for t, e in enumerate(path):
+                    if not (_is_sequence(e) and len(e) == 2 and all(_is_number(v) for v in e)):
+                        raise InputError(f"path {i}, step {t}: expected a (row, col) cell, got {_short(e)}")
+                raise InputError(f"path {i}: expected a sequence of (row, col) cells, got {_short(path)}")
+            t = _has_bool(path, nested=True)
+            if t is not None:
+                raise InputError(f"path {i}, step {t}: cell {_short(list(path)[t])} holds a bool, not a row or column")
+            states = _cells_to_states("path", i, cells, grid)
+            rows, cols = np.divmod(states, grid.width)
+            delta = np.stack([np.diff(rows), np.diff(cols)], axis=1)
+            actions = np.full(len(delta), -1, np.int64)
+            for a, move in enumerate(_GRID_MOVES):
+                actions[(delta == move).all(axis=1)] = a
+            if (actions < 0).any():
+                t = int(np.argmax(actions < 0))
+                raise InputError(
+                    f"path {i}, step {t}: cells ({rows[t]}, {cols[t]}) and ({rows[t + 1]}, {cols[t + 1]}) are not "
+                    "neighbours: each step of a path stays or moves to one of the 4 adjacent cells"
+                )
+            trajectories.append((states[:-1], actions))
+        return cls.from_trajectories(trajectories)
+
+    @classmethod
+    def from_pairs(cls, states: Any, actions: Any) -> "Demonstrations":
+        """Independent ``(state, action)`` pairs with no order: pair ``k`` is trajectory ``k``, one step.
+
+        For statistics of a bag of pairs (``μ_D`` and the MaxEnt gradient depend only on the pairs):
+        as no pair follows another, no move is checked against the dynamics. ``states`` and
+        ``actions`` have one shape (any; flattened in C order); values as in :meth:`from_lengths`.
+        """
+        states = _as_array(states, "states")
+        actions = _as_array(actions, "actions")
+        if actions.shape != states.shape:
+            raise InputError(f"actions must have the shape of states {tuple(states.shape)}, got {tuple(actions.shape)}")
+        states = np.asarray(states).reshape(-1, 1)
+        actions = np.asarray(actions).reshape(-1, 1)
+        if states.shape[0] == 0:
+            raise InputError("no pairs given: demonstrations must hold at least one (state, action) pair")
+        return cls.from_lengths(states, actions, np.ones(states.shape[0], np.int64))
 
     @property
     def num_trajectories(self) -> int:
@@ -99,11 +472,14 @@ class Demonstrations(eqx.Module):
         return jnp.sum(self.mask)
 
     def validate(self, mdp: MDP) -> None:
-        """Raise ``ValueError`` unless every pair is in range for ``mdp`` and not in a terminal state.
+        """Raise :class:`~deepirl.InputError` unless the demonstrations are possible under ``mdp``.
 
-        Also rejects demonstrations with no pairs at all. Skipped under tracing.
+        Checks that every pair is in range and not in a terminal state, and that every move between
+        two consecutive in-mask steps has ``P(states[i, t + 1] | states[i, t], actions[i, t]) > 0``
+        under ``mdp.transitions`` (a move of probability 0 is impossible for the demonstrator). Also
+        rejects demonstrations with no pairs at all. Skipped under tracing.
         """
-        if not _is_concrete(self.states, self.actions, self.mask, mdp.terminal):
+        if not _is_concrete(self.states, self.actions, self.mask, mdp):
             return
         m = np.asarray(self.mask)
         if not m.any():
@@ -119,6 +495,45 @@ class Demonstrations(eqx.Module):
         if bad.any():
             i, t = np.argwhere(bad)[0]
             raise InputError(f"trajectory {i}, step {t}: state {states[i, t]} is terminal, where no action is taken")
+        self._check_dynamics(mdp, states, actions, m)
+
+    @staticmethod
+    def _check_dynamics(mdp: MDP, states: np.ndarray, actions: np.ndarray, m: np.ndarray) -> None:
+        """Every move between consecutive in-mask steps has probability > 0 (successors summed)."""
+        if states.shape[1] < 2:
+            return
+        moves = m[:, :-1] & m[:, 1:]
+        if not moves.any():
+            return
+        # Steps that are not moves ask for (0, 0), always in range.
+        here = np.where(moves, states[:, :-1], 0)
+        taken = np.where(moves, actions[:, :-1], 0)
+        there = np.where(moves, states[:, 1:], 0)
+        bad = moves & ~(_move_probabilities(mdp, here, taken, there) > 0)
+        if not bad.any():
+            return
+        i, t = (int(j) for j in np.argwhere(bad)[0])
+        s, a, s2 = int(states[i, t]), int(actions[i, t]), int(states[i, t + 1])
+        count = int(bad.sum())
+        more = f" ({count} impossible moves in all)" if count > 1 else ""
+        if isinstance(mdp, GridMDP):
+            (r, c), (r2, c2) = _cell(s, mdp.width), _cell(s2, mdp.width)
+            why = ""
+            if abs(r2 - r) + abs(c2 - c) > 1:
+                why = "; the cells are not neighbours"
+                if r2 == r + 1 and c == mdp.width - 1 and c2 == 0:
+                    why += " (a step past the last column does not wrap into the next row)"
+            elif float(mdp.determinism) == 1.0:
+                why = "; with determinism 1 only the intended move happens"
+            raise InputError(
+                f"trajectory {i}, step {t}: the move from cell ({r}, {c}) (state {s}) to cell ({r2}, {c2}) (state {s2}, "
+                f"step {t + 1}) with action {a} ({GRID_ACTIONS[a]}) is impossible under the MDP's dynamics "
+                f"(probability 0){why}{more}"
+            )
+        raise InputError(
+            f"trajectory {i}, step {t}: the move from state {s} to state {s2} (step {t + 1}) with action {a} is "
+            f"impossible under the MDP's dynamics: P({s2} | {s}, {a}) = 0{more}"
+        )
 
     def state_action_counts(self, num_states: int, num_actions: int, dtype: Any = None) -> jax.Array:
         """Empirical counts ``μ_D(s, a) [S, A]``: how often each pair occurs (undiscounted)."""
