@@ -157,7 +157,7 @@ def test_objective_is_log_likelihood_plus_gp_and_hyperpriors(warp):
         k_ru = _numpy_kernel(features, inducing, lam, beta, NOISE, False, warp_values)
         u = np.asarray(params.u)
         reward = k_ru @ np.linalg.solve(k_uu, u)
-        log_likelihood = float(deepirl.maxent_log_likelihood(mdp, jnp.asarray(reward), demos, tol=1e-10))
+        log_likelihood = float(deepirl.maxent_log_likelihood(mdp, jnp.asarray(reward), demos, tol=1e-10, visitation_tol=1e-10))
         np.testing.assert_allclose(float(objective.log_likelihood), log_likelihood, rtol=1e-8)
         expected = -(log_likelihood + _numpy_log_prior(u, k_uu, lam, warp_values))
         np.testing.assert_allclose(float(objective.value), expected, rtol=1e-9)

@@ -19,7 +19,7 @@ def _random_demos(rng, num_states, num_actions, n=6, t=5, terminal=None):
     allowed = np.flatnonzero(~terminal) if terminal is not None else np.arange(num_states)
     states = rng.choice(allowed, size=(n, t))
     actions = rng.integers(num_actions, size=(n, t))
-    return deepirl.Demonstrations(states, actions)
+    return deepirl.Demonstrations.from_pairs(states, actions)  # unordered pairs: no moves to check
 
 
 def _central_difference(f, x, h=1e-6):
@@ -40,8 +40,8 @@ def test_gradient_matches_finite_differences(x64, terminal):
         mdp = tabular_from_dense(p, discount, term)
         demos = _random_demos(rng, *p.shape[:2], terminal=term)
         reward = rng.normal(size=p.shape[0])
-        loglik = lambda r: float(deepirl.maxent_log_likelihood(mdp, jnp.asarray(r), demos, tol=TIGHT))
-        grad = np.asarray(jax.grad(lambda r: deepirl.maxent_log_likelihood(mdp, r, demos, tol=TIGHT))(jnp.asarray(reward)))
+        loglik = lambda r: float(deepirl.maxent_log_likelihood(mdp, jnp.asarray(r), demos, tol=TIGHT, visitation_tol=TIGHT))
+        grad = np.asarray(jax.grad(lambda r: deepirl.maxent_log_likelihood(mdp, r, demos, tol=TIGHT, visitation_tol=TIGHT))(jnp.asarray(reward)))
         numeric = _central_difference(loglik, reward)
         worst = max(worst, np.abs(grad - numeric).max() / np.abs(numeric).max())
     assert worst <= 1e-5
@@ -54,11 +54,11 @@ def test_value_matches_oracle_and_explicit_gradient_agrees(x64):
         mdp = tabular_from_dense(p, discount)
         demos = _random_demos(rng, *p.shape[:2])
         reward = rng.normal(size=p.shape[0])
-        value = deepirl.maxent_log_likelihood(mdp, jnp.asarray(reward), demos, tol=TIGHT)
+        value = deepirl.maxent_log_likelihood(mdp, jnp.asarray(reward), demos, tol=TIGHT, visitation_tol=TIGHT)
         expected = oracles.log_likelihood(p, reward, discount, np.asarray(demos.states), np.asarray(demos.actions))
         np.testing.assert_allclose(value, expected, atol=1e-9)
-        explicit = deepirl.maxent_gradient(mdp, jnp.asarray(reward), demos, tol=TIGHT)
-        via_grad = jax.grad(lambda r: deepirl.maxent_log_likelihood(mdp, r, demos, tol=TIGHT))(jnp.asarray(reward))
+        explicit = deepirl.maxent_gradient(mdp, jnp.asarray(reward), demos, tol=TIGHT, visitation_tol=TIGHT)
+        via_grad = jax.grad(lambda r: deepirl.maxent_log_likelihood(mdp, r, demos, tol=TIGHT, visitation_tol=TIGHT))(jnp.asarray(reward))
         np.testing.assert_allclose(explicit.grad, via_grad, atol=1e-10)
         np.testing.assert_allclose(explicit.log_likelihood, expected, atol=1e-9)
 
@@ -75,7 +75,7 @@ def test_gradient_is_counts_minus_visitation_with_demo_init(x64):
     init = mu - 0.9 * p[s, a].sum(axis=0)
     _, _, log_pi = oracles.soft_value_iteration(p, reward, 0.9)
     d = oracles.state_visitation(p, np.exp(log_pi), init, 0.9)
-    result = deepirl.maxent_gradient(grid, jnp.asarray(reward), demos, tol=TIGHT)
+    result = deepirl.maxent_gradient(grid, jnp.asarray(reward), demos, tol=TIGHT, visitation_tol=TIGHT)
     np.testing.assert_allclose(result.grad, mu - d, atol=1e-9)
     # Mass: Σ init = NT(1 - γ), so Σ D = NT and the gradient sums to zero.
     np.testing.assert_allclose(init.sum(), s.size * 0.1, rtol=1e-12)
@@ -101,7 +101,7 @@ def test_reward_model_trains_through_jax_grad():
     true_w = jnp.array([2.0, -1.0, 0.5])
     policy = deepirl.soft_value_iteration(grid, features @ true_w).policy
     # Demonstrations: the most likely action in every state, twice.
-    demos = deepirl.Demonstrations(np.tile(np.arange(25), (2, 1)), np.tile(np.argmax(policy, 1), (2, 1)))
+    demos = deepirl.Demonstrations.from_pairs(np.tile(np.arange(25), (2, 1)), np.tile(np.argmax(policy, 1), (2, 1)))
     loss = lambda w: -deepirl.maxent_log_likelihood(grid, features @ w, demos)
     w = jnp.zeros(3)
     first = float(loss(w))

@@ -42,13 +42,13 @@ def test_linear_model_gradient_is_the_linear_maxent_formula(x64):
     features = problem.features.reshape(-1, problem.feature_depth)
     model = deepirl.LinearReward(problem.feature_depth, key=jax.random.key(3))
     stats = maxent_statistics(problem.mdp, problem.demos)
-    cfg = TrainConfig(objective="sum", tol=1e-12)
+    cfg = TrainConfig(objective="sum", tol=1e-12, visitation_tol=1e-12)
     opt = OptimiserConfig(name="sgd", learning_rate=1.0, weight_decay=0.0)
     _, static = eqx.partition(model, trainable_filter(model))
     state = _initial_state(model, opt.build(), problem, stats, batched=False)
     new_state, record = train_step(state, step_data(problem, static, stats, opt, cfg), step_settings(opt, cfg))
     applied = np.asarray(new_state.params.weights - state.params.weights)  # sgd lr 1: + gradient
-    result = deepirl.maxent_gradient(problem.mdp, features @ model.weights, problem.demos, tol=1e-12)
+    result = deepirl.maxent_gradient(problem.mdp, features @ model.weights, problem.demos, tol=1e-12, visitation_tol=1e-12)
     np.testing.assert_allclose(applied, np.asarray(features.T @ result.grad), atol=1e-8)
     np.testing.assert_allclose(float(record.log_likelihood), float(result.log_likelihood), atol=1e-8)
 
@@ -134,7 +134,7 @@ def test_a_second_fit_of_the_same_shape_reuses_the_compiled_step(monkeypatch):
 def test_fit_many_equals_fit_world_by_world_with_its_own_early_stop(x64):
     problems = [_small_problem(seed=s, n=16 + 8 * s)[1] for s in range(3)]  # unequal numbers of demonstrations
     model, opt = ModelConfig(hidden=(8, 8)), OptimiserConfig()
-    cfg = TrainConfig(iterations=200, chunk=20, patience=20, min_improvement=1e-2, tol=1e-10)  # stops at 140, 120, 160
+    cfg = TrainConfig(iterations=200, chunk=20, patience=20, min_improvement=1e-2, tol=1e-10, visitation_tol=1e-10)  # stops at 140, 120, 160
     singles = [fit(p, model, opt, dataclasses.replace(cfg, seed=10 + i), progress=False) for i, p in enumerate(problems)]
     batch = fit_many(problems, model, opt, cfg, seeds=[10, 11, 12], progress=False)
     assert len({r.iterations for r in singles}) > 1, "the check needs worlds that stop at different iterations"

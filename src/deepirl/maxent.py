@@ -29,6 +29,8 @@ from .demos import Demonstrations
 from .mdp import MDP
 from .planning import (
     DEFAULT_MAX_ITER,
+    VALUE_TOL,
+    VISITATION_TOL,
     _check_reward,
     _check_state_vector,
     _solve_fixed_point,
@@ -67,6 +69,15 @@ class MaxEntGradient(eqx.Module):
         return jnp.maximum(self.value_sweeps, self.visitation_sweeps)
 
 
+def visitation_tol_for(tol: float) -> float:
+    """The visitation tolerance that goes with a soft value iteration tolerance of ``tol``.
+
+    For methods with one accuracy knob (the baselines' ``solver_tolerance``): the defaults' ratio,
+    ``VISITATION_TOL / VALUE_TOL`` (1e-4 nats ↔ 1e-5 of the visitation's mass), kept at any ``tol``.
+    """
+    return float(tol) * VISITATION_TOL / VALUE_TOL
+
+
 def maxent_statistics(mdp: MDP, demos: Demonstrations, dtype: Any = None) -> MaxEntStatistics:
     """Demonstration counts and the initial term of the visitation recursion (SPEC §4.2).
 
@@ -97,17 +108,20 @@ def _log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter):
 
 
 def _visitation(mdp, solution, stats, init_d, tol, max_iter):
-    """Backward half: the visitation ``D`` from the demonstration-derived initial term."""
+    """Backward half: the visitation ``D`` from the demonstration-derived initial term.
+
+    ``tol`` is relative to the total mass ``Σ|D|`` (docs/conventions.md, "Stopping rules").
+    """
     discount = mdp.discount.astype(init_d.dtype)
     step = functools.partial(
         _visitation_sweep, mdp, _policy_weights(solution.policy), stats.init, discount, mdp.terminal
     )
-    return _solve_fixed_point(step, init_d, tol, max_iter)
+    return _solve_fixed_point(step, init_d, tol, max_iter, rule="mass")
 
 
-def _solve(mdp, reward, stats, init_v, init_d, tol, max_iter) -> MaxEntGradient:
+def _solve(mdp, reward, stats, init_v, init_d, tol, max_iter, visitation_tol=VISITATION_TOL) -> MaxEntGradient:
     log_likelihood, solution = _log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter)
-    d, d_sweeps, d_converged = _visitation(mdp, solution, stats, init_d, tol, max_iter)
+    d, d_sweeps, d_converged = _visitation(mdp, solution, stats, init_d, visitation_tol, max_iter)
     return MaxEntGradient(
         log_likelihood,
         stats.state_counts - d,
@@ -142,18 +156,21 @@ def maxent_gradient(
     reward: jax.Array,
     demos: Demonstrations,
     *,
-    tol: float = 1e-4,
+    tol: float = VALUE_TOL,
+    visitation_tol: float = VISITATION_TOL,
     max_iter: int = DEFAULT_MAX_ITER,
     init_v: jax.Array | None = None,
     init_d: jax.Array | None = None,
 ) -> MaxEntGradient:
     """``L_D``, its exact gradient ``μ_D - D`` with respect to ``reward [S]``, and the solver state.
 
+    ``tol`` is soft value iteration's (absolute, in nats), ``visitation_tol`` the visitation's
+    (relative to its total mass ``Σ|D|``): docs/conventions.md, "Stopping rules".
     ``init_v`` / ``init_d`` warm-start soft value iteration and the visitation solve (pass the
     previous step's ``.v`` / ``.visitation``); defaults are ``V = 0`` and ``D = μ_D``.
     """
     reward, stats, init_v, init_d = _prepare(mdp, reward, demos, init_v, init_d)
-    result = _maxent_gradient_jit(mdp, reward, stats, init_v, init_d, tol, max_iter)
+    result = _maxent_gradient_jit(mdp, reward, stats, init_v, init_d, tol, max_iter, visitation_tol)
     _warn_if_not_converged(result, "MaxEnt gradient (soft value iteration or visitation)")
     return result
 
@@ -168,19 +185,19 @@ def _zero_cotangent(tree: Any) -> Any:
     return jax.tree_util.tree_map(zero, tree)
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6))
-def _log_likelihood(reward, mdp, stats, init_v, init_d, tol, max_iter):
+@functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6, 7))
+def _log_likelihood(reward, mdp, stats, init_v, init_d, tol, max_iter, visitation_tol):
     return _log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter)[0]
 
 
-def _log_likelihood_fwd(reward, mdp, stats, init_v, init_d, tol, max_iter):
+def _log_likelihood_fwd(reward, mdp, stats, init_v, init_d, tol, max_iter, visitation_tol):
     log_likelihood, solution = _log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter)
     return log_likelihood, (solution, mdp, stats, init_v, init_d)
 
 
-def _log_likelihood_bwd(tol, max_iter, residuals, g):
+def _log_likelihood_bwd(tol, max_iter, visitation_tol, residuals, g):
     solution, mdp, stats, init_v, init_d = residuals
-    d, _, _ = _visitation(mdp, solution, stats, init_d, tol, max_iter)
+    d, _, _ = _visitation(mdp, solution, stats, init_d, visitation_tol, max_iter)
     grad = g * (stats.state_counts - d)
     zeros = [_zero_cotangent(x) for x in (mdp, stats, init_v, init_d)]
     return (grad.astype(solution.v.dtype), *zeros)
@@ -188,7 +205,7 @@ def _log_likelihood_bwd(tol, max_iter, residuals, g):
 
 _log_likelihood.defvjp(_log_likelihood_fwd, _log_likelihood_bwd)
 # Jitted whole so that eager calls compile once; under a caller's jit this is inlined.
-_log_likelihood_jit = jax.jit(_log_likelihood, static_argnames=("tol", "max_iter"))
+_log_likelihood_jit = jax.jit(_log_likelihood, static_argnames=("tol", "max_iter", "visitation_tol"))
 
 
 def maxent_log_likelihood(
@@ -196,7 +213,8 @@ def maxent_log_likelihood(
     reward: jax.Array,
     demos: Demonstrations,
     *,
-    tol: float = 1e-4,
+    tol: float = VALUE_TOL,
+    visitation_tol: float = VISITATION_TOL,
     max_iter: int = DEFAULT_MAX_ITER,
     init_v: jax.Array | None = None,
     init_d: jax.Array | None = None,
@@ -205,7 +223,8 @@ def maxent_log_likelihood(
 
     ``jax.grad`` of it with respect to ``reward [S]`` is exactly ``μ_D - D`` (custom VJP: one soft
     value iteration and one visitation solve); the MDP and the demonstrations get zero cotangents.
-    Only first derivatives are defined. ``init_v`` / ``init_d`` warm-start the two solves.
+    Only first derivatives are defined. ``init_v`` / ``init_d`` warm-start the two solves; ``tol``
+    and ``visitation_tol`` are as in :func:`maxent_gradient`.
     """
     reward, stats, init_v, init_d = _prepare(mdp, reward, demos, init_v, init_d)
-    return _log_likelihood_jit(reward, mdp, stats, init_v, init_d, tol, max_iter)
+    return _log_likelihood_jit(reward, mdp, stats, init_v, init_d, tol, max_iter, visitation_tol)

@@ -43,16 +43,33 @@ __all__ = [
     "goal_soft_value_iteration",
     "goal_policy_propagation",
     "DEFAULT_MAX_ITER",
+    "VALUE_TOL",
+    "VISITATION_TOL",
+    "HARD_VALUE_TOL",
 ]
 
 #: Default cap on sweeps. From V = 0 a discount of 0.9 needs ~100-250 sweeps to reach 1e-4 even for
 #: rewards of 1e4; the cap only stops pathological problems (discount near 1, non-proper episodes).
 DEFAULT_MAX_ITER = 10_000
 
-# The stopping test is max|ΔV| <= tol + _ULPS * eps * max|V|: a few units in the last place of the
-# largest value are added to the absolute tolerance, so float32 runs with large values (|V| ~ 1e5)
-# can still meet tol = 1e-4, and a tight tol (1e-10) stops at the dtype's resolution instead of
-# cycling on rounding. Values below -sqrt(max) are the goal solver's stand-ins for -inf: ignored.
+#: Soft value iteration's tolerance (SPEC §4.1): absolute, in nats. Soft values are log-sums of
+#: exponentials at temperature 1, so their errors are errors of log π whatever the reward's scale.
+VALUE_TOL = 1e-4
+#: The visitation's tolerance, relative to its total mass (the ``"mass"`` rule of :data:`RULES`). The
+#: answer's scale is the mass of the start term (1/S per state for a start distribution, counts for
+#: demonstrations), so an absolute tolerance stops a 1024x1024 solve after one sweep; 1e-5 of the
+#: mass keeps the benchmarks' accuracy under SPEC's absolute 1e-4 (relative L1 error 4-6e-5 against
+#: 1-8e-5) with as many sweeps (29-30 against 28-36, docs/conventions.md).
+VISITATION_TOL = 1e-5
+#: Hard value iteration's tolerance, relative to the largest |V|: V scales with the reward, and
+#: 1e-5 of the benchmarks' |V| <= ~10 is SPEC §4.4's absolute 1e-4.
+HARD_VALUE_TOL = 1e-5
+
+# Every stopping test is max|Δx| <= threshold + _ULPS * eps * max|x|, the threshold being ``tol``
+# (absolute rules) or ``tol * max|x|`` (relative rules): a few units in the last place of the largest
+# value are added, so float32 runs with large values (|V| ~ 1e5) can still meet tol = 1e-4, and a
+# tight tol (1e-10) stops at the dtype's resolution instead of cycling on rounding. Values below
+# -sqrt(max) are the goal solver's stand-ins for -inf: ignored.
 _ULPS = 8.0
 
 
@@ -146,32 +163,50 @@ def _warn_if_not_converged(result: Any, what: str) -> None:
         )
 
 
-def _change(new: jax.Array, old: jax.Array) -> jax.Array:
-    """Max-norm change minus the dtype resolution allowance; both infinite (same sign) counts as 0."""
+#: Stopping rules (static): ``"absolute"`` — ``max|Δx| <= tol``; ``"relative"`` — ``max|Δx| <= tol ·
+#: max|x|``; ``"mass"`` — ``Σ|Δx| <= tol · Σ|x|``, for visitations: the visitation update is a
+#: γ-contraction in the total-mass (L1) norm, so this rule bounds the relative error of the answer,
+#: ``Σ|D - D*| <= tol γ / (1 - γ) · Σ|D|``, whatever the mass of the start term and the number of states.
+RULES = ("absolute", "relative", "mass")
+
+
+def _change(new: jax.Array, old: jax.Array, tol: Any, rule: str) -> jax.Array:
+    """How far the update is above the stopping threshold of ``rule``: converged when <= 0.
+
+    The dtype's resolution, ``_ULPS · eps`` of the largest (or, for ``"mass"``, the total) magnitude,
+    is added to the threshold. Entries both infinite (same sign) change by 0; values beyond
+    ``sqrt(max)`` (the goal solver's stand-ins for -inf) are ignored; NaN never converges.
+    """
     info = jnp.finfo(new.dtype)
     magnitude = jnp.abs(new)
     real = magnitude < jnp.sqrt(info.max)
-    resolution = _ULPS * info.eps * jnp.max(jnp.where(real, magnitude, 0.0))
     same = new == old  # covers -inf == -inf
     diff = jnp.where(same | ~real, 0.0, jnp.abs(new - old))
-    return jnp.max(jnp.where(jnp.isnan(diff), jnp.inf, diff)) - resolution
+    diff = jnp.where(jnp.isnan(diff), jnp.inf, diff)
+    reduce = jnp.sum if rule == "mass" else jnp.max
+    size = reduce(jnp.where(real, magnitude, 0.0))
+    threshold = (tol if rule == "absolute" else tol * size) + _ULPS * info.eps * size
+    return reduce(diff) - threshold
 
 
-def _fixed_point(step, x0: jax.Array, tol: float, max_iter: int):
-    """Iterate ``x <- step(x)`` until the max-norm change is at most ``tol``; (x, sweeps, converged)."""
+def _fixed_point(step, x0: jax.Array, tol: Any, max_iter: int, rule: str = "absolute"):
+    """Iterate ``x <- step(x)`` until the change meets the threshold of ``rule`` (:data:`RULES`).
+
+    Returns ``(x, sweeps, converged)``.
+    """
 
     def cond(state):
-        i, _, change = state
-        return (change > tol) & (i < max_iter)
+        i, _, excess = state
+        return (excess > 0) & (i < max_iter)
 
     def body(state):
         i, x, _ = state
         x_new = step(x)
-        return i + 1, x_new, _change(x_new, x)
+        return i + 1, x_new, _change(x_new, x, tol, rule)
 
     init = (jnp.asarray(0, jnp.int32), x0, jnp.asarray(jnp.inf, x0.dtype))
-    sweeps, x, change = jax.lax.while_loop(cond, body, init)
-    return x, sweeps, change <= tol
+    sweeps, x, excess = jax.lax.while_loop(cond, body, init)
+    return x, sweeps, excess <= 0
 
 
 #: Past iterates Anderson acceleration combines. On a 32x32 grid memories 2-8 all cut the sweeps
@@ -182,11 +217,11 @@ ANDERSON_MEMORY = 2
 ANDERSON_MAX_STATES = 64 * 64
 
 
-def _solve_fixed_point(step, x0: jax.Array, tol: float, max_iter: int):
+def _solve_fixed_point(step, x0: jax.Array, tol: Any, max_iter: int, rule: str = "absolute"):
     """The fixed-point iteration of the discounted solvers: accelerated on small problems."""
     if x0.shape[0] <= ANDERSON_MAX_STATES:
-        return _accelerated_fixed_point(step, x0, tol, max_iter)
-    return _fixed_point(step, x0, tol, max_iter)
+        return _accelerated_fixed_point(step, x0, tol, max_iter, rule)
+    return _fixed_point(step, x0, tol, max_iter, rule)
 
 
 class _AndersonState(eqx.Module):
@@ -198,13 +233,16 @@ class _AndersonState(eqx.Module):
     delta_steps: jax.Array  # [m, S] circular history of step-value differences
     gram: jax.Array  # [m, m] inner products of the delta_residuals rows, kept up to date
     filled: jax.Array  # how many history rows are valid (0 after a restart)
-    change: jax.Array  # max|step(x) - x| of the last evaluation
+    change: jax.Array  # excess of max|step(x) - x| over the stopping threshold, last evaluation
 
 
-def _accelerated_fixed_point(step, x0: jax.Array, tol: float, max_iter: int, memory: int = ANDERSON_MEMORY):
+def _accelerated_fixed_point(
+    step, x0: jax.Array, tol: Any, max_iter: int, rule: str = "absolute", memory: int = ANDERSON_MEMORY
+):
     """``x = step(x)`` by Anderson acceleration (type II); same stopping test as :func:`_fixed_point`.
 
-    Each sweep evaluates ``g = step(x)`` and stops once ``max|g - x| <= tol``, returning ``g`` —
+    Each sweep evaluates ``g = step(x)`` and stops once ``g - x`` meets the threshold of ``rule``
+    (:func:`_change`), returning ``g`` —
     exactly the test and the returned point of plain iteration, so the accuracy guarantee of a
     contraction is unchanged. Between sweeps the next ``x`` is ``g`` corrected by the combination of
     the last ``memory`` steps that best cancels the residual (a small least-squares problem). On the
@@ -218,12 +256,12 @@ def _accelerated_fixed_point(step, x0: jax.Array, tol: float, max_iter: int, mem
     eye = jnp.eye(memory, dtype=x0.dtype)
 
     def cond(state: _AndersonState):
-        return (state.change > tol) & (state.sweeps < max_iter)
+        return (state.change > 0) & (state.sweeps < max_iter)
 
     def body(state: _AndersonState) -> _AndersonState:
         g = step(state.x)
         residual = g - state.x
-        change = _change(g, state.x)
+        change = _change(g, state.x, tol, rule)  # the excess over the threshold
         row = state.sweeps % memory
         # Row `row` is overwritten even on the first sweep (it is then excluded by `filled`),
         # so the update stays in place.
@@ -241,7 +279,12 @@ def _accelerated_fixed_point(step, x0: jax.Array, tol: float, max_iter: int, mem
         filled = jnp.where(grew, 0, jnp.minimum(state.filled + has_previous, memory))
         valid = _valid_rows(filled, row, memory)
         masked = jnp.where(valid[:, None] & valid[None, :], gram, eye)
-        regularised = masked + 1e-8 * (jnp.trace(masked) / memory) * eye
+        # Tikhonov regularisation on the scale of the history and of the current residual, so the
+        # method does not depend on the units of x (a unit diagonal from the unused rows did), and a
+        # history of residual differences far smaller than the residual (stagnation) cannot give
+        # wild extrapolation coefficients.
+        valid_trace = jnp.sum(jnp.where(valid, jnp.diagonal(gram), 0.0))
+        regularised = masked + 1e-8 * (valid_trace / memory + jnp.sum(residual * residual)) * eye
         coefficients = _solve_small(regularised, jnp.where(valid, rhs, 0.0))
         coefficients = jnp.where(valid & jnp.all(jnp.isfinite(coefficients)), coefficients, 0.0)
         x_next = g - jnp.sum(coefficients[:, None] * delta_steps, axis=0)
@@ -253,7 +296,7 @@ def _accelerated_fixed_point(step, x0: jax.Array, tol: float, max_iter: int, mem
         jnp.zeros((memory, memory), x0.dtype), jnp.asarray(0, jnp.int32), jnp.asarray(jnp.inf, x0.dtype),
     )
     final = jax.lax.while_loop(cond, body, init)
-    return final.step_x, final.sweeps, final.change <= tol
+    return final.step_x, final.sweeps, final.change <= 0
 
 
 def _solve_small(matrix: jax.Array, rhs: jax.Array) -> jax.Array:
@@ -315,14 +358,15 @@ def soft_value_iteration(
     mdp: MDP,
     reward: jax.Array,
     *,
-    tol: float = 1e-4,
+    tol: float = VALUE_TOL,
     max_iter: int = DEFAULT_MAX_ITER,
     init_v: jax.Array | None = None,
 ) -> SoftSolution:
     """Discounted soft value iteration to convergence (SPEC §4.1).
 
     ``Q(s,a) = r(s) + γ Σ_s' P(s'|s,a) V(s')``, ``V(s) = log Σ_a exp Q(s,a)``, from ``V = 0`` or
-    ``init_v`` (a warm start), until ``max_s |ΔV| <= tol``. Terminal states keep ``V = 0``.
+    ``init_v`` (a warm start), until ``max_s |ΔV| <= tol`` — absolute, in nats (the values are
+    log-sums at temperature 1); then ``max|V - V*| <= tol γ / (1 - γ)``. Terminal states keep ``V = 0``.
     Returns ``SoftSolution(v, q, log_policy, iterations, converged)`` with ``π = exp(Q - V)``.
     """
     reward = jnp.asarray(reward)
@@ -348,16 +392,19 @@ def _value_iteration(mdp, reward, tol, max_iter):
         v_new = functools.reduce(jnp.maximum, _q_values(mdp, reward, v, discount))
         return jnp.where(mdp.terminal, 0.0, v_new)
 
-    v, sweeps, converged = _fixed_point(step, jnp.zeros((mdp.num_states,), dtype), tol, max_iter)
+    v, sweeps, converged = _fixed_point(step, jnp.zeros((mdp.num_states,), dtype), tol, max_iter, rule="relative")
     q = jnp.stack(_q_values(mdp, reward, v, discount), axis=1)
     actions = jnp.argmax(q, axis=1)  # first maximum: ties go to the lowest index (stay on grids)
     return HardSolution(v, q, actions.astype(jnp.int32), sweeps, converged)
 
 
 def value_iteration(
-    mdp: MDP, reward: jax.Array, *, tol: float = 1e-4, max_iter: int = DEFAULT_MAX_ITER
+    mdp: MDP, reward: jax.Array, *, tol: float = HARD_VALUE_TOL, max_iter: int = DEFAULT_MAX_ITER
 ) -> HardSolution:
-    """Hard (standard) value iteration from ``V = 0`` to ``max|ΔV| <= tol``; greedy policy (SPEC §4.4).
+    """Hard (standard) value iteration from ``V = 0``; greedy policy (SPEC §4.4).
+
+    Stops when ``max|ΔV| <= tol · max|V|``: relative, because ``V`` scales with the reward (a cost
+    map in metres or in millimetres gives the same policy with the same number of sweeps).
 
     The greedy action is the first maximiser of ``Q(s, ·)``: ties go to the lowest action index,
     which is ``stay`` on grids. Terminal states keep ``V = 0`` (their action is irrelevant).
@@ -385,7 +432,7 @@ def _policy_evaluation(mdp, reward, policy, tol, max_iter):
         v_new = functools.reduce(jnp.add, [p * qa for p, qa in zip(pi, q)])
         return jnp.where(mdp.terminal, 0.0, v_new)
 
-    v, sweeps, converged = _solve_fixed_point(step, jnp.zeros((mdp.num_states,), dtype), tol, max_iter)
+    v, sweeps, converged = _solve_fixed_point(step, jnp.zeros((mdp.num_states,), dtype), tol, max_iter, rule="relative")
     return Visitation(v, sweeps, converged)
 
 
@@ -399,8 +446,8 @@ def policy_evaluation(
 ) -> jax.Array:
     """Value ``V^π [S]`` of a stochastic (or one-hot) policy ``[S, A]`` under ``reward``.
 
-    Solves ``V = r + γ P_π V`` by iteration to a tight tolerance (exact up to ``tol``, default 1e-10,
-    or the dtype's resolution). Terminal states have value 0.
+    Solves ``V = r + γ P_π V`` by iteration until ``max|ΔV| <= tol · max|V|`` (relative: ``V`` scales
+    with the reward; default 1e-10, or the dtype's resolution). Terminal states have value 0.
     """
     reward = jnp.asarray(reward)
     policy = jnp.asarray(policy)
@@ -427,7 +474,7 @@ def _state_visitation(mdp, policy, init, init_d, tol, max_iter):
     step = functools.partial(
         _visitation_sweep, mdp, pi, init.astype(dtype), discount, mdp.terminal
     )
-    d, sweeps, converged = _solve_fixed_point(step, init_d, tol, max_iter)
+    d, sweeps, converged = _solve_fixed_point(step, init_d, tol, max_iter, rule="mass")
     return Visitation(d, sweeps, converged)
 
 
@@ -436,7 +483,7 @@ def state_visitation(
     policy: jax.Array,
     init: jax.Array,
     *,
-    tol: float = 1e-4,
+    tol: float = VISITATION_TOL,
     max_iter: int = DEFAULT_MAX_ITER,
     init_d: jax.Array | None = None,
 ) -> Visitation:
@@ -444,7 +491,11 @@ def state_visitation(
 
     ``policy`` is ``[S, A]``, ``init`` a vector ``[S]`` (a start distribution, or the
     demonstration-derived initial term, which may be negative). Iterates from ``init_d`` (default
-    ``init``) until ``max|ΔD| <= tol``. Mass reaching a terminal state leaves the MDP (D = 0 there).
+    ``init``) until ``Σ|ΔD| <= tol · Σ|D|``: the tolerance is relative to the total mass, so a start
+    distribution on a million states (D ~ 1e-6 per state) and demonstration counts (D ~ 1-10) are
+    solved to the same relative accuracy, ``Σ|D - D*| <= tol γ / (1 - γ) · Σ|D|`` (the update is a
+    γ-contraction in that norm; tested from 8×8 to 1024×1024). Mass reaching a terminal state leaves
+    the MDP (D = 0 there).
     For a distribution ``init`` and no terminal states, ``Σ D = Σ init / (1 - γ)``.
     """
     policy = jnp.asarray(policy)
@@ -513,7 +564,7 @@ def goal_soft_value_iteration(
     discount: float = 1.0,
     horizon: int | None = None,
     init_value: float = -np.inf,
-    tol: float = 1e-4,
+    tol: float = VALUE_TOL,
     max_iter: int = DEFAULT_MAX_ITER,
 ) -> SoftSolution:
     """Goal-conditioned soft value iteration, the paper's Algorithm 2 (SPEC §4.3).
@@ -594,15 +645,16 @@ def _select_action_values(actions: jax.Array, q: tuple[jax.Array, ...]) -> jax.A
 def _improvement_margin(v: jax.Array, tol: jax.Array, discount: jax.Array) -> jax.Array:
     """How much better than the current action another must be before policy iteration switches.
 
-    The evaluation stops at ``max|ΔV| <= tol`` plus the dtype allowance of :func:`_change`, so ``V^π``
-    is off by at most ``(tol + allowance) γ / (1 − γ)`` and Q by about as much. Switching only on a
+    The evaluation stops at ``max|ΔV| <= tol · max|V|`` (relative) plus the dtype allowance of
+    :func:`_change`, so ``V^π`` is off by at most ``(tol + allowance) γ / (1 − γ)`` with the
+    threshold taken in value units, and Q by about as much. Switching only on a
     gain above twice that bound keeps rounding noise between (near-)tied actions from changing the
     policy forever; the policy is then optimal to within that margin, ``V^π ≥ V* − margin / (1 − γ)``.
     ``1 − γ`` is floored at 0.01 for episodic problems with ``γ = 1``.
     """
     info = jnp.finfo(v.dtype)
-    allowance = _ULPS * info.eps * jnp.max(jnp.abs(v))
-    return 2.0 * (tol + allowance) / jnp.maximum(1.0 - discount, 0.01)
+    threshold = (tol + _ULPS * info.eps) * jnp.max(jnp.abs(v))
+    return 2.0 * threshold / jnp.maximum(1.0 - discount, 0.01)
 
 
 @functools.partial(jax.jit, static_argnames=("max_iter", "max_policy_iter"))
@@ -617,7 +669,7 @@ def _policy_iteration(mdp, reward, init_actions, init_v, tol, max_iter, max_poli
             v_new = _select_action_values(actions, _q_values(mdp, reward, v, discount))
             return jnp.where(mdp.terminal, 0.0, v_new)
 
-        return _solve_fixed_point(step, v0, tol, max_iter)
+        return _solve_fixed_point(step, v0, tol, max_iter, rule="relative")
 
     def cond(state):
         rounds, _, _, changed, _ = state
@@ -669,8 +721,8 @@ def policy_iteration(
     Alternates exact policy evaluation ``V^π = r + γ P_π V^π`` with greedy improvement until no state
     changes its action. ``init_policy`` (integer actions ``[S]``, default all 0) warm-starts the
     policy — from the policy of a nearby reward this takes 1-3 rounds — and ``init_v`` (default 0)
-    the first evaluation. Each evaluation iterates the linear fixed point to ``max|ΔV| <= tol``
-    (default 1e-10, or the dtype's resolution), Anderson-accelerated like :func:`policy_evaluation`:
+    the first evaluation. Each evaluation iterates the linear fixed point to ``max|ΔV| <= tol · max|V|``
+    (relative, as :func:`policy_evaluation`; default 1e-10, or the dtype's resolution), Anderson-accelerated like :func:`policy_evaluation`:
     on a 32×32 grid that is ≈ 0.4 ms against ≈ 180 ms for a dense ``[S, S]`` LU solve (2-core CPU,
     docs/npbfirl.md). A state switches action only when another action beats the current one by more
     than the evaluation's error bound (:func:`_improvement_margin`), so near-ties cannot make the

@@ -414,9 +414,18 @@ def weight_decay_penalty(model: RewardModel) -> jax.Array:
     """``½ Σ w²`` over weight matrices and kernels — the paper's ``L_θ`` prior up to its coefficient.
 
     Biases and scaler statistics are left out: a bias only shifts the reward, and the statistics are
-    not parameters. A trainer maximising ``L_D − λ·penalty`` applies weight decay ``λ``.
+    not parameters. A trainer maximising ``L_D − λ·penalty`` applies weight decay ``λ``. A custom
+    model names its weights with a ``weight_arrays()`` method; without one, every trainable array of
+    two or more dimensions counts as a weight (matrices and kernels; vectors are taken for biases).
     """
-    return 0.5 * sum(jnp.sum(jnp.square(w)) for w in model.weight_arrays())
+    return 0.5 * sum(jnp.sum(jnp.square(w)) for w in _weights_of(model))
+
+
+def _weights_of(model: RewardModel) -> tuple[jax.Array, ...]:
+    if hasattr(model, "weight_arrays"):
+        return tuple(model.weight_arrays())
+    params, _ = eqx.partition(model, trainable_filter(model))
+    return tuple(leaf for leaf in jax.tree.leaves(params) if jnp.ndim(leaf) >= 2)
 
 
 def trainable_filter(model: RewardModel) -> Any:

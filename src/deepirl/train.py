@@ -20,6 +20,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -31,10 +32,10 @@ import numpy as np
 import optax
 
 from .demos import Demonstrations
-from .errors import InputError
+from .errors import DivergedError, InputError, NotConvergedWarning
 from .maxent import MaxEntStatistics, _solve, maxent_statistics
-from .mdp import MDP, _is_concrete
-from .planning import DEFAULT_MAX_ITER
+from .mdp import MDP, GridMDP, _is_concrete, float_dtype
+from .planning import DEFAULT_MAX_ITER, VALUE_TOL, VISITATION_TOL
 from .rewards import (
     FEATURE_TRANSFORMS,
     ConvReward,
@@ -65,7 +66,11 @@ __all__ = [
 class Problem(eqx.Module):
     """What every IRL method learns from: an MDP, per-state features and demonstrations.
 
-    ``features`` is ``[S, D]`` or a map ``[H, W, D]`` (row-major, ``H * W = S``).
+    ``features`` is ``[S, D]`` (one row per state, in state order) or a map ``[H, W, D]``. On a
+    :class:`~deepirl.GridMDP` a map must have the grid's shape exactly, ``(height, width, D)``: a
+    transposed ``[W, H, D]`` array is refused even though it has as many cells. On other MDPs a map
+    is read row-major (``H * W = S``). Integer and boolean features are converted to the float dtype
+    (:func:`deepirl.mdp.float_dtype`); non-finite features are refused, naming the first bad entry.
     """
 
     mdp: MDP
@@ -73,21 +78,42 @@ class Problem(eqx.Module):
     demos: Demonstrations
 
     def __init__(self, mdp: MDP, features: Any, demos: Demonstrations):
-        features = jnp.asarray(features)
-        if features.ndim not in (2, 3):
-            raise InputError(f"features must be [S, D] or [H, W, D], got shape {tuple(features.shape)}")
-        states = math.prod(features.shape[:-1])
-        if states != mdp.num_states:
-            raise InputError(f"features describe {states} states but the MDP has {mdp.num_states}")
-        if _is_concrete(features) and not bool(jnp.all(jnp.isfinite(features))):
-            bad = np.argwhere(~np.isfinite(np.asarray(features)))[0]
-            raise InputError(f"features are not finite at index {tuple(int(i) for i in bad)}")
+        features = _checked_features(mdp, features)
         demos.validate(mdp)
         self.mdp, self.features, self.demos = mdp, features, demos
 
     @property
     def feature_depth(self) -> int:
         return self.features.shape[-1]
+
+
+def _checked_features(mdp: MDP, features: Any) -> jax.Array:
+    """``features`` as a float array of a shape that fits ``mdp`` (see :class:`Problem`)."""
+    features = jnp.asarray(features)
+    if not (jnp.issubdtype(features.dtype, jnp.floating) or jnp.issubdtype(features.dtype, jnp.integer)
+            or features.dtype == jnp.bool_):
+        raise InputError(f"features must be real numbers, got dtype {features.dtype}")
+    if not jnp.issubdtype(features.dtype, jnp.floating):
+        features = features.astype(float_dtype())
+    if features.ndim not in (2, 3) or features.shape[-1] < 1:
+        raise InputError(f"features must be [S, D] or [H, W, D] with D >= 1, got shape {tuple(features.shape)}")
+    if features.ndim == 3 and isinstance(mdp, GridMDP) and features.shape[:2] != (mdp.height, mdp.width):
+        hint = " (transposed? maps are [H, W, D])" if features.shape[:2] == (mdp.width, mdp.height) else ""
+        raise InputError(
+            f"features are a map of {features.shape[0]} x {features.shape[1]} cells but the grid is "
+            f"{mdp.height} x {mdp.width} (height x width){hint}"
+        )
+    states = math.prod(features.shape[:-1])
+    if states != mdp.num_states:
+        raise InputError(f"features describe {states} states but the MDP has {mdp.num_states}")
+    if _is_concrete(features):
+        bad = ~np.isfinite(np.asarray(features))
+        if bad.any():
+            index = tuple(int(i) for i in np.argwhere(bad)[0])
+            where = f"cell (row {index[0]}, col {index[1]}), channel {index[2]}" if len(index) == 3 else (
+                f"state {index[0]}, channel {index[1]}")
+            raise InputError(f"features are {np.asarray(features)[index]} at {where}: features must be finite")
+    return features
 
 
 # --- configuration ---------------------------------------------------------------------------------
@@ -177,7 +203,9 @@ class TrainConfig:
     * ``patience`` / ``min_improvement``: early stop when the objective has not risen by more than
       ``min_improvement`` (absolute, in objective units) for ``patience`` iterations; 0 disables.
     * ``restarts``: random initialisations trained side by side (vmap); the best final objective wins.
-    * ``tol`` / ``max_iter``: soft value iteration and visitation tolerance (SPEC §4.1) and sweep cap.
+    * ``tol``: soft value iteration's tolerance, absolute in nats (SPEC §4.1: 1e-4);
+      ``visitation_tol``: the visitation's, relative to its total mass (1e-5; docs/conventions.md,
+      "Stopping rules"); ``max_iter``: the sweep cap of both.
     * ``chunk``: iterations per jitted call; progress, early stopping and checkpoints happen between.
     * ``checkpoint_every``: iterations between checkpoints when a checkpoint directory is given.
     * ``seed``: initialisation seed.
@@ -188,7 +216,8 @@ class TrainConfig:
     patience: int = 200
     min_improvement: float = 1e-5
     restarts: int = 1
-    tol: float = 1e-4
+    tol: float = VALUE_TOL
+    visitation_tol: float = VISITATION_TOL
     max_iter: int = DEFAULT_MAX_ITER
     chunk: int = 50
     checkpoint_every: int = 200
@@ -202,6 +231,12 @@ class TrainConfig:
                 raise InputError(f"{name} must be a positive integer, got {getattr(self, name)}")
         if int(self.patience) < 0:
             raise InputError(f"patience must be >= 0, got {self.patience}")
+        for name in ("tol", "visitation_tol"):
+            value = float(getattr(self, name))
+            if not (np.isfinite(value) and value > 0):
+                raise InputError(f"{name} must be a positive number, got {getattr(self, name)}")
+        if int(self.max_iter) < 1:
+            raise InputError(f"max_iter must be a positive integer, got {self.max_iter}")
 
 
 def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[ModelConfig, OptimiserConfig, TrainConfig]:
@@ -267,6 +302,7 @@ class StepSettings(NamedTuple):
 
     optimiser: str
     tol: float
+    visitation_tol: float
     max_iter: int
 
 
@@ -275,6 +311,8 @@ class StepRecord(eqx.Module):
     log_likelihood: jax.Array  # L_D summed over pairs
     converged: jax.Array
     sweeps: jax.Array  # soft VI + visitation sweeps
+    value_scale: jax.Array  # max|V| of the solve: divergence shows here first
+    reward_scale: jax.Array  # max|r|: what a convergent solve's values are bounded by
 
 
 def _optimiser(settings: StepSettings, learning_rate: Any) -> optax.GradientTransformation:
@@ -291,7 +329,9 @@ def train_step(state: TrainState, data: StepData, settings: StepSettings) -> tup
         return weight_decay_penalty(eqx.combine(params, data.frozen))
 
     reward, pullback = jax.vjp(rewards, state.params)
-    solved = _solve(data.mdp, reward, data.stats, state.v, state.d, settings.tol, settings.max_iter)
+    solved = _solve(
+        data.mdp, reward, data.stats, state.v, state.d, settings.tol, settings.max_iter, settings.visitation_tol
+    )
     (data_grad,) = pullback((solved.grad * data.scale).astype(reward.dtype))
     prior, prior_grad = jax.value_and_grad(penalty)(state.params)
     objective = solved.log_likelihood * data.scale - data.weight_decay * prior
@@ -308,7 +348,14 @@ def train_step(state: TrainState, data: StepData, settings: StepSettings) -> tup
         best_params,
         jnp.maximum(objective, state.best_objective),
     )
-    record = StepRecord(objective, solved.log_likelihood, solved.converged, solved.value_sweeps + solved.visitation_sweeps)
+    record = StepRecord(
+        objective,
+        solved.log_likelihood,
+        solved.converged,
+        solved.value_sweeps + solved.visitation_sweeps,
+        jnp.max(jnp.abs(solved.v)),
+        jnp.max(jnp.abs(reward)),
+    )
     return new_state, record
 
 
@@ -357,7 +404,7 @@ def step_data(problem: Problem, frozen: Any, stats: MaxEntStatistics, optimiser:
 
 
 def step_settings(optimiser: OptimiserConfig, cfg: TrainConfig) -> StepSettings:
-    return StepSettings(optimiser.name, float(cfg.tol), int(cfg.max_iter))
+    return StepSettings(optimiser.name, float(cfg.tol), float(cfg.visitation_tol), int(cfg.max_iter))
 
 
 # --- progress ----------------------------------------------------------------------------------------
@@ -393,10 +440,36 @@ class _Progress:
 # --- checkpoints ---------------------------------------------------------------------------------------
 
 
-def _fingerprint(problem: Problem, model_cfg: Any, opt: OptimiserConfig, cfg: TrainConfig) -> str:
-    """Identifies a run: a checkpoint resumes only the run that wrote it."""
+def _model_fingerprint(model: ModelConfig | Callable[..., RewardModel], template: RewardModel) -> str:
+    """What identifies the model of a run, the same in every process.
+
+    A :class:`ModelConfig` is its ``repr``. A custom builder's ``repr`` holds a memory address, so it
+    is identified by what it built from the run's seed instead: the module's structure (class and
+    field names, static values) and its initial parameters' bytes.
+    """
+    if isinstance(model, ModelConfig):
+        return repr(model)
+    digest = hashlib.sha256()
+    for path, leaf in jax.tree_util.tree_flatten_with_path(template)[0]:
+        digest.update(jax.tree_util.keystr(path).encode())
+        if isinstance(leaf, (jax.Array, np.ndarray)):
+            array = np.asarray(leaf)
+            digest.update(f"{array.dtype}{array.shape}".encode())
+            digest.update(array.tobytes())
+        elif isinstance(leaf, (bool, int, float, str, type(None))):
+            digest.update(repr(leaf).encode())
+        else:  # a function or object: its name, never its address
+            digest.update(f"{type(leaf).__module__}.{getattr(leaf, '__qualname__', type(leaf).__qualname__)}".encode())
+    structure = jax.tree_util.tree_structure(template, is_leaf=lambda x: False)
+    digest.update(type(template).__qualname__.encode())
+    digest.update(str(structure.num_leaves).encode())
+    return f"builder:{digest.hexdigest()}"
+
+
+def _fingerprint(problem: Problem, model: str, opt: OptimiserConfig, cfg: TrainConfig) -> str:
+    """Identifies a run: a checkpoint resumes only the run that wrote it (``model``: see above)."""
     parts = {
-        "model": repr(model_cfg),
+        "model": model,
         "optimiser": repr(opt),
         # Extending a run (more iterations) or checkpointing more often still resumes it.
         "train": {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("iterations", "checkpoint_every")},
@@ -423,13 +496,23 @@ def _read_checkpoint(directory: Path, like: TrainState, fingerprint: str) -> tup
     meta_path, state_path = directory / "checkpoint.json", directory / "checkpoint.eqx"
     if not (meta_path.exists() and state_path.exists()):
         return None
-    meta = json.loads(meta_path.read_text())
-    if meta.get("fingerprint") != fingerprint:
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise InputError(f"checkpoint metadata {meta_path} is not valid JSON ({error}); remove the checkpoint") from None
+    if not isinstance(meta, dict) or meta.get("fingerprint") != fingerprint:
         raise InputError(
             f"checkpoint in {directory} belongs to a different run (other data or configuration); "
             "remove it or choose another directory"
         )
-    return eqx.tree_deserialise_leaves(state_path, like), meta["history"]
+    history = meta.get("history")
+    if not isinstance(history, dict) or any(not isinstance(history.get(name), list) for name in _RECORDED):
+        raise InputError(f"checkpoint in {directory} has no complete history (written by another version?); remove it")
+    try:
+        state = eqx.tree_deserialise_leaves(state_path, like)
+    except Exception as error:  # truncated or foreign file: never resume from half a state
+        raise InputError(f"checkpoint state {state_path} cannot be read ({type(error).__name__}: {error}); remove it") from None
+    return state, history
 
 
 # --- fit -------------------------------------------------------------------------------------------------
@@ -453,6 +536,8 @@ class FitResult:
     history: dict[str, list[float]]
     all_objectives: tuple[float, ...]  # best objective of every restart
     solver_converged: bool  # every soft VI / visitation solve met its tolerance
+    unconverged_iterations: int = 0  # iterations whose solves stopped at max_iter
+    resumed_from: int = 0  # iterations restored from a checkpoint (0: a fresh run)
 
 
 def _initial_state(models, optimiser, problem: Problem, stats: MaxEntStatistics, batched: bool):
@@ -465,14 +550,35 @@ def _initial_state(models, optimiser, problem: Problem, stats: MaxEntStatistics,
     return TrainState(params, opt_state, v, d, params, jnp.full(shape, -jnp.inf, dtype))
 
 
+def _check_model(model: Any, problem: Problem) -> None:
+    """A model a custom builder returned must be an Equinox module mapping the features to rewards."""
+    if not isinstance(model, eqx.Module) or not callable(model):
+        raise InputError(f"the model builder returned {type(model).__name__}, not a callable equinox.Module")
+    if not jax.tree.leaves(eqx.filter(model, trainable_filter(model))):
+        raise InputError(f"the model {type(model).__name__} has no trainable floating-point arrays")
+    shape = jax.eval_shape(model, problem.features).shape
+    wanted = {(problem.mdp.num_states,), tuple(problem.features.shape[:-1])}
+    if tuple(shape) not in wanted:
+        raise InputError(
+            f"the model {type(model).__name__} maps features of shape {tuple(problem.features.shape)} to "
+            f"shape {tuple(shape)}; a reward model returns one reward per state, {' or '.join(map(str, sorted(wanted)))}"
+        )
+
+
+def _initial_keys(seed: int, restarts: int) -> jax.Array:
+    """One initialisation key per restart; the first builds the template model."""
+    return jax.random.split(jax.random.key(seed), restarts)
+
+
 def _start(problem: Problem, build: Callable[..., RewardModel], optimiser: OptimiserConfig, config: TrainConfig, seed: int):
     """The initial state and the fixed data of one run of ``problem`` from ``seed``."""
     stats = maxent_statistics(problem.mdp, problem.demos)
     transform = optimiser.build()
     batched = config.restarts > 1
-    keys = jax.random.split(jax.random.key(seed), config.restarts)
+    keys = _initial_keys(seed, config.restarts)
     # The step is written for one model; restarts differ only in their parameters.
     template = build(problem.features, key=keys[0])
+    _check_model(template, problem)
     _, frozen = eqx.partition(template, trainable_filter(template))
     models = eqx.filter_vmap(lambda k: build(problem.features, key=k))(keys) if batched else template
     state = _initial_state(models, transform, problem, stats, batched)
@@ -493,7 +599,14 @@ def fit(
     ``model`` is a :class:`ModelConfig` or any callable ``(features, *, key) -> model`` returning an
     Equinox module that maps the features to rewards. With ``checkpoint_dir`` the run saves its state
     every ``config.checkpoint_every`` iterations and resumes from there when started again. Fits of
-    the same shapes and settings share one compiled program (:func:`run_steps`).
+    the same shapes and settings share one compiled program (:func:`run_steps`). A custom builder's
+    checkpoint is identified by the model it builds from the seed (structure and initial parameters),
+    so it resumes in a new process too.
+
+    Solves that stop at ``config.max_iter`` before meeting their tolerance make the result's
+    ``solver_converged`` False and issue one :class:`~deepirl.NotConvergedWarning` at the end;
+    solves that diverge (NaN, or values growing without bound) stop training with a
+    :class:`~deepirl.DivergedError` naming the iteration and the likely cause.
     """
     build = model.build if isinstance(model, ModelConfig) else model
     state, data = _start(problem, build, optimiser, config, config.seed)
@@ -501,13 +614,16 @@ def fit(
     batched = config.restarts > 1
     chunk = min(config.chunk, config.iterations)
 
-    fingerprint = _fingerprint(problem, model if isinstance(model, ModelConfig) else build, optimiser, config)
     directory = None if checkpoint_dir is None else Path(checkpoint_dir)
     history: dict[str, list] = {name: [] for name in _RECORDED}
     if directory is not None:
+        template = build(problem.features, key=_initial_keys(config.seed, config.restarts)[0])
+        fingerprint = _fingerprint(problem, _model_fingerprint(model, template), optimiser, config)
         restored = _read_checkpoint(directory, state, fingerprint)
         if restored is not None:
             state, history = restored
+    resumed_from = len(history["objective"])
+    limits = _DivergenceLimits.of(problem.mdp, config)
 
     bar = _Progress(config.iterations, progress)
     start = time.perf_counter()
@@ -516,8 +632,10 @@ def fit(
     while len(history["objective"]) < config.iterations:
         state, records = run_steps(state, data, None, settings, chunk, batched, False)
         take = min(chunk, config.iterations - len(history["objective"]))
+        first = len(history["objective"])
         for name in _RECORDED:
             history[name].extend(np.asarray(getattr(records, name))[:take].tolist())
+        _check_divergence(history, first, limits)
         since_checkpoint += take
         bar.update(
             len(history["objective"]),
@@ -533,7 +651,77 @@ def fit(
     bar.close()
     if directory is not None:
         _write_checkpoint(directory, state, history, fingerprint)
-    return _result(data.frozen, state, history, batched, stopped_early, time.perf_counter() - start)
+    result = _result(data.frozen, state, history, batched, stopped_early, time.perf_counter() - start)
+    result = dataclasses.replace(result, resumed_from=resumed_from)
+    _warn_unconverged(result, config, "fit")
+    return result
+
+
+# --- divergence and non-convergence ------------------------------------------------------------------------
+
+
+class _DivergenceLimits(NamedTuple):
+    """What a run's solves may reach before they count as diverged."""
+
+    max_iter: int
+    log_actions: float
+    discount: float
+
+    @classmethod
+    def of(cls, mdp: MDP, config: TrainConfig) -> "_DivergenceLimits":
+        return cls(int(config.max_iter), math.log(mdp.num_actions), float(np.max(np.asarray(mdp.discount))))
+
+
+def _divergence_cause(limits: _DivergenceLimits) -> str:
+    if limits.discount >= 1.0:
+        return (
+            "with discount = 1 the soft values are finite only when every path reaches a terminal state "
+            f"and the costs outweigh the entropy (log A = {limits.log_actions:.2f} per step); use a discount "
+            "below 1, or terminal states that every path reaches"
+        )
+    return "the rewards grew without bound: lower the learning rate or raise the weight decay"
+
+
+def _check_divergence(history: dict[str, list], first: int, limits: _DivergenceLimits) -> None:
+    """Raise :class:`DivergedError` at the first new iteration whose solve ran away.
+
+    Diverged means: a non-finite objective, log-likelihood or value, or (discount 1) a solve that
+    stopped at ``max_iter`` with values of at least half the largest magnitude ``max_iter`` sweeps
+    could build, ``max_iter · (max|r| + log A)`` — the values grew by a fixed amount every sweep.
+    A solve that merely had not converged yet is not divergence (that is a warning, at the end).
+    """
+    for t in range(first, len(history["objective"])):
+        scalars = [np.asarray(history[name][t], np.float64) for name in ("objective", "log_likelihood", "value_scale")]
+        unconverged = ~np.asarray(history["converged"][t], bool)
+        # Below discount 1 soft value iteration is a contraction: its values cannot run away.
+        runaway = unconverged & (limits.discount >= 1.0) & (
+            scalars[2] >= 0.5 * limits.max_iter * (np.asarray(history["reward_scale"][t], np.float64) + limits.log_actions)
+        )
+        if not all(np.all(np.isfinite(x)) for x in scalars):
+            what = "the objective or the soft values are not finite (NaN or infinite)"
+        elif np.any(runaway):
+            what = (f"the soft values grew without bound (max |V| = {float(np.max(scalars[2])):.3g} after "
+                    f"{limits.max_iter} sweeps)")
+        else:
+            continue
+        raise DivergedError(f"training diverged at iteration {t + 1}: {what}. Likely cause: {_divergence_cause(limits)}")
+
+
+def _unconverged_count(history: dict[str, list]) -> int:
+    return int(sum(not bool(np.all(flags)) for flags in history["converged"]))
+
+
+def _warn_unconverged(result: "FitResult", config: TrainConfig, what: str) -> None:
+    if result.solver_converged:
+        return
+    warnings.warn(
+        f"{what}: the soft value iteration or visitation solves of {result.unconverged_iterations} of "
+        f"{result.iterations} iterations stopped at max_iter = {config.max_iter} sweeps before meeting their "
+        "tolerance, so those gradients are inexact; raise TrainConfig.max_iter, loosen tol / visitation_tol, "
+        "or check the discount (with discount 1 every path must reach a terminal state)",
+        NotConvergedWarning,
+        stacklevel=3,
+    )
 
 
 def _stack(trees: list[Any], what: str) -> Any:
@@ -585,6 +773,7 @@ def fit_many(
     histories = [{name: [] for name in _RECORDED} for _ in range(count)]
     active = np.ones(count, bool)
     stopped_early = np.zeros(count, bool)
+    limits = [_DivergenceLimits.of(problem.mdp, config) for problem in problems]
 
     bar = _Progress(count * config.iterations, progress)
     start = time.perf_counter()
@@ -594,8 +783,13 @@ def fit_many(
         for w in np.flatnonzero(active):
             history = histories[w]
             take = min(chunk, config.iterations - len(history["objective"]))
+            first = len(history["objective"])
             for name in _RECORDED:
                 history[name].extend(host[name][:take, w].tolist())
+            try:
+                _check_divergence(history, first, limits[w])
+            except DivergedError as error:
+                raise DivergedError(f"fit_many, problem {w}: {error}") from None
             if len(history["objective"]) >= config.iterations:
                 active[w] = False
             elif config.patience and _stalled(history["objective"], config.patience, config.min_improvement):
@@ -608,13 +802,16 @@ def fit_many(
     bar.close()
     seconds = (time.perf_counter() - start) / count
     pick = lambda tree, w: jax.tree.map(lambda x: x[w], tree)  # noqa: E731
-    return [
+    results = [
         _result(pick(data.frozen, w), pick(state, w), histories[w], batched, bool(stopped_early[w]), seconds)
         for w in range(count)
     ]
+    for w, result in enumerate(results):
+        _warn_unconverged(result, config, f"fit_many, problem {w}")
+    return results
 
 
-_RECORDED = ("objective", "log_likelihood", "sweeps", "converged")
+_RECORDED = ("objective", "log_likelihood", "sweeps", "converged", "value_scale", "reward_scale")
 
 
 def _stalled(objectives: list, patience: int, min_improvement: float) -> bool:
@@ -651,4 +848,5 @@ def _result(static, state: TrainState, history: dict, batched: bool, stopped_ear
         history={"objective": objective_history, "log_likelihood": column("log_likelihood"), "sweeps": column("sweeps")},
         all_objectives=tuple(float(x) for x in objectives),
         solver_converged=bool(np.all(np.asarray(history["converged"]))),
+        unconverged_iterations=_unconverged_count(history),
     )

@@ -74,6 +74,7 @@ from ..benchmarks.world import check_bool, check_int, check_real, resolve_config
 from ..demos import Demonstrations
 from ..errors import InputError
 from ..maxent import maxent_gradient, maxent_log_likelihood
+from ..maxent import visitation_tol_for as _visitation_tol
 from ..mdp import MDP
 from ..planning import _working_dtype
 from ..rewards import _prepare_features
@@ -117,7 +118,8 @@ class GPIRLConfig:
     * ``max_iterations`` — L-BFGS iterations per run: 2000 ([TK] MaxIter).
     * ``memory_size`` — L-BFGS corrections: 100 (minFunc ``Corr`` default).
     * ``jitter`` — added to ``K_uu``'s diagonal, relative to β: 1e-6 (ours; see the module docstring).
-    * ``solver_tolerance`` — soft value iteration / visitation tolerance: 1e-4 (SPEC §4.1).
+    * ``solver_tolerance`` — soft value iteration's tolerance, 1e-4 nats (SPEC §4.1); the visitation
+      solves to a tenth of it relative to its mass (:func:`deepirl.maxent.visitation_tol_for`).
     * ``seed`` — seed of the top-up states and the initial ``u``: 0 (SPEC §2.6).
     """
 
@@ -317,7 +319,7 @@ def _objective(mdp, features, inducing, demos, params, noise, jitter, init_v, in
         return (reward, log_prior), fallback
 
     (reward, log_prior), pull, fallback = jax.vjp(parts, params, has_aux=True)
-    solve = maxent_gradient(mdp, reward, demos, tol=tol, init_v=init_v, init_d=init_d)
+    solve = maxent_gradient(mdp, reward, demos, tol=tol, visitation_tol=_visitation_tol(tol), init_v=init_v, init_d=init_d)
     (grad,) = pull((solve.grad, jnp.ones_like(log_prior)))
     value = -(solve.log_likelihood + log_prior)
     grad = jax.tree_util.tree_map(jnp.negative, grad)
@@ -333,7 +335,7 @@ def _line_search_value(mdp, features, inducing, demos, noise, jitter, init_v, in
 
     def value(params):
         reward, log_prior, _ = _reward_and_log_prior(features, inducing, params, noise, jitter)
-        log_likelihood = maxent_log_likelihood(mdp, reward, demos, tol=tol, init_v=init_v, init_d=init_d)
+        log_likelihood = maxent_log_likelihood(mdp, reward, demos, tol=tol, visitation_tol=_visitation_tol(tol), init_v=init_v, init_d=init_d)
         return -(log_likelihood + log_prior)
 
     return value

@@ -60,6 +60,7 @@ from ..benchmarks.world import check_bool, check_int, check_real, resolve_config
 from ..demos import Demonstrations
 from ..errors import InputError
 from ..maxent import maxent_gradient, maxent_log_likelihood
+from ..maxent import visitation_tol_for as _visitation_tol
 from ..mdp import MDP, GridMDP, _is_concrete
 from ..planning import _working_dtype
 from ..rewards import _matmul_last_axis, _prepare_features
@@ -86,8 +87,9 @@ class LinearMaxEntConfig:
     * ``progress_tolerance`` — stop when a step's ``max|Δw|`` falls below it: 1e-9 (minFunc
       ``progTol``/TolX default).
     * ``memory_size`` — L-BFGS corrections kept: 100 (minFunc ``Corr`` default).
-    * ``solver_tolerance`` — max-norm tolerance of soft value iteration and the visitation solve:
-      1e-4 (SPEC §4.1, [TK] ``linearvalueiteration``).
+    * ``solver_tolerance`` — soft value iteration's tolerance (absolute, in nats): 1e-4 (SPEC §4.1,
+      [TK] ``linearvalueiteration``); the visitation solves to a tenth of it relative to its mass
+      (:func:`deepirl.maxent.visitation_tol_for`, docs/conventions.md "Stopping rules").
     * ``seed`` — seed of the ``Uniform(0, 1)`` initial weights: 0 (SPEC §2.6, every algorithm
       reseeds to its ``seed`` parameter, default 0).
     """
@@ -188,7 +190,7 @@ def design_matrix(features: jax.Array, constant_feature: bool) -> jax.Array:
 
 def _objective(mdp, design, demos, weights, l1, init_v, init_d, tol) -> LinearMaxEntObjective:
     """``J``, ``∇J`` via ``maxent_gradient`` (traceable: validation is skipped under ``jit``)."""
-    solve = maxent_gradient(mdp, design @ weights, demos, tol=tol, init_v=init_v, init_d=init_d)
+    solve = maxent_gradient(mdp, design @ weights, demos, tol=tol, visitation_tol=_visitation_tol(tol), init_v=init_v, init_d=init_d)
     value = -(solve.log_likelihood - l1 * jnp.sum(jnp.abs(weights)))
     grad = -(design.T @ solve.grad - l1 * jnp.sign(weights))
     return LinearMaxEntObjective(value, grad, solve.v, solve.visitation)
@@ -202,7 +204,7 @@ def _line_search_value(mdp, design, demos, l1, init_v, init_d, tol):
     """
 
     def value(weights):
-        log_likelihood = maxent_log_likelihood(mdp, design @ weights, demos, tol=tol, init_v=init_v, init_d=init_d)
+        log_likelihood = maxent_log_likelihood(mdp, design @ weights, demos, tol=tol, visitation_tol=_visitation_tol(tol), init_v=init_v, init_d=init_d)
         return -(log_likelihood - l1 * jnp.sum(jnp.abs(weights)))
 
     return value
