@@ -22,8 +22,16 @@ TRAIN = ["train", *SMALL, "--features", "continuous", "--demos", "8", "--iterati
 METRIC_KEYS = {
     "evd_train", "evd_transfer", "evd_transfer_all", "log_likelihood", "log_likelihood_mean",
     "reward_correlation", "seconds", "seconds_total", "train_scores", "transfer_seeds", "transfer_scores",
-    "fit", "config",
+    "fit", "converged", "convergence", "warnings", "config",
 }
+
+
+def config_only(err):
+    """True when a train run's stderr is its effective configuration and nothing else."""
+    lines = err.strip().splitlines()
+    return bool(lines) and lines[0].startswith("deepirl train: run: ") and all(
+        line.startswith("deepirl train: ") for line in lines
+    )
 
 
 def run(args, capsys):
@@ -85,14 +93,14 @@ def test_train_outputs_rebuild_the_run(trained, tmp_path, capsys):
 def test_train_prints_a_summary(tmp_path, capsys):
     status, out, err = run(["train", *SMALL, "--features", "continuous", "--demos", "4", "--iterations", "5",
                             "--hidden", "4", "--out", tmp_path], capsys)
-    assert status == 0 and err == ""
+    assert status == 0 and config_only(err), err
     assert "EVD train" in out and "transfer" in out and str(tmp_path / "reward.png") in out
 
 
 def test_train_maxent(tmp_path, capsys):
     status, out, err = run(["train", *SMALL, "--features", "continuous", "--algo", "maxent", "--demos", "8",
                             "--iterations", "20", "--out", tmp_path], capsys)
-    assert status == 0 and err == "", err
+    assert status == 0 and config_only(err), err
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["config"]["algo"] == "maxent" and metrics["config"]["maxent"]["max_iterations"] == 20
     assert 0 < metrics["fit"]["iterations"] <= 20
@@ -105,7 +113,7 @@ def test_train_maxent(tmp_path, capsys):
 def test_train_gpirl_and_reload_its_model(tmp_path, capsys, features, warped):
     status, out, err = run(["train", *SMALL, "--features", features, "--algo", "gpirl", "--demos", "8",
                             "--iterations", "15", "--out", tmp_path], capsys)
-    assert status == 0 and err == "", err
+    assert status == 0 and config_only(err), err
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["config"]["algo"] == "gpirl" and metrics["config"]["gpirl"]["warp"] is warped
     info = read_model_info(tmp_path / "model")["model"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import equinox as eqx
 import jax
@@ -11,10 +12,12 @@ import numpy as np
 import pytest
 
 from deepirl.baselines import LinearMaxEntResult
+from deepirl.errors import DeepIRLWarning, InputError
 from deepirl.rewards import ConvReward, FeatureScaler, LinearReward, MLPReward, StandardisedReward
 from deepirl.saved import (
     FORMAT_VERSION,
     atomic_write,
+    check_features,
     feature_depth,
     load_model,
     predict,
@@ -110,8 +113,11 @@ def test_predict_rejects_wrong_depth_and_layout():
     with pytest.raises(ValueError, match="got shape \\(3,\\)"):
         predict(_maxent_result(True), np.ones(3))
     # A convolution has no meaning without the spatial layout.
-    with pytest.raises(ValueError, match="ConvReward expects features \\[H, W, D\\]"):
+    with pytest.raises(ValueError, match=r"ConvReward expects features \[H, W, 3\] \(a map\), got shape \(16, 3\)"):
         predict(ConvReward(DEPTH, (4,), key=KEY), _features((16, DEPTH)))
+    # A depth mismatch names both depths.
+    with pytest.raises(InputError, match="depth 5, the model's is 3"):
+        predict(LinearReward(DEPTH, key=KEY), _features((6, 5)))
 
 
 def test_missing_directory_and_files_name_the_path(tmp_path):
@@ -197,3 +203,98 @@ def test_unsupported_model_and_metadata_write_nothing(tmp_path):
     (tmp_path / "file").write_text("x")
     with pytest.raises(ValueError, match="exists and is not a directory"):
         save_model(LinearReward(DEPTH, key=KEY), tmp_path / "file")
+
+
+# --- features that would predict a silent NaN, or not numbers at all ---------------------------------
+
+
+@pytest.mark.parametrize(
+    "shape, cell, message",
+    [
+        ((4, 5, DEPTH), (2, 3, 1), "features are not finite at row 2, col 3, channel 1 (nan)"),
+        ((20, DEPTH), (7, 2), "features are not finite at state 7, channel 2 (nan)"),
+    ],
+)
+def test_non_finite_features_name_their_first_cell(shape, cell, message):
+    features = np.array(_features(shape))  # writable
+    features[cell] = np.nan
+    features[-1, ..., 0] = np.inf  # a later bad cell: only the first is named, the count says the rest
+    with pytest.raises(InputError) as error:
+        predict(MLPReward(DEPTH, (4,), key=KEY), features, name="F.npy")
+    assert str(error.value).startswith("F.npy: ") and message in str(error.value)
+    assert "cells in all" in str(error.value)
+
+
+def test_integer_and_boolean_features_are_converted_with_a_warning():
+    model = MLPReward(DEPTH, (4,), key=KEY)
+    counts = np.arange(4 * 4 * DEPTH).reshape(4, 4, DEPTH) % 3
+    with pytest.warns(DeepIRLWarning, match="int64 features converted to float32"):
+        reward = predict(model, counts)
+    np.testing.assert_array_equal(reward, predict(model, counts.astype(np.float32)))
+    with pytest.warns(DeepIRLWarning, match="bool features converted"):
+        assert check_features(model, counts > 0).dtype == np.float32
+
+
+@pytest.mark.parametrize(
+    "features, message",
+    [
+        (np.full((3, 3, DEPTH), "1"), "features must be real numbers, got dtype <U1"),
+        (np.ones((3, 3, DEPTH), complex), "features must be real numbers, got dtype complex128"),
+        (np.ones((3, 3, DEPTH), object), "features must be real numbers, got dtype object"),
+        (np.ones((0, DEPTH)), "no states"),
+        (np.full((2, 2, DEPTH), 1e39), "features overflow float32 at row 0, col 0, channel 0 (1e+39)"),
+    ],
+)
+def test_features_that_are_not_real_finite_numbers_are_refused(features, message):
+    with pytest.raises(InputError, match=re.escape(message)):
+        predict(LinearReward(DEPTH, key=KEY), features)
+
+
+def test_log1p_features_below_minus_one_are_refused_not_nan():
+    model = StandardisedReward(FeatureScaler(jnp.zeros(DEPTH), jnp.ones(DEPTH), "log1p"), LinearReward(DEPTH, key=KEY))
+    features = np.zeros((3, 3, DEPTH))
+    features[1, 2, 0] = -2.0
+    with pytest.raises(InputError, match=r"log1p feature transform needs features > -1, got row 1, col 2, channel 0 \(-2.0\)"):
+        predict(model, features)
+
+
+def test_a_non_finite_reward_from_finite_features_is_refused():
+    # Weights that overflow on large (finite) inputs: the reward would be inf, and is refused instead.
+    model = eqx.tree_at(lambda m: m.weights, LinearReward(DEPTH, key=KEY), jnp.full((DEPTH,), 1e30))
+    features = np.ones((2, 3, DEPTH), np.float32)
+    features[1, 1] = 1e20
+    with pytest.raises(InputError, match=r"reward is not finite at row 1, col 1 \(inf\) although the features are finite"):
+        predict(model, features)
+
+
+# --- damaged model directories: one InputError naming the file ----------------------------------------
+
+
+def test_binary_garbage_in_model_json(tmp_path):
+    save_model(LinearReward(DEPTH, key=KEY), tmp_path)
+    (tmp_path / "model.json").write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(InputError, match=f"{tmp_path / 'model.json'} is not a text file"):
+        load_model(tmp_path)
+
+
+def test_invalid_model_description_names_the_file(tmp_path):
+    save_model(MLPReward(DEPTH, (4,), key=KEY), tmp_path)
+    _edit_description(tmp_path, model={"class": "MLPReward", "in_features": DEPTH, "hidden": "ab"})
+    with pytest.raises(InputError, match=f"{tmp_path / 'model.json'} has an invalid model description .*hidden"):
+        load_model(tmp_path)
+    _edit_description(tmp_path, model={"class": "MLPReward", "in_features": DEPTH, "hidden": [4]}, dtype="float99")
+    with pytest.raises(InputError, match="invalid model description"):
+        load_model(tmp_path)
+
+
+def test_truncated_weights_and_a_missing_digest(tmp_path):
+    save_model(MLPReward(DEPTH, (4,), key=KEY), tmp_path)
+    weights = tmp_path / "weights.eqx"
+    weights.write_bytes(weights.read_bytes()[:40])
+    with pytest.raises(InputError, match=f"{weights} does not match .*truncated"):
+        load_model(tmp_path)
+    record = json.loads((tmp_path / "model.json").read_text())
+    del record["weights_sha256"]
+    (tmp_path / "model.json").write_text(json.dumps(record))
+    with pytest.raises(InputError, match='has no "weights_sha256"'):
+        load_model(tmp_path)

@@ -25,6 +25,7 @@ import hashlib
 import io
 import json
 import os
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
@@ -37,7 +38,7 @@ import numpy as np
 from .baselines.gpirl import GPIRLParams, GPIRLResult
 from .baselines.linear_maxent import LinearMaxEntResult
 from .baselines.npbfirl import NPBFIRLResult
-from .errors import InputError
+from .errors import DeepIRLWarning, InputError
 from .rewards import ConvReward, FeatureScaler, LinearReward, MLPReward, StandardisedReward
 
 __all__ = [
@@ -48,6 +49,7 @@ __all__ = [
     "load_model",
     "read_model_info",
     "predict",
+    "check_features",
     "feature_depth",
     "atomic_write",
     "write_json",
@@ -297,7 +299,9 @@ def read_model_info(directory: str | os.PathLike) -> dict[str, Any]:
     if not path.is_file():
         raise InputError(f"no saved model at {directory}: {path} is missing")
     try:
-        record = json.loads(path.read_text())
+        record = json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as error:  # a binary file under the JSON name
+        raise InputError(f"{path} is not a text file ({error.reason} at byte {error.start})") from None
     except json.JSONDecodeError as error:
         raise InputError(f"{path} is not valid JSON ({error})") from None
     if not isinstance(record, dict) or record.get("format") != FORMAT:
@@ -317,12 +321,17 @@ def load_model(directory: str | os.PathLike) -> SavedModel:
     if not weights.is_file():
         raise InputError(f"no saved model at {directory}: {weights} is missing")
     data = weights.read_bytes()
-    if hashlib.sha256(data).hexdigest() != record.get("weights_sha256"):
-        raise InputError(f"{weights} does not match {directory / MODEL_FILE} (an interrupted or mixed save)")
+    if "weights_sha256" not in record:
+        raise InputError(f"{directory / MODEL_FILE} has no \"weights_sha256\": cannot check {weights} against it")
+    if hashlib.sha256(data).hexdigest() != record["weights_sha256"]:
+        raise InputError(
+            f"{weights} does not match {directory / MODEL_FILE} (truncated, changed, or from an interrupted or mixed save)"
+        )
     try:
         skeleton = _skeleton(record["model"], jnp.dtype(record["dtype"]))
-    except (KeyError, TypeError) as error:
-        raise InputError(f"{directory / MODEL_FILE} has an incomplete model description ({error!r})") from None
+    except (KeyError, TypeError, ValueError) as error:  # ValueError: InputError from a builder too
+        detail = str(error) if isinstance(error, InputError) else repr(error)
+        raise InputError(f"{directory / MODEL_FILE} has an invalid model description ({detail})") from None
     try:
         # Equinox refuses a stored array whose shape differs from the skeleton's.
         return eqx.tree_deserialise_leaves(io.BytesIO(data), skeleton)
@@ -340,17 +349,96 @@ def feature_depth(model: SavedModel) -> int:
     return model.in_features
 
 
-def predict(model: SavedModel, features: Any) -> np.ndarray:
+def _cell(index: tuple[int, ...], names: tuple[str, ...]) -> str:
+    """``row 2, col 0, channel 1``: a cell named by its axes (docs/conventions.md)."""
+    return ", ".join(f"{name} {int(i)}" for name, i in zip(names, index))
+
+
+#: Axis names of features and rewards by their number of axes: maps ``[H, W, D]`` / ``[H, W]``,
+#: per-state arrays ``[S, D]`` / ``[S]``.
+FEATURE_AXES = {3: ("row", "col", "channel"), 2: ("state", "channel")}
+REWARD_AXES = {2: ("row", "col"), 1: ("state",)}
+
+
+def _first_bad(bad: np.ndarray, values: np.ndarray, axes: dict[int, tuple[str, ...]] = FEATURE_AXES) -> str:
+    """``row 2, col 0, channel 1 (nan); 7 cells in all`` for the first True cell of ``bad``."""
+    first = tuple(np.argwhere(bad)[0])
+    count = int(bad.sum())
+    more = f"; {count} cells in all" if count > 1 else ""
+    return f"{_cell(first, axes[bad.ndim])} ({values[first].item()!r}){more}"
+
+
+def check_features(model: SavedModel, features: Any, *, name: str = "features") -> np.ndarray:
+    """``features`` as an array of the model's float dtype, after the checks :func:`predict` makes.
+
+    Refused with an :class:`InputError` that starts with ``name`` (a file name, say): anything but
+    real numbers (strings, objects, complex), a layout other than ``[H, W, D]`` / ``[S, D]``, a depth
+    other than the model's, no states, and a non-finite value (named by its first cell), including a
+    finite value that overflows the model's dtype. Integer and boolean features (0/1 indicators, counts)
+    are converted with a :class:`~deepirl.DeepIRLWarning`: the model computes in floating point, and
+    an integer array is as often a wrong file as an intended input.
+    """
+    features = np.asarray(features)
+    # Kinds: b bool, i/u integers, f floats. Complex, strings, objects, dates have no meaning here.
+    if features.dtype.kind not in "biuf":
+        raise InputError(f"{name}: features must be real numbers, got dtype {features.dtype}")
+    depth = feature_depth(model)
+    if features.ndim not in (2, 3) or features.shape[-1] != depth:
+        got = f": depth {features.shape[-1]}, the model's is {depth}" if features.ndim in (2, 3) else ""
+        raise InputError(
+            f"{name}: the model expects features [H, W, {depth}] or [S, {depth}], "
+            f"got shape {tuple(features.shape)}{got}"
+        )
+    inner = getattr(model, "model", model)  # a StandardisedReward's network
+    if isinstance(inner, ConvReward) and features.ndim != 3:
+        # Per-state rows have no spatial layout for the convolutions to use.
+        raise InputError(f"{name}: a ConvReward expects features [H, W, {depth}] (a map), got shape {tuple(features.shape)}")
+    if features.size == 0:
+        raise InputError(f"{name}: no states (shape {tuple(features.shape)})")
+    dtype = np.dtype(_model_dtype(model))
+    if features.dtype.kind in "biu":
+        warnings.warn(
+            f"{name}: {features.dtype} features converted to {dtype}, the model's dtype", DeepIRLWarning, stacklevel=3
+        )
+    else:
+        bad = ~np.isfinite(features)
+        if bad.any():
+            raise InputError(f"{name}: features are not finite at {_first_bad(bad, features)}")
+    with np.errstate(over="ignore"):
+        converted = features.astype(dtype)
+    overflow = ~np.isfinite(converted)
+    if overflow.any():
+        raise InputError(f"{name}: features overflow {dtype} at {_first_bad(overflow, features)}")
+    _check_transform_domain(model, converted, name)
+    return converted
+
+
+def _check_transform_domain(model: SavedModel, features: np.ndarray, name: str) -> None:
+    """A ``log1p`` feature transform is defined for features > -1 only; below, the reward is NaN."""
+    scaler = getattr(model, "scaler", None)
+    if isinstance(scaler, FeatureScaler) and scaler.transform == "log1p":
+        bad = ~(features > -1)
+        if bad.any():
+            raise InputError(
+                f"{name}: the model's log1p feature transform needs features > -1, got {_first_bad(bad, features)}"
+            )
+
+
+def predict(model: SavedModel, features: Any, *, name: str = "features") -> np.ndarray:
     """The model's reward for ``features``: ``[H, W, D] → [H, W]`` or ``[S, D] → [S]``, any size.
 
     ``D`` must be the model's feature depth; a :class:`~deepirl.ConvReward` needs a map ``[H, W, D]``.
+    The features are checked by :func:`check_features` (errors start with ``name``). A reward that is
+    not finite all the same (finite features too large for the network) is an :class:`InputError`
+    naming its first cell, never a NaN in the result.
     """
-    features = np.asarray(features)
-    depth = feature_depth(model)
-    if features.ndim not in (2, 3) or features.shape[-1] != depth:
+    features = check_features(model, features, name=name)
+    reward = np.asarray(model(jnp.asarray(features)))
+    bad = ~np.isfinite(reward)
+    if bad.any():
+        first = tuple(np.argwhere(bad)[0])
         raise InputError(
-            f"the model expects features [H, W, {depth}] or [S, {depth}], got shape {tuple(features.shape)}"
+            f"{name}: the model's reward is not finite at {_first_bad(bad, reward, REWARD_AXES)} although the "
+            f"features are finite; features there: {features[first].tolist()}"
         )
-    if not np.issubdtype(features.dtype, np.number) and features.dtype != bool:
-        raise InputError(f"features must be numbers, got dtype {features.dtype}")
-    return np.asarray(model(jnp.asarray(features)))
+    return reward
