@@ -165,7 +165,7 @@ def test_configuration_errors():
         OptimiserConfig(name="nope")
     with pytest.raises(ValueError, match="unknown model kind"):
         ModelConfig(kind="transformer")
-    with pytest.raises(ValueError, match="iterations must be a positive integer"):
+    with pytest.raises(ValueError, match="iterations must be at least 1"):
         TrainConfig(iterations=0)
     grid = deepirl.grid_mdp(3, 3)
     demos = deepirl.Demonstrations([[0]], [[0]])

@@ -174,12 +174,14 @@ def _change(new: jax.Array, old: jax.Array, tol: Any, rule: str) -> jax.Array:
     """How far the update is above the stopping threshold of ``rule``: converged when <= 0.
 
     The dtype's resolution, ``_ULPS · eps`` of the largest (or, for ``"mass"``, the total) magnitude,
-    is added to the threshold. Entries both infinite (same sign) change by 0; values beyond
-    ``sqrt(max)`` (the goal solver's stand-ins for -inf) are ignored; NaN never converges.
+    is added to the threshold. Entries both infinite (same sign) change by 0; NaN never converges.
+    Under the absolute rule (values in nats) values below ``-sqrt(max)`` are the goal solver's
+    stand-ins for -inf and are ignored; the other rules take every finite value as it is (a
+    visitation of mass 1e20 is still a visitation).
     """
     info = jnp.finfo(new.dtype)
     magnitude = jnp.abs(new)
-    real = magnitude < jnp.sqrt(info.max)
+    real = (new > -jnp.sqrt(info.max)) if rule == "absolute" else jnp.isfinite(new)
     same = new == old  # covers -inf == -inf
     diff = jnp.where(same | ~real, 0.0, jnp.abs(new - old))
     diff = jnp.where(jnp.isnan(diff), jnp.inf, diff)

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from .benchmarks.world import check_int, check_real
 from .demos import Demonstrations
 from .errors import DivergedError, InputError, NotConvergedWarning
 from .maxent import MaxEntStatistics, _solve, maxent_statistics
@@ -89,10 +90,15 @@ class Problem(eqx.Module):
 
 def _checked_features(mdp: MDP, features: Any) -> jax.Array:
     """``features`` as a float array of a shape that fits ``mdp`` (see :class:`Problem`)."""
-    features = jnp.asarray(features)
-    if not (jnp.issubdtype(features.dtype, jnp.floating) or jnp.issubdtype(features.dtype, jnp.integer)
-            or features.dtype == jnp.bool_):
+    if not isinstance(features, jax.Array):
+        try:
+            features = np.asarray(features)
+        except (TypeError, ValueError) as error:  # ragged nested lists and the like
+            raise InputError(f"features must be a rectangular array of real numbers: {error}") from None
+    if not (np.issubdtype(features.dtype, np.floating) or np.issubdtype(features.dtype, np.integer)
+            or features.dtype == np.bool_):
         raise InputError(f"features must be real numbers, got dtype {features.dtype}")
+    features = jnp.asarray(features)
     if not jnp.issubdtype(features.dtype, jnp.floating):
         features = features.astype(float_dtype())
     if features.ndim not in (2, 3) or features.shape[-1] < 1:
@@ -226,17 +232,13 @@ class TrainConfig:
     def __post_init__(self):
         if self.objective not in ("mean", "sum"):
             raise InputError(f"objective must be 'mean' or 'sum', got {self.objective!r}")
-        for name in ("iterations", "restarts", "chunk", "checkpoint_every"):
-            if int(getattr(self, name)) < 1:
-                raise InputError(f"{name} must be a positive integer, got {getattr(self, name)}")
-        if int(self.patience) < 0:
-            raise InputError(f"patience must be >= 0, got {self.patience}")
+        for name in ("iterations", "restarts", "chunk", "checkpoint_every", "max_iter"):
+            object.__setattr__(self, name, check_int(name, getattr(self, name), 1))
+        object.__setattr__(self, "patience", check_int("patience", self.patience, 0))
+        object.__setattr__(self, "seed", check_int("seed", self.seed, 0))
         for name in ("tol", "visitation_tol"):
-            value = float(getattr(self, name))
-            if not (np.isfinite(value) and value > 0):
-                raise InputError(f"{name} must be a positive number, got {getattr(self, name)}")
-        if int(self.max_iter) < 1:
-            raise InputError(f"max_iter must be a positive integer, got {self.max_iter}")
+            object.__setattr__(self, name, check_real(name, getattr(self, name), 0.0, np.inf, open_low=True))
+        object.__setattr__(self, "min_improvement", check_real("min_improvement", self.min_improvement, 0.0, np.inf))
 
 
 def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[ModelConfig, OptimiserConfig, TrainConfig]:
