@@ -189,13 +189,13 @@ def test_command_errors_name_the_problem(tmp_path, capsys):
 
 def test_progress_line_counts_cells_and_estimates_the_rest():
     stream = io.StringIO()
-    with Progress(4, already_done=1, stream=stream, enabled=True) as bar:
+    with Progress(4, already_done=1, stream=stream, bar=True) as bar:
         bar.advance(failed=False)
         bar.advance(failed=True)
     text = stream.getvalue()
     assert "1/4 cells" in text and "3/4 cells, 1 failed" in text and "remaining ~0:" in text
     silent = io.StringIO()
-    with Progress(2, stream=silent) as bar:  # StringIO is not a terminal
+    with Progress(2, stream=silent, enabled=False) as bar:  # progress off: nothing at all
         bar.advance(failed=False)
     assert silent.getvalue() == ""
 

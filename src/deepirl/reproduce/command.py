@@ -1,8 +1,12 @@
 """``deepirl reproduce PRESET ... | all --out DIR [--quick] [--executor local|ray] [--workers K]``.
 
 :func:`add_parser` adds the subcommand to ``deepirl``'s subparsers; :func:`main` runs it alone.
-Errors a user can cause (an unknown preset, a directory of another profile, a stored result of
-other settings) raise ``ValueError`` with a message naming what is wrong, before any cell runs.
+Errors a user can cause (an unknown preset, a directory of another profile or a damaged manifest,
+a stored result of other settings) raise :class:`~deepirl.errors.InputError` (a ``ValueError``)
+with a message naming the file and what is wrong, before any cell runs. Progress goes to stderr
+while the sweep runs: a bar on a terminal, a line per finished cell elsewhere
+(:class:`~deepirl.reproduce.executors.Progress`). An interrupt exits with status 130 and says what
+is stored; a rerun resumes.
 """
 
 from __future__ import annotations
@@ -14,10 +18,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .executors import EXECUTORS, LocalExecutor, RayExecutor, run_sweep
+from .executors import EXECUTORS, LocalExecutor, RayExecutor, SweepInterrupted, run_sweep
 from .presets import FULL, PRESETS, QUICK, check_methods, get_preset, preset_cells
 from .report import write_report
-from .store import ResultStore
+from .store import CORRUPT_SUFFIX, ResultStore
 from ..errors import DeepIRLError, InputError
 
 __all__ = ["add_parser", "run", "main", "build_parser"]
@@ -85,13 +89,26 @@ def run(args: argparse.Namespace) -> int:
     for note in notes:
         print(f"deepirl reproduce: note: {note}", file=sys.stderr)
     store = ResultStore.open(args.out, profile, names)
-    outcome = run_sweep(cells, store, executor)
-    report = write_report(store, profile)
+    try:
+        outcome = run_sweep(cells, store, executor)
+        # The report lists the damaged cell files found, here and while it reads the store.
+        report = write_report(store, profile, notes=[f"Damaged cell file: {entry}" for entry in store.set_aside])
+    except KeyboardInterrupt as interrupt:
+        # One line, not a traceback: an interrupt is a way to stop a sweep, and every cell finished
+        # before it is already on disk (run_sweep stores each result as it arrives).
+        stored = f"{store.root / 'cells'} keeps every finished cell"
+        if isinstance(interrupt, SweepInterrupted):
+            done = interrupt.outcome
+            stored = (f"{len(done.computed)} cells computed and {len(done.failed)} failed in this run are stored "
+                      f"in {store.root / 'cells'}")
+        print(f"deepirl reproduce: interrupted; {stored}: rerun the same command to compute the rest", file=sys.stderr)
+        return 130  # the shell's status for SIGINT
     for cell, error in outcome.failed:
         print(f"deepirl reproduce: cell {cell.id} failed: {error}", file=sys.stderr)
+    damaged = f", {len(store.set_aside)} damaged cell files set aside (*{CORRUPT_SUFFIX})" if store.set_aside else ""
     print(
         f"{len(cells)} cells ({', '.join(names)}, {profile.name} profile): {len(outcome.skipped)} already done, "
-        f"{len(outcome.computed)} computed, {len(outcome.failed)} failed -> {report}"
+        f"{len(outcome.computed)} computed, {len(outcome.failed)} failed{damaged} -> {report}"
     )
     return 1 if outcome.failed else 0
 
@@ -102,4 +119,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return run(build_parser().parse_args(argv))
     except DeepIRLError as error:  # bad input; anything else is a bug and keeps its traceback
         print(f"deepirl reproduce: error: {error}", file=sys.stderr)
+        return 1
+    except OSError as error:  # a file the store does not wrap (the report's, say), as `deepirl` reports it
+        where = f": {error.filename}" if error.filename else ""
+        print(f"deepirl reproduce: error: {error.strerror or error}{where}", file=sys.stderr)
         return 1

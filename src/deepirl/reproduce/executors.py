@@ -13,6 +13,7 @@ around one problem; docs/reproduce.md says what batching would need.
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 import os
 import sys
@@ -28,7 +29,7 @@ from .presets import Cell
 from .store import ResultStore
 from ..errors import InputError
 
-__all__ = ["Executor", "LocalExecutor", "RayExecutor", "Progress", "run_sweep", "SweepOutcome", "EXECUTORS"]
+__all__ = ["Executor", "LocalExecutor", "RayExecutor", "Progress", "run_sweep", "SweepOutcome", "SweepInterrupted", "EXECUTORS"]
 
 OnResult = Callable[[Cell, dict[str, Any]], None]
 
@@ -44,44 +45,112 @@ def _duration(seconds: float) -> str:
 
 
 class Progress:
-    """One line for the whole sweep — done / total, failed, elapsed, estimated remaining — redrawn
-    after every cell; silent unless ``stream`` is a terminal (or ``enabled`` is forced)."""
+    """The sweep's progress on ``stream`` (stderr by default), after every finished cell.
 
-    def __init__(self, total: int, *, already_done: int = 0, stream: TextIO | None = None, enabled: bool | None = None):
+    On a terminal: one line — done / total, failed, elapsed, estimated remaining — redrawn in place.
+    Elsewhere (a log file, ``nohup``, CI): a line per finished cell, each flushed at once, with the
+    same counts and the cell's id; at most one per ``interval`` seconds, except that a failed cell
+    and the last cell always get theirs, so a log says what failed and that the sweep ended.
+    ``bar`` forces either form (default: the bar exactly when ``stream`` is a terminal);
+    ``enabled=False`` silences both. The estimate extrapolates from the cells of this session.
+    """
+
+    def __init__(
+        self,
+        total: int,
+        *,
+        already_done: int = 0,
+        stream: TextIO | None = None,
+        enabled: bool | None = None,
+        interval: float = 10.0,
+        bar: bool | None = None,
+    ):
         self.stream = sys.stderr if stream is None else stream
-        self.enabled = self.stream.isatty() if enabled is None else enabled
+        self.enabled = True if enabled is None else enabled
+        self.bar = _is_terminal(self.stream) if bar is None else bar
+        self.interval = interval
         self.total, self.done, self.failed = total, already_done, 0
         self._first = already_done  # the ETA extrapolates from the cells computed in this session
         self.start = time.perf_counter()
+        self._last_line = -math.inf  # when the last log line was written (perf_counter)
 
-    def line(self) -> str:
+    def _counts(self) -> tuple[str, str, str]:
+        """``"12/66 cells, 1 failed"``, the elapsed time and the estimated remaining time."""
         elapsed = time.perf_counter() - self.start
         computed = self.done - self._first
         remaining = self.total - self.done
         eta = _duration(elapsed / computed * remaining) if computed else "?"
+        failed = f", {self.failed} failed" if self.failed else ""
+        return f"{self.done}/{self.total} cells{failed}", _duration(elapsed), eta
+
+    def line(self) -> str:
+        """The terminal's bar line."""
+        counts, elapsed, eta = self._counts()
         width = 24
         filled = int(width * self.done / max(self.total, 1))
-        failed = f", {self.failed} failed" if self.failed else ""
-        return f"[{'#' * filled}{'-' * (width - filled)}] {self.done}/{self.total} cells{failed}  elapsed {_duration(elapsed)}  remaining ~{eta}"
+        return f"[{'#' * filled}{'-' * (width - filled)}] {counts}  elapsed {elapsed}  remaining ~{eta}"
 
-    def advance(self, failed: bool) -> None:
+    def log_line(self, cell: Cell | None = None, error: str | None = None) -> str:
+        """The line written off a terminal after ``cell`` finished (failed with ``error`` if given)."""
+        counts, elapsed, eta = self._counts()
+        if self.done >= self.total:
+            status = f"{counts}, elapsed {elapsed}: all {self.total} cells run, the sweep is done"
+        else:
+            status = f"{counts}, elapsed {elapsed}, remaining ~{eta}"
+        if cell is None:
+            return f"deepirl reproduce: {status}"
+        if error is None:
+            return f"deepirl reproduce: {status}; finished {cell.id}"
+        first_line = error.strip().splitlines()[0] if error.strip() else "(no message)"
+        return f"deepirl reproduce: {status}; FAILED {cell.id}: {first_line}"
+
+    def advance(self, failed: bool, cell: Cell | None = None, error: str | None = None) -> None:
+        """Count one finished cell (``failed``: with ``error``) and show it."""
         self.done += 1
         self.failed += failed
-        self._draw()
+        if not self.enabled:
+            return
+        if self.bar:
+            self._draw()
+            return
+        now = time.perf_counter()
+        # A line per cell would flood a log of many short cells; a failure and the end always show.
+        if failed or self.done >= self.total or now - self._last_line >= self.interval:
+            self._write(self.log_line(cell, (error or "") if failed else None))
+            self._last_line = now
+
+    def _write(self, text: str) -> None:
+        self.stream.write(text + "\n")
+        self.stream.flush()  # a log read while the sweep runs (tail -f, CI) shows each line at once
 
     def _draw(self) -> None:
-        if self.enabled:
-            self.stream.write("\r" + self.line())
-            self.stream.flush()
+        self.stream.write("\r" + self.line())
+        self.stream.flush()
 
     def __enter__(self) -> Progress:
-        self._draw()
+        if not self.enabled:
+            return self
+        if self.bar:
+            self._draw()
+        elif self.done >= self.total:
+            self._write(f"deepirl reproduce: all {self.total} cells already done, none to compute")
+        else:
+            self._write(f"deepirl reproduce: {self.done}/{self.total} cells already done, "
+                        f"{self.total - self.done} to compute")
+        self._last_line = time.perf_counter()
         return self
 
     def __exit__(self, *exc: Any) -> None:
-        if self.enabled:
+        if self.enabled and self.bar:
             self.stream.write("\n")
             self.stream.flush()
+
+
+def _is_terminal(stream: TextIO) -> bool:
+    try:
+        return stream.isatty()
+    except (AttributeError, ValueError):  # no isatty, or a closed stream: not a terminal
+        return False
 
 
 class LocalExecutor:
@@ -115,17 +184,40 @@ class LocalExecutor:
         pool = ProcessPoolExecutor(
             max_workers=workers, mp_context=context, initializer=_start_worker, initargs=(free_cores,)
         )
+        futures: dict[Any, Cell] = {}
+        handed: set[Any] = set()
         try:
             futures = {pool.submit(run_cell_safely, cell): cell for cell in cells}
             for future in as_completed(futures):
+                handed.add(future)
                 cell = futures[future]
                 try:
                     result = future.result()
                 except Exception as error:  # noqa: BLE001 - a lost worker fails its cell, not the sweep
                     result = _lost_worker_result(cell, error)
                 on_result(cell, result)
+        except KeyboardInterrupt:
+            _store_running(futures, handed, on_result)
+            raise
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _store_running(futures: dict[Any, Cell], handed: set[Any], on_result: OnResult) -> None:
+    """After an interrupt: cancel the cells not started and store those still running as they end.
+
+    Shutting the pool down waits for the running cells in any case; storing what they return keeps
+    that work. A cell that ends in an exception here (its worker was interrupted too, as Ctrl-C
+    interrupts every process of the terminal) is not recorded: it stays pending, not failed. A
+    second interrupt stops the storing; the pool's shutdown still waits for its running cells.
+    """
+    running = [future for future in futures if future not in handed and not future.cancel()]
+    for future in as_completed(running):
+        try:
+            result = future.result()
+        except BaseException:  # noqa: BLE001 - interrupted or lost: the cell stays pending
+            continue
+        on_result(futures[future], result)
 
 
 def _cores_for(workers: int) -> list[int] | None:
@@ -216,29 +308,54 @@ class SweepOutcome:
         self.failed: list[tuple[Cell, str]] = []
 
 
+class SweepInterrupted(KeyboardInterrupt):
+    """A sweep stopped by an interrupt (Ctrl-C); :attr:`outcome` holds what it had stored by then.
+
+    A ``KeyboardInterrupt``, so code that catches that keeps working. Every cell counted in the
+    outcome is on disk: results are stored one at a time, each before the next is taken.
+    """
+
+    def __init__(self, outcome: SweepOutcome):
+        super().__init__()
+        self.outcome = outcome
+
+
 def run_sweep(
     cells: Iterable[Cell],
     store: ResultStore,
     executor: Executor | None = None,
     *,
     progress: bool | None = None,
+    stream: TextIO | None = None,
+    interval: float = 10.0,
 ) -> SweepOutcome:
-    """Compute every cell of ``cells`` that ``store`` has no finished result for, storing each on arrival."""
+    """Compute every cell of ``cells`` that ``store`` has no finished result for, storing each on arrival.
+
+    ``progress=False`` silences the progress output; otherwise it goes to ``stream`` (stderr): the
+    bar on a terminal, else a line per finished cell, at most one per ``interval`` seconds
+    (:class:`Progress`). An interrupt raises :class:`SweepInterrupted` with what was stored.
+    """
     cells = list(dict.fromkeys(cells))
     pending = store.pending(cells)  # raises first if a stored result belongs to other settings
     pending_ids = {cell.id for cell in pending}
     outcome = SweepOutcome([cell for cell in cells if cell.id not in pending_ids])
     executor = LocalExecutor() if executor is None else executor
-    with Progress(len(cells), already_done=len(outcome.skipped), enabled=progress) as bar:
+    with Progress(len(cells), already_done=len(outcome.skipped), enabled=progress, stream=stream, interval=interval) as bar:
 
         def on_result(cell: Cell, result: dict[str, Any]) -> None:
-            store.write(cell, result)
-            failed = result["record"]["status"] != "done"
+            store.write(cell, result)  # on disk before it is counted: a stop after this loses nothing
+            record = result["record"]
+            failed = record["status"] != "done"
             if failed:
-                outcome.failed.append((cell, result["record"]["error"]))
+                outcome.failed.append((cell, record.get("error", "")))
             else:
                 outcome.computed.append(cell)
-            bar.advance(failed)
+            bar.advance(failed, cell, record.get("error") if failed else None)
 
-        executor.run(pending, on_result)
+        try:
+            executor.run(pending, on_result)
+        except KeyboardInterrupt as interrupt:
+            if isinstance(interrupt, SweepInterrupted):
+                raise
+            raise SweepInterrupted(outcome) from interrupt
     return outcome
