@@ -7,7 +7,7 @@ export OMP_NUM_THREADS ?= 2
 export OPENBLAS_NUM_THREADS ?= 2
 export MKL_NUM_THREADS ?= 2
 
-.PHONY: run test bench demo install install-test clean
+.PHONY: run test test-fast bench demo install install-test clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,10 @@ run: install
 
 test: install-test
 	$(PY) -m pytest -q
+
+# While iterating: everything but the tests marked slow.
+test-fast: install-test
+	$(PY) -m pytest -q -m "not slow"
 
 bench: install
 	$(PY) bench/bench_planning.py

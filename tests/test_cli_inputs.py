@@ -448,10 +448,12 @@ class _GP:
         ("npbfirl", None, {"converged": False, "iterations": 3}, "policy-iteration solves of the MCMC chain did not converge"),
         ("deepirl", None, {"solver_converged": True}, None),
         ("deepirl", None, {"solver_converged": False}, "some solves did not converge (raise --max-iter"),
+        ("deepirl", None, {"solver_converged": False, "unconverged_iterations": 3, "iterations": 5},
+         "the solves of 3 of 5 iterations did not converge"),
     ],
 )
-def test_convergence_warning_of_every_method(tmp_path, algo, model, summary, expected):
-    note = cli.convergence_warning(algo, model, summary, tmp_path / "no-checkpoint")
+def test_convergence_warning_of_every_method(algo, model, summary, expected):
+    note = cli.convergence_warning(algo, model, summary)
     assert note == expected if expected is None else expected in note
 
 

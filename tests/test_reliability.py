@@ -241,3 +241,90 @@ def test_a_corrupted_model_directory_is_a_clear_error(saved_model, tmp_path_fact
     # A damage that left a loadable model must still predict finite rewards (or refuse).
     rewards = deepirl.predict(model, np.zeros((S, 3), np.float32))
     assert np.all(np.isfinite(rewards))
+
+
+# --- the command line -----------------------------------------------------------------------------------
+
+
+def _cli(argv, capsys) -> tuple[int, str]:
+    from deepirl.cli import main
+
+    status = main([str(a) for a in argv])
+    return status, capsys.readouterr().err
+
+
+def _one_line_cli_error(status: int, err: str) -> None:
+    assert status in (1, 2), (status, err)  # 2: a usage error, 1: bad input
+    lines = err.strip().splitlines()
+    assert lines and "Traceback" not in err, err
+    # One message, the last line; lines before it are notes (the run's configuration).
+    assert lines[-1].startswith("deepirl: error:" if status == 1 else "deepirl"), err
+    assert sum(line.startswith("deepirl: error:") for line in lines) <= 1, err
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    # Mostly the model's depth (3), so finite results are drawn as well as refusals.
+    shape=st.tuples(st.lists(st.integers(0, 6), min_size=0, max_size=3), st.sampled_from([3, 3, 3, 0, 5])).map(
+        lambda parts: (*parts[0], parts[1])),
+    dtype=st.sampled_from(["float32", "float64", "int16", "bool", "complex64", "U2"]),
+    poison=st.sampled_from([None, np.nan, np.inf, -np.inf, 1e39]),
+    container=st.sampled_from(["npy", "npz", "npz-two", "bytes"]),
+    junk=st.binary(min_size=0, max_size=40),
+)
+def test_predict_on_any_feature_file_ends_in_finite_rewards_or_one_line(
+    saved_model, tmp_path_factory, capsys, shape, dtype, poison, container, junk
+):
+    directory = tmp_path_factory.mktemp("predict")
+    features = np.ones(shape, dtype) if dtype != "U2" else np.full(shape, "ab")
+    if poison is not None and features.size and np.issubdtype(features.dtype, np.floating):
+        with np.errstate(over="ignore"):
+            features.flat[features.size // 2] = poison
+    path = directory / ("f.npy" if container in ("npy", "bytes") else "f.npz")
+    if container == "npy":
+        np.save(path, features)
+    elif container == "npz":
+        np.savez(path, features=features)
+    elif container == "npz-two":
+        np.savez(path, a=features, b=features)
+    else:
+        path.write_bytes(junk)
+    out = directory / "r.npy"
+    status, err = _cli(["predict", "--model", saved_model, "--features", path, "--out", out], capsys)
+    if status == 0:
+        rewards = np.load(out)
+        assert np.all(np.isfinite(rewards)) and rewards.shape == shape[:-1]
+    else:
+        _one_line_cli_error(status, err)
+        assert not out.exists()
+
+
+_BAD_TRAIN_OPTIONS = {
+    "--demos": ["0", "-3", "x"],
+    "--iterations": ["0", "-1", "1.5"],
+    "--lr": ["0", "-0.1", "nan", "inf"],
+    "--weight-decay": ["-1", "nan"],
+    "--size": ["0", "-2"],
+    "--seed": ["-1", "abc"],
+    "--hidden": ["0", "-4"],
+    "--features": ["nonsense"],
+    "--env": ["mazeworld"],
+    "--algo": ["qlearning"],
+    "--optimiser": ["adagradd"],
+    "--max-iter": ["0"],
+    "--restarts": ["0"],
+}
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(option=st.sampled_from(sorted(_BAD_TRAIN_OPTIONS)), data=st.data())
+def test_train_with_a_bad_option_is_one_line_and_writes_nothing(tmp_path_factory, capsys, option, data):
+    value = data.draw(st.sampled_from(_BAD_TRAIN_OPTIONS[option]))
+    args = {"--env": "objectworld", "--features": "continuous", "--algo": "deepirl", "--demos": "4",
+            "--seed": "0", "--size": "8", "--iterations": "2"}
+    args[option] = value
+    out = tmp_path_factory.mktemp("train") / "run"
+    argv = ["train", "--out", out] + [x for pair in args.items() for x in pair]
+    status, err = _cli(argv, capsys)
+    _one_line_cli_error(status, err)
+    assert not (out / "metrics.json").exists() and not (out / "model").exists()

@@ -34,7 +34,7 @@ def _start_terms(grid: deepirl.GridMDP, policy: jax.Array) -> dict[str, jax.Arra
     }
 
 
-@pytest.mark.parametrize("side", [8, 32, 128, 1024])
+@pytest.mark.parametrize("side", [8, 32, 128, pytest.param(1024, marks=pytest.mark.slow)])
 def test_visitation_is_within_the_relative_tolerance_at_every_size(side):
     grid = deepirl.grid_mdp(side, side)
     policy = _policy(grid)
@@ -52,6 +52,7 @@ def test_visitation_is_within_the_relative_tolerance_at_every_size(side):
             assert int(result.iterations) >= 10, (side, name, tol)
 
 
+@pytest.mark.slow
 def test_the_issue_case_a_start_distribution_on_a_million_states_is_solved():
     grid = deepirl.grid_mdp(1024, 1024)
     policy = _policy(grid)

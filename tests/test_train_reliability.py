@@ -148,6 +148,7 @@ _RESUME_SCRIPT = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_a_custom_builder_checkpoint_resumes_in_a_new_process(tmp_path):
     def run(iterations):
         done = subprocess.run([sys.executable, "-c", _RESUME_SCRIPT, str(tmp_path), str(iterations)],

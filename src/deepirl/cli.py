@@ -793,30 +793,18 @@ def _fit(args: argparse.Namespace, configs: dict[str, Any], world: Any, demos: A
     )
 
 
-def _unconverged_iterations(checkpoint: Path) -> tuple[int, int] | None:
-    """``(k, n)``: k of the n iterations in the checkpoint had a solve that did not converge."""
-    try:
-        history = checkpoint_history(checkpoint)
-    except InputError:
-        return None
-    if history is None or not isinstance(history.get("converged"), list):
-        return None
-    flags = [bool(np.all(flag)) for flag in history["converged"]]  # one flag per restart with --restarts
-    return flags.count(False), len(flags)
-
-
-def convergence_warning(algo: str, model: Any, fit_summary: dict[str, Any], checkpoint: Path) -> str | None:
+def convergence_warning(algo: str, model: Any, fit_summary: dict[str, Any]) -> str | None:
     """What did not converge in a fit, with the option that helps; None when everything did.
 
-    DeepIRL: its soft value iteration and visitation solves (``FitResult.solver_converged``, counted
-    per iteration from the checkpoint's history). The baselines: their ``converged`` flag —
+    DeepIRL: its soft value iteration and visitation solves (``FitResult.solver_converged`` and
+    ``unconverged_iterations``). The baselines: their ``converged`` flag —
     L-BFGS stopping at its iteration cap (maxent, gpirl), a policy-iteration solve (npbfirl).
     """
     if algo == "deepirl":
         if fit_summary.get("solver_converged", True):
             return None
-        counted = _unconverged_iterations(checkpoint)
-        which = f"the solves of {counted[0]} of {counted[1]} iterations" if counted and counted[0] else "some solves"
+        count, total = fit_summary.get("unconverged_iterations"), fit_summary.get("iterations")
+        which = f"the solves of {count} of {total} iterations" if count else "some solves"
         return f"{which} did not converge (raise --max-iter or check --discount/terminal states)"
     notes = []
     if not fit_summary.get("converged", True):
@@ -915,7 +903,7 @@ def _run_train(args: argparse.Namespace) -> int:
         seeds, transfer = _transfer_scores(model, config, args.seed, args.features)
         log_likelihood = float(held_out_log_likelihood(world.mdp, learned, demos))
         log_likelihood_mean = float(held_out_log_likelihood(world.mdp, learned, demos, mean=True))
-    convergence = convergence_warning(args.algo, model, fit_summary, out / "checkpoint")
+    convergence = convergence_warning(args.algo, model, fit_summary)
     evd_transfer_all = [score["evd"] for score in transfer]
     metrics = {
         "evd_train": train_scores["evd"],

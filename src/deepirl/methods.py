@@ -92,6 +92,7 @@ def fit_method(
             "iterations": result.iterations,
             "stopped_early": result.stopped_early,
             "solver_converged": result.solver_converged,
+            "unconverged_iterations": result.unconverged_iterations,
         }
         return result.model, summary
     from .baselines import fit_gpirl, fit_linear_maxent, fit_npbfirl
