@@ -1,8 +1,10 @@
 """Planning on an MDP: soft and hard value iteration, policy evaluation and iteration, state visitation.
 
 Every solver is a pure function of ``(mdp, reward, ...)``, jitted, and loops with ``lax.while_loop``
-until the update falls below ``tol`` (max-norm). Solvers return how many sweeps they used and whether
-they converged; called eagerly, they also warn (:class:`NotConvergedWarning`) when they did not.
+until the update meets its stopping rule (:data:`RULES`; docs/conventions.md, "Stopping rules": soft
+values absolute in nats, visitations relative to their mass, reward-scaled values relative to their
+largest entry). Solvers return how many sweeps they used and whether they converged; called eagerly,
+they also warn (:class:`~deepirl.NotConvergedWarning`) when they did not.
 
 Inside the loops the per-action quantities are kept as tuples of ``[S]`` arrays and combined
 elementwise: this lets XLA fuse a whole sweep into one pass over the states (stacking them into one
