@@ -22,9 +22,10 @@ $(VENV)/.installed-test: $(VENV)/.installed
 install: $(VENV)/.installed
 install-test: $(VENV)/.installed-test
 
-# The main job: DeepIRL on 32x32 Objectworld, continuous features, N = 64, seed 0.
+# The main job: DeepIRL on 32x32 Objectworld, continuous features, N = 64, seed 0. With --overwrite
+# it always trains afresh, whatever an earlier run or version left in runs/default.
 run: install
-	$(VENV)/bin/deepirl train --env objectworld --features continuous --algo deepirl --demos 64 --seed 0 --out runs/default
+	$(VENV)/bin/deepirl train --env objectworld --features continuous --algo deepirl --demos 64 --seed 0 --out runs/default --overwrite
 
 test: install-test
 	$(PY) -m pytest -q
