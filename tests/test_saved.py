@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import equinox as eqx
 import jax
@@ -192,6 +193,22 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
         atomic_write(path, fail)
     assert path.read_bytes() == b"old"
     assert [p.name for p in tmp_path.iterdir()] == ["file.bin"]
+
+
+def test_atomic_write_uses_a_temporary_name_of_its_own_and_names_the_file_on_error(tmp_path, monkeypatch):
+    from deepirl.saved import written_name
+
+    seen = []
+
+    def spy(file):
+        seen.append(Path(file.name).name)
+        file.write(b"new")
+
+    atomic_write(tmp_path / "file.bin", spy)
+    assert written_name(seen[0]) == "file.bin" and seen[0] != "file.bin.tmp"  # per process, not shared
+    assert written_name("file.bin.tmp") == "file.bin" and written_name("file.bin") is None
+    with pytest.raises(InputError, match=r"cannot write .*missing/file.bin"):
+        atomic_write(tmp_path / "missing" / "file.bin", spy)
 
 
 def test_unsupported_model_and_metadata_write_nothing(tmp_path):

@@ -628,8 +628,10 @@ _COMPLETE_RUN = ("model/model.json", "model/weights.eqx", "world.npz", "demos.np
 
 
 def _written_by_train(name: str, names: Sequence[str]) -> bool:
+    from .saved import written_name
+
     # An atomic write's temporary sibling, left by an interrupted run, is the run's too.
-    return name in names or (name.endswith(".tmp") and name[: -len(".tmp")] in names)
+    return name in names or written_name(name) in names
 
 
 def scan_run_directory(out: Path) -> tuple[list[Path], list[Path]]:

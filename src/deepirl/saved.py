@@ -25,6 +25,7 @@ import hashlib
 import io
 import json
 import os
+import uuid
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -68,19 +69,45 @@ SavedModel = LinearReward | MLPReward | ConvReward | StandardisedReward | Linear
 # --- atomic writes ---------------------------------------------------------------------------------
 
 
+#: The suffix of :func:`atomic_write`'s temporary siblings, ``NAME.PID.HEX.tmp``.
+TEMPORARY_SUFFIX = ".tmp"
+
+
+def written_name(name: str) -> str | None:
+    """The file a temporary sibling of :func:`atomic_write` (an old ``NAME.tmp`` too) was for, else None."""
+    if not name.endswith(TEMPORARY_SUFFIX):
+        return None
+    base = name[: -len(TEMPORARY_SUFFIX)]
+    parts = base.rsplit(".", 2)
+    if len(parts) == 3 and parts[1].isdigit() and len(parts[2]) == 8:
+        return parts[0]
+    return base
+
+
 def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any]) -> Path:
     """Write ``path`` via ``write(file)`` on a temporary sibling, then ``os.replace`` it into place.
 
-    Readers see the old file or the complete new one, never a partial write.
+    Readers see the old file or the complete new one, never a partial write. The temporary name is
+    this process's own, so two processes writing one file cannot interleave their bytes in a shared
+    temporary file and rename the mixture into place (the last complete write wins), and the data
+    is fsynced before the rename, so a power cut cannot leave the new name over an empty or partial
+    file (delayed allocation). A file system error is an :class:`InputError` naming the file.
     """
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}{TEMPORARY_SUFFIX}")
     try:
-        with open(tmp, "wb") as file:
+        with open(tmp, "xb") as file:
             write(file)
+            file.flush()
+            os.fsync(file.fileno())
         os.replace(tmp, path)
+    except OSError as error:
+        raise InputError(f"cannot write {path}: {error.strerror or error}") from None
     finally:
-        tmp.unlink(missing_ok=True)
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:  # the directory itself is gone or unusable: the error above says so
+            pass
     return path
 
 

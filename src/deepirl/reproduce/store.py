@@ -27,7 +27,6 @@ import io
 import json
 import os
 import sys
-import uuid
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -37,6 +36,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..metrics import transfer_seeds
+from ..saved import atomic_write
 from .cells import SCORE_NAMES, cell_fingerprint
 from .presets import PRESETS, Cell, Profile
 
@@ -74,31 +74,11 @@ def _read_json(path: Path) -> Any:
 
 
 def _write_bytes(path: Path, data: bytes) -> Path:
-    """``data`` to ``path`` atomically, on disk before the rename makes it visible.
+    """``data`` to ``path`` atomically and on disk before the rename (:func:`deepirl.saved.atomic_write`).
 
-    As :func:`deepirl.saved.atomic_write` (a temporary sibling, then ``os.replace``), with two more
-    guarantees a sweep needs. The temporary name is this process's own, so two processes writing
-    one cell (two sweeps of the same methods into one directory) cannot interleave their bytes in a
-    shared temporary file and rename the mixture into place; the last complete write wins. And the
-    data is fsynced before the rename: otherwise a power cut can leave the new name over an empty
-    or partial file (delayed allocation). A lost rename needs no fsync of the directory: the cell
-    then has no file and is computed again. Errors name the file in one line.
+    A lost rename needs no fsync of the directory: the cell then has no file and is computed again.
     """
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "xb") as file:
-            file.write(data)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(tmp, path)
-    except OSError as error:
-        raise InputError(f"cannot write {path}: {error.strerror or error}") from None
-    finally:
-        try:
-            tmp.unlink(missing_ok=True)
-        except OSError:  # the directory itself is gone or unusable: the error above says so
-            pass
-    return path
+    return atomic_write(path, lambda file: file.write(data))
 
 
 def _write_json(path: Path, value: Any) -> Path:
