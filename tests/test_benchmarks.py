@@ -350,3 +350,12 @@ def test_a_seed_names_the_same_world_in_x64_mode(name):
         for kind in world.feature_kinds:
             np.testing.assert_array_equal(np.asarray(wide.features(kind)), np.asarray(world.features(kind)))
     np.testing.assert_array_equal(np.asarray(wide.reward_map), np.asarray(world.reward_map))
+
+
+def test_the_package_docstring_example_runs():
+    import doctest
+
+    import deepirl.benchmarks
+
+    outcome = doctest.testmod(deepirl.benchmarks)
+    assert outcome.attempted >= 3 and outcome.failed == 0

@@ -1,4 +1,4 @@
-"""`make run`: plan on a 32 x 32 grid world and print what each solver costs.
+"""`make demo`: plan on a 32 x 32 grid world and print what each solver costs.
 
 A first look at the foundation: soft value iteration, hard value iteration, visitation and one
 MaxEnt gradient, on a random reward, with timings after compilation.
