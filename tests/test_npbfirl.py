@@ -194,7 +194,10 @@ def test_same_seed_same_chain_and_another_seed_another(conjunction_fit):
 def test_warm_up_sweeps_under_the_empirical_policy_seed_the_chain(conjunction_fit):
     mdp, features, reward, demos, config, _ = conjunction_fit
     result = fit_npbfirl(mdp, features, demos, dataclasses.replace(config, max_iterations=4, max_pre_iters=3))
-    assert result.log_posterior.shape == (5,) and bool(result.converged)
+    cold = fit_npbfirl(mdp, features, demos, dataclasses.replace(config, max_iterations=4, max_pre_iters=0))
+    assert bool(result.converged) and np.all(np.isfinite(result.log_posterior))
+    # The warm-up moved the chain's starting point: without it the chain starts elsewhere.
+    assert float(result.log_posterior[0]) != float(cold.log_posterior[0])
 
 
 def test_fits_a_tabular_mdp_like_its_grid(conjunction_fit):

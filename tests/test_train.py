@@ -158,6 +158,10 @@ def test_any_optax_optimiser_and_custom_model():
     custom = lambda features, *, key: deepirl.LinearReward(features.shape[-1], key=key)  # noqa: E731
     result = fit(problem, custom, OptimiserConfig(name="adam", learning_rate=0.05), TrainConfig(iterations=40, chunk=20), progress=False)
     assert isinstance(result.model, deepirl.LinearReward)
+    # Adam trained it: the objective rose and the weights left their initialisation.
+    assert result.objective > result.history["objective"][0] + 1e-3
+    start = custom(problem.features, key=jax.random.split(jax.random.key(0), 1)[0])
+    assert not np.allclose(result.model.weights, start.weights)
 
 
 def test_configuration_errors():
