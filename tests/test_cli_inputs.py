@@ -486,3 +486,16 @@ def test_archives_are_checked_member_by_member(tmp_path):
     (tmp_path / "a.npz").write_bytes(bytes(data))
     with pytest.raises(InputError, match="a.npz is not a readable .npy or .npz file"):
         cli.load_array(str(tmp_path / "a.npz"))
+
+
+def test_the_summary_of_a_run_whose_correlation_is_undefined(tmp_path):
+    # A constant learned reward has no correlation: metrics.json stores null, and a rerun into the
+    # finished directory must still print its summary instead of failing on the format.
+    from deepirl.cli.train import summary_text
+
+    metrics = {
+        "config": {"env": "objectworld", "seed": 0, "features": "continuous", "algo": "maxent", "demos": 2},
+        "evd_train": 1.0, "evd_transfer": 2.0, "evd_transfer_all": [2.0] * 4, "reward_correlation": None,
+        "seconds": 0.5,
+    }
+    assert "correlation undefined" in summary_text(metrics, tmp_path)

@@ -1,0 +1,97 @@
+"""The ``deepirl`` command. Subcommands register themselves in :data:`COMMANDS`.
+
+One module per command, each with its ``add_parser(subparsers)`` and its user documentation:
+:mod:`.world` (``deepirl world``: one benchmark world's files), :mod:`.train` (``deepirl train``:
+build a world, sample demonstrations, fit, score on the training and transfer worlds, save),
+:mod:`.predict` (``deepirl predict``: a saved model applied to a feature file), :mod:`.evaluate`
+(``deepirl evaluate``: a saved model scored on a benchmark world) and :mod:`.reproduce`
+(``deepirl reproduce``: the paper's experiments, :mod:`deepirl.reproduce`). What several commands
+share: :mod:`.arguments` (the parser, the world options, ``--out`` and ``--cpu-threads``),
+:mod:`.files` (reading and writing user files), :mod:`.run_directory` (a train run's ``run.json``
+and ``--overwrite``, and the record comparison ``deepirl world`` uses too) and :mod:`.reporting`
+(warnings).
+
+Every command takes ``--cpu-threads auto|all|K``: the size of XLA's CPU thread pool
+(:mod:`deepirl.runtime`, :mod:`.arguments`).
+
+Errors a user can cause print one line to stderr and exit non-zero, without a traceback; every
+file read goes through :func:`load_array` or :func:`read_json`, which turn NumPy's, zipfile's and
+JSON's errors for a damaged or foreign file into such a line. Each distinct deepirl warning is
+printed once (:func:`reported_warnings`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from ..errors import DeepIRLError
+from . import evaluate, predict, reproduce, train, world
+from .arguments import Parser, UsageError, add_cpu_threads_option, configure_cpu_threads
+from .reporting import reported_warnings
+
+# What deepirl.cli offered when it was one module stays importable from here (the tests use a
+# few of its private helpers too).
+from .arguments import _automatic_cpu_threads as _automatic_cpu_threads
+from .files import load_array as load_array
+from .files import read_json as read_json
+from .files import save_world_arrays as save_world_arrays
+from .files import split_array_spec as split_array_spec
+from .run_directory import MANIFEST_FORMAT as MANIFEST_FORMAT
+from .run_directory import RUN_DIRECTORIES as RUN_DIRECTORIES
+from .run_directory import RUN_FILES as RUN_FILES
+from .run_directory import RUN_MANIFEST as RUN_MANIFEST
+from .run_directory import checkpoint_history as checkpoint_history
+from .run_directory import config_differences as config_differences
+from .run_directory import prepare_run_directory as prepare_run_directory
+from .run_directory import scan_run_directory as scan_run_directory
+from .train import ALGORITHMS as ALGORITHMS
+from .train import _config_lines as _config_lines
+from .train import _over_demos as _over_demos
+from .train import convergence_warning as convergence_warning
+from .train import defaults_text as defaults_text
+from .train import summary_text as summary_text
+from .world import WORLD_FILES as WORLD_FILES
+
+__all__ = ["main", "build_parser", "COMMANDS", "UsageError"]
+
+
+#: Subcommands: name -> function adding its parser to the subparsers.
+COMMANDS: dict[str, Callable[[Any], None]] = {
+    "world": world.add_parser,
+    "train": train.add_parser,
+    "predict": predict.add_parser,
+    "evaluate": evaluate.add_parser,
+    "reproduce": reproduce.add_parser,
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = Parser(prog="deepirl", description="Maximum Entropy Deep Inverse Reinforcement Learning in JAX.")
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in COMMANDS.values():
+        add(subparsers)
+    for command in subparsers.choices.values():
+        add_cpu_threads_option(command)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``deepirl`` command; returns the exit status (0 on success)."""
+    try:
+        args = build_parser().parse_args(argv)
+        configure_cpu_threads(args)
+        with reported_warnings():
+            return args.run(args)
+    except UsageError as error:
+        print(f"{error}", file=sys.stderr)
+        return 2
+    except DeepIRLError as error:  # bad input; anything else is a bug and keeps its traceback
+        print(f"deepirl: error: {error}", file=sys.stderr)
+        return 1
+    except OSError as error:
+        where = f": {error.filename}" if error.filename else ""
+        print(f"deepirl: error: {error.strerror or error}{where}", file=sys.stderr)
+        return 1

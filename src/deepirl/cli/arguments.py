@@ -1,0 +1,179 @@
+"""What several commands parse: the parser class and :class:`UsageError`, the world options, ``--out``
+and ``--cpu-threads``.
+
+A world option (``--size``, ``--colours`` …) exists for every field of a registered benchmark's
+config; each applies only to the benchmarks that have it (another is a :class:`UsageError`).
+
+Every command takes ``--cpu-threads auto|all|K``: the size of XLA's CPU thread pool
+(:mod:`deepirl.runtime`); ``auto`` gives DeepIRL training on maps up to 256×256 one thread, where
+it is faster, and leaves JAX's default elsewhere.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import types
+import typing
+from pathlib import Path
+from typing import Any
+
+from .. import runtime
+from ..errors import InputError
+
+
+class UsageError(Exception):
+    """A mistake in the command line or its values; reported in one line."""
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> typing.NoReturn:  # argparse would print the usage too
+        raise UsageError(f"{self.prog}: {message}")
+
+
+# --- the world options -----------------------------------------------------------------------------
+
+
+def _option_type(hint: Any) -> Any:
+    """The scalar type of a config field's annotation (``int | None`` -> ``int``)."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        hint = next(arg for arg in typing.get_args(hint) if arg is not type(None))
+    return hint
+
+
+def _world_options() -> dict[str, tuple[Any, dict[str, Any]]]:
+    """Every config field of every registered benchmark: ``{field: (type, {benchmark: default})}``."""
+    from ..benchmarks import get_benchmark, registered
+
+    options: dict[str, tuple[Any, dict[str, Any]]] = {}
+    for name in registered():
+        config_type = get_benchmark(name).config_type
+        hints = typing.get_type_hints(config_type)
+        for field in dataclasses.fields(config_type):
+            kind, defaults = options.setdefault(field.name, (_option_type(hints[field.name]), {}))
+            defaults[name] = field.default
+    return options
+
+
+def _flag(field: str) -> str:
+    return "--" + field.replace("_", "-")
+
+
+def add_world_options(parser: argparse.ArgumentParser) -> None:
+    """``--size``, ``--colours`` …: one option per config field of any registered benchmark."""
+    for field, (kind, defaults) in _world_options().items():
+        where = ", ".join(f"{env} default {value}" for env, value in defaults.items())
+        if kind is bool:
+            parser.add_argument(_flag(field), dest=field, action=argparse.BooleanOptionalAction, default=None, help=where)
+        else:
+            parser.add_argument(_flag(field), dest=field, type=kind, default=None, metavar=kind.__name__.upper(), help=where)
+
+
+def add_world_arguments(parser: argparse.ArgumentParser, *, feature_help: str, features_required: bool) -> None:
+    """``--env``, ``--seed``, ``--features`` and the world options (train and evaluate)."""
+    from ..benchmarks import registered
+
+    parser.add_argument("--env", required=True, choices=registered(), help="the benchmark")
+    parser.add_argument("--seed", required=True, type=int, help="world seed (a non-negative integer)")
+    parser.add_argument("--features", required=features_required, metavar="KIND", help=feature_help)
+    add_world_options(parser)
+
+
+def _world_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The world options given on the command line; one that the chosen benchmark lacks is an error."""
+    from ..benchmarks import get_benchmark
+
+    fields = {f.name for f in dataclasses.fields(get_benchmark(args.env).config_type)}
+    overrides = {}
+    for field in _world_options():
+        value = getattr(args, field)
+        if value is None:
+            continue
+        if field not in fields:
+            raise UsageError(f"deepirl {args.command}: {_flag(field)} does not apply to {args.env}")
+        overrides[field] = value
+    return overrides
+
+
+def build_world(args: argparse.Namespace) -> tuple[Any, Any]:
+    """The benchmark config and world of ``--env``, ``--seed`` and the world options."""
+    from ..benchmarks import make, world_config
+
+    config = world_config(args.env, **_world_overrides(args))
+    return config, make(args.env, seed=args.seed, **dataclasses.asdict(config))
+
+
+# --- --out -----------------------------------------------------------------------------------------
+
+
+def check_out_is_directory(args: argparse.Namespace) -> None:
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"deepirl {args.command}: --out {args.out} exists and is not a directory")
+
+
+def output_directory(args: argparse.Namespace) -> Path:
+    check_out_is_directory(args)
+    args.out.mkdir(parents=True, exist_ok=True)
+    return args.out
+
+
+# --- --cpu-threads ---------------------------------------------------------------------------------
+
+
+def _cpu_threads(text: str) -> str | int:
+    if text in ("auto", "all"):
+        return text
+    try:
+        threads = int(text)
+    except ValueError:
+        threads = 0
+    if threads < 1:
+        raise argparse.ArgumentTypeError(f"expected auto, all or a positive integer, got {text!r}")
+    return threads
+
+
+def add_cpu_threads_option(command: argparse.ArgumentParser) -> None:
+    """``--cpu-threads auto|all|K``, which every command takes."""
+    command.add_argument(
+        "--cpu-threads", type=_cpu_threads, default="auto", metavar="auto|all|K",
+        help="threads XLA computes with on the CPU: auto (default) uses one for DeepIRL training "
+        "on maps up to 256x256, where it is faster, and JAX's default (one per core) otherwise; "
+        "all: one per core; K: K threads",
+    )
+
+
+def _problem_states(args: argparse.Namespace) -> int | None:
+    """States of the command's largest map where the arguments tell it before any computation."""
+    size = getattr(args, "size", None)
+    if size is not None:
+        return int(size) ** 2
+    return None  # the benchmarks' default, 32×32
+
+
+def _automatic_cpu_threads(args: argparse.Namespace) -> int | None:
+    """``--cpu-threads auto``: a thread count, or None for JAX's default (one per core)."""
+    # Only DeepIRL training is one long loop of small kernels, where one thread is faster; the
+    # baselines call jitted functions many times from SciPy, which one thread makes slower.
+    if not (args.command == "train" and args.algo == "deepirl"):
+        return None
+    return runtime.automatic_threads(_problem_states(args))
+
+
+def configure_cpu_threads(args: argparse.Namespace) -> None:
+    """Apply ``--cpu-threads`` before the command computes anything (:mod:`deepirl.runtime`)."""
+    choice = args.cpu_threads
+    if choice == "all":
+        return
+    if choice != "auto":
+        try:
+            runtime.set_cpu_threads(choice)
+        except (RuntimeError, NotImplementedError, ValueError) as error:
+            raise InputError(f"--cpu-threads {choice}: {error}") from None
+        return
+    threads = _automatic_cpu_threads(args)
+    # auto is an optimisation: where it cannot apply (another platform, a backend already started
+    # by a caller of main(), one core) the command runs with JAX's default.
+    if threads is None or threads >= runtime.available_cores() or not runtime.can_set_threads():
+        return
+    if not runtime.backend_started():
+        runtime.set_cpu_threads(threads)

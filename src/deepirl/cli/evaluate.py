@@ -1,0 +1,76 @@
+"""``deepirl evaluate``: score a saved model on a benchmark world.
+
+``deepirl evaluate --model DIR/model --env … --seed …`` scores a saved model on any benchmark world
+(EVD standard and soft, misprediction, correlation), with the feature kind it was trained on unless
+``--features`` says otherwise; ``--out`` also writes the scores as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Any
+
+from ..errors import InputError
+from .arguments import add_world_arguments, build_world
+from .files import replaced_note, write_record
+
+
+def add_parser(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "evaluate",
+        help="score a saved model on a benchmark world",
+        description="Score a saved model on one benchmark world: EVD (standard and soft), misprediction, correlation.",
+    )
+    parser.add_argument("--model", required=True, type=Path, help="a saved model directory (DIR/model of train)")
+    add_world_arguments(parser, feature_help="feature kind (default: the one the model was trained on)", features_required=False)
+    parser.add_argument("--out", type=Path, default=None, help="also write the scores to this JSON file")
+    parser.set_defaults(run=run)
+
+
+def _evaluation_kind(args: argparse.Namespace, metadata: dict[str, Any], world: Any) -> str:
+    """--features, else the kind the model was trained on (its metadata), else the world's default."""
+    if args.features is not None:
+        return args.features
+    kind = metadata.get("features")
+    if kind is None:
+        print(
+            f"deepirl evaluate: {args.model} records no feature kind; using {args.env}'s default "
+            f"{world.default_feature_kind!r} (pass --features to choose)",
+            file=sys.stderr,
+        )
+        return world.default_feature_kind
+    if not isinstance(kind, str) or kind not in world.feature_kinds:
+        trained = f" of {metadata['env']}" if isinstance(metadata.get("env"), str) else ""
+        raise InputError(
+            f"{args.model} was trained on {kind!r} features{trained}, which {args.env} does not have "
+            f"(kinds: {', '.join(world.feature_kinds)}); pass --features"
+        )
+    return kind
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..metrics import score_reward
+    from ..saved import load_model, predict, read_model_info
+
+    model = load_model(args.model)
+    metadata = read_model_info(args.model).get("metadata")
+    metadata = metadata if isinstance(metadata, dict) else {}  # models saved from Python may carry anything
+    config, world = build_world(args)
+    kind = _evaluation_kind(args, metadata, world)
+    learned = predict(model, world.features(kind), name=f"{args.env} seed {args.seed} {kind!r} features")
+    scores = score_reward(world.mdp, world.true_reward, learned).as_dict()
+    replaced = ""
+    if args.out is not None:
+        record = {"model": str(args.model), "env": args.env, "seed": args.seed, "world": dataclasses.asdict(config)}
+        replaced = replaced_note(args.out.exists())
+        write_record(args.out, {**scores, "features": kind, **record})
+    saved = f" -> {args.out}{replaced}" if args.out is not None else ""
+    print(
+        f"{args.env} seed {args.seed} ({world.height}x{world.width}): EVD {scores['evd']:.4f} "
+        f"(soft {scores['evd_soft']:.4f}), misprediction {scores['misprediction']:.4f} "
+        f"(soft {scores['misprediction_soft']:.4f}), correlation {scores['correlation']:.4f}{saved}"
+    )
+    return 0

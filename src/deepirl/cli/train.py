@@ -1,0 +1,441 @@
+"""``deepirl train``: learn a reward from expert demonstrations on a benchmark world and score it.
+
+``deepirl train --env objectworld --features continuous --demos 64 --seed 0 --out DIR`` builds the
+world of the seed, samples N expert demonstrations (``demonstration_key(seed)``), learns a reward
+(``--algo deepirl``: :func:`deepirl.fit`; ``--algo maxent``: the linear-MaxEnt baseline;
+``--algo gpirl``: GPIRL; ``--algo npbfirl``: NPB-FIRL, binary features only), scores it on
+the world and on the run's four transfer worlds (SPEC §2.6: run = seed + 1) and writes
+``DIR/run.json`` (the effective configuration, before any work), ``DIR/metrics.json`` (last), the
+saved model ``DIR/model/`` (:mod:`deepirl.saved`), ``DIR/world.npz`` (as ``deepirl world`` writes
+it), ``DIR/demos.npz`` (states, actions, mask) and ``DIR/reward.png``. Trainer options left out take
+the measured recommendation for the feature kind (:func:`deepirl.train.recommended_configs`);
+``--help`` shows those defaults, computed from it, and every run prints its configuration on stderr.
+A rerun into the same DIR compares configurations with ``run.json``: the same run resumes from its
+checkpoint (or, complete, is reported without training), a different one is refused unless
+``--overwrite``, which first deletes what deepirl train writes there and nothing else
+(:mod:`.run_directory`). Solves or fits that did not converge are named at the end of the summary
+line and in metrics.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..methods import METHODS
+from .arguments import UsageError, add_world_arguments, build_world, check_out_is_directory, output_directory
+from .files import read_json, save_world_arrays, write_record
+from .reporting import reported_warnings
+from .run_directory import RUN_DIRECTORIES, RUN_FILES, prepare_run_directory, resume_note, write_manifest
+
+#: The methods ``--algo`` accepts (the registry in :mod:`deepirl.methods`).
+ALGORITHMS = METHODS
+#: Options of the deep trainer, with their dest; None means "not given" (the config's default is used).
+_DEEP_OPTIONS = {
+    "model": "--model",
+    "hidden": "--hidden",
+    "lr": "--lr",
+    "weight_decay": "--weight-decay",
+    "optimiser": "--optimiser",
+    "restarts": "--restarts",
+    "max_iter": "--max-iter",
+    "standardise": "--no-standardise",
+    "feature_transform": "--feature-transform",
+}
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+# --- the defaults --help shows: read from the configs the methods use, never written out here -------
+
+#: Demonstration counts probed exactly; between them a change is located by bisection. A default
+#: that changed and changed back between two probes would be missed (none does: docs/deepirl.md).
+_PROBES = (1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024)
+
+
+@functools.lru_cache(maxsize=None)
+def _method_defaults(method: str, kind: str, demos: int) -> dict[str, Any] | None:
+    """:func:`deepirl.methods.default_configs`, or None where the method refuses the feature kind."""
+    from ..methods import default_configs
+
+    try:
+        return default_configs(method, kind, demos)
+    except InputError:
+        return None
+
+
+def _feature_kinds() -> tuple[str, ...]:
+    """Every feature kind of the benchmark world classes, in the order they name them."""
+    from ..benchmarks.world import GridWorld
+
+    kinds: dict[str, None] = {}
+    classes = list(GridWorld.__subclasses__())
+    while classes:
+        cls = classes.pop(0)
+        kinds.update(dict.fromkeys(cls.feature_kinds))
+        classes.extend(cls.__subclasses__())
+    return tuple(kinds)
+
+
+def _show(value: Any) -> str:
+    """A config value as the command line spells it: ``64 64``, ``0.003``, ``None``."""
+    if isinstance(value, (tuple, list)):
+        return " ".join(_show(v) for v in value)
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def _first_change(value: Callable[[int], Any], low: int, high: int, values: dict[int, Any]) -> int:
+    """The first N in (low, high] where ``value(N)`` differs from ``value(low)``; ``values`` caches."""
+    while high - low > 1:
+        middle = (low + high) // 2
+        if middle not in values:
+            values[middle] = value(middle)
+        low, high = (middle, high) if values[middle] == values[low] else (low, middle)
+    return high
+
+
+def _over_demos(value: Callable[[int], Any]) -> str:
+    """``0.003 (0.002 from N = 128)``: a default as a function of the number of demonstrations N."""
+    values = {n: value(n) for n in _PROBES}
+    changes = []
+    for low, high in zip(_PROBES, _PROBES[1:]):
+        while values[low] != values[high]:
+            low = _first_change(value, low, high, values)
+            changes.append(f"{_show(values[low])} from N = {low}")
+    first = _show(values[_PROBES[0]])
+    return f"{first} ({', '.join(changes)})" if changes else first
+
+
+def defaults_text(method: str, field: Callable[[dict[str, Any]], Any]) -> str:
+    """A method's default for one option per feature kind: ``3000 for continuous, 2000 for discrete,
+    1000 otherwise``, computed from the configs it trains with (``field`` picks the value)."""
+    def text(kind: str) -> str | None:
+        if _method_defaults(method, kind, 1) is None:
+            return None
+        return _over_demos(lambda n: field(_method_defaults(method, kind, n)))
+
+    otherwise = text("")  # a kind no method special-cases: the config classes' defaults
+    groups: dict[str, list[str]] = {}
+    for kind in _feature_kinds():
+        described = text(kind)
+        if described is not None and described != otherwise:
+            groups.setdefault(described, []).append(kind)
+    if not groups:
+        return f"{otherwise}"
+    return ", ".join([f"{value} for {' and '.join(kinds)}" for value, kinds in groups.items()] + [f"{otherwise} otherwise"])
+
+
+def _deep_default(config: str, name: str, show: Callable[[Any], Any] = lambda v: v) -> str:
+    return "default: " + defaults_text("deepirl", lambda configs: show(getattr(configs[config], name)))
+
+
+def _iterations_help() -> str:
+    deep = defaults_text("deepirl", lambda configs: configs["train"].iterations)
+    units = {"maxent": "L-BFGS", "gpirl": "L-BFGS", "npbfirl": "MCMC sweeps"}
+    baselines = [
+        f"{method} {defaults_text(method, lambda configs, m=method: configs[m].max_iterations)} ({unit})"
+        for method, unit in units.items()
+    ]
+    return f"training iterations; defaults: deepirl {deep}; " + "; ".join(baselines)
+
+
+def add_parser(subparsers: Any) -> None:
+    from ..rewards import FEATURE_TRANSFORMS
+    from ..sampling import EXPERTS
+
+    parser = subparsers.add_parser(
+        "train",
+        help="learn a reward from expert demonstrations on a benchmark world and score it",
+        description=(
+            "Build a world, sample N expert demonstrations, learn a reward (deep MaxEnt IRL or a baseline), "
+            "score it on the world and on its 4 transfer worlds (SPEC 2.6); write DIR/run.json (the effective "
+            "configuration, first), DIR/metrics.json, DIR/model/, DIR/world.npz, DIR/demos.npz and DIR/reward.png. "
+            "Rerun with the same settings, an interrupted run resumes from its checkpoint and a complete one is "
+            "reported without training again; a directory holding another run or other files is refused "
+            "unless --overwrite."
+        ),
+    )
+    add_world_arguments(parser, feature_help="feature kind, e.g. continuous, discrete, neighbourhood", features_required=True)
+    parser.add_argument("--algo", choices=ALGORITHMS, default="deepirl", help="deepirl (default), linear maxent, gpirl or npbfirl (binary features)")
+    parser.add_argument("--demos", required=True, type=_positive_int, metavar="N", help="number of demonstrations")
+    parser.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
+    parser.add_argument(
+        "--overwrite", action="store_true",
+        help="replace an earlier run in --out: first delete the files deepirl train writes there "
+        f"({', '.join(RUN_FILES)}, {'/, '.join(RUN_DIRECTORIES)}/); other files are kept",
+    )
+    parser.add_argument("--expert", choices=EXPERTS, default="soft", help="the demonstrator (default soft)")
+    parser.add_argument("--iterations", type=_positive_int, default=None, help=_iterations_help())
+    deep = parser.add_argument_group(
+        "deepirl only (defaults: deepirl.train.recommended_configs, by feature kind and N)"
+    )
+    deep.add_argument("--model", choices=("mlp", "linear", "conv"), default=None, help="reward network; " + _deep_default("model", "kind"))
+    deep.add_argument("--hidden", type=_positive_int, nargs="+", default=None, metavar="WIDTH", help="hidden widths; " + _deep_default("model", "hidden"))
+    deep.add_argument("--lr", type=float, default=None, help="learning rate; " + _deep_default("optimiser", "learning_rate"))
+    deep.add_argument("--weight-decay", type=float, default=None, help="weight-decay prior lambda; " + _deep_default("optimiser", "weight_decay"))
+    deep.add_argument("--optimiser", default=None, help="an optax optimiser name; " + _deep_default("optimiser", "name"))
+    deep.add_argument("--restarts", type=_positive_int, default=None, help="random initialisations; " + _deep_default("train", "restarts"))
+    deep.add_argument(
+        "--max-iter", type=_positive_int, default=None,
+        help="sweep cap of every soft value iteration and visitation solve; " + _deep_default("train", "max_iter"),
+    )
+    deep.add_argument(
+        "--no-standardise", dest="standardise", action="store_const", const=False, default=None,
+        help="feed raw features instead of standardising with the training world's statistics; "
+        + _deep_default("model", "standardise", lambda v: "standardised" if v else "raw"),
+    )
+    deep.add_argument(
+        "--feature-transform", choices=FEATURE_TRANSFORMS, default=None,
+        help="applied before standardising (log1p for distances); " + _deep_default("model", "feature_transform"),
+    )
+    parser.set_defaults(run=run)
+
+
+def _given(args: argparse.Namespace, dest: str, default: Any) -> Any:
+    value = getattr(args, dest)
+    return default if value is None else value
+
+
+def _algorithm_configs(args: argparse.Namespace) -> dict[str, Any]:
+    """The configs of the chosen algorithm, built (and so checked) before any work is done: the
+    method's defaults for the feature kind (:func:`deepirl.methods.default_configs`), with the
+    options given on the command line replacing their fields."""
+    from ..methods import default_configs
+
+    configs = default_configs(args.algo, args.features, args.demos, seed=args.seed)
+    if args.algo == "deepirl":
+        model, optimiser, train = configs["model"], configs["optimiser"], configs["train"]
+        standardise = _given(args, "standardise", model.standardise)
+        # Raw features (--no-standardise) drop the default transform, which is part of standardising.
+        transform = model.feature_transform if standardise else "identity"
+        model = dataclasses.replace(
+            model,
+            kind=_given(args, "model", model.kind),
+            hidden=tuple(_given(args, "hidden", model.hidden)),
+            standardise=standardise,
+            feature_transform=_given(args, "feature_transform", transform),
+        )
+        optimiser = dataclasses.replace(
+            optimiser,
+            name=_given(args, "optimiser", optimiser.name),
+            learning_rate=_given(args, "lr", optimiser.learning_rate),
+            weight_decay=_given(args, "weight_decay", optimiser.weight_decay),
+        )
+        train = dataclasses.replace(
+            train,
+            iterations=_given(args, "iterations", train.iterations),
+            restarts=_given(args, "restarts", train.restarts),
+            max_iter=_given(args, "max_iter", train.max_iter),
+        )
+        return {"model": model, "optimiser": optimiser, "train": train}
+    given = [flag for dest, flag in _DEEP_OPTIONS.items() if getattr(args, dest) is not None]
+    if given:
+        raise UsageError(f"deepirl train: {given[0]} applies to --algo deepirl only")
+    (name, config), = configs.items()
+    return {name: dataclasses.replace(config, max_iterations=_given(args, "iterations", config.max_iterations))}
+
+
+def _run_config(args: argparse.Namespace, world_config: Any, configs: dict[str, Any]) -> dict[str, Any]:
+    """Everything that determines a run: what run.json, metrics.json and the model's metadata record."""
+    return {
+        "env": args.env,
+        "world": dataclasses.asdict(world_config),
+        "features": args.features,
+        "algo": args.algo,
+        "demos": args.demos,
+        "expert": args.expert,
+        "seed": args.seed,
+        **{name: dataclasses.asdict(config) for name, config in configs.items()},
+    }
+
+
+def _config_lines(run: dict[str, Any]) -> list[str]:
+    """The effective configuration in a few compact lines, every field of every config."""
+    def show(value: Any) -> str:  # one token per field: hidden=64,64
+        return ",".join(_show(v) for v in value) if isinstance(value, (tuple, list)) else _show(value)
+
+    def fields(record: dict[str, Any]) -> str:
+        return " ".join(f"{name}={show(value)}" for name, value in record.items())
+
+    head = {key: run[key] for key in ("env", "seed", "features", "algo", "demos", "expert")}
+    lines = [f"run: {fields(head)}", f"world: {fields(run['world'])}"]
+    lines += [f"{name}: {fields(run[name])}" for name in run if name not in head and name != "world"]
+    return lines
+
+
+# --- fitting and reporting -------------------------------------------------------------------------
+
+
+def _fit(args: argparse.Namespace, configs: dict[str, Any], world: Any, demos: Any) -> tuple[Any, dict[str, Any]]:
+    """The trained model and a summary of how its fit ended."""
+    from ..methods import fit_method
+
+    return fit_method(
+        args.algo, world.mdp, world.features(args.features), demos, configs,
+        checkpoint_dir=args.out / "checkpoint", progress=None,
+    )
+
+
+def convergence_warning(algo: str, model: Any, fit_summary: dict[str, Any]) -> str | None:
+    """What did not converge in a fit, with the option that helps; None when everything did.
+
+    DeepIRL: its soft value iteration and visitation solves (``FitResult.solver_converged`` and
+    ``unconverged_iterations``). The baselines: their ``converged`` flag —
+    L-BFGS stopping at its iteration cap (maxent, gpirl), a policy-iteration solve (npbfirl).
+    """
+    if algo == "deepirl":
+        if fit_summary.get("solver_converged", True):
+            return None
+        count, total = fit_summary.get("unconverged_iterations"), fit_summary.get("iterations")
+        which = f"the solves of {count} of {total} iterations" if count else "some solves"
+        return f"{which} did not converge (raise --max-iter or check --discount/terminal states)"
+    notes = []
+    if not fit_summary.get("converged", True):
+        notes.append({
+            "maxent": f"L-BFGS stopped after {fit_summary.get('iterations')} iterations without converging (raise --iterations)",
+            "gpirl": f"L-BFGS stopped after {fit_summary.get('iterations')} iterations without converging (raise --iterations)",
+            "npbfirl": "policy-iteration solves of the MCMC chain did not converge (check --discount)",
+        }[algo])
+    if algo == "gpirl" and bool(np.asarray(getattr(model, "fallback", False))):
+        notes.append("the final K_uu needed the eigendecomposition fallback (ill-conditioned kernel)")
+    return "; ".join(notes) or None
+
+
+def _transfer_scores(model: Any, config: Any, seed: int, kind: str) -> tuple[tuple[int, ...], list[dict[str, float]]]:
+    """Scores on the transfer worlds of the run whose training world has ``seed`` (run = seed + 1)."""
+    from ..metrics import evaluate_transfer, transfer_seeds
+    from ..saved import predict
+
+    run = seed + 1  # SPEC 2.6: run r trains on world seed r - 1 (metrics.run_seed)
+    scores = evaluate_transfer(lambda features: predict(model, features), config, run, feature_kind=kind)
+    return transfer_seeds(run), [score.as_dict() for score in scores]
+
+
+def _reward_figure(world: Any, learned: np.ndarray, title: str) -> Any:
+    from ..figures import reward_maps_figure
+
+    # MaxEnt IRL fixes a reward only up to shift and scale: compare shapes on a [0, 1] scale.
+    figure = reward_maps_figure(world.reward_map, {"learned": learned}, normalise=True, world=world)
+    figure.suptitle(title)
+    return figure
+
+
+def _number(value: Any) -> str:
+    """A score for the summary; metrics.json stores a non-finite one (a constant reward's correlation) as null."""
+    if value is None:
+        return "undefined"
+    if not isinstance(value, (int, float)):
+        raise TypeError(f"a score {value!r}")
+    return f"{value:.3f}"
+
+
+def summary_text(metrics: dict[str, Any], out: Path) -> str:
+    """The two lines a run ends with, from its metrics.json record."""
+    run = metrics["config"]
+    warning = metrics.get("convergence")
+    flag = f" — WARNING: {warning}" if warning else ""
+    return (
+        f"{run['env']} seed {run['seed']}, {run['features']} features, {run['algo']}, N = {run['demos']}: "
+        f"EVD train {_number(metrics['evd_train'])}, transfer {_number(metrics['evd_transfer'])} "
+        f"(mean of {len(metrics['evd_transfer_all'])}), correlation {_number(metrics['reward_correlation'])}; "
+        f"fit {metrics['seconds']:.1f} s{flag}\n"
+        f"-> {out}/metrics.json, {out}/model, picture {out}/reward.png"
+    )
+
+
+def _report_complete(out: Path) -> int:
+    """A rerun of a complete run: its summary again, without training (``--overwrite`` retrains)."""
+    path = out / "metrics.json"
+    metrics = read_json(path, what="deepirl metrics record", hint="; pass --overwrite to train again")
+    try:
+        text = summary_text(metrics, out)
+    except (KeyError, TypeError, ValueError) as error:
+        raise InputError(f"{path} lacks {error} of a complete run; pass --overwrite to train again") from None
+    print(f"deepirl train: {out} already holds this run, complete; not training again (--overwrite retrains)", file=sys.stderr)
+    print(text)
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..figures import save_figure
+    from ..metrics import held_out_log_likelihood, score_reward
+    from ..saved import predict, save_model
+    from ..sampling import demonstration_key, sample_expert_demonstrations
+
+    started = time.perf_counter()
+    config, world = build_world(args)
+    features = world.features(args.features)  # an unknown kind fails here, before any work
+    configs = _algorithm_configs(args)
+    run_config = _run_config(args, config, configs)
+    check_out_is_directory(args)
+    state = prepare_run_directory(args.out, run_config, overwrite=args.overwrite)
+    if state == "complete":
+        return _report_complete(args.out)
+    resume = resume_note(args.out, run_config) if state == "unfinished" else None  # may refuse: before printing
+    for line in _config_lines(run_config):
+        print(f"deepirl train: {line}", file=sys.stderr)
+    if resume is not None:
+        print(resume, file=sys.stderr)
+    out = output_directory(args)
+    write_manifest(out, run_config)
+
+    with reported_warnings() as warning_lines:
+        demos = sample_expert_demonstrations(world, args.demos, key=demonstration_key(args.seed), expert=args.expert)
+        fit_started = time.perf_counter()
+        model, fit_summary = _fit(args, configs, world, demos)
+        seconds = time.perf_counter() - fit_started
+        learned = predict(model, features)
+        train_scores = score_reward(world.mdp, world.true_reward, learned).as_dict()
+        seeds, transfer = _transfer_scores(model, config, args.seed, args.features)
+        log_likelihood = float(held_out_log_likelihood(world.mdp, learned, demos))
+        log_likelihood_mean = float(held_out_log_likelihood(world.mdp, learned, demos, mean=True))
+    convergence = convergence_warning(args.algo, model, fit_summary)
+    evd_transfer_all = [score["evd"] for score in transfer]
+    metrics = {
+        "evd_train": train_scores["evd"],
+        "evd_transfer": float(np.mean(evd_transfer_all)),
+        "evd_transfer_all": evd_transfer_all,
+        "log_likelihood": log_likelihood,
+        "log_likelihood_mean": log_likelihood_mean,
+        "reward_correlation": train_scores["correlation"],
+        "seconds": seconds,
+        "train_scores": train_scores,
+        "transfer_seeds": list(seeds),
+        "transfer_scores": transfer,
+        "fit": fit_summary,
+        "converged": convergence is None,
+        "convergence": convergence,
+        "warnings": warning_lines,
+        "config": run_config,
+    }
+    save_model(model, out / "model", metadata=run_config)
+    save_world_arrays(world, out / "world.npz")
+    from ..saved import atomic_write
+
+    demo_arrays = {"states": np.asarray(demos.states), "actions": np.asarray(demos.actions), "mask": np.asarray(demos.mask)}
+    atomic_write(out / "demos.npz", lambda file: np.savez(file, **demo_arrays))
+    title = f"{args.env} seed {args.seed}, {args.features}, {args.algo}, N = {args.demos}: EVD {metrics['evd_train']:.3f}"
+    save_figure(_reward_figure(world, learned, title), out / "reward.png")
+    metrics["seconds_total"] = time.perf_counter() - started
+    write_record(out / "metrics.json", metrics)  # last: its presence marks the run complete
+    print(summary_text(metrics, out))
+    return 0
