@@ -31,7 +31,10 @@ import optax
 import deepirl
 from bench_planning import median_seconds, mlp_rewards, synthetic_problem
 from deepirl.maxent import _log_likelihood_and_policy, maxent_statistics
-from deepirl.planning import DEFAULT_MAX_ITER, VALUE_TOL, VISITATION_TOL, _policy_weights, _solve_fixed_point, _visitation_sweep
+from deepirl.planning import DEFAULT_MAX_ITER, VALUE_TOL, VISITATION_TOL
+from deepirl.planning.common import policy_weights
+from deepirl.planning.fixed_point import solve_fixed_point
+from deepirl.planning.visitation import visitation_sweep
 
 RULES = {"before": ("absolute", 1e-4), "after": ("mass", VISITATION_TOL)}
 TIGHT = ("mass", 1e-9)
@@ -40,8 +43,8 @@ TIGHT = ("mass", 1e-9)
 def visitation(mdp, policy, init, init_d, rule):
     """The visitation solve of the trainer with a given (rule, tol)."""
     name, tol = rule
-    step = functools.partial(_visitation_sweep, mdp, _policy_weights(policy), init, mdp.discount.astype(init.dtype), mdp.terminal)
-    return _solve_fixed_point(step, init_d, tol, DEFAULT_MAX_ITER, name)
+    step = functools.partial(visitation_sweep, mdp, policy_weights(policy), init, mdp.discount.astype(init.dtype), mdp.terminal)
+    return solve_fixed_point(step, init_d, tol, DEFAULT_MAX_ITER, name)
 
 
 def errors(d, exact) -> tuple[float, float]:

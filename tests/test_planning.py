@@ -273,13 +273,14 @@ def test_goal_policy_propagation_matches_dense_recursion(x64):
 
 def test_accelerated_and_plain_iteration_reach_the_same_fixed_point(x64):
     """Anderson acceleration changes the path, not the answer, and needs fewer sweeps."""
-    from deepirl.planning import _accelerated_fixed_point, _fixed_point, _soft_sweep
+    from deepirl.planning.common import soft_sweep
+    from deepirl.planning.fixed_point import anderson_fixed_point, iterate_fixed_point
 
     grid = deepirl.grid_mdp(12, 12)
     reward = jnp.asarray(np.random.default_rng(4).normal(scale=3.0, size=144))
-    step = lambda v: _soft_sweep(grid, reward, v, grid.discount, grid.terminal)  # noqa: E731
-    plain, plain_sweeps, plain_ok = _fixed_point(step, jnp.zeros(144), 1e-11, 10_000)
-    fast, fast_sweeps, fast_ok = _accelerated_fixed_point(step, jnp.zeros(144), 1e-11, 10_000)
+    step = lambda v: soft_sweep(grid, reward, v, grid.discount, grid.terminal)  # noqa: E731
+    plain, plain_sweeps, plain_ok = iterate_fixed_point(step, jnp.zeros(144), 1e-11, 10_000)
+    fast, fast_sweeps, fast_ok = anderson_fixed_point(step, jnp.zeros(144), 1e-11, 10_000)
     assert bool(plain_ok) and bool(fast_ok)
     np.testing.assert_allclose(fast, plain, atol=1e-9)
     assert int(fast_sweeps) < 0.6 * int(plain_sweeps)

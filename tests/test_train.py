@@ -116,7 +116,7 @@ def test_checkpoint_resume_continues_the_same_run(tmp_path):
 
 def test_a_second_fit_of_the_same_shape_reuses_the_compiled_step(monkeypatch):
     """Fits differing only in data, seed, learning rate and decay trace the step once."""
-    import deepirl.train as train
+    import deepirl.train.step as train  # the module whose run_steps calls train_step
 
     traced = []
     original = train.train_step

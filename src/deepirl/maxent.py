@@ -27,20 +27,10 @@ import numpy as np
 
 from .demos import Demonstrations
 from .mdp import MDP
-from .planning import (
-    DEFAULT_MAX_ITER,
-    VALUE_TOL,
-    VISITATION_TOL,
-    _check_reward,
-    _check_state_vector,
-    _solve_fixed_point,
-    _policy_weights,
-    _soft_solution,
-    _soft_sweep,
-    _visitation_sweep,
-    _warn_if_not_converged,
-    _working_dtype,
-)
+from .planning import DEFAULT_MAX_ITER, VALUE_TOL, VISITATION_TOL
+from .planning.common import check_reward, check_state_vector, warn_if_not_converged, working_dtype
+from .planning.values import solve_soft_value_iteration
+from .planning.visitation import solve_state_visitation
 
 __all__ = ["MaxEntStatistics", "MaxEntGradient", "maxent_statistics", "maxent_log_likelihood", "maxent_gradient"]
 
@@ -84,7 +74,7 @@ def maxent_statistics(mdp: MDP, demos: Demonstrations, dtype: Any = None) -> Max
     They depend only on the demonstrations and dynamics, so a trainer computes them once.
     ``Σ init = NT (1 - γ)`` when no terminal state is reached, so ``Σ D = NT = Σ μ_D``.
     """
-    dtype = _working_dtype(mdp) if dtype is None else dtype
+    dtype = working_dtype(mdp) if dtype is None else dtype
     return _statistics(mdp, demos, jnp.dtype(dtype))
 
 
@@ -98,12 +88,7 @@ def _statistics(mdp: MDP, demos: Demonstrations, dtype: Any) -> MaxEntStatistics
 
 def _log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter):
     """Forward half: soft value iteration and ``L_D``."""
-    dtype = init_v.dtype
-    reward = reward.astype(dtype)
-    discount = mdp.discount.astype(dtype)
-    step = functools.partial(_soft_sweep, mdp, reward, discount=discount, terminal=mdp.terminal)
-    v, sweeps, converged = _solve_fixed_point(step, init_v, tol, max_iter)
-    solution = _soft_solution(mdp, reward, v, discount, mdp.terminal, sweeps, converged)
+    solution = solve_soft_value_iteration(mdp, reward, init_v, tol, max_iter)
     return jnp.sum(stats.pair_counts * solution.log_policy), solution
 
 
@@ -112,11 +97,8 @@ def _visitation(mdp, solution, stats, init_d, tol, max_iter):
 
     ``tol`` is relative to the total mass ``Σ|D|`` (docs/conventions.md, "Stopping rules").
     """
-    discount = mdp.discount.astype(init_d.dtype)
-    step = functools.partial(
-        _visitation_sweep, mdp, _policy_weights(solution.policy), stats.init, discount, mdp.terminal
-    )
-    return _solve_fixed_point(step, init_d, tol, max_iter, rule="mass")
+    visitation = solve_state_visitation(mdp, solution.policy, stats.init, init_d, tol, max_iter)
+    return visitation.d, visitation.iterations, visitation.converged
 
 
 def _solve(mdp, reward, stats, init_v, init_d, tol, max_iter, visitation_tol=VISITATION_TOL) -> MaxEntGradient:
@@ -135,16 +117,16 @@ def _solve(mdp, reward, stats, init_v, init_d, tol, max_iter, visitation_tol=VIS
 
 def _prepare(mdp, reward, demos, init_v, init_d):
     reward = jnp.asarray(reward)
-    _check_reward(mdp, reward)
+    check_reward(mdp, reward)
     demos.validate(mdp)
-    dtype = _working_dtype(mdp, reward)
+    dtype = working_dtype(mdp, reward)
     reward = reward.astype(dtype)  # so the custom VJP's cotangent has the solver's dtype
     stats = maxent_statistics(mdp, demos, dtype)
     init_v = jnp.zeros((mdp.num_states,), dtype) if init_v is None else jnp.asarray(init_v, dtype)
     # The visitation equals μ_D at the MaxEnt optimum, so the counts are a good first guess.
     init_d = stats.state_counts if init_d is None else jnp.asarray(init_d, dtype)
-    _check_state_vector(mdp, init_v, "init_v")
-    _check_state_vector(mdp, init_d, "init_d")
+    check_state_vector(mdp, init_v, "init_v")
+    check_state_vector(mdp, init_d, "init_d")
     return reward, stats, init_v, init_d
 
 
@@ -171,7 +153,7 @@ def maxent_gradient(
     """
     reward, stats, init_v, init_d = _prepare(mdp, reward, demos, init_v, init_d)
     result = _maxent_gradient_jit(mdp, reward, stats, init_v, init_d, tol, max_iter, visitation_tol)
-    _warn_if_not_converged(result, "MaxEnt gradient (soft value iteration or visitation)")
+    warn_if_not_converged(result, "MaxEnt gradient (soft value iteration or visitation)")
     return result
 
 

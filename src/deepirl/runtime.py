@@ -19,11 +19,12 @@ side   one thread ms  default ms
 
 so up to 256×256 one thread is faster, and from 512×512 on the second core pays
 (:data:`SINGLE_THREAD_MAX_STATES`). That holds for work that is one long compiled loop. Work that
-calls small jitted functions many times from Python — SciPy's L-BFGS in GPIRL and linear MaxEnt,
-finite differences — is 2–3× *slower* with one thread (each call is handed from the Python thread
-to the pool's thread on the other core). So ``deepirl train --algo deepirl`` applies the rule by
-itself (``--cpu-threads auto``), every other command keeps JAX's default, and library users who
-train DeepIRL models on small maps call :func:`set_cpu_threads` first thing.
+calls small jitted functions many times from Python — finite differences, scoring on several
+worlds, short fits made of several jitted runs (GPIRL's starts and restarts) — is 2–3× *slower* with
+one thread (each call is handed from the Python thread to the pool's thread on the other core). So
+``deepirl train --algo deepirl`` applies the rule by itself (``--cpu-threads auto``), every other
+command keeps JAX's default, and library users who train DeepIRL models on small maps call
+:func:`set_cpu_threads` first thing.
 
 JAX has no setting for its CPU thread pool: XLA sizes the pool from the process's CPU affinity
 when JAX creates the backend (at the first computation or device query). :func:`set_cpu_threads`

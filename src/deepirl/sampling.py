@@ -19,7 +19,8 @@ from .benchmarks.world import GridWorld, check_key
 from .demos import Demonstrations
 from .errors import InputError
 from .mdp import MDP, GridMDP
-from .planning import _check_policy, soft_value_iteration, value_iteration
+from .planning import soft_value_iteration, value_iteration
+from .planning.common import check_policy
 
 __all__ = [
     "sample_demonstrations",
@@ -149,7 +150,7 @@ def sample_demonstrations(
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
             raise InputError(f"{name} must be a positive integer, got {value!r}")
     policy = jnp.asarray(policy)
-    _check_policy(mdp, policy)
+    check_policy(mdp, policy)
     start = mdp.start if start is None else jnp.asarray(start)
     if start.shape != (mdp.num_states,):
         raise InputError(f"start must have shape ({mdp.num_states},) = [S], got {tuple(start.shape)}")

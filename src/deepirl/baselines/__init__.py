@@ -6,6 +6,9 @@
   under an Indian buffet process prior, sampled by MCMC with a BIRL likelihood (SPEC §8).
 * :func:`fit_linear_maxent` — linear MaxEnt IRL (Ziebart 2008) as in the IRL toolkit, L-BFGS on
   ``r = F w`` with an optional Laplace prior ("MaxEnt" / "MaxEnt/Lp", SPEC §6).
+
+Shared by them: :mod:`.lbfgs`, the L-BFGS loop of linear MaxEnt and GPIRL, and :mod:`.features`, the
+check of a world's features.
 """
 
 from .linear_maxent import LinearMaxEntConfig as LinearMaxEntConfig

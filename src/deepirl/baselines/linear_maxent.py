@@ -19,7 +19,7 @@ Choices, and why:
   99 iterations (115 evaluations, 2.6 s) at J = 583.26 on its relative-reduction test; the jitted optax
   loop reached a lower J = 582.49 in 161 iterations and 0.5 s (plus ~2 s compilation once per shape).
   optax also needs no new runtime dependency (SciPy is a test extra) and keeps the fit one compiled
-  function, like the deep trainer.
+  function, like the deep trainer. The loop is :func:`deepirl.baselines.lbfgs.minimise`, shared with GPIRL.
 * **Stopping** follows minFunc: at most ``max_iterations`` (500) iterations; stop when the gradient's
   L1 norm ``Σ|∇J|`` is at most ``tolerance`` (minFunc ``optTol`` = 1e-5), or when a step moves no
   weight by ``progress_tolerance`` (minFunc ``progTol`` = 1e-9; a failed line search gives a zero
@@ -54,16 +54,17 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
-from ..benchmarks.world import check_bool, check_int, check_real, resolve_config, set_frozen
+from ..validation import check_bool, check_int, check_real, resolve_config, set_frozen
 from ..demos import Demonstrations
 from ..errors import InputError
 from ..maxent import maxent_gradient, maxent_log_likelihood
 from ..maxent import visitation_tol_for as _visitation_tol
-from ..mdp import MDP, GridMDP, _is_concrete
-from ..planning import _working_dtype
+from ..mdp import MDP
+from ..planning.common import working_dtype
 from ..rewards import _matmul_last_axis, _prepare_features
+from .features import as_state_features, design_matrix
+from .lbfgs import minimise
 
 __all__ = [
     "LinearMaxEntConfig",
@@ -155,39 +156,6 @@ class LinearMaxEntResult(eqx.Module):
 # --- the objective -------------------------------------------------------------------------------
 
 
-def _state_features(mdp: MDP, features: Any) -> jax.Array:
-    """``features`` as ``[S, D]`` for ``mdp``; a grid also takes its ``[H, W, D]`` map."""
-    features = jnp.asarray(features)
-    if not jnp.issubdtype(features.dtype, jnp.floating):
-        features = features.astype(_working_dtype(mdp))
-    if features.ndim == 3:
-        grid = (mdp.height, mdp.width) if isinstance(mdp, GridMDP) else None
-        if features.shape[:2] != grid:
-            where = f"the grid's ({grid[0]}, {grid[1]}, D)" if grid else "[S, D] for a non-grid MDP"
-            raise InputError(f"features must be {where}, got shape {tuple(features.shape)}")
-        features = features.reshape(-1, features.shape[-1])
-    if features.ndim != 2 or features.shape[0] != mdp.num_states:
-        raise InputError(
-            f"features must have shape ({mdp.num_states}, D) = [S, D] (or [H, W, D] on a grid), "
-            f"got {tuple(features.shape)}"
-        )
-    if features.shape[1] == 0:
-        raise InputError("features have depth D = 0: at least one feature is needed")
-    if _is_concrete(features):
-        bad = ~np.isfinite(np.asarray(features))
-        if bad.any():
-            s, k = np.argwhere(bad)[0]
-            raise InputError(f"feature {k} of state {s} is {np.asarray(features)[s, k]}: features must be finite")
-    return features
-
-
-def design_matrix(features: jax.Array, constant_feature: bool) -> jax.Array:
-    """``[S, D] → [S, D + 1]`` with a constant-1 last column, or ``[S, D]`` unchanged."""
-    if not constant_feature:
-        return features
-    return jnp.concatenate([features, jnp.ones((features.shape[0], 1), features.dtype)], axis=1)
-
-
 def _objective(mdp, design, demos, weights, l1, init_v, init_d, tol) -> LinearMaxEntObjective:
     """``J``, ``∇J`` via ``maxent_gradient`` (traceable: validation is skipped under ``jit``)."""
     solve = maxent_gradient(mdp, design @ weights, demos, tol=tol, visitation_tol=_visitation_tol(tol), init_v=init_v, init_d=init_d)
@@ -223,7 +191,7 @@ def linear_maxent_objective(
     init_d: jax.Array | None = None,
 ) -> LinearMaxEntObjective:
     """The objective ``J(w)`` minimised by :func:`fit_linear_maxent` and its gradient, at ``weights [D']``."""
-    design = design_matrix(_state_features(mdp, features), check_bool("constant_feature", constant_feature))
+    design = design_matrix(as_state_features(mdp, features), check_bool("constant_feature", constant_feature))
     weights = jnp.asarray(weights, design.dtype)
     if weights.shape != (design.shape[1],):
         raise InputError(
@@ -237,44 +205,20 @@ def linear_maxent_objective(
 # --- the fit -------------------------------------------------------------------------------------
 
 
-class _LoopState(eqx.Module):
-    iteration: jax.Array
-    weights: jax.Array
-    optimiser: Any
-    objective: LinearMaxEntObjective
-    progress: jax.Array  # False once a step max|Δw| fell below progress_tolerance
-
-
 # solver_tolerance is static because maxent_log_likelihood takes its tolerance as a static argument.
 @functools.partial(jax.jit, static_argnames=("solver_tolerance", "memory_size"))
 def _fit(mdp, design, demos, init_weights, l1, max_iterations, tolerance, progress_tolerance, solver_tolerance, memory_size):
-    optimiser = optax.lbfgs(memory_size=memory_size)
-    first = _objective(mdp, design, demos, init_weights, l1, None, None, solver_tolerance)
-
-    def gradient_norm(state):
-        return jnp.sum(jnp.abs(state.objective.grad))
-
-    def keep_going(state):
-        return (state.iteration < max_iterations) & (gradient_norm(state) > tolerance) & state.progress
-
-    def step(state):
-        obj = state.objective
-        value_fn = _line_search_value(mdp, design, demos, l1, obj.v, obj.visitation, solver_tolerance)
-        updates, opt_state = optimiser.update(
-            obj.grad, state.optimiser, state.weights, value=obj.value, grad=obj.grad, value_fn=value_fn
-        )
-        weights = optax.apply_updates(state.weights, updates)
-        new = _objective(mdp, design, demos, weights, l1, obj.v, obj.visitation, solver_tolerance)
-        # minFunc's step test. Its |ΔJ| < progTol test is left out: see the module docstring.
-        progress = jnp.max(jnp.abs(weights - state.weights)) >= progress_tolerance
-        return _LoopState(state.iteration + 1, weights, opt_state, new, progress)
-
-    start = _LoopState(jnp.asarray(0, jnp.int32), init_weights, optimiser.init(init_weights), first, jnp.asarray(True))
-    final = jax.lax.while_loop(keep_going, step, start)
-    norm = gradient_norm(final)
-    stopped_early = (norm <= tolerance) | ~final.progress
-    converged = stopped_early & jnp.isfinite(final.objective.value)
-    return final.weights, final.iteration, final.objective.value, norm, converged
+    """The L-BFGS run (:func:`.lbfgs.minimise`, minFunc's step test: its |ΔJ| test is left out, see above)."""
+    outcome = minimise(
+        lambda weights, init_v, init_d: _objective(mdp, design, demos, weights, l1, init_v, init_d, solver_tolerance),
+        lambda init_v, init_d: _line_search_value(mdp, design, demos, l1, init_v, init_d, solver_tolerance),
+        init_weights,
+        max_iterations=max_iterations,
+        tolerance=tolerance,
+        progress_tolerance=progress_tolerance,
+        memory_size=memory_size,
+    )
+    return outcome.params, outcome.iterations, outcome.objective.value, outcome.gradient_norm, outcome.converged
 
 
 def initial_weights(num_weights: int, seed: int, dtype: Any) -> jax.Array:
@@ -294,10 +238,10 @@ def fit_linear_maxent(
     ``mdp``. The same config and inputs give the same result. Runs in the features' floating dtype.
     """
     config = resolve_config(config, LinearMaxEntConfig)
-    state_features = _state_features(mdp, features)
+    state_features = as_state_features(mdp, features)
     demos.validate(mdp)
     design = design_matrix(state_features, config.constant_feature)
-    dtype = _working_dtype(mdp, design)
+    dtype = working_dtype(mdp, design)
     design = design.astype(dtype)
     weights, iterations, objective, norm, converged = _fit(
         mdp,

@@ -162,7 +162,7 @@ def write_manifest(out: Path, config: dict[str, Any]) -> None:
 
 
 def checkpoint_history(directory: Path) -> dict[str, list] | None:
-    """The per-iteration history in a deepirl checkpoint (``train._write_checkpoint``), or None when
+    """The per-iteration history in a deepirl checkpoint (``deepirl.train.checkpoints.write_checkpoint``), or None when
     there is no complete checkpoint (fit then starts from iteration 0)."""
     meta = directory / "checkpoint.json"
     if not (meta.is_file() and (directory / "checkpoint.eqx").is_file()):

@@ -24,6 +24,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Protocol, TextIO
 
 from .. import runtime
+from ..progress import StatusLine, duration, gauge, is_terminal
 from .cells import run_cell_safely
 from .presets import Cell
 from .store import ResultStore
@@ -36,12 +37,6 @@ OnResult = Callable[[Cell, dict[str, Any]], None]
 
 class Executor(Protocol):
     def run(self, cells: list[Cell], on_result: OnResult) -> None: ...
-
-
-def _duration(seconds: float) -> str:
-    seconds = int(round(seconds))
-    hours, rest = divmod(seconds, 3600)
-    return f"{hours}:{rest // 60:02d}:{rest % 60:02d}" if hours else f"{rest // 60}:{rest % 60:02d}"
 
 
 class Progress:
@@ -67,7 +62,8 @@ class Progress:
     ):
         self.stream = sys.stderr if stream is None else stream
         self.enabled = True if enabled is None else enabled
-        self.bar = _is_terminal(self.stream) if bar is None else bar
+        self.bar = is_terminal(self.stream) if bar is None else bar
+        self._out = StatusLine(self.stream)
         self.interval = interval
         self.total, self.done, self.failed = total, already_done, 0
         self._first = already_done  # the ETA extrapolates from the cells computed in this session
@@ -79,16 +75,14 @@ class Progress:
         elapsed = time.perf_counter() - self.start
         computed = self.done - self._first
         remaining = self.total - self.done
-        eta = _duration(elapsed / computed * remaining) if computed else "?"
+        eta = duration(elapsed / computed * remaining) if computed else "?"
         failed = f", {self.failed} failed" if self.failed else ""
-        return f"{self.done}/{self.total} cells{failed}", _duration(elapsed), eta
+        return f"{self.done}/{self.total} cells{failed}", duration(elapsed), eta
 
     def line(self) -> str:
         """The terminal's bar line."""
         counts, elapsed, eta = self._counts()
-        width = 24
-        filled = int(width * self.done / max(self.total, 1))
-        return f"[{'#' * filled}{'-' * (width - filled)}] {counts}  elapsed {elapsed}  remaining ~{eta}"
+        return f"{gauge(self.done, self.total)} {counts}  elapsed {elapsed}  remaining ~{eta}"
 
     def log_line(self, cell: Cell | None = None, error: str | None = None) -> str:
         """The line written off a terminal after ``cell`` finished (failed with ``error`` if given)."""
@@ -120,12 +114,10 @@ class Progress:
             self._last_line = now
 
     def _write(self, text: str) -> None:
-        self.stream.write(text + "\n")
-        self.stream.flush()  # a log read while the sweep runs (tail -f, CI) shows each line at once
+        self._out.print(text)  # flushed: a log read while the sweep runs (tail -f, CI) shows each line
 
     def _draw(self) -> None:
-        self.stream.write("\r" + self.line())
-        self.stream.flush()
+        self._out.redraw(self.line())
 
     def __enter__(self) -> Progress:
         if not self.enabled:
@@ -142,15 +134,7 @@ class Progress:
 
     def __exit__(self, *exc: Any) -> None:
         if self.enabled and self.bar:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
-def _is_terminal(stream: TextIO) -> bool:
-    try:
-        return stream.isatty()
-    except (AttributeError, ValueError):  # no isatty, or a closed stream: not a terminal
-        return False
+            self._out.end()
 
 
 class LocalExecutor:

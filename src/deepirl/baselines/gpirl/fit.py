@@ -1,15 +1,6 @@
-"""GPIRL (Levine, Popović, Koltun 2011) as the IRL toolkit implements it (SPEC §7, [TK] ``GPIRL/``).
+"""Fitting GPIRL as the IRL toolkit does: the objective, the inducing points, L-BFGS with restarts (SPEC §7).
 
-The reward at every state is the deterministic training conditional of a Gaussian process whose
-values ``u`` at a set of inducing feature vectors ``X_u`` are the optimisation variables:
-
-    r = K_ru K_uu⁻¹ u,
-    k(x_i, x_j) = β exp(−½ Σ_k λ_k (x_ik − x_jk)² − 1[i≠j] σ² Σ_k λ_k),   2σ² = 10⁻² (fixed).
-
-The "input noise" factor ``exp(−σ² Σλ)`` multiplies every off-diagonal entry of ``K_uu`` and *every*
-entry of ``K_ru``: a state and an inducing point are always treated as distinct, even when the state is
-an inducing point, so ``r`` does not interpolate ``u`` exactly (SPEC §7.1). The objective maximised
-over ``(u, θ)``, with ``λ_k = exp θ_k`` and ``β = exp θ_β``, is
+The objective maximised over ``(u, θ)`` (the reward model of :mod:`.kernel`) is the log posterior
 
     log P(D|r) − ½ uᵀK_uu⁻¹u − ½ log|K_uu| − (n_u/2) log 2π − ½ tr(K_uu⁻²) − Σ_k log(λ_k + 1),
 
@@ -18,29 +9,10 @@ and :func:`fit_gpirl` minimises its negative ``J``. ``log P(D|r)`` is
 gradient is pulled back to ``(u, θ)`` by reverse-mode autodiff through the kernel algebra only, never
 through solver iterations.
 
-Choices, and why:
-
-* **Kernels.** ``warp=False`` (default) is the plain ARD kernel, the toolkit's kernel for discrete
-  features; ``warp=True`` is the warped kernel of SPEC §7.2 for continuous features: every coordinate
-  goes through ``w_k(x) = sigmoid((x − m_k)/ℓ_k)`` before the distance, and the noise exponent becomes
-  ``¼·noise·Σ_k λ_k (w^σ_k(x_ik) + w^σ_k(x_jk))`` with ``w^σ_k = ∂w_k/∂x + s_k`` (so ``w^σ = 1``
-  gives back the plain ``½·noise·Σλ``). ``ℓ, m, s`` are learned through exp, start at 1, 2, 1, and
-  carry the priors ``−½ℓ²``, ``−½s²`` and ``log m − ½m`` (Gamma, shape 2, rate ½).
-* **Inverting K_uu.** A Cholesky factorisation of ``K_uu + jitter·β·I`` (``jitter`` = 1e-6, relative
-  to the kernel's scale, so that a float32 factorisation survives nearly duplicate inducing rows; it is
-  part of the objective, so values and gradients stay consistent). If the factor is not finite, the
-  fallback is the eigendecomposition of the (symmetric) matrix — its SVD — with eigenvalues floored at
-  ``n_u · eps · max eigenvalue``, giving a pseudo-inverse and a pseudo-log-determinant (SPEC §7.1
-  "Cholesky with SVD fallback"). :attr:`GPIRLObjective.fallback` reports which branch ran. The noise
-  term keeps ``K_uu`` positive definite by itself (it is ``β e^{−σ²Σλ}`` times a PSD RBF matrix plus
-  ``β(1 − e^{−σ²Σλ}) I``), so the fallback fires only when ``Σλ`` collapses towards 0.
-* **Squared distances** use ``|a|²_λ + |b|²_λ − 2 aᵀΛb`` (one matrix product, no ``[S, n_u, D]``
-  temporary — the "all states" variant on 32×32 would need 130 M entries), clamped at 0; the diagonal
-  of ``K_uu`` is set exactly.
 * **Optimiser: optax L-BFGS, jitted whole, as for linear MaxEnt** (docs/linear_maxent.md measured
-  optax against SciPy's L-BFGS-B there). minFunc's stopping tests are kept as in
-  :mod:`.linear_maxent`: ``Σ|∇J| ≤ tolerance`` or a step with ``max|Δ| < progress_tolerance``;
-  minFunc's ``MaxFunEvals`` is not counted.
+  optax against SciPy's L-BFGS-B there). The loop is linear MaxEnt's,
+  :func:`deepirl.baselines.lbfgs.minimise`, with minFunc's stopping tests: ``Σ|∇J| ≤ tolerance`` or a
+  step with ``max|Δ| < progress_tolerance``; minFunc's ``MaxFunEvals`` is not counted.
 * **Restarts (SPEC §7.3, without warping).** ``initialisations`` (5) runs from ``u ~ Uniform(0, 1)``
   at the inducing points — the first mean-subtracted, a toolkit quirk kept for fidelity — with the
   hyperparameters at their initial values (λ = 1, β = 5), each to the loose ``initial_tolerance``
@@ -62,35 +34,36 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
-from ..benchmarks.world import check_bool, check_int, check_real, resolve_config, set_frozen
-from ..demos import Demonstrations
-from ..errors import InputError
-from ..maxent import maxent_gradient, maxent_log_likelihood
-from ..maxent import visitation_tol_for as _visitation_tol
-from ..mdp import MDP
-from ..planning import _working_dtype
-from ..rewards import _prepare_features
-from .linear_maxent import _state_features
+from ...validation import check_bool, check_int, check_real, resolve_config, set_frozen
+from ...demos import Demonstrations
+from ...errors import InputError
+from ...maxent import maxent_gradient, maxent_log_likelihood
+from ...maxent import visitation_tol_for as _visitation_tol
+from ...mdp import MDP
+from ...planning.common import working_dtype
+from ...rewards import _prepare_features
+from ..features import as_state_features
+from ..lbfgs import LBFGSResult, minimise
+from .kernel import GPIRLParams, reward_and_log_prior
 
 __all__ = [
     "INDUCING_CHOICES",
     "GPIRLConfig",
     "GPIRLObjective",
-    "GPIRLParams",
     "GPIRLResult",
-    "ard_kernel",
     "fit_gpirl",
-    "gpirl_kernel",
+    "fit_keys",
     "gpirl_objective",
     "inducing_states",
+    "initial_params",
+    "restart_params",
 ]
 
 #: Inducing-point choices: the demonstrated states topped up to ``num_inducing``, or every state.
@@ -117,7 +90,7 @@ class GPIRLConfig:
     * ``progress_tolerance`` — stop when a step's ``max|Δ|`` falls below it: 1e-9 (minFunc TolX).
     * ``max_iterations`` — L-BFGS iterations per run: 2000 ([TK] MaxIter).
     * ``memory_size`` — L-BFGS corrections: 100 (minFunc ``Corr`` default).
-    * ``jitter`` — added to ``K_uu``'s diagonal, relative to β: 1e-6 (ours; see the module docstring).
+    * ``jitter`` — added to ``K_uu``'s diagonal, relative to β: 1e-6 (ours; see :mod:`.kernel`).
     * ``solver_tolerance`` — soft value iteration's tolerance, 1e-4 nats (SPEC §4.1); the visitation
       solves to a tenth of it relative to its mass (:func:`deepirl.maxent.visitation_tol_for`).
     * ``seed`` — seed of the top-up states and the initial ``u``: 0 (SPEC §2.6).
@@ -169,25 +142,6 @@ class GPIRLConfig:
         return 4 if self.warp else 1
 
 
-class GPIRLParams(eqx.Module):
-    """The optimisation variables: ``u [n_u]``, ``log_lambda [D]`` (λ = exp) and ``log_beta`` (β = exp).
-
-    With the warped kernel also ``log_scale``, ``log_centre``, ``log_noise`` ``[D]`` (ℓ, m, s = exp);
-    they are ``None`` for the plain ARD kernel.
-    """
-
-    u: jax.Array
-    log_lambda: jax.Array
-    log_beta: jax.Array
-    log_scale: jax.Array | None = None
-    log_centre: jax.Array | None = None
-    log_noise: jax.Array | None = None
-
-    @property
-    def warped(self) -> bool:
-        return self.log_centre is not None
-
-
 class GPIRLObjective(eqx.Module):
     """``J = −log posterior``, its gradient (a :class:`GPIRLParams`) and the solver state at the point."""
 
@@ -199,115 +153,6 @@ class GPIRLObjective(eqx.Module):
     fallback: jax.Array  # True where K_uu needed the eigendecomposition fallback
 
 
-# --- the kernel ----------------------------------------------------------------------------------
-
-
-def _squared_distances(a: jax.Array, b: jax.Array, lam: jax.Array) -> jax.Array:
-    """``Σ_k λ_k (a_ik − b_jk)²`` as ``[n_a, n_b]``, by one matrix product (clamped at 0 against rounding)."""
-    aw = a * lam
-    sq = jnp.sum(aw * a, axis=1)[:, None] + jnp.sum(b * b * lam, axis=1)[None, :] - 2.0 * aw @ b.T
-    return jnp.maximum(sq, 0.0)
-
-
-def ard_kernel(a: jax.Array, b: jax.Array, log_lambda: jax.Array, log_beta: jax.Array, noise: float, *, same: bool):
-    """ARD kernel matrix ``[n_a, n_b]`` with the input-noise factor (SPEC §7.1, [GP11] eq. 5).
-
-    ``same=True`` builds ``K_uu`` (``a is b``): exact diagonal ``β``, noise on off-diagonal entries only.
-    ``same=False`` builds ``K_ru``: the noise factor ``exp(−½ noise Σλ)`` on every entry.
-    """
-    lam = jnp.exp(log_lambda)
-    beta = jnp.exp(log_beta)
-    penalty = 0.5 * noise * jnp.sum(lam)  # σ² Σλ with 2σ² = noise
-    sq = _squared_distances(a, b, lam)
-    if not same:
-        return beta * jnp.exp(-0.5 * sq - penalty)
-    diagonal = jnp.eye(a.shape[0], dtype=bool)
-    return beta * jnp.exp(jnp.where(diagonal, 0.0, -0.5 * sq - penalty))
-
-
-def _warp(x: jax.Array, params: GPIRLParams) -> tuple[jax.Array, jax.Array]:
-    """Warped coordinates ``w(x)`` and ``w^σ(x) = ∂w/∂x + s`` (SPEC §7.2), both ``[n, D]``."""
-    scale = jnp.exp(params.log_scale)
-    w = jax.nn.sigmoid((x - jnp.exp(params.log_centre)) / scale)
-    return w, w * (1.0 - w) / scale + jnp.exp(params.log_noise)
-
-
-def gpirl_kernel(a: jax.Array, b: jax.Array, params: GPIRLParams, noise: float, *, same: bool) -> jax.Array:
-    """The fit's kernel: :func:`ard_kernel`, or with ``params.warped`` the warped kernel of SPEC §7.2.
-
-    Warped: ``β exp(−½ Σ_k λ_k (w_k(a_ik) − w_k(b_jk))² − 1[i≠j] ¼·noise·Σ_k λ_k (w^σ_ik + w^σ_jk))``.
-    """
-    if not params.warped:
-        return ard_kernel(a, b, params.log_lambda, params.log_beta, noise, same=same)
-    lam = jnp.exp(params.log_lambda)
-    wa, noise_a = _warp(a, params)
-    wb, noise_b = _warp(b, params)
-    penalty = 0.25 * noise * ((noise_a @ lam)[:, None] + (noise_b @ lam)[None, :])
-    exponent = -0.5 * _squared_distances(wa, wb, lam) - penalty
-    if same:
-        exponent = jnp.where(jnp.eye(a.shape[0], dtype=bool), 0.0, exponent)
-    return jnp.exp(params.log_beta) * jnp.exp(exponent)
-
-
-def _warp_log_prior(params: GPIRLParams) -> jax.Array:
-    """``Σ_k −½ℓ_k² − ½s_k² + log m_k − ½m_k`` (Gaussian ℓ, s; Gamma(2, rate ½) m), SPEC §7.2; 0 unwarped."""
-    if not params.warped:
-        return jnp.asarray(0.0, params.u.dtype)
-    scale, centre, noise = (jnp.exp(x) for x in (params.log_scale, params.log_centre, params.log_noise))
-    return jnp.sum(-0.5 * scale**2 - 0.5 * noise**2 + params.log_centre - 0.5 * centre)
-
-
-class _Inverse(NamedTuple):
-    matrix: jax.Array  # K⁻¹ (or the pseudo-inverse)
-    log_det: jax.Array
-    fallback: jax.Array
-
-
-def _cholesky_inverse(k: jax.Array) -> _Inverse:
-    chol = jnp.linalg.cholesky(k)
-    inverse = jax.scipy.linalg.cho_solve((chol, True), jnp.eye(k.shape[0], dtype=k.dtype))
-    return _Inverse(inverse, 2.0 * jnp.sum(jnp.log(jnp.diag(chol))), jnp.asarray(False))
-
-
-def _eigen_inverse(k: jax.Array) -> _Inverse:
-    """Pseudo-inverse from the symmetric eigendecomposition (= SVD of a symmetric PSD matrix)."""
-    values, vectors = jnp.linalg.eigh(0.5 * (k + k.T))
-    floor = k.shape[0] * jnp.finfo(k.dtype).eps * jnp.max(jnp.abs(values))
-    values = jnp.maximum(values, floor)
-    return _Inverse((vectors / values) @ vectors.T, jnp.sum(jnp.log(values)), jnp.asarray(True))
-
-
-def _safe_inverse(k: jax.Array) -> _Inverse:
-    """Cholesky inverse, or the eigendecomposition fallback when the factor is not finite.
-
-    ``lax.cond`` differentiates only the branch taken, so a failed factor's NaNs never reach gradients.
-    """
-    chol_ok = jnp.all(jnp.isfinite(jnp.linalg.cholesky(k)))
-    return jax.lax.cond(chol_ok, _cholesky_inverse, _eigen_inverse, k)
-
-
-def _kernel_uu(inducing, params, noise, jitter):
-    k = gpirl_kernel(inducing, inducing, params, noise, same=True)
-    return k + jitter * jnp.exp(params.log_beta) * jnp.eye(k.shape[0], dtype=k.dtype)
-
-
-def _reward_and_log_prior(features, inducing, params, noise, jitter):
-    """``r = K_ru K_uu⁻¹ u`` and the GP + hyperprior terms of the log posterior (SPEC §7.1)."""
-    inverse = _safe_inverse(_kernel_uu(inducing, params, noise, jitter))
-    alpha = inverse.matrix @ params.u
-    k_ru = gpirl_kernel(features, inducing, params, noise, same=False)
-    n_u = params.u.shape[0]
-    log_prior = (
-        -0.5 * params.u @ alpha
-        - 0.5 * inverse.log_det
-        - 0.5 * n_u * math.log(2.0 * math.pi)
-        - 0.5 * jnp.sum(inverse.matrix**2)  # tr(K⁻²) = Σ_ij (K⁻¹)²_ij, K⁻¹ symmetric
-        - jnp.sum(jnp.log1p(jnp.exp(params.log_lambda)))  # −Σ log(λ_k + 1)
-        + _warp_log_prior(params)
-    )
-    return k_ru @ alpha, log_prior, inverse.fallback
-
-
 # --- the objective -------------------------------------------------------------------------------
 
 
@@ -315,7 +160,7 @@ def _objective(mdp, features, inducing, demos, params, noise, jitter, init_v, in
     """``J`` and ``∇J``: ``μ_D − D`` from ``maxent_gradient`` pulled back through the kernel algebra."""
 
     def parts(p):
-        reward, log_prior, fallback = _reward_and_log_prior(features, inducing, p, noise, jitter)
+        reward, log_prior, fallback = reward_and_log_prior(features, inducing, p, noise, jitter)
         return (reward, log_prior), fallback
 
     (reward, log_prior), pull, fallback = jax.vjp(parts, params, has_aux=True)
@@ -334,7 +179,7 @@ def _line_search_value(mdp, features, inducing, demos, noise, jitter, init_v, in
     """``params ↦ J`` for optax's line search (autodiff; the likelihood's custom VJP gives ``μ_D − D``)."""
 
     def value(params):
-        reward, log_prior, _ = _reward_and_log_prior(features, inducing, params, noise, jitter)
+        reward, log_prior, _ = reward_and_log_prior(features, inducing, params, noise, jitter)
         log_likelihood = maxent_log_likelihood(mdp, reward, demos, tol=tol, visitation_tol=_visitation_tol(tol), init_v=init_v, init_d=init_d)
         return -(log_likelihood + log_prior)
 
@@ -372,7 +217,7 @@ def gpirl_objective(
 
     ``features`` are the MDP's ``[S, D]`` (or ``[H, W, D]``); ``inducing_features`` are ``[n_u, D]``.
     """
-    features = _state_features(mdp, features)
+    features = as_state_features(mdp, features)
     demos.validate(mdp)
     inducing = _prepare_features(inducing_features, features.shape[1], (2,), "GPIRL inducing points", features.dtype)
     params = _check_params(params, inducing.shape[0], features.shape[1], features.dtype)
@@ -408,53 +253,25 @@ def inducing_states(
 # --- the fit -------------------------------------------------------------------------------------
 
 
-class _LoopState(eqx.Module):
-    iteration: jax.Array
-    params: GPIRLParams
-    optimiser: Any
-    objective: GPIRLObjective
-    progress: jax.Array  # False once a step's max|Δ| fell below progress_tolerance
-
-
-def _gradient_l1(objective: GPIRLObjective) -> jax.Array:
-    return sum(jnp.sum(jnp.abs(g)) for g in jax.tree_util.tree_leaves(objective.grad))
-
-
-def _max_change(new: GPIRLParams, old: GPIRLParams) -> jax.Array:
-    changes = jax.tree_util.tree_map(lambda a, b: jnp.max(jnp.abs(a - b)), new, old)
-    return jnp.max(jnp.stack(jax.tree_util.tree_leaves(changes)))
-
-
 # solver_tolerance, noise and jitter are static: Python floats fold into the compiled kernel algebra,
 # and maxent_log_likelihood takes its tolerance as a static argument.
 @functools.partial(jax.jit, static_argnames=("noise", "jitter", "solver_tolerance", "memory_size"))
 def _run(mdp, features, inducing, demos, start, max_iterations, tolerance, progress_tolerance,
-         noise, jitter, solver_tolerance, memory_size):
-    """One L-BFGS run from ``start`` (fresh memory) until a minFunc-style stopping test."""
-    optimiser = optax.lbfgs(memory_size=memory_size)
-    first = _objective(mdp, features, inducing, demos, start, noise, jitter, None, None, solver_tolerance)
-
-    def keep_going(state):
-        return (state.iteration < max_iterations) & (_gradient_l1(state.objective) > tolerance) & state.progress
-
-    def step(state):
-        obj = state.objective
-        value_fn = _line_search_value(
-            mdp, features, inducing, demos, noise, jitter, obj.v, obj.visitation, solver_tolerance
-        )
-        updates, opt_state = optimiser.update(
-            obj.grad, state.optimiser, state.params, value=obj.value, grad=obj.grad, value_fn=value_fn
-        )
-        params = optax.apply_updates(state.params, updates)
-        new = _objective(mdp, features, inducing, demos, params, noise, jitter, obj.v, obj.visitation, solver_tolerance)
-        progress = _max_change(params, state.params) >= progress_tolerance
-        return _LoopState(state.iteration + 1, params, opt_state, new, progress)
-
-    state = _LoopState(jnp.asarray(0, jnp.int32), start, optimiser.init(start), first, jnp.asarray(True))
-    final = jax.lax.while_loop(keep_going, step, state)
-    norm = _gradient_l1(final.objective)
-    converged = ((norm <= tolerance) | ~final.progress) & jnp.isfinite(final.objective.value)
-    return final.params, final.iteration, final.objective, norm, converged
+         noise, jitter, solver_tolerance, memory_size) -> LBFGSResult:
+    """One L-BFGS run from ``start`` (fresh memory) until a minFunc-style stopping test (:mod:`..lbfgs`)."""
+    return minimise(
+        lambda params, init_v, init_d: _objective(
+            mdp, features, inducing, demos, params, noise, jitter, init_v, init_d, solver_tolerance
+        ),
+        lambda init_v, init_d: _line_search_value(
+            mdp, features, inducing, demos, noise, jitter, init_v, init_d, solver_tolerance
+        ),
+        start,
+        max_iterations=max_iterations,
+        tolerance=tolerance,
+        progress_tolerance=progress_tolerance,
+        memory_size=memory_size,
+    )
 
 
 class GPIRLResult(eqx.Module):
@@ -495,7 +312,7 @@ class GPIRLResult(eqx.Module):
         """``K(X_new, X_u) K_uu⁻¹ u`` on any world's features: ``[S, D] → [S]``, ``[H, W, D] → [H, W]``."""
         features = _prepare_features(features, self.num_features, (2, 3), "GPIRLResult", self.params.u.dtype)
         flat = features.reshape(-1, self.num_features)
-        reward, _, _ = _reward_and_log_prior(flat, self.inducing_features, self.params, self.noise, self.jitter)
+        reward, _, _ = reward_and_log_prior(flat, self.inducing_features, self.params, self.noise, self.jitter)
         return reward.reshape(features.shape[:-1])
 
     def __call__(self, features: Any) -> jax.Array:
@@ -542,9 +359,9 @@ def fit_gpirl(mdp: MDP, features: Any, demos: Demonstrations, config: GPIRLConfi
     result. Runs in the features' floating dtype.
     """
     config = resolve_config(config, GPIRLConfig)
-    state_features = _state_features(mdp, features)
+    state_features = as_state_features(mdp, features)
     demos.validate(mdp)
-    dtype = _working_dtype(mdp, state_features)
+    dtype = working_dtype(mdp, state_features)
     state_features = state_features.astype(dtype)
     inducing_key, start_keys, restart_keys = fit_keys(config)
     states = inducing_states(
@@ -567,31 +384,31 @@ def fit_gpirl(mdp: MDP, features: Any, demos: Demonstrations, config: GPIRLConfi
     for i, key in enumerate(start_keys):
         start = initial_params(inducing.shape[0], state_features.shape[1], config, key, i == 0, dtype)
         outcome = run(start, config.initial_tolerance)
-        total += int(outcome[1])
+        total += int(outcome.iterations)
         if best is None or _better(outcome, best):
             best = outcome
     for key in restart_keys:
-        outcome = run(restart_params(best[0], key), config.initial_tolerance)
-        total += int(outcome[1])
+        outcome = run(restart_params(best.params, key), config.initial_tolerance)
+        total += int(outcome.iterations)
         if _better(outcome, best):
             best = outcome
-    params, iterations, objective, norm, converged = run(best[0], config.tolerance)
-    total += int(iterations)
+    final = run(best.params, config.tolerance)
+    total += int(final.iterations)
     return GPIRLResult(
         inducing_features=inducing,
         inducing_states=jnp.asarray(states, jnp.int32),
-        params=params,
+        params=final.params,
         iterations=jnp.asarray(total, jnp.int32),
-        objective=objective.value,
-        gradient_norm=norm,
-        converged=converged,
-        fallback=objective.fallback,
+        objective=final.objective.value,
+        gradient_norm=final.gradient_norm,
+        converged=final.converged,
+        fallback=final.objective.fallback,
         noise=config.noise,
         jitter=config.jitter,
     )
 
 
-def _better(outcome, best) -> bool:
+def _better(outcome: LBFGSResult, best: LBFGSResult) -> bool:
     """A finite objective below the best so far (NaN never wins)."""
-    value, best_value = float(outcome[2].value), float(best[2].value)
+    value, best_value = float(outcome.objective.value), float(best.objective.value)
     return math.isfinite(value) and not value >= best_value

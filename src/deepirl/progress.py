@@ -1,0 +1,98 @@
+"""Progress on stderr: the one helper behind the trainer's bar, NPB-FIRL's and the sweep's.
+
+* :class:`StatusLine` writes to a stream: a line redrawn in place (``\\r``) on a terminal, or whole
+  lines, each flushed at once, for a log that is read while it grows.
+* :func:`gauge` draws the ``[####----]`` gauge, :func:`duration` formats elapsed and remaining times,
+  :func:`is_terminal` tells whether a stream is a terminal.
+* :class:`FitProgress` is an iterative fit's bar — iterations done of all, log-likelihood,
+  objective and seconds — shown on a terminal only unless told otherwise (``deepirl.fit``,
+  ``deepirl.fit_many``, ``deepirl.fit_npbfirl``). The sweep's progress
+  (:class:`deepirl.reproduce.executors.Progress`) is built from the same pieces.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+__all__ = ["FitProgress", "StatusLine", "gauge", "duration", "is_terminal"]
+
+GAUGE_WIDTH = 24
+
+
+def is_terminal(stream: TextIO) -> bool:
+    """True when ``stream`` is a terminal; False for a file, a pipe, a closed stream or no ``isatty``."""
+    try:
+        return stream.isatty()
+    except (AttributeError, ValueError):  # no isatty, or a closed stream: not a terminal
+        return False
+
+
+def gauge(done: int, total: int, width: int = GAUGE_WIDTH) -> str:
+    """``[####--------]``: ``done`` of ``total`` as a gauge of ``width`` characters."""
+    filled = int(width * done / max(total, 1))
+    return f"[{'#' * filled}{'-' * (width - filled)}]"
+
+
+def duration(seconds: float) -> str:
+    """``m:ss``, or ``h:mm:ss`` from an hour on (rounded to the second)."""
+    seconds = int(round(seconds))
+    hours, rest = divmod(seconds, 3600)
+    return f"{hours}:{rest // 60:02d}:{rest % 60:02d}" if hours else f"{rest // 60}:{rest % 60:02d}"
+
+
+class StatusLine:
+    """Output on ``stream``; None means ``sys.stderr`` as it is at each write (so a redirect is followed).
+
+    :meth:`redraw` replaces the current line (``\\r`` then the text, no newline), :meth:`end` finishes
+    it with a newline, :meth:`print` writes a whole line. Every write is flushed at once.
+    """
+
+    def __init__(self, stream: TextIO | None = None):
+        self._stream = stream
+
+    @property
+    def stream(self) -> TextIO:
+        return sys.stderr if self._stream is None else self._stream
+
+    def redraw(self, text: str) -> None:
+        self._write("\r" + text)
+
+    def end(self) -> None:
+        self._write("\n")
+
+    def print(self, text: str) -> None:
+        self._write(text + "\n")
+
+    def _write(self, text: str) -> None:
+        stream = self.stream
+        stream.write(text)
+        stream.flush()  # a log read while it is written (tail -f, CI) shows each line at once
+
+
+class FitProgress:
+    """An iterative fit's one-line bar on stderr; silent when stderr is not a terminal (logs, CI).
+
+    ``enabled`` forces it on (True) or off (False); None shows it on a terminal only. Call
+    :meth:`update` after each chunk of iterations and :meth:`close` at the end.
+    """
+
+    def __init__(self, total: int, enabled: bool | None):
+        self.total = total
+        self.enabled = is_terminal(sys.stderr) if enabled is None else enabled
+        self.start = time.perf_counter()
+        self._line = StatusLine()
+
+    def update(self, done: int, objective: float, log_likelihood: float) -> None:
+        if not self.enabled:
+            return
+        seconds = time.perf_counter() - self.start
+        self._line.redraw(
+            f"{gauge(done, self.total)} {done}/{self.total}  log-likelihood {log_likelihood:.3f}  "
+            f"objective {objective:.4f}  {seconds:.1f} s"
+        )
+
+    def close(self) -> None:
+        if self.enabled:
+            self._line.end()

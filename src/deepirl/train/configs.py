@@ -1,0 +1,185 @@
+"""What a DeepIRL fit is told: the model, the optimiser and the training run, and the measured defaults.
+
+:class:`ModelConfig` (which reward network), :class:`OptimiserConfig` (the optimiser and the
+weight-decay prior), :class:`TrainConfig` (how long and how carefully) and
+:func:`recommended_configs`, the settings measured best for each benchmark feature kind
+(docs/deepirl.md). Their class names, fields, defaults and reprs are part of the sweep's settings
+fingerprint (:func:`deepirl.reproduce.cells.cell_fingerprint`) and of a checkpoint's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import numpy as np
+import optax
+
+from ..errors import InputError
+from ..planning import DEFAULT_MAX_ITER, VALUE_TOL, VISITATION_TOL
+from ..rewards import (
+    FEATURE_TRANSFORMS,
+    ConvReward,
+    FeatureScaler,
+    LinearReward,
+    MLPReward,
+    RewardModel,
+    StandardisedReward,
+)
+from ..validation import check_int, check_real
+
+__all__ = ["ModelConfig", "OptimiserConfig", "TrainConfig", "recommended_configs", "build_optimiser"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    """Which reward network to train.
+
+    * ``kind``: ``"mlp"`` (the paper's width-one FCNN, SPEC §9), ``"linear"`` (θᵀf, no bias: linear
+      MaxEnt as a network) or ``"conv"`` (the paper's §4.3 spatial network; needs ``[H, W, D]``).
+    * ``hidden``: hidden widths — two layers (the paper); 64 each, the width the calibration
+      prototype of issue 4 used (non-paper default, see docs/deepirl.md).
+    * ``standardise``: standardise features with the training world's mean and std, stored in the
+      model (issue 4's calibration: raw continuous distances gave 1.2–1.6× higher EVD).
+    * ``feature_transform``: ``"identity"`` or ``"log1p"`` — ``log(1 + f)`` before standardising
+      (needs ``standardise``), for distances: measured on continuous Objectworld it lowers the EVD
+      (docs/deepirl.md).
+    """
+
+    kind: str = "mlp"
+    hidden: tuple[int, ...] = (64, 64)
+    standardise: bool = True
+    feature_transform: str = "identity"
+
+    def __post_init__(self):
+        if self.kind not in ("mlp", "linear", "conv"):
+            raise InputError(f"unknown model kind {self.kind!r}; kinds: mlp, linear, conv")
+        if self.feature_transform not in FEATURE_TRANSFORMS:
+            raise InputError(
+                f"unknown feature_transform {self.feature_transform!r}; transforms: {', '.join(FEATURE_TRANSFORMS)}"
+            )
+        if self.feature_transform != "identity" and not self.standardise:
+            raise InputError(f"feature_transform {self.feature_transform!r} is part of standardisation: needs standardise=True")
+        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+
+    def build(self, features: jax.Array, *, key: jax.Array) -> RewardModel:
+        """A freshly initialised model for ``features`` (its depth, and its statistics if standardised)."""
+        depth = features.shape[-1]
+        if self.kind == "mlp":
+            model = MLPReward(depth, self.hidden, key=key)
+        elif self.kind == "linear":
+            model = LinearReward(depth, key=key)
+        else:
+            model = ConvReward(depth, self.hidden, key=key)
+        if self.standardise:
+            model = StandardisedReward(FeatureScaler.fit(features, transform=self.feature_transform), model)
+        return model
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimiserConfig:
+    """The optimiser and the weight-decay prior.
+
+    * ``name``: an Optax optimiser factory taking ``learning_rate`` (``adagrad`` — the paper; also
+      ``adam``, ``sgd``, ``rmsprop`` …).
+    * ``learning_rate``: 0.1 (issue 4's calibration on continuous Objectworld and Binaryworld; raw
+      discrete features wanted 0.01).
+    * ``weight_decay``: λ of the prior ``L_θ = −λ ½ Σ w²`` over weights (not biases); 1e-2
+      (calibration, N ≤ 64).
+    """
+
+    name: str = "adagrad"
+    learning_rate: float = 0.1
+    weight_decay: float = 1e-2
+
+    def __post_init__(self):
+        factory = getattr(optax, self.name, None)
+        if not callable(factory):
+            raise InputError(f"unknown optimiser {self.name!r}: not an optax optimiser")
+        if not self.learning_rate > 0:
+            raise InputError(f"learning_rate must be positive, got {self.learning_rate}")
+        if not self.weight_decay >= 0:
+            raise InputError(f"weight_decay must be >= 0, got {self.weight_decay}")
+
+    def build(self) -> optax.GradientTransformation:
+        return build_optimiser(self.name, self.learning_rate)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """How long and how carefully to train.
+
+    * ``iterations``: at most this many steps (1000; calibration: 1,000–2,000 beat a few hundred).
+    * ``objective``: ``"mean"`` — the log-likelihood per demonstrated pair, so learning rates do not
+      depend on N (the calibration prototype); ``"sum"`` — the paper's ``L_D``.
+    * ``patience`` / ``min_improvement``: early stop when the objective has not risen by more than
+      ``min_improvement`` (absolute, in objective units) for ``patience`` iterations; 0 disables.
+    * ``restarts``: random initialisations trained side by side (vmap); the best final objective wins.
+    * ``tol``: soft value iteration's tolerance, absolute in nats (SPEC §4.1: 1e-4);
+      ``visitation_tol``: the visitation's, relative to its total mass (1e-5; docs/conventions.md,
+      "Stopping rules"); ``max_iter``: the sweep cap of both.
+    * ``chunk``: iterations per jitted call; progress, early stopping and checkpoints happen between.
+    * ``checkpoint_every``: iterations between checkpoints when a checkpoint directory is given.
+    * ``seed``: initialisation seed.
+    """
+
+    iterations: int = 1000
+    objective: str = "mean"
+    patience: int = 200
+    min_improvement: float = 1e-5
+    restarts: int = 1
+    tol: float = VALUE_TOL
+    visitation_tol: float = VISITATION_TOL
+    max_iter: int = DEFAULT_MAX_ITER
+    chunk: int = 50
+    checkpoint_every: int = 200
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.objective not in ("mean", "sum"):
+            raise InputError(f"objective must be 'mean' or 'sum', got {self.objective!r}")
+        for name in ("iterations", "restarts", "chunk", "checkpoint_every", "max_iter"):
+            object.__setattr__(self, name, check_int(name, getattr(self, name), 1))
+        object.__setattr__(self, "patience", check_int("patience", self.patience, 0))
+        object.__setattr__(self, "seed", check_int("seed", self.seed, 0))
+        for name in ("tol", "visitation_tol"):
+            object.__setattr__(self, name, check_real(name, getattr(self, name), 0.0, np.inf, open_low=True))
+        object.__setattr__(self, "min_improvement", check_real("min_improvement", self.min_improvement, 0.0, np.inf))
+
+
+def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[ModelConfig, OptimiserConfig, TrainConfig]:
+    """The measured best settings for a benchmark feature kind (docs/deepirl.md has the tables).
+
+    * Binary threshold indicators (Objectworld ``discrete``): raw (not standardised) features,
+      AdaGrad lr 0.01 (at >= 0.05 the reward spikes, then collapses to a constant) for 2000
+      iterations; weight decay 1e-3 from N = 128 on (measured 0.55 / 1.09 EVD at N = 128), 1e-2 below.
+    * Distances (Objectworld ``continuous``): ``log1p`` then standardised, AdaGrad lr 0.1, 3000
+      iterations, weight decay 3e-3 below N = 128 and 2e-3 from there (measured 1.47 / 2.35 EVD at
+      N = 64 and 0.99 / 2.27 at N = 128, against 2.11 / 2.73 and 1.38 / 3.14 with the class defaults).
+    * Everything else (Binaryworld ``neighbourhood``): the class defaults — standardised features,
+      AdaGrad lr 0.1, weight decay 1e-2, 1000 iterations (Binaryworld N = 128: 0.92 / 1.22 EVD).
+    """
+    if int(num_demonstrations) < 1:
+        raise InputError(f"num_demonstrations must be positive, got {num_demonstrations}")
+    if feature_kind == "discrete":
+        decay = 1e-3 if num_demonstrations >= 128 else 1e-2
+        return (
+            ModelConfig(standardise=False),
+            OptimiserConfig(learning_rate=0.01, weight_decay=decay),
+            TrainConfig(iterations=2000),
+        )
+    if feature_kind == "continuous":
+        decay = 2e-3 if num_demonstrations >= 128 else 3e-3
+        return ModelConfig(feature_transform="log1p"), OptimiserConfig(weight_decay=decay), TrainConfig(iterations=3000)
+    return ModelConfig(), OptimiserConfig(), TrainConfig()
+
+
+def build_optimiser(name: str, learning_rate: Any) -> optax.GradientTransformation:
+    """The Optax optimiser ``name`` at ``learning_rate`` (a number, or a traced array inside the step).
+
+    The one place a run's optimiser is built: :meth:`OptimiserConfig.build` initialises its state and
+    :func:`deepirl.train.step.train_step` rebuilds it with the learning rate as an array argument, so
+    fits that differ only in the learning rate share one compiled step.
+    """
+    return getattr(optax, name)(learning_rate)

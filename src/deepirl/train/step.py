@@ -1,0 +1,235 @@
+"""One iteration of Algorithm 1 as a pure function, its compiled chunks, and a run's first state.
+
+Each iteration is one step over all states (full batch): reward forward pass → soft value
+iteration → visitation → ``∂L_D/∂r = μ_D − E[μ]`` → back-propagation through the network → optimiser
+update, ascending ``L_D + L_θ`` with the weight-decay prior ``L_θ = −λ ½ Σ w²``. Soft value
+iteration and the visitation are warm-started from the previous iteration's solution.
+
+The step is a module-level function of (state, data, settings): everything that varies between
+runs of one shape — the MDP, the features, the demonstration statistics, the scaler statistics,
+the learning rate and weight decay — is an array argument, so a second fit of the same shape reuses
+the compiled program instead of tracing and compiling its loop again (~3 s on a 32×32 world).
+:func:`run_steps` runs a chunk of steps in one compiled call, for one problem or (``worlds``) a
+stack of problems of one shape; :func:`start_run` builds a run's first state and fixed data.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optax
+
+from ..errors import InputError
+from ..maxent import MaxEntStatistics, _solve, maxent_statistics
+from ..mdp import MDP
+from ..problem import Problem
+from ..rewards import RewardModel, trainable_filter, weight_decay_penalty
+from .configs import OptimiserConfig, TrainConfig, build_optimiser
+
+__all__ = [
+    "TrainState",
+    "StepData",
+    "StepSettings",
+    "StepRecord",
+    "RECORDED",
+    "train_step",
+    "run_steps",
+    "step_data",
+    "step_settings",
+    "initial_keys",
+    "initial_state",
+    "check_model",
+    "start_run",
+]
+
+
+class TrainState(eqx.Module):
+    """Everything a run carries from one iteration to the next (one restart; vmapped for several)."""
+
+    params: Any
+    opt_state: Any
+    v: jax.Array  # soft values of the last solve: the next warm start
+    d: jax.Array  # visitation of the last solve: the next warm start
+    best_params: Any
+    best_objective: jax.Array
+
+
+class StepData(eqx.Module):
+    """The arrays a run's steps read and never change; one world's (stacked for several worlds)."""
+
+    mdp: MDP
+    features: jax.Array
+    stats: MaxEntStatistics
+    frozen: Any  # the model less its trainable arrays: structure and scaler statistics
+    scale: jax.Array  # 1 / demonstrated pairs for the mean objective, 1 for the sum
+    learning_rate: jax.Array
+    weight_decay: jax.Array
+
+
+class StepSettings(NamedTuple):
+    """The static part of a step: a change here compiles a new program."""
+
+    optimiser: str
+    tol: float
+    visitation_tol: float
+    max_iter: int
+
+
+class StepRecord(eqx.Module):
+    objective: jax.Array  # L_D (mean or sum) + L_θ, before the update
+    log_likelihood: jax.Array  # L_D summed over pairs
+    converged: jax.Array
+    sweeps: jax.Array  # soft VI + visitation sweeps
+    value_scale: jax.Array  # max|V| of the solve: divergence shows here first
+    reward_scale: jax.Array  # max|r|: what a convergent solve's values are bounded by
+
+
+RECORDED = ("objective", "log_likelihood", "sweeps", "converged", "value_scale", "reward_scale")
+"""The :class:`StepRecord` fields a run keeps per iteration (its history; a checkpoint holds them)."""
+
+
+def train_step(state: TrainState, data: StepData, settings: StepSettings) -> tuple[TrainState, StepRecord]:
+    """One iteration of Algorithm 1 for one restart on one world (pure; jit and vmap it)."""
+
+    def rewards(params):
+        return eqx.combine(params, data.frozen)(data.features).reshape(-1)
+
+    def penalty(params):
+        return weight_decay_penalty(eqx.combine(params, data.frozen))
+
+    reward, pullback = jax.vjp(rewards, state.params)
+    solved = _solve(
+        data.mdp, reward, data.stats, state.v, state.d, settings.tol, settings.max_iter, settings.visitation_tol
+    )
+    (data_grad,) = pullback((solved.grad * data.scale).astype(reward.dtype))
+    prior, prior_grad = jax.value_and_grad(penalty)(state.params)
+    objective = solved.log_likelihood * data.scale - data.weight_decay * prior
+    # Optax minimises: hand it the negative of the ascent direction of L_D + L_θ.
+    descent = jax.tree.map(lambda g, p: -(g - data.weight_decay * p), data_grad, prior_grad)
+    optimiser = build_optimiser(settings.optimiser, data.learning_rate)
+    updates, opt_state = optimiser.update(descent, state.opt_state, state.params)
+    improved = objective > state.best_objective
+    best_params = jax.tree.map(lambda new, old: jnp.where(improved, new, old), state.params, state.best_params)
+    new_state = TrainState(
+        optax.apply_updates(state.params, updates),
+        opt_state,
+        solved.v,
+        solved.visitation,
+        best_params,
+        jnp.maximum(objective, state.best_objective),
+    )
+    record = StepRecord(
+        objective,
+        solved.log_likelihood,
+        solved.converged,
+        solved.value_sweeps + solved.visitation_sweeps,
+        jnp.max(jnp.abs(solved.v)),
+        jnp.max(jnp.abs(reward)),
+    )
+    return new_state, record
+
+
+@eqx.filter_jit
+def run_steps(
+    state: TrainState,
+    data: StepData,
+    active: jax.Array | None,
+    settings: StepSettings,
+    length: int,
+    restarts: bool,
+    worlds: bool,
+) -> tuple[TrainState, StepRecord]:
+    """``length`` steps in one compiled call: (state, records ``[length, (W), (R)]``).
+
+    ``restarts``: the state has a leading restart axis (the data is shared); ``worlds``: state and
+    data have a leading world axis outside it, and ``active [W]`` keeps the state of the worlds that
+    have stopped (they are computed with the others, then their old state is put back).
+    """
+    step = functools.partial(train_step, settings=settings)
+    if restarts:
+        step = jax.vmap(step, in_axes=(0, None))
+    if worlds:
+        step = jax.vmap(step, in_axes=(0, 0))
+    new_state, records = jax.lax.scan(lambda s, _: step(s, data), state, None, length=length)
+    if worlds:
+        keep = lambda new, old: jnp.where(active.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)  # noqa: E731
+        new_state = jax.tree.map(keep, new_state, state)
+    return new_state, records
+
+
+def step_data(problem: Problem, frozen: Any, stats: MaxEntStatistics, optimiser: OptimiserConfig, cfg: TrainConfig) -> StepData:
+    """The fixed arrays of a run of ``problem``."""
+    dtype = stats.state_counts.dtype
+    num_pairs = jnp.maximum(stats.pair_counts.sum(), 1.0)
+    scale = 1.0 / num_pairs if cfg.objective == "mean" else jnp.ones((), dtype)
+    return StepData(
+        problem.mdp,
+        problem.features,
+        stats,
+        frozen,
+        jnp.asarray(scale, dtype),
+        jnp.asarray(optimiser.learning_rate, dtype),
+        jnp.asarray(optimiser.weight_decay, dtype),
+    )
+
+
+def step_settings(optimiser: OptimiserConfig, cfg: TrainConfig) -> StepSettings:
+    return StepSettings(optimiser.name, float(cfg.tol), float(cfg.visitation_tol), int(cfg.max_iter))
+
+
+# --- a run's first state and fixed data -----------------------------------------------------------
+
+
+def initial_keys(seed: int, restarts: int) -> jax.Array:
+    """One initialisation key per restart; the first builds the template model."""
+    return jax.random.split(jax.random.key(seed), restarts)
+
+
+def initial_state(
+    models: Any, optimiser: optax.GradientTransformation, problem: Problem, stats: MaxEntStatistics, batched: bool
+) -> TrainState:
+    """The first state of a run of ``models`` (one, or a restart axis of several when ``batched``)."""
+    params, _ = eqx.partition(models, trainable_filter(models))
+    opt_state = (jax.vmap(optimiser.init) if batched else optimiser.init)(params)
+    shape = (len(jax.tree.leaves(params)[0]),) if batched else ()
+    dtype = stats.state_counts.dtype
+    v = jnp.zeros(shape + (problem.mdp.num_states,), dtype)
+    d = jnp.broadcast_to(stats.state_counts, shape + stats.state_counts.shape)
+    return TrainState(params, opt_state, v, d, params, jnp.full(shape, -jnp.inf, dtype))
+
+
+def check_model(model: Any, problem: Problem) -> None:
+    """A model a custom builder returned must be an Equinox module mapping the features to rewards."""
+    if not isinstance(model, eqx.Module) or not callable(model):
+        raise InputError(f"the model builder returned {type(model).__name__}, not a callable equinox.Module")
+    if not jax.tree.leaves(eqx.filter(model, trainable_filter(model))):
+        raise InputError(f"the model {type(model).__name__} has no trainable floating-point arrays")
+    shape = jax.eval_shape(model, problem.features).shape
+    wanted = {(problem.mdp.num_states,), tuple(problem.features.shape[:-1])}
+    if tuple(shape) not in wanted:
+        raise InputError(
+            f"the model {type(model).__name__} maps features of shape {tuple(problem.features.shape)} to "
+            f"shape {tuple(shape)}; a reward model returns one reward per state, {' or '.join(map(str, sorted(wanted)))}"
+        )
+
+
+def start_run(
+    problem: Problem, build: Callable[..., RewardModel], optimiser: OptimiserConfig, config: TrainConfig, seed: int
+) -> tuple[TrainState, StepData]:
+    """The initial state and the fixed data of one run of ``problem`` from ``seed``."""
+    stats = maxent_statistics(problem.mdp, problem.demos)
+    transform = optimiser.build()
+    batched = config.restarts > 1
+    keys = initial_keys(seed, config.restarts)
+    # The step is written for one model; restarts differ only in their parameters.
+    template = build(problem.features, key=keys[0])
+    check_model(template, problem)
+    _, frozen = eqx.partition(template, trainable_filter(template))
+    models = eqx.filter_vmap(lambda k: build(problem.features, key=k))(keys) if batched else template
+    state = initial_state(models, transform, problem, stats, batched)
+    return state, step_data(problem, frozen, stats, optimiser, config)

@@ -1,0 +1,57 @@
+"""The generic checks of configuration values, shared by every config dataclass of the library.
+
+Each check returns the value normalised (``int``, ``float``, ``bool``) or raises
+:class:`~deepirl.InputError` naming the field; :func:`set_frozen` stores the normalised value on a
+frozen dataclass from its ``__post_init__``.
+"""
+
+from __future__ import annotations
+
+import numbers
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["check_int", "check_real", "check_bool", "set_frozen", "resolve_config"]
+
+
+def resolve_config(config: Any, config_type: type) -> Any:
+    """``config``, or the defaults when ``None``; ``ValueError`` if it is of another type."""
+    config = config_type() if config is None else config
+    if not isinstance(config, config_type):
+        raise InputError(f"config must be of type {config_type.__name__}, got {type(config).__name__}")
+    return config
+
+
+def check_int(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise InputError(f"{name} must be an integer, got {value!r}")
+    if value < minimum:
+        raise InputError(f"{name} must be at least {minimum}, got {value}")
+    return int(value)
+
+
+def check_real(name: str, value: Any, low: float, high: float, *, open_low: bool = False, open_high: bool = False) -> float:
+    """A float in ``[low, high]`` (ends excluded where ``open_*``); ``ValueError`` naming ``name`` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(float(value)):
+        raise InputError(f"{name} must be a finite number, got {value!r}")
+    value = float(value)
+    too_low = value <= low if open_low else value < low
+    too_high = value >= high if open_high else value > high
+    if too_low or too_high:
+        interval = f"{'(' if open_low else '['}{low:g}, {high:g}{')' if open_high else ']'}"
+        raise InputError(f"{name} must lie in {interval}, got {value:g}")
+    return value
+
+
+def check_bool(name: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise InputError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def set_frozen(obj: Any, name: str, value: Any) -> None:
+    """Store a normalised value on a frozen dataclass during ``__post_init__``."""
+    object.__setattr__(obj, name, value)
