@@ -1,7 +1,11 @@
-"""Every IRL method behind one interface: configs for a setting, then a fit on one world.
+"""The method registry: every IRL method behind one interface, in the image of the benchmark registry.
 
-The command line (``deepirl train``) and the experiment sweeps (``deepirl reproduce``) both go
-through here, so a method is added in one place:
+A method is a :class:`MethodEntry`: its name and label, its config types, ``default_configs(feature_kind,
+N, *, seed)``, the features it needs, ``fit`` (world → reward model and a summary), the model classes
+it saves (each with ``spec()`` / ``from_spec()``, read by :mod:`deepirl.saved`), and what the command
+line and the sweeps need to know of it (``--iterations``'s field and unit, its options, its
+convergence note, whether it trains on one thread). ``deepirl train``, ``deepirl predict`` and
+``deepirl reproduce`` read the registry, so adding a method is one module and one :func:`register`:
 
 * :func:`default_configs` — the configs a method uses for a feature kind and a number of
   demonstrations (DeepIRL: :func:`deepirl.train.recommended_configs`; the baselines: their config
@@ -15,19 +19,121 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 from .errors import InputError
 
-__all__ = ["METHODS", "default_configs", "fit_method"]
+__all__ = [
+    "METHODS", "MethodEntry", "register", "unregister", "registered", "get_method", "model_classes",
+    "default_configs", "fit_method",
+]
 
-#: The method names, in the order the paper's figures list them.
+#: The built-in methods, in the order the paper's figures list them (:func:`registered` adds any other).
 METHODS = ("deepirl", "maxent", "gpirl", "npbfirl")
 
 
-def _check_method(method: str) -> None:
-    if method not in METHODS:
-        raise InputError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
+def _no_note(summary: dict[str, Any], model: Any) -> str | None:
+    return None
+
+
+def _no_network(options: tuple[tuple[str, str, Any], ...]) -> str:
+    return ""
+
+
+@dataclass(frozen=True)
+class MethodEntry:
+    """A registered method.
+
+    * ``name`` — what ``--algo``, ``--methods`` and a sweep cell call it; ``label`` — its name in
+      figures and tables; ``description`` — its entry in ``deepirl train --algo``'s help.
+    * ``config_types`` — the frozen dataclasses of its configs; ``default_configs(feature_kind, N, *,
+      seed)`` returns ``{name: config}`` (and raises :class:`InputError` for a feature kind it refuses).
+    * ``fit(mdp, features, demos, configs, *, checkpoint_dir, progress)`` — ``(reward model, JSON-ready
+      summary)``; the model is callable on features and one of ``model_types``, whose classes have
+      ``spec()`` and ``from_spec(spec, dtype)`` for :mod:`deepirl.saved`.
+    * ``binary_features`` — it takes binary feature kinds only (sweeps skip the others).
+    * ``iterations`` — ``(config name, field)`` that ``deepirl train --iterations`` sets;
+      ``iterations_unit`` — what it counts, for the help (None: training iterations).
+    * ``options`` — the further ``deepirl train`` options (argparse dests) it takes; ``apply_options
+      (configs, given)`` applies ``{dest: value or None}`` (``iterations`` included) to its configs
+      (None: ``--iterations`` sets the ``iterations`` field).
+    * ``convergence_note(summary, model)`` — what did not converge, with the option that helps, or None.
+    * ``single_thread_training`` — ``--cpu-threads auto`` runs its training on one thread (a long
+      loop of small kernels, where one thread is faster).
+    * ``network(options)`` — the reward network a sweep cell with these options trains ("" if none
+      to name), the table's ``model`` column.
+    """
+
+    name: str
+    label: str
+    config_types: tuple[type, ...]
+    default_configs: Callable[..., dict[str, Any]]
+    fit: Callable[..., tuple[Any, dict[str, Any]]]
+    model_types: tuple[type, ...]
+    iterations: tuple[str, str]
+    description: str = ""
+    binary_features: bool = False
+    iterations_unit: str | None = None
+    options: tuple[str, ...] = ()
+    apply_options: Callable[[dict[str, Any], Mapping[str, Any]], dict[str, Any]] | None = None
+    convergence_note: Callable[[dict[str, Any], Any], str | None] = _no_note
+    single_thread_training: bool = False
+    network: Callable[[tuple[tuple[str, str, Any], ...]], str] = _no_network
+
+    def configure(self, configs: dict[str, Any], given: Mapping[str, Any]) -> dict[str, Any]:
+        """``configs`` with the command line's ``given`` options (None: not given) applied."""
+        if self.apply_options is not None:
+            return self.apply_options(configs, given)
+        iterations = given.get("iterations")
+        if iterations is None:
+            return dict(configs)
+        name, field = self.iterations
+        return {**configs, name: dataclasses.replace(configs[name], **{field: iterations})}
+
+
+_REGISTRY: dict[str, MethodEntry] = {}
+
+
+def register(entry: MethodEntry, *, replace: bool = False) -> MethodEntry:
+    """Register ``entry`` under ``entry.name``; its config and model types are checked."""
+    name = entry.name
+    if not isinstance(name, str) or not name or not name.replace("_", "").replace("-", "").isalnum():
+        raise InputError(f"a method name must be a non-empty word, got {name!r}")
+    for config_type in entry.config_types:
+        if not dataclasses.is_dataclass(config_type) or not config_type.__dataclass_params__.frozen:
+            raise InputError(f"config type {config_type!r} of {name!r} must be a frozen dataclass")
+    for model_type in entry.model_types:
+        if not (callable(getattr(model_type, "spec", None)) and callable(getattr(model_type, "from_spec", None))):
+            raise InputError(f"model type {model_type.__name__} of {name!r} needs spec() and from_spec(spec, dtype)")
+    if name in _REGISTRY and not replace:
+        raise InputError(f"a method named {name!r} is already registered (pass replace=True to override it)")
+    _REGISTRY[name] = entry
+    return entry
+
+
+def unregister(name: str) -> None:
+    """Remove a method registered with :func:`register` (a test's, say); the built-ins stay."""
+    if name in METHODS:
+        raise InputError(f"{name!r} is a built-in method and cannot be unregistered")
+    _REGISTRY.pop(name, None)
+
+
+def registered() -> tuple[str, ...]:
+    """Names of all registered methods: the built-ins in the paper's order, then others as registered."""
+    return tuple(_REGISTRY)
+
+
+def get_method(name: str) -> MethodEntry:
+    if name not in _REGISTRY:
+        raise InputError(f"unknown method {name!r}; expected one of {', '.join(_REGISTRY)}")
+    return _REGISTRY[name]
+
+
+def model_classes() -> dict[str, type]:
+    """Every saveable model class by name, in method order (what :mod:`deepirl.saved` rebuilds)."""
+    return {cls.__name__: cls for entry in _REGISTRY.values() for cls in entry.model_types}
 
 
 def default_configs(method: str, feature_kind: str, num_demos: int, *, seed: int = 0) -> dict[str, Any]:
@@ -36,30 +142,7 @@ def default_configs(method: str, feature_kind: str, num_demos: int, *, seed: int
     DeepIRL's three configs are called ``model``, ``optimiser`` and ``train``; each baseline has one,
     called by the method's name. Replace fields with :func:`dataclasses.replace` before fitting.
     """
-    _check_method(method)
-    if method == "deepirl":
-        from .train import recommended_configs
-
-        model, optimiser, train = recommended_configs(feature_kind, num_demos)
-        return {"model": model, "optimiser": optimiser, "train": dataclasses.replace(train, seed=seed)}
-    if method == "npbfirl":
-        from .baselines import NPBFIRLConfig
-
-        # Conjunctions of atomic binary features (SPEC §8.1): the toolkit runs FIRL on discrete features only.
-        if feature_kind == "continuous":
-            raise InputError(
-                "npbfirl needs binary features (conjunctions of 0/1 features, SPEC 8.1); "
-                "use --features discrete on objectworld or neighbourhood on binaryworld, not continuous"
-            )
-        return {"npbfirl": NPBFIRLConfig(seed=seed)}
-    if method == "gpirl":
-        from .baselines import GPIRLConfig
-
-        # The toolkit pairs continuous features with the warped kernel, discrete with plain ARD (SPEC §2.3).
-        return {"gpirl": GPIRLConfig(warp=feature_kind == "continuous", seed=seed)}
-    from .baselines import LinearMaxEntConfig
-
-    return {"maxent": LinearMaxEntConfig(seed=seed)}
+    return get_method(method).default_configs(feature_kind, num_demos, seed=seed)
 
 
 def fit_method(
@@ -77,30 +160,176 @@ def fit_method(
     ``checkpoint_dir`` applies to DeepIRL (:func:`deepirl.fit`), ``progress`` to DeepIRL and NPB-FIRL
     (whose MCMC reports each sweep); the other baselines' fits are single jitted L-BFGS runs.
     """
-    _check_method(method)
-    import jax
+    return get_method(method).fit(mdp, features, demos, configs, checkpoint_dir=checkpoint_dir, progress=progress)
 
-    if method == "deepirl":
-        from .train import Problem, fit
 
-        result = fit(
-            Problem(mdp, features, demos), configs["model"], configs["optimiser"], configs["train"],
-            checkpoint_dir=checkpoint_dir, progress=progress,
+# --- the built-in methods ----------------------------------------------------------------------------
+
+
+def _deepirl_configs(feature_kind: str, num_demos: int, *, seed: int = 0) -> dict[str, Any]:
+    from .train import recommended_configs
+
+    model, optimiser, train = recommended_configs(feature_kind, num_demos)
+    return {"model": model, "optimiser": optimiser, "train": dataclasses.replace(train, seed=seed)}
+
+
+def _deepirl_fit(mdp, features, demos, configs, *, checkpoint_dir=None, progress=None):
+    from .train import Problem, fit
+
+    result = fit(
+        Problem(mdp, features, demos), configs["model"], configs["optimiser"], configs["train"],
+        checkpoint_dir=checkpoint_dir, progress=progress,
+    )
+    summary = {
+        "objective": result.objective,
+        "iterations": result.iterations,
+        "stopped_early": result.stopped_early,
+        "solver_converged": result.solver_converged,
+        "unconverged_iterations": result.unconverged_iterations,
+    }
+    return result.model, summary
+
+
+def _given(given: Mapping[str, Any], dest: str, default: Any) -> Any:
+    value = given.get(dest)
+    return default if value is None else value
+
+
+def _deepirl_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[str, Any]:
+    model, optimiser, train = configs["model"], configs["optimiser"], configs["train"]
+    standardise = _given(given, "standardise", model.standardise)
+    # Raw features (--no-standardise) drop the default transform, which is part of standardising.
+    transform = model.feature_transform if standardise else "identity"
+    model = dataclasses.replace(
+        model,
+        kind=_given(given, "model", model.kind),
+        hidden=tuple(_given(given, "hidden", model.hidden)),
+        standardise=standardise,
+        feature_transform=_given(given, "feature_transform", transform),
+    )
+    optimiser = dataclasses.replace(
+        optimiser,
+        name=_given(given, "optimiser", optimiser.name),
+        learning_rate=_given(given, "lr", optimiser.learning_rate),
+        weight_decay=_given(given, "weight_decay", optimiser.weight_decay),
+    )
+    train = dataclasses.replace(
+        train,
+        iterations=_given(given, "iterations", train.iterations),
+        restarts=_given(given, "restarts", train.restarts),
+        max_iter=_given(given, "max_iter", train.max_iter),
+    )
+    return {"model": model, "optimiser": optimiser, "train": train}
+
+
+def _deepirl_note(summary: dict[str, Any], model: Any) -> str | None:
+    """Its soft value iteration and visitation solves (``solver_converged``, ``unconverged_iterations``)."""
+    if summary.get("solver_converged", True):
+        return None
+    count, total = summary.get("unconverged_iterations"), summary.get("iterations")
+    which = f"the solves of {count} of {total} iterations" if count else "some solves"
+    return f"{which} did not converge (raise --max-iter or check --discount/terminal states)"
+
+
+def _deepirl_network(options: tuple[tuple[str, str, Any], ...]) -> str:
+    return next((v for c, f, v in options if (c, f) == ("model", "kind")), "mlp")
+
+
+def _baseline_fit(name: str, function: str, *, reports_progress: bool = False) -> Callable[..., tuple[Any, dict[str, Any]]]:
+    """A baseline's ``deepirl.baselines.<function>(mdp, features, demos, config)`` as an entry's fit
+    (``configs[name]`` its config, given ``progress`` when it ``reports_progress``); the summary its scalars."""
+
+    def fit(mdp, features, demos, configs, *, checkpoint_dir=None, progress=None):
+        import jax
+
+        from . import baselines
+
+        config = configs[name]
+        if reports_progress and progress is not None:
+            config = dataclasses.replace(config, progress=progress)
+        result = jax.block_until_ready(getattr(baselines, function)(mdp, features, demos, config))
+        summary = {"objective": float(result.objective), "iterations": int(result.iterations), "converged": bool(result.converged)}
+        return result, summary
+
+    return fit
+
+
+def _lbfgs_note(summary: dict[str, Any], model: Any) -> str | None:
+    if summary.get("converged", True):
+        return None
+    return f"L-BFGS stopped after {summary.get('iterations')} iterations without converging (raise --iterations)"
+
+
+def _gpirl_note(summary: dict[str, Any], model: Any) -> str | None:
+    import numpy as np
+
+    notes = [note] if (note := _lbfgs_note(summary, model)) else []
+    if bool(np.asarray(getattr(model, "fallback", False))):
+        notes.append("the final K_uu needed the eigendecomposition fallback (ill-conditioned kernel)")
+    return "; ".join(notes) or None
+
+
+def _npbfirl_note(summary: dict[str, Any], model: Any) -> str | None:
+    if summary.get("converged", True):
+        return None
+    return "policy-iteration solves of the MCMC chain did not converge (check --discount)"
+
+
+def _maxent_configs(feature_kind: str, num_demos: int, *, seed: int = 0) -> dict[str, Any]:
+    from .baselines import LinearMaxEntConfig
+
+    return {"maxent": LinearMaxEntConfig(seed=seed)}
+
+
+def _gpirl_configs(feature_kind: str, num_demos: int, *, seed: int = 0) -> dict[str, Any]:
+    from .baselines import GPIRLConfig
+
+    # The toolkit pairs continuous features with the warped kernel, discrete with plain ARD (SPEC §2.3).
+    return {"gpirl": GPIRLConfig(warp=feature_kind == "continuous", seed=seed)}
+
+
+def _npbfirl_configs(feature_kind: str, num_demos: int, *, seed: int = 0) -> dict[str, Any]:
+    from .baselines import NPBFIRLConfig
+
+    # Conjunctions of atomic binary features (SPEC §8.1): the toolkit runs FIRL on discrete features only.
+    if feature_kind == "continuous":
+        raise InputError(
+            "npbfirl needs binary features (conjunctions of 0/1 features, SPEC 8.1); "
+            "use --features discrete on objectworld or neighbourhood on binaryworld, not continuous"
         )
-        summary = {
-            "objective": result.objective,
-            "iterations": result.iterations,
-            "stopped_early": result.stopped_early,
-            "solver_converged": result.solver_converged,
-            "unconverged_iterations": result.unconverged_iterations,
-        }
-        return result.model, summary
-    from .baselines import fit_gpirl, fit_linear_maxent, fit_npbfirl
+    return {"npbfirl": NPBFIRLConfig(seed=seed)}
 
-    config = configs[method]
-    if method == "npbfirl" and progress is not None:
-        config = dataclasses.replace(config, progress=progress)
-    fit_baseline = {"maxent": fit_linear_maxent, "gpirl": fit_gpirl, "npbfirl": fit_npbfirl}[method]
-    result = jax.block_until_ready(fit_baseline(mdp, features, demos, config))
-    summary = {"objective": float(result.objective), "iterations": int(result.iterations), "converged": bool(result.converged)}
-    return result, summary
+
+def _register_builtins() -> None:
+    from .baselines import GPIRLConfig, LinearMaxEntConfig, NPBFIRLConfig
+    from .baselines.gpirl import GPIRLResult
+    from .baselines.linear_maxent import LinearMaxEntResult
+    from .baselines.npbfirl import NPBFIRLResult
+    from .rewards import ConvReward, LinearReward, MLPReward, StandardisedReward
+    from .train import ModelConfig, OptimiserConfig, TrainConfig
+
+    register(MethodEntry(
+        "deepirl", "DeepIRL", (ModelConfig, OptimiserConfig, TrainConfig), _deepirl_configs, _deepirl_fit,
+        (LinearReward, MLPReward, ConvReward, StandardisedReward), ("train", "iterations"),
+        description="deepirl", options=(
+            "model", "hidden", "lr", "weight_decay", "optimiser", "restarts", "max_iter", "standardise", "feature_transform",
+        ),
+        apply_options=_deepirl_options, convergence_note=_deepirl_note, single_thread_training=True,
+        network=_deepirl_network,
+    ))
+    register(MethodEntry(
+        "maxent", "MaxEnt", (LinearMaxEntConfig,), _maxent_configs, _baseline_fit("maxent", "fit_linear_maxent"), (LinearMaxEntResult,),
+        ("maxent", "max_iterations"), description="linear maxent", iterations_unit="L-BFGS", convergence_note=_lbfgs_note,
+    ))
+    register(MethodEntry(
+        "gpirl", "GPIRL", (GPIRLConfig,), _gpirl_configs, _baseline_fit("gpirl", "fit_gpirl"), (GPIRLResult,),
+        ("gpirl", "max_iterations"), description="gpirl", iterations_unit="L-BFGS", convergence_note=_gpirl_note,
+    ))
+    register(MethodEntry(
+        "npbfirl", "NPB-FIRL", (NPBFIRLConfig,), _npbfirl_configs, _baseline_fit("npbfirl", "fit_npbfirl", reports_progress=True), (NPBFIRLResult,),
+        ("npbfirl", "max_iterations"), description="npbfirl (binary features)", binary_features=True,
+        iterations_unit="MCMC sweeps", convergence_note=_npbfirl_note,
+    ))
+
+
+_register_builtins()

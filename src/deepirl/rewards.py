@@ -194,6 +194,11 @@ def _apply_per_state(network: Any, features: jax.Array, block: int) -> jax.Array
 # --- the models ----------------------------------------------------------------------------------
 
 
+def _layer_widths(weights: tuple[jax.Array, ...]) -> list[int]:
+    """Hidden widths of a layer stack: every layer's output width but the last (which is 1)."""
+    return [int(w.shape[-1]) for w in weights[:-1]]
+
+
 class LinearReward(eqx.Module):
     """``r(s) = θᵀ f(s)`` with no bias — exactly the reward of linear MaxEnt IRL (the paper's remark).
 
@@ -215,6 +220,15 @@ class LinearReward(eqx.Module):
         """``[S, D] → [S]`` or ``[H, W, D] → [H, W]``."""
         features = _prepare_features(features, self.in_features, (2, 3), "LinearReward", self.weights.dtype)
         return _matmul_last_axis(features, self.weights)
+
+    def spec(self) -> dict[str, Any]:
+        """The JSON description :meth:`from_spec` rebuilds this model's structure from (:mod:`deepirl.saved`)."""
+        return {"class": "LinearReward", "in_features": self.in_features}
+
+    @classmethod
+    def from_spec(cls, spec: dict[str, Any], dtype: Any) -> LinearReward:
+        """A model of the described structure (its values are irrelevant: :mod:`deepirl.saved` loads them)."""
+        return cls(int(spec["in_features"]), key=jax.random.key(0), dtype=dtype)
 
     def weight_arrays(self) -> tuple[jax.Array, ...]:
         """The arrays the weight-decay prior penalises."""
@@ -243,6 +257,15 @@ class MLPReward(eqx.Module):
         """``[S, D] → [S]`` or ``[H, W, D] → [H, W]``."""
         features = _prepare_features(features, self.in_features, (2, 3), "MLPReward", self.weights[0].dtype)
         return _apply_per_state(lambda f: _apply_layers(f, self.weights, self.biases), features, CPU_STATE_BLOCK)
+
+    def spec(self) -> dict[str, Any]:
+        """The JSON description :meth:`from_spec` rebuilds this model's structure from (:mod:`deepirl.saved`)."""
+        return {"class": "MLPReward", "in_features": self.in_features, "hidden": _layer_widths(self.weights)}
+
+    @classmethod
+    def from_spec(cls, spec: dict[str, Any], dtype: Any) -> MLPReward:
+        """A model of the described structure (its values are irrelevant: :mod:`deepirl.saved` loads them)."""
+        return cls(int(spec["in_features"]), spec["hidden"], key=jax.random.key(0), dtype=dtype)
 
     def weight_arrays(self) -> tuple[jax.Array, ...]:
         """The arrays the weight-decay prior penalises (weight matrices, not biases)."""
@@ -298,6 +321,29 @@ class ConvReward(eqx.Module):
     def weight_arrays(self) -> tuple[jax.Array, ...]:
         """The arrays the weight-decay prior penalises (kernels and matrices, not biases)."""
         return self.weights
+
+    def spec(self) -> dict[str, Any]:
+        """The JSON description :meth:`from_spec` rebuilds this model's structure from (:mod:`deepirl.saved`)."""
+        # The spatial (4-d) kernels come first; their count and size rebuild the stack.
+        spatial = [w for w in self.weights if w.ndim == 4]
+        return {
+            "class": "ConvReward",
+            "in_features": self.in_features,
+            "hidden": _layer_widths(self.weights),
+            "spatial_layers": len(spatial),
+            "kernel_size": int(spatial[0].shape[0]) if spatial else 1,
+        }
+
+    @classmethod
+    def from_spec(cls, spec: dict[str, Any], dtype: Any) -> ConvReward:
+        """A model of the described structure (its values are irrelevant: :mod:`deepirl.saved` loads them)."""
+        kernel = int(spec["kernel_size"])
+        # kernel_size must be odd even without spatial layers, where it is unused.
+        kernel = kernel if kernel % 2 else 1
+        return cls(
+            int(spec["in_features"]), spec["hidden"], spatial_layers=int(spec["spatial_layers"]), kernel_size=kernel,
+            key=jax.random.key(0), dtype=dtype,
+        )
 
 
 # --- feature standardisation ---------------------------------------------------------------------
@@ -374,6 +420,15 @@ class FeatureScaler(eqx.Module):
         std = jax.lax.stop_gradient(self.std)
         return (_transform(features, self.transform) - mean) / std
 
+    def spec(self) -> dict[str, Any]:
+        """What :meth:`from_spec` needs besides the depth: the transform (the statistics are weights)."""
+        return {"transform": self.transform}
+
+    @classmethod
+    def from_spec(cls, spec: dict[str, Any], dtype: Any, in_features: int) -> FeatureScaler:
+        """A scaler of depth ``in_features``; models saved before feature transforms existed had none."""
+        return cls(jnp.zeros(in_features, dtype), jnp.ones(in_features, dtype), spec.get("transform", "identity"))
+
 
 class StandardisedReward(eqx.Module):
     """A reward model applied to standardised features: ``model(scaler(features))``.
@@ -398,6 +453,18 @@ class StandardisedReward(eqx.Module):
 
     def __call__(self, features: jax.Array) -> jax.Array:
         return self.model(self.scaler(features))
+
+    def spec(self) -> dict[str, Any]:
+        """The JSON description :meth:`from_spec` rebuilds this model's structure from (:mod:`deepirl.saved`)."""
+        return {"class": "StandardisedReward", "in_features": self.in_features, **self.scaler.spec(), "model": self.model.spec()}
+
+    @classmethod
+    def from_spec(cls, spec: dict[str, Any], dtype: Any) -> StandardisedReward:
+        """A model of the described structure; the inner model is rebuilt from its own description."""
+        from .saved import model_from_spec
+
+        scaler = FeatureScaler.from_spec(spec, dtype, int(spec["in_features"]))
+        return cls(scaler, model_from_spec(spec["model"], dtype))
 
     def weight_arrays(self) -> tuple[jax.Array, ...]:
         """The inner model's weights; the scaler's statistics are not parameters."""

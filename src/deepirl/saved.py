@@ -13,7 +13,9 @@ deserialises ``weights.eqx`` into it, so the loaded model computes exactly what 
 Both files are written to temporary names and moved into place with ``os.replace``: an interrupted
 save leaves the previous pair (or nothing), never a half-written file under the final name.
 
-Supported: :class:`~deepirl.LinearReward`, :class:`~deepirl.MLPReward`, :class:`~deepirl.ConvReward`,
+The description is the model's ``spec()``, and ``from_spec(spec, dtype)`` on the class it names
+rebuilds the skeleton: the saveable classes are the model types of the registered methods
+(:mod:`deepirl.methods`). Built in: :class:`~deepirl.LinearReward`, :class:`~deepirl.MLPReward`, :class:`~deepirl.ConvReward`,
 :class:`~deepirl.StandardisedReward` around any of them, and the baselines'
 :class:`~deepirl.baselines.LinearMaxEntResult`, :class:`~deepirl.baselines.GPIRLResult` and
 :class:`~deepirl.baselines.NPBFIRLResult` (its kept samples and chain history).
@@ -36,7 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .baselines.gpirl import GPIRLParams, GPIRLResult
+from .baselines.gpirl import GPIRLResult
 from .baselines.linear_maxent import LinearMaxEntResult
 from .baselines.npbfirl import NPBFIRLResult
 from .errors import DeepIRLWarning, InputError
@@ -52,6 +54,7 @@ __all__ = [
     "predict",
     "check_features",
     "feature_depth",
+    "model_from_spec",
     "atomic_write",
     "write_json",
     "json_ready",
@@ -135,148 +138,38 @@ def write_json(path: str | os.PathLike, record: Any) -> Path:
 # --- describing a model and rebuilding its skeleton ------------------------------------------------
 
 
-def _layer_widths(weights: tuple[jax.Array, ...]) -> list[int]:
-    """Hidden widths of a layer stack: every layer's output width but the last (which is 1)."""
-    return [int(w.shape[-1]) for w in weights[:-1]]
+def _model_classes() -> dict[str, type]:
+    """The saveable classes by name: the model types of every registered method (:mod:`deepirl.methods`)."""
+    from .methods import model_classes
+
+    return model_classes()
 
 
 def _describe(model: Any) -> dict[str, Any]:
-    """The JSON description from which :func:`_skeleton` rebuilds ``model``'s structure."""
-    if isinstance(model, StandardisedReward):
-        return {
-            "class": "StandardisedReward",
-            "in_features": model.in_features,
-            "transform": model.scaler.transform,
-            "model": _describe(model.model),
-        }
-    if isinstance(model, LinearReward):
-        return {"class": "LinearReward", "in_features": model.in_features}
-    if isinstance(model, MLPReward):
-        return {"class": "MLPReward", "in_features": model.in_features, "hidden": _layer_widths(model.weights)}
-    if isinstance(model, ConvReward):
-        # ConvReward puts its spatial (4-d) kernels first; their count and size rebuild the stack.
-        spatial = [w for w in model.weights if w.ndim == 4]
-        return {
-            "class": "ConvReward",
-            "in_features": model.in_features,
-            "hidden": _layer_widths(model.weights),
-            "spatial_layers": len(spatial),
-            "kernel_size": int(spatial[0].shape[0]) if spatial else 1,
-        }
-    if isinstance(model, LinearMaxEntResult):
-        return {
-            "class": "LinearMaxEntResult",
-            "in_features": model.num_features,
-            "constant_feature": model.constant_feature,
-        }
-    if isinstance(model, GPIRLResult):
-        return {
-            "class": "GPIRLResult",
-            "in_features": model.num_features,
-            "num_inducing": int(model.inducing_features.shape[0]),
-            "warped": bool(model.params.warped),
-            "noise": float(model.noise),
-            "jitter": float(model.jitter),
-        }
-    if isinstance(model, NPBFIRLResult):
-        samples, atoms, width = model.literals.shape
-        return {
-            "class": "NPBFIRLResult",
-            "in_features": model.num_features,
-            "samples": int(samples),
-            "max_composites": int(width),
-            "history": int(model.log_posterior.shape[0]),
-            "estimate": model.estimate,
-        }
-    raise InputError(
-        f"cannot save a {type(model).__name__}; saved models are LinearReward, MLPReward, ConvReward, "
-        "StandardisedReward, LinearMaxEntResult, GPIRLResult or NPBFIRLResult"
-    )
+    """The JSON description (``model.spec()``) from which :func:`_skeleton` rebuilds ``model``'s structure."""
+    classes = _model_classes()
+    if not any(isinstance(model, cls) for cls in classes.values()):
+        names = list(classes)
+        raise InputError(
+            f"cannot save a {type(model).__name__}; saved models are {', '.join(names[:-1])} or {names[-1]}"
+        )
+    return model.spec()
 
 
-def _build(spec: dict[str, Any], dtype: Any) -> Any:
-    """A model of the described structure (called under ``eval_shape``: values are irrelevant)."""
-    kind, depth = spec["class"], int(spec["in_features"])
-    key = jax.random.key(0)
-    if kind == "StandardisedReward":
-        # Models saved before feature transforms existed had none.
-        scaler = FeatureScaler(jnp.zeros(depth, dtype), jnp.ones(depth, dtype), spec.get("transform", "identity"))
-        return StandardisedReward(scaler, _build(spec["model"], dtype))
-    if kind == "LinearReward":
-        return LinearReward(depth, key=key, dtype=dtype)
-    if kind == "MLPReward":
-        return MLPReward(depth, spec["hidden"], key=key, dtype=dtype)
-    if kind == "ConvReward":
-        kernel = int(spec["kernel_size"])
-        # kernel_size must be odd even without spatial layers, where it is unused.
-        kernel = kernel if kernel % 2 else 1
-        return ConvReward(
-            depth, spec["hidden"], spatial_layers=int(spec["spatial_layers"]), kernel_size=kernel, key=key, dtype=dtype
-        )
-    if kind == "LinearMaxEntResult":
-        constant = bool(spec["constant_feature"])
-        return LinearMaxEntResult(
-            weights=jnp.zeros(depth + constant, dtype),
-            iterations=jnp.zeros((), jnp.int32),
-            objective=jnp.zeros((), dtype),
-            gradient_norm=jnp.zeros((), dtype),
-            converged=jnp.zeros((), bool),
-            constant_feature=constant,
-            num_features=depth,
-        )
-    if kind == "GPIRLResult":
-        inducing, warped = int(spec["num_inducing"]), bool(spec["warped"])
-        per_feature = (lambda: jnp.zeros(depth, dtype)) if warped else (lambda: None)  # noqa: E731
-        params = GPIRLParams(
-            u=jnp.zeros(inducing, dtype),
-            log_lambda=jnp.zeros(depth, dtype),
-            log_beta=jnp.zeros((), dtype),
-            log_scale=per_feature(),
-            log_centre=per_feature(),
-            log_noise=per_feature(),
-        )
-        return GPIRLResult(
-            inducing_features=jnp.zeros((inducing, depth), dtype),
-            inducing_states=jnp.zeros(inducing, jnp.int32),
-            params=params,
-            iterations=jnp.zeros((), jnp.int32),
-            objective=jnp.zeros((), dtype),
-            gradient_norm=jnp.zeros((), dtype),
-            converged=jnp.zeros((), bool),
-            fallback=jnp.zeros((), bool),
-            noise=float(spec["noise"]),
-            jitter=float(spec["jitter"]),
-        )
-    if kind == "NPBFIRLResult":
-        samples, width, history = int(spec["samples"]), int(spec["max_composites"]), int(spec["history"])
-        atoms = depth + 1  # the features and the constant column
+def model_from_spec(spec: dict[str, Any], dtype: Any) -> Any:
+    """A model of the described structure, by its class's ``from_spec`` (values are irrelevant: under
+    ``eval_shape`` nothing is computed, and :func:`load_model` reads the weights into it)."""
+    kind = spec["class"]
+    classes = _model_classes()
+    if kind not in classes:
+        raise InputError(f"unknown model class {kind!r}")
+    return classes[kind].from_spec(spec, dtype)
 
-        def flags(*shape):
-            return jnp.zeros(shape, bool)
-
-        return NPBFIRLResult(
-            selected=flags(samples, atoms),
-            literals=flags(samples, atoms, width),
-            polarity=flags(samples, atoms, width),
-            weights=jnp.zeros((samples, width), dtype),
-            mask=flags(samples, width),
-            log_posterior=jnp.zeros(history, dtype),
-            log_likelihood=jnp.zeros(history, dtype),
-            num_composites=jnp.zeros(history, jnp.int32),
-            num_selected=jnp.zeros(history, jnp.int32),
-            objective=jnp.zeros((), dtype),
-            iterations=jnp.zeros((), jnp.int32),
-            evaluations=jnp.zeros((), jnp.int32),
-            converged=jnp.zeros((), bool),
-            num_features=depth,
-            estimate=str(spec["estimate"]),
-        )
-    raise InputError(f"unknown model class {kind!r}")
 
 
 def _skeleton(spec: dict[str, Any], dtype: Any) -> Any:
     """The model's structure with ``ShapeDtypeStruct`` leaves: nothing is initialised or computed."""
-    return eqx.filter_eval_shape(_build, spec, dtype)
+    return eqx.filter_eval_shape(model_from_spec, spec, dtype)
 
 
 def _model_dtype(model: Any) -> str:
@@ -370,10 +263,8 @@ def load_model(directory: str | os.PathLike) -> SavedModel:
 
 
 def feature_depth(model: SavedModel) -> int:
-    """The feature depth ``D`` the model expects."""
-    if isinstance(model, (LinearMaxEntResult, GPIRLResult, NPBFIRLResult)):
-        return model.num_features
-    return model.in_features
+    """The feature depth ``D`` the model expects (its description's ``in_features``)."""
+    return int(model.spec()["in_features"])
 
 
 def _cell(index: tuple[int, ...], names: tuple[str, ...]) -> str:

@@ -152,6 +152,24 @@ class LinearMaxEntResult(eqx.Module):
     def __call__(self, features: Any) -> jax.Array:
         return self.reward(features)
 
+    def spec(self) -> dict[str, Any]:
+        """The JSON description :meth:`from_spec` rebuilds this result's structure from (:mod:`deepirl.saved`)."""
+        return {"class": "LinearMaxEntResult", "in_features": self.num_features, "constant_feature": self.constant_feature}
+
+    @classmethod
+    def from_spec(cls, spec: dict[str, Any], dtype: Any) -> LinearMaxEntResult:
+        """A result of the described structure (its values are irrelevant: :mod:`deepirl.saved` loads them)."""
+        depth, constant = int(spec["in_features"]), bool(spec["constant_feature"])
+        return cls(
+            weights=jnp.zeros(depth + constant, dtype),
+            iterations=jnp.zeros((), jnp.int32),
+            objective=jnp.zeros((), dtype),
+            gradient_norm=jnp.zeros((), dtype),
+            converged=jnp.zeros((), bool),
+            constant_feature=constant,
+            num_features=depth,
+        )
+
 
 # --- the objective -------------------------------------------------------------------------------
 

@@ -152,9 +152,13 @@ def _problem_states(args: argparse.Namespace) -> int | None:
 
 def _automatic_cpu_threads(args: argparse.Namespace) -> int | None:
     """``--cpu-threads auto``: a thread count, or None for JAX's default (one per core)."""
-    # Only DeepIRL training is one long loop of small kernels, where one thread is faster; the
-    # baselines call jitted functions many times from SciPy, which one thread makes slower.
-    if not (args.command == "train" and args.algo == "deepirl"):
+    # A method's registry entry says whether its training is one long loop of small kernels, where
+    # one thread is faster (DeepIRL); the baselines' fits run larger kernels, which one thread slows.
+    if args.command != "train":
+        return None
+    from ..methods import get_method
+
+    if not get_method(args.algo).single_thread_training:
         return None
     return runtime.automatic_threads(_problem_states(args))
 

@@ -31,15 +31,18 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..methods import METHODS
+from ..methods import METHODS, get_method, registered
 from .arguments import UsageError, add_world_arguments, build_world, check_out_is_directory, output_directory
 from .files import read_json, save_world_arrays, write_record
 from .reporting import reported_warnings
 from .run_directory import RUN_DIRECTORIES, RUN_FILES, prepare_run_directory, resume_note, write_manifest
 
-#: The methods ``--algo`` accepts (the registry in :mod:`deepirl.methods`).
+#: The built-in methods; ``--algo`` accepts every method of the registry (:func:`deepirl.methods.registered`).
 ALGORITHMS = METHODS
+#: ``--algo``'s default.
+DEFAULT_ALGORITHM = "deepirl"
 #: Options of the deep trainer, with their dest; None means "not given" (the config's default is used).
+#: A method takes those its registry entry lists in ``options``.
 _DEEP_OPTIONS = {
     "model": "--model",
     "hidden": "--hidden",
@@ -149,13 +152,21 @@ def _deep_default(config: str, name: str, show: Callable[[Any], Any] = lambda v:
 
 
 def _iterations_help() -> str:
-    deep = defaults_text("deepirl", lambda configs: configs["train"].iterations)
-    units = {"maxent": "L-BFGS", "gpirl": "L-BFGS", "npbfirl": "MCMC sweeps"}
-    baselines = [
-        f"{method} {defaults_text(method, lambda configs, m=method: configs[m].max_iterations)} ({unit})"
-        for method, unit in units.items()
+    def default(method: str) -> str:
+        entry = get_method(method)
+        name, field = entry.iterations
+        text = f"{method} {defaults_text(method, lambda configs: getattr(configs[name], field))}"
+        return f"{text} ({entry.iterations_unit})" if entry.iterations_unit else text
+
+    return "training iterations; defaults: " + "; ".join(default(method) for method in registered())
+
+
+def _algo_help() -> str:
+    """``deepirl (default), linear maxent, gpirl or npbfirl (binary features)``: the registry's descriptions."""
+    texts = [
+        (get_method(m).description or m) + (" (default)" if m == DEFAULT_ALGORITHM else "") for m in registered()
     ]
-    return f"training iterations; defaults: deepirl {deep}; " + "; ".join(baselines)
+    return f"{', '.join(texts[:-1])} or {texts[-1]}" if len(texts) > 1 else texts[0]
 
 
 def add_parser(subparsers: Any) -> None:
@@ -175,7 +186,7 @@ def add_parser(subparsers: Any) -> None:
         ),
     )
     add_world_arguments(parser, feature_help="feature kind, e.g. continuous, discrete, neighbourhood", features_required=True)
-    parser.add_argument("--algo", choices=ALGORITHMS, default="deepirl", help="deepirl (default), linear maxent, gpirl or npbfirl (binary features)")
+    parser.add_argument("--algo", choices=registered(), default=DEFAULT_ALGORITHM, help=_algo_help())
     parser.add_argument("--demos", required=True, type=_positive_int, metavar="N", help="number of demonstrations")
     parser.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
     parser.add_argument(
@@ -210,11 +221,6 @@ def add_parser(subparsers: Any) -> None:
     parser.set_defaults(run=run)
 
 
-def _given(args: argparse.Namespace, dest: str, default: Any) -> Any:
-    value = getattr(args, dest)
-    return default if value is None else value
-
-
 def _algorithm_configs(args: argparse.Namespace) -> dict[str, Any]:
     """The configs of the chosen algorithm, built (and so checked) before any work is done: the
     method's defaults for the feature kind (:func:`deepirl.methods.default_configs`), with the
@@ -222,36 +228,14 @@ def _algorithm_configs(args: argparse.Namespace) -> dict[str, Any]:
     from ..methods import default_configs
 
     configs = default_configs(args.algo, args.features, args.demos, seed=args.seed)
-    if args.algo == "deepirl":
-        model, optimiser, train = configs["model"], configs["optimiser"], configs["train"]
-        standardise = _given(args, "standardise", model.standardise)
-        # Raw features (--no-standardise) drop the default transform, which is part of standardising.
-        transform = model.feature_transform if standardise else "identity"
-        model = dataclasses.replace(
-            model,
-            kind=_given(args, "model", model.kind),
-            hidden=tuple(_given(args, "hidden", model.hidden)),
-            standardise=standardise,
-            feature_transform=_given(args, "feature_transform", transform),
-        )
-        optimiser = dataclasses.replace(
-            optimiser,
-            name=_given(args, "optimiser", optimiser.name),
-            learning_rate=_given(args, "lr", optimiser.learning_rate),
-            weight_decay=_given(args, "weight_decay", optimiser.weight_decay),
-        )
-        train = dataclasses.replace(
-            train,
-            iterations=_given(args, "iterations", train.iterations),
-            restarts=_given(args, "restarts", train.restarts),
-            max_iter=_given(args, "max_iter", train.max_iter),
-        )
-        return {"model": model, "optimiser": optimiser, "train": train}
-    given = [flag for dest, flag in _DEEP_OPTIONS.items() if getattr(args, dest) is not None]
+    entry = get_method(args.algo)
+    given = [flag for dest, flag in _DEEP_OPTIONS.items() if dest not in entry.options and getattr(args, dest) is not None]
     if given:
-        raise UsageError(f"deepirl train: {given[0]} applies to --algo deepirl only")
-    (name, config), = configs.items()
-    return {name: dataclasses.replace(config, max_iterations=_given(args, "iterations", config.max_iterations))}
+        dest = next(d for d, flag in _DEEP_OPTIONS.items() if flag == given[0])
+        takers = [m for m in registered() if dest in get_method(m).options]
+        raise UsageError(f"deepirl train: {given[0]} applies to --algo {' or '.join(takers)} only")
+    options = {dest: getattr(args, dest) for dest in ("iterations", *entry.options)}
+    return entry.configure(configs, options)
 
 
 def _run_config(args: argparse.Namespace, world_config: Any, configs: dict[str, Any]) -> dict[str, Any]:
@@ -298,26 +282,12 @@ def _fit(args: argparse.Namespace, configs: dict[str, Any], world: Any, demos: A
 def convergence_warning(algo: str, model: Any, fit_summary: dict[str, Any]) -> str | None:
     """What did not converge in a fit, with the option that helps; None when everything did.
 
-    DeepIRL: its soft value iteration and visitation solves (``FitResult.solver_converged`` and
-    ``unconverged_iterations``). The baselines: their ``converged`` flag —
-    L-BFGS stopping at its iteration cap (maxent, gpirl), a policy-iteration solve (npbfirl).
+    The method's registry entry says (:attr:`deepirl.methods.MethodEntry.convergence_note`): DeepIRL
+    its soft value iteration and visitation solves (``FitResult.solver_converged`` and
+    ``unconverged_iterations``); the baselines their ``converged`` flag — L-BFGS stopping at its
+    iteration cap (maxent, gpirl), a policy-iteration solve (npbfirl).
     """
-    if algo == "deepirl":
-        if fit_summary.get("solver_converged", True):
-            return None
-        count, total = fit_summary.get("unconverged_iterations"), fit_summary.get("iterations")
-        which = f"the solves of {count} of {total} iterations" if count else "some solves"
-        return f"{which} did not converge (raise --max-iter or check --discount/terminal states)"
-    notes = []
-    if not fit_summary.get("converged", True):
-        notes.append({
-            "maxent": f"L-BFGS stopped after {fit_summary.get('iterations')} iterations without converging (raise --iterations)",
-            "gpirl": f"L-BFGS stopped after {fit_summary.get('iterations')} iterations without converging (raise --iterations)",
-            "npbfirl": "policy-iteration solves of the MCMC chain did not converge (check --discount)",
-        }[algo])
-    if algo == "gpirl" and bool(np.asarray(getattr(model, "fallback", False))):
-        notes.append("the final K_uu needed the eigendecomposition fallback (ill-conditioned kernel)")
-    return "; ".join(notes) or None
+    return get_method(algo).convergence_note(fit_summary, model)
 
 
 def _transfer_scores(model: Any, config: Any, seed: int, kind: str) -> tuple[tuple[int, ...], list[dict[str, float]]]:

@@ -26,16 +26,15 @@ import jax
 
 from ..benchmarks import get_benchmark, world_config
 from ..errors import InputError
-from ..methods import METHODS
+from ..methods import get_method, registered
 from ..metrics import run_seed
 
 __all__ = ["Cell", "Profile", "Preset", "FULL", "QUICK", "PROFILES", "PRESETS", "get_preset", "preset_cells", "applicable"]
 
-#: Feature kinds made of binary indicators. NPB-FIRL builds logical conjunctions of binary atomic
-#: features (SPEC §8.1), and the toolkit runs FIRL only with discrete features (SPEC §2.3).
+#: Feature kinds made of binary indicators, what a method whose registry entry has
+#: ``binary_features`` takes (NPB-FIRL builds logical conjunctions of binary atomic features,
+#: SPEC §8.1, and the toolkit runs FIRL only with discrete features, SPEC §2.3).
 BINARY_FEATURES = {("objectworld", "discrete"), ("binaryworld", "neighbourhood")}
-#: Methods that only take binary feature kinds.
-BINARY_ONLY_METHODS = ("npbfirl",)
 
 Option = tuple[str, Any]
 ConfigOption = tuple[str, str, Any]
@@ -64,14 +63,14 @@ def feature_kinds(env: str) -> tuple[str, ...]:
 
 def applicable(method: str, env: str, features: str) -> bool:
     """Whether ``method`` runs on this benchmark's feature kind (NPB-FIRL: binary kinds only)."""
-    return method not in BINARY_ONLY_METHODS or (env, features) in BINARY_FEATURES
+    return not get_method(method).binary_features or (env, features) in BINARY_FEATURES
 
 
 @dataclass(frozen=True)
 class Cell:
     """One independent job of a sweep; everything it computes follows from these fields.
 
-    * ``method`` — a name in :data:`deepirl.methods.METHODS`.
+    * ``method`` — a registered method (:func:`deepirl.methods.registered`).
     * ``env`` / ``features`` — a registered benchmark and one of its feature kinds.
     * ``demos`` — N, the number of expert demonstrations (length 8, SPEC §2.5).
     * ``run`` — 1, 2, …: the world seed is ``run − 1`` and the transfer seeds ``1000·run + t`` (SPEC §2.6).
@@ -90,8 +89,8 @@ class Cell:
     options: tuple[ConfigOption, ...] = ()
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise InputError(f"unknown method {self.method!r}; methods: {', '.join(METHODS)}")
+        if self.method not in registered():
+            raise InputError(f"unknown method {self.method!r}; methods: {', '.join(registered())}")
         entry = get_benchmark(self.env)  # names the registered benchmarks when unknown
         kinds = feature_kinds(self.env)
         if self.features not in kinds:
@@ -126,10 +125,9 @@ class Cell:
 
     @property
     def model_kind(self) -> str:
-        """The reward network a DeepIRL cell trains (``mlp`` unless an option says otherwise); "" for baselines."""
-        if self.method != "deepirl":
-            return ""
-        return next((v for c, f, v in self.options if (c, f) == ("model", "kind")), "mlp")
+        """The reward network the cell trains, as its method's registry entry names it from the options
+        (DeepIRL: ``mlp`` unless an option says otherwise); "" for the baselines."""
+        return get_method(self.method).network(self.options)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -210,6 +208,7 @@ PROFILES = {profile.name: profile for profile in (FULL, QUICK)}
 # --- the experiments --------------------------------------------------------------------------------
 
 #: The paper's comparison, in its legend order; NPB-FIRL only where the features are binary.
+#: The comparisons add every other registered method after these (:func:`compared`).
 COMPARED = ("deepirl", "gpirl", "maxent", "npbfirl")
 #: (benchmark, feature kind) of the demonstration sweeps: Figure 5 a–d and Figure 6.
 OBJECTWORLD_KINDS = ("continuous", "discrete")
@@ -237,13 +236,19 @@ class Preset:
 
 def _available(methods: tuple[str, ...]) -> tuple[str, ...]:
     """``methods`` less those this installation's registry lacks (with a warning naming them)."""
-    missing = [m for m in methods if m not in METHODS]
+    known = registered()
+    missing = [m for m in methods if m not in known]
     if missing:
         warnings.warn(
-            f"{', '.join(missing)} not in deepirl.methods.METHODS ({', '.join(METHODS)}); its cells are left out",
+            f"{', '.join(missing)} not in deepirl.methods.registered() ({', '.join(known)}); its cells are left out",
             stacklevel=3,
         )
-    return tuple(m for m in methods if m in METHODS)
+    return tuple(m for m in methods if m in known)
+
+
+def compared() -> tuple[str, ...]:
+    """The comparisons' methods: :data:`COMPARED`, then every other registered method."""
+    return _available(COMPARED) + tuple(m for m in registered() if m not in COMPARED)
 
 
 def _cell(profile: Profile, method: str, env: str, kind: str, demos: int, run: int, *,
@@ -256,7 +261,7 @@ def _demo_sweep(env: str, kinds: tuple[str, ...]) -> Callable[[Profile], list[Ce
         return [
             _cell(profile, method, env, kind, n, run)
             for kind in kinds
-            for method in _available(COMPARED)
+            for method in compared()
             if applicable(method, env, kind)
             for n in profile.demos
             for run in range(1, profile.runs + 1)
@@ -276,7 +281,7 @@ def _reconstructions(profile: Profile) -> list[Cell]:
     return [
         _cell(profile, method, env, kind, _reconstruction_demos(profile, n), profile.reconstruction_run)
         for env, kind, n in settings
-        for method in _available(COMPARED)
+        for method in compared()
         if applicable(method, env, kind)
     ]
 
@@ -300,7 +305,7 @@ def _distractors(profile: Profile) -> list[Cell]:
     return [
         _cell(profile, method, "objectworld", kind, DISTRACTOR_DEMOS, run, world=(("colours", c),))
         for kind in OBJECTWORLD_KINDS
-        for method in _available(COMPARED)
+        for method in compared()
         if applicable(method, "objectworld", kind)
         for c in profile.colours
         for run in range(1, profile.runs + 1)
@@ -326,9 +331,9 @@ def get_preset(name: str) -> Preset:
 
 
 def check_methods(methods: tuple[str, ...] | list[str]) -> tuple[str, ...]:
-    unknown = [m for m in methods if m not in METHODS]
+    unknown = [m for m in methods if m not in registered()]
     if unknown:
-        raise InputError(f"unknown method {unknown[0]!r}; methods: {', '.join(METHODS)}")
+        raise InputError(f"unknown method {unknown[0]!r}; methods: {', '.join(registered())}")
     return tuple(methods)
 
 

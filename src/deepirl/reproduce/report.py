@@ -28,10 +28,11 @@ from matplotlib.figure import Figure
 
 from ..benchmarks import build_world
 from ..figures import reward_maps_figure, save_figure
+from ..methods import get_method, registered
 from ..metrics import protocol_summary
 from ..saved import atomic_write
 from .cells import SCORE_NAMES
-from .presets import DISTRACTOR_DEMOS, Cell, Profile, get_preset
+from .presets import COMPARED, DISTRACTOR_DEMOS, Cell, Profile, get_preset
 from .store import ResultStore
 
 __all__ = ["table_rows", "write_table", "write_report", "COLUMNS", "summarise"]
@@ -41,8 +42,8 @@ COLUMNS = (
     "cell", "method", "model", "env", "size", "colours", "features", "demos", "run", "split", "transfer",
     "world_seed", *SCORE_NAMES, "log_likelihood", "fit_seconds", "seconds",
 )
-#: Names in figures and tables, in the paper's spelling.
-METHOD_LABELS = {"deepirl": "DeepIRL", "gpirl": "GPIRL", "maxent": "MaxEnt", "npbfirl": "NPB-FIRL"}
+#: The curves of the spatial experiment (:func:`network_label`).
+NETWORK_LABELS = ("MLPReward on designed features", "ConvReward on raw inputs")
 SPLITS = ("training", "transfer")
 
 
@@ -121,9 +122,14 @@ def summarise(rows: list[dict[str, Any]], metric: str = "evd") -> dict[str, floa
             "transfer_mean": float(np.mean(transfer)) if transfer else math.nan, "transfer_se": math.nan}
 
 
+def _label(method: str) -> str:
+    """A method's name in figures and tables: its registry entry's ``label`` (the paper's spelling)."""
+    return get_method(method).label if method in registered() else method
+
+
 def method_label(row: dict[str, Any]) -> str:
     """The method's name; a DeepIRL network other than the per-state MLP is named too."""
-    label = METHOD_LABELS.get(row["method"], row["method"])
+    label = _label(row["method"])
     return f"{label} ConvReward" if row["model"] == "conv" else label
 
 
@@ -132,12 +138,16 @@ def network_label(row: dict[str, Any]) -> str:
     return "ConvReward on raw inputs" if row["model"] == "conv" else "MLPReward on designed features"
 
 
-#: One colour per curve label in every figure, whichever curves a panel has.
-LABEL_ORDER = (*METHOD_LABELS.values(), "MLPReward on designed features", "ConvReward on raw inputs")
+def label_order() -> tuple[str, ...]:
+    """One colour per curve label in every figure, whichever curves a panel has: the paper's methods
+    (in its legend order), the spatial experiment's curves, then any other registered method's."""
+    others = tuple(_label(m) for m in registered() if m not in COMPARED)
+    return (*(_label(m) for m in COMPARED), *NETWORK_LABELS, *others)
 
 
 def _colour(label: str) -> str:
-    return f"C{LABEL_ORDER.index(label) % 10}" if label in LABEL_ORDER else "C9"
+    order = label_order()
+    return f"C{order.index(label) % 10}" if label in order else "C9"
 
 
 @dataclass(frozen=True)
@@ -236,7 +246,7 @@ def reconstruction_figures(store: ResultStore, cells: list[Cell]) -> dict[str, F
     figures = {}
     for (env, _, kind, demos, run), group in settings.items():
         world = build_world(group[0].world_config(), seed=group[0].seed)
-        learned = {METHOD_LABELS.get(c.method, c.method): store.arrays(c)["learned"] for c in group}
+        learned = {_label(c.method): store.arrays(c)["learned"] for c in group}
         figure = reward_maps_figure(world.reward_map, learned, normalise=True, world=world)
         figure.suptitle(f"{env}, {kind} features, N = {demos}, world seed {group[0].seed}")
         figures[f"reconstructions-{env}"] = figure

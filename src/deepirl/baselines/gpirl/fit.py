@@ -318,6 +318,43 @@ class GPIRLResult(eqx.Module):
     def __call__(self, features: Any) -> jax.Array:
         return self.reward(features)
 
+    def spec(self) -> dict[str, Any]:
+        """The JSON description :meth:`from_spec` rebuilds this result's structure from (:mod:`deepirl.saved`)."""
+        return {
+            "class": "GPIRLResult",
+            "in_features": self.num_features,
+            "num_inducing": int(self.inducing_features.shape[0]),
+            "warped": bool(self.params.warped),
+            "noise": float(self.noise),
+            "jitter": float(self.jitter),
+        }
+
+    @classmethod
+    def from_spec(cls, spec: dict[str, Any], dtype: Any) -> GPIRLResult:
+        """A result of the described structure (its values are irrelevant: :mod:`deepirl.saved` loads them)."""
+        depth, inducing, warped = int(spec["in_features"]), int(spec["num_inducing"]), bool(spec["warped"])
+        per_feature = (lambda: jnp.zeros(depth, dtype)) if warped else (lambda: None)  # noqa: E731
+        params = GPIRLParams(
+            u=jnp.zeros(inducing, dtype),
+            log_lambda=jnp.zeros(depth, dtype),
+            log_beta=jnp.zeros((), dtype),
+            log_scale=per_feature(),
+            log_centre=per_feature(),
+            log_noise=per_feature(),
+        )
+        return cls(
+            inducing_features=jnp.zeros((inducing, depth), dtype),
+            inducing_states=jnp.zeros(inducing, jnp.int32),
+            params=params,
+            iterations=jnp.zeros((), jnp.int32),
+            objective=jnp.zeros((), dtype),
+            gradient_norm=jnp.zeros((), dtype),
+            converged=jnp.zeros((), bool),
+            fallback=jnp.zeros((), bool),
+            noise=float(spec["noise"]),
+            jitter=float(spec["jitter"]),
+        )
+
 
 def initial_params(num_inducing: int, depth: int, config: GPIRLConfig, key: jax.Array, first: bool, dtype: Any):
     """``u ~ Uniform(0, 1)`` (mean-subtracted for the first start, [TK]); hyperparameters at their initial values."""

@@ -147,6 +147,46 @@ class NPBFIRLResult(eqx.Module):
         total, _ = jax.lax.scan(add_sample, jnp.zeros(atoms.shape[0], atoms.dtype), samples)
         return (total / self.num_samples).reshape(features.shape[:-1])
 
+    def spec(self) -> dict[str, Any]:
+        """The JSON description :meth:`from_spec` rebuilds this result's structure from (:mod:`deepirl.saved`)."""
+        samples, _, width = self.literals.shape
+        return {
+            "class": "NPBFIRLResult",
+            "in_features": self.num_features,
+            "samples": int(samples),
+            "max_composites": int(width),
+            "history": int(self.log_posterior.shape[0]),
+            "estimate": self.estimate,
+        }
+
+    @classmethod
+    def from_spec(cls, spec: dict[str, Any], dtype: Any) -> NPBFIRLResult:
+        """A result of the described structure (its values are irrelevant: :mod:`deepirl.saved` loads them)."""
+        depth = int(spec["in_features"])
+        samples, width, history = int(spec["samples"]), int(spec["max_composites"]), int(spec["history"])
+        atoms = depth + 1  # the features and the constant column
+
+        def flags(*shape):
+            return jnp.zeros(shape, bool)
+
+        return cls(
+            selected=flags(samples, atoms),
+            literals=flags(samples, atoms, width),
+            polarity=flags(samples, atoms, width),
+            weights=jnp.zeros((samples, width), dtype),
+            mask=flags(samples, width),
+            log_posterior=jnp.zeros(history, dtype),
+            log_likelihood=jnp.zeros(history, dtype),
+            num_composites=jnp.zeros(history, jnp.int32),
+            num_selected=jnp.zeros(history, jnp.int32),
+            objective=jnp.zeros((), dtype),
+            iterations=jnp.zeros((), jnp.int32),
+            evaluations=jnp.zeros((), jnp.int32),
+            converged=jnp.zeros((), bool),
+            num_features=depth,
+            estimate=str(spec["estimate"]),
+        )
+
     def __call__(self, features: Any) -> jax.Array:
         return self.reward(features)
 
