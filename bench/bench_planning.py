@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 import optax  # noqa: E402
 
 import deepirl  # noqa: E402
-from deepirl.maxent import _solve, maxent_statistics  # noqa: E402
+from deepirl.maxent import solve_maxent, maxent_statistics  # noqa: E402
 from deepirl.sampling import sample_demonstrations  # noqa: E402
 
 TOL = 1e-4
@@ -114,7 +114,7 @@ def make_training_step(grid, features, stats, optimiser, width: int):
     @jax.jit
     def step(params, opt_state, v, d):
         reward, pullback = jax.vjp(rewards, params)
-        result = _solve(grid, reward, stats, v, d, TOL, deepirl.planning.DEFAULT_MAX_ITER)
+        result = solve_maxent(grid, reward, stats, v, d, TOL, deepirl.planning.DEFAULT_MAX_ITER)
         (grads,) = pullback(-result.grad)  # ascend L_D: minimise its negative
         updates, opt_state = optimiser.update(grads, opt_state, params)
         sweeps = (result.value_sweeps, result.visitation_sweeps)

@@ -50,7 +50,8 @@ import numpy as np
 import deepirl
 from deepirl.baselines.gpirl import GPIRLConfig, fit_gpirl, fit_keys, gpirl_objective, inducing_states, initial_params
 from deepirl.sampling import demonstration_key, sample_expert_demonstrations
-from deepirl.train import Problem, _start, fit, recommended_configs, run_steps, step_settings
+from deepirl.train import Problem, fit, recommended_configs, run_steps, step_settings
+from deepirl.train.step import start_run
 
 FEATURES = "discrete"
 CHUNK = 50
@@ -89,7 +90,7 @@ def deepirl_timings(world, features, demos, num_demos, full_fit: bool) -> dict:
     model, optimiser, train = recommended_configs(FEATURES, num_demos)
     problem = Problem(world.mdp, features, demos)
     # The jitted chunk of iterations that deepirl.fit runs, timed warm: the first call compiles it.
-    state, data = _start(problem, model.build, optimiser, train, train.seed)
+    state, data = start_run(problem, model.build, optimiser, train, train.seed)
     settings = step_settings(optimiser, train)
     run = lambda state: run_steps(state, data, None, settings, CHUNK, False, False)  # noqa: E731
     state, _ = jax.block_until_ready(run(state))  # compiles; the first 50 iterations settle

@@ -30,7 +30,7 @@ import optax
 
 import deepirl
 from bench_planning import median_seconds, mlp_rewards, synthetic_problem
-from deepirl.maxent import _log_likelihood_and_policy, maxent_statistics
+from deepirl.maxent import log_likelihood_and_policy, maxent_statistics
 from deepirl.planning import DEFAULT_MAX_ITER, VALUE_TOL, VISITATION_TOL
 from deepirl.planning.common import policy_weights
 from deepirl.planning.fixed_point import solve_fixed_point
@@ -74,7 +74,7 @@ def bench_steps(grid, features, demos, steps: int) -> dict:
     @functools.partial(jax.jit, static_argnames="rule")
     def step(params, opt_state, v, d, rule):
         reward, pullback = jax.vjp(rewards, params)
-        _, solution = _log_likelihood_and_policy(grid, reward, stats, v, VALUE_TOL, DEFAULT_MAX_ITER)
+        _, solution = log_likelihood_and_policy(grid, reward, stats, v, VALUE_TOL, DEFAULT_MAX_ITER)
         d, sweeps, _ = visitation(grid, solution.policy, stats.init, d, rule)
         exact, _, _ = visitation(grid, solution.policy, stats.init, d, TIGHT)
         gradient_error = jnp.sum(jnp.abs(d - exact)) / jnp.sum(jnp.abs(stats.state_counts - exact))

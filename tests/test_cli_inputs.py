@@ -21,6 +21,7 @@ import pytest
 import deepirl.saved
 from deepirl import cli
 from deepirl.cli import main
+from deepirl.cli.train import _config_lines, _over_demos
 from deepirl.errors import DeepIRLWarning, InputError
 from deepirl.rewards import LinearReward
 from deepirl.saved import load_model, predict, save_model
@@ -266,8 +267,8 @@ def test_each_distinct_warning_is_printed_once(capsys):
 
 def test_defaults_by_demonstration_count_are_found_exactly():
     steps = lambda n: 1 if n < 100 else (2 if n < 300 else 3)  # noqa: E731
-    assert cli._over_demos(steps) == "1 (2 from N = 100, 3 from N = 300)"
-    assert cli._over_demos(lambda n: 0.5) == "0.5"
+    assert _over_demos(steps) == "1 (2 from N = 100, 3 from N = 300)"
+    assert _over_demos(lambda n: 0.5) == "0.5"
 
 
 def test_train_help_shows_the_recommended_defaults(capsys):
@@ -318,7 +319,7 @@ def test_train_config_lines_name_every_field(capsys):
         "expert": "soft", "seed": 1, "model": dataclasses.asdict(ModelConfig()),
         "optimiser": dataclasses.asdict(OptimiserConfig()), "train": dataclasses.asdict(TrainConfig()),
     }
-    lines = cli._config_lines(run_config)
+    lines = _config_lines(run_config)
     assert lines[0] == "run: env=objectworld seed=1 features=continuous algo=deepirl demos=4 expert=soft"
     for name, config in (("model", ModelConfig()), ("optimiser", OptimiserConfig()), ("train", TrainConfig())):
         (line,) = [line for line in lines if line.startswith(f"{name}: ")]

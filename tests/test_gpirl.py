@@ -135,12 +135,12 @@ def test_cholesky_and_eigen_fallback_agree_and_the_fallback_catches_singular_mat
     with jax.enable_x64(True):
         a = np.random.default_rng(1).normal(size=(6, 6))
         k = jnp.asarray(a @ a.T + 0.5 * np.eye(6))
-        chol, eig = gpirl._cholesky_inverse(k), gpirl._eigen_inverse(k)
+        chol, eig = gpirl.cholesky_inverse(k), gpirl.eigen_inverse(k)
         np.testing.assert_allclose(np.asarray(chol.matrix), np.linalg.inv(np.asarray(k)), rtol=1e-9, atol=1e-10)
         np.testing.assert_allclose(np.asarray(eig.matrix), np.asarray(chol.matrix), rtol=1e-8, atol=1e-10)
         np.testing.assert_allclose(float(eig.log_det), float(chol.log_det), rtol=1e-10)
-        assert not bool(gpirl._safe_inverse(k).fallback)
-        singular = gpirl._safe_inverse(-jnp.ones((4, 4)))  # not positive definite: the Cholesky factor is NaN
+        assert not bool(gpirl.safe_inverse(k).fallback)
+        singular = gpirl.safe_inverse(-jnp.ones((4, 4)))  # not positive definite: the Cholesky factor is NaN
         assert bool(singular.fallback)
         assert np.all(np.isfinite(np.asarray(singular.matrix))) and np.isfinite(float(singular.log_det))
 

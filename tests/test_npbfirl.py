@@ -13,8 +13,8 @@ import pytest
 
 import deepirl
 from deepirl.baselines.npbfirl import (
+    Chain,
     NPBFIRLConfig,
-    _Chain,
     composite_features,
     fit_npbfirl,
     ibp_log_prior,
@@ -99,7 +99,7 @@ def test_prior_only_sampling_matches_the_prior_moments():
     config = NPBFIRLConfig(alpha=1.5, beta=0.7, a=2.0, b=3.0, sigma=1.3, proposal_std=1.0)
     rng = np.random.default_rng(3)
     atoms = (np.random.default_rng(4).random((5, size)) < 0.5).astype(float)
-    chain = _Chain(atoms, config, rng, lambda reward, warm: (0.0, None, True))
+    chain = Chain(atoms, config, rng, lambda reward, warm: (0.0, None, True))
     chain.start(initial_sample(size, config, rng), None)
     draws = {"T": [], "K": [], "ones": [], "w2": [], "A": []}
     for _ in range(1600):

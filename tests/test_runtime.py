@@ -101,6 +101,7 @@ def test_cli_refuses_a_bad_thread_count(capsys):
     ],
 )
 def test_cli_auto_uses_one_thread_for_deepirl_training_on_small_maps_only(argv, threads):
-    from deepirl.cli import _automatic_cpu_threads, build_parser
+    from deepirl.cli import build_parser
+    from deepirl.cli.arguments import _automatic_cpu_threads
 
     assert _automatic_cpu_threads(build_parser().parse_args(argv)) == threads

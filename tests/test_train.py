@@ -20,13 +20,13 @@ from deepirl.train import (
     OptimiserConfig,
     Problem,
     TrainConfig,
-    _initial_state,
     fit,
     fit_many,
     step_data,
     step_settings,
     train_step,
 )
+from deepirl.train.step import initial_state
 
 
 def _small_problem(seed: int = 0, size: int = 8, n: int = 32):
@@ -45,7 +45,7 @@ def test_linear_model_gradient_is_the_linear_maxent_formula(x64):
     cfg = TrainConfig(objective="sum", tol=1e-12, visitation_tol=1e-12)
     opt = OptimiserConfig(name="sgd", learning_rate=1.0, weight_decay=0.0)
     _, static = eqx.partition(model, trainable_filter(model))
-    state = _initial_state(model, opt.build(), problem, stats, batched=False)
+    state = initial_state(model, opt.build(), problem, stats, batched=False)
     new_state, record = train_step(state, step_data(problem, static, stats, opt, cfg), step_settings(opt, cfg))
     applied = np.asarray(new_state.params.weights - state.params.weights)  # sgd lr 1: + gradient
     result = deepirl.maxent_gradient(problem.mdp, features @ model.weights, problem.demos, tol=1e-12, visitation_tol=1e-12)
@@ -61,7 +61,7 @@ def test_weight_decay_enters_the_step():
     moves = []
     for decay in (0.0, 10.0):
         opt = OptimiserConfig(name="sgd", learning_rate=1e-3, weight_decay=decay)
-        state = _initial_state(model, opt.build(), problem, stats, batched=False)
+        state = initial_state(model, opt.build(), problem, stats, batched=False)
         data, settings = step_data(problem, static, stats, opt, TrainConfig()), step_settings(opt, TrainConfig())
         moves.append(np.asarray(train_step(state, data, settings)[0].params.weights[0] - state.params.weights[0]))
     # Strong decay pulls every weight towards zero on top of the data gradient.

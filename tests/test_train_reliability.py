@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import deepirl
-from deepirl.train import _model_fingerprint
+from deepirl.train.checkpoints import model_fingerprint
 
 GRID = deepirl.grid_mdp(6, 6)
 
@@ -125,11 +125,11 @@ def test_a_custom_builder_fingerprint_is_its_model_not_its_address():
     other = lambda features, *, key: deepirl.MLPReward(3, (5,), key=key)  # noqa: E731
     key = jax.random.key(0)
     features = jnp.zeros((4, 3))
-    fingerprint = _model_fingerprint(build, build(features, key=key))
+    fingerprint = model_fingerprint(build, build(features, key=key))
     assert "0x" not in fingerprint
-    assert fingerprint == _model_fingerprint(again, again(features, key=key))
-    assert fingerprint != _model_fingerprint(other, other(features, key=key))
-    assert fingerprint != _model_fingerprint(build, build(features, key=jax.random.key(1)))
+    assert fingerprint == model_fingerprint(again, again(features, key=key))
+    assert fingerprint != model_fingerprint(other, other(features, key=key))
+    assert fingerprint != model_fingerprint(build, build(features, key=jax.random.key(1)))
 
 
 _RESUME_SCRIPT = textwrap.dedent(

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .errors import InputError
-from .mdp import GRID_ACTIONS, MDP, GridMDP, TabularMDP, _is_concrete
+from .mdp import GRID_ACTIONS, MDP, GridMDP, TabularMDP, is_concrete
 
 __all__ = ["Demonstrations"]
 
@@ -309,7 +309,7 @@ class Demonstrations(eqx.Module):
             raise InputError(f"mask must have the shape of states {tuple(states.shape)}, got {tuple(mask.shape)}")
         if mask.dtype != bool:
             raise InputError(f"mask must be boolean, got dtype {mask.dtype}")
-        if _is_concrete(states, actions, mask):
+        if is_concrete(states, actions, mask):
             # Before the cast to int32, which would wrap 2**32 + 1 to 1.
             self._check_range(np.asarray(states), np.asarray(actions), np.asarray(mask))
         self.states = jnp.asarray(states).astype(jnp.int32)
@@ -479,7 +479,7 @@ class Demonstrations(eqx.Module):
         under ``mdp.transitions`` (a move of probability 0 is impossible for the demonstrator). Also
         rejects demonstrations with no pairs at all. Skipped under tracing.
         """
-        if not _is_concrete(self.states, self.actions, self.mask, mdp):
+        if not is_concrete(self.states, self.actions, self.mask, mdp):
             return
         m = np.asarray(self.mask)
         if not m.any():

@@ -32,7 +32,10 @@ from .planning.common import check_reward, check_state_vector, warn_if_not_conve
 from .planning.values import solve_soft_value_iteration
 from .planning.visitation import solve_state_visitation
 
-__all__ = ["MaxEntStatistics", "MaxEntGradient", "maxent_statistics", "maxent_log_likelihood", "maxent_gradient"]
+__all__ = [
+    "MaxEntStatistics", "MaxEntGradient", "maxent_statistics", "maxent_log_likelihood", "maxent_gradient",
+    "solve_maxent", "log_likelihood_and_policy", "visitation_tol_for",
+]
 
 
 class MaxEntStatistics(eqx.Module):
@@ -86,8 +89,12 @@ def _statistics(mdp: MDP, demos: Demonstrations, dtype: Any) -> MaxEntStatistics
     return MaxEntStatistics(pairs, states, init)
 
 
-def _log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter):
-    """Forward half: soft value iteration and ``L_D``."""
+def log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter):
+    """Forward half: soft value iteration and ``L_D``, ``(log_likelihood, SoftSolution)``.
+
+    Unchecked and traceable, for code that calls it inside its own jitted function (the trainer's
+    step); :func:`maxent_log_likelihood` is the checked entry point.
+    """
     solution = solve_soft_value_iteration(mdp, reward, init_v, tol, max_iter)
     return jnp.sum(stats.pair_counts * solution.log_policy), solution
 
@@ -101,8 +108,13 @@ def _visitation(mdp, solution, stats, init_d, tol, max_iter):
     return visitation.d, visitation.iterations, visitation.converged
 
 
-def _solve(mdp, reward, stats, init_v, init_d, tol, max_iter, visitation_tol=VISITATION_TOL) -> MaxEntGradient:
-    log_likelihood, solution = _log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter)
+def solve_maxent(mdp, reward, stats, init_v, init_d, tol, max_iter, visitation_tol=VISITATION_TOL) -> MaxEntGradient:
+    """:func:`maxent_gradient` without its checks and warnings: traceable, for jitted trainers.
+
+    ``stats`` from :func:`maxent_statistics`; ``init_v`` / ``init_d`` the warm starts; ``tol`` and
+    ``visitation_tol`` as in :func:`maxent_gradient`.
+    """
+    log_likelihood, solution = log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter)
     d, d_sweeps, d_converged = _visitation(mdp, solution, stats, init_d, visitation_tol, max_iter)
     return MaxEntGradient(
         log_likelihood,
@@ -130,7 +142,7 @@ def _prepare(mdp, reward, demos, init_v, init_d):
     return reward, stats, init_v, init_d
 
 
-_maxent_gradient_jit = jax.jit(_solve, static_argnames=("max_iter",))
+_maxent_gradient_jit = jax.jit(solve_maxent, static_argnames=("max_iter",))
 
 
 def maxent_gradient(
@@ -169,11 +181,11 @@ def _zero_cotangent(tree: Any) -> Any:
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6, 7))
 def _log_likelihood(reward, mdp, stats, init_v, init_d, tol, max_iter, visitation_tol):
-    return _log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter)[0]
+    return log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter)[0]
 
 
 def _log_likelihood_fwd(reward, mdp, stats, init_v, init_d, tol, max_iter, visitation_tol):
-    log_likelihood, solution = _log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter)
+    log_likelihood, solution = log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter)
     return log_likelihood, (solution, mdp, stats, init_v, init_d)
 
 

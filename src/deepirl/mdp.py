@@ -34,6 +34,7 @@ from .errors import InputError
 
 __all__ = [
     "MDP",
+    "is_concrete",
     "logsumexp_arrays",
     "TabularMDP",
     "GridMDP",
@@ -54,7 +55,7 @@ def float_dtype() -> Any:
     return jnp.result_type(float)
 
 
-def _is_concrete(*arrays: Any) -> bool:
+def is_concrete(*arrays: Any) -> bool:
     """True when no argument is a JAX tracer, i.e. values can be inspected and validated."""
     return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(arrays))
 
@@ -198,7 +199,7 @@ class TabularMDP(MDP):
         self.successors = successors
         self.probs = probs
         self.discount, self.start, self.terminal = _shared_fields(num_states, discount, start, terminal)
-        if _is_concrete(self.successors, self.probs, self.discount, self.start, self.terminal):
+        if is_concrete(self.successors, self.probs, self.discount, self.start, self.terminal):
             self._validate()
 
     def _validate(self) -> None:
@@ -382,7 +383,7 @@ class GridMDP(MDP):
         num_states = self.height * self.width
         self.determinism = jnp.asarray(determinism, float_dtype())
         self.discount, self.start, self.terminal = _shared_fields(num_states, discount, start, terminal)
-        if _is_concrete(self.determinism, self.discount, self.start, self.terminal):
+        if is_concrete(self.determinism, self.discount, self.start, self.terminal):
             d = float(self.determinism)
             if not np.isfinite(d) or not 0.0 <= d <= 1.0:
                 raise InputError(f"determinism must lie in [0, 1], got {d}")

@@ -12,7 +12,7 @@ import numpy as np
 
 from .demos import Demonstrations
 from .errors import InputError
-from .mdp import MDP, GridMDP, _is_concrete, float_dtype
+from .mdp import MDP, GridMDP, is_concrete, float_dtype
 
 __all__ = ["Problem"]
 
@@ -65,7 +65,7 @@ def _checked_features(mdp: MDP, features: Any) -> jax.Array:
     states = math.prod(features.shape[:-1])
     if states != mdp.num_states:
         raise InputError(f"features describe {states} states but the MDP has {mdp.num_states}")
-    if _is_concrete(features):
+    if is_concrete(features):
         bad = ~np.isfinite(np.asarray(features))
         if bad.any():
             index = tuple(int(i) for i in np.argwhere(bad)[0])

@@ -35,9 +35,11 @@ import jax
 import jax.numpy as jnp
 
 from .errors import InputError
-from .mdp import _is_concrete, float_dtype
+from .mdp import is_concrete, float_dtype
 
 __all__ = [
+    "prepare_features",
+    "matmul_last_axis",
     "LinearReward",
     "MLPReward",
     "ConvReward",
@@ -68,7 +70,7 @@ def _check_positive_ints(name: str, values: Sequence[int]) -> tuple[int, ...]:
     return tuple(int(v) for v in values)
 
 
-def _prepare_features(features: Any, in_features: int, ranks: tuple[int, ...], model: str, dtype: Any) -> jax.Array:
+def prepare_features(features: Any, in_features: int, ranks: tuple[int, ...], model: str, dtype: Any) -> jax.Array:
     """``features`` as an array of the model's dtype, after checking its rank and depth."""
     features = jnp.asarray(features)
     if features.ndim not in ranks:
@@ -114,7 +116,7 @@ def _init_layers(
     return tuple(weights), biases
 
 
-def _matmul_last_axis(h: jax.Array, weight: jax.Array) -> jax.Array:
+def matmul_last_axis(h: jax.Array, weight: jax.Array) -> jax.Array:
     """``h [..., D] @ weight [D] or [D, D_out]``, computed as one matmul over ``h`` flattened to ``[S, D]``.
 
     XLA runs it faster on the flat operand than on a map ``[H, W, D]`` (about 1.5× for an MLP on a
@@ -149,7 +151,7 @@ def _conv_same_by_shifts(h: jax.Array, kernel: jax.Array) -> jax.Array:
 
 def _apply_layer(h: jax.Array, weight: jax.Array, bias: jax.Array) -> jax.Array:
     if weight.ndim == 2:
-        return _matmul_last_axis(h, weight) + bias
+        return matmul_last_axis(h, weight) + bias
     if jax.default_backend() == "cpu":
         return _conv_same_by_shifts(h, weight) + bias
     # A single map as a batch of one; NHWC/HWIO match the [H, W, D] layout, so nothing is transposed.
@@ -218,8 +220,8 @@ class LinearReward(eqx.Module):
 
     def __call__(self, features: jax.Array) -> jax.Array:
         """``[S, D] → [S]`` or ``[H, W, D] → [H, W]``."""
-        features = _prepare_features(features, self.in_features, (2, 3), "LinearReward", self.weights.dtype)
-        return _matmul_last_axis(features, self.weights)
+        features = prepare_features(features, self.in_features, (2, 3), "LinearReward", self.weights.dtype)
+        return matmul_last_axis(features, self.weights)
 
     def spec(self) -> dict[str, Any]:
         """The JSON description :meth:`from_spec` rebuilds this model's structure from (:mod:`deepirl.saved`)."""
@@ -255,7 +257,7 @@ class MLPReward(eqx.Module):
 
     def __call__(self, features: jax.Array) -> jax.Array:
         """``[S, D] → [S]`` or ``[H, W, D] → [H, W]``."""
-        features = _prepare_features(features, self.in_features, (2, 3), "MLPReward", self.weights[0].dtype)
+        features = prepare_features(features, self.in_features, (2, 3), "MLPReward", self.weights[0].dtype)
         return _apply_per_state(lambda f: _apply_layers(f, self.weights, self.biases), features, CPU_STATE_BLOCK)
 
     def spec(self) -> dict[str, Any]:
@@ -315,7 +317,7 @@ class ConvReward(eqx.Module):
 
     def __call__(self, features: jax.Array) -> jax.Array:
         """``[H, W, D] → [H, W]``; per-state features ``[S, D]`` have no spatial layout and are refused."""
-        features = _prepare_features(features, self.in_features, (3,), "ConvReward", self.weights[0].dtype)
+        features = prepare_features(features, self.in_features, (3,), "ConvReward", self.weights[0].dtype)
         return _apply_layers(features, self.weights, self.biases)
 
     def weight_arrays(self) -> tuple[jax.Array, ...]:
@@ -380,7 +382,7 @@ class FeatureScaler(eqx.Module):
         std = jnp.asarray(std, float_dtype())
         if mean.ndim != 1 or mean.shape != std.shape:
             raise InputError(f"mean and std must both be [D], got shapes {mean.shape} and {std.shape}")
-        if _is_concrete(std) and not bool(jnp.all(std > 0)):
+        if is_concrete(std) and not bool(jnp.all(std > 0)):
             raise InputError(f"std must be positive, got {std}")
         if transform not in FEATURE_TRANSFORMS:
             raise InputError(f"unknown feature transform {transform!r}; transforms: {', '.join(FEATURE_TRANSFORMS)}")
@@ -398,7 +400,7 @@ class FeatureScaler(eqx.Module):
         features = jnp.asarray(features, float_dtype())
         if features.ndim < 2:
             raise InputError(f"FeatureScaler.fit expects features [..., D] over states, got shape {features.shape}")
-        if transform == "log1p" and _is_concrete(features) and not bool(jnp.all(features > -1)):
+        if transform == "log1p" and is_concrete(features) and not bool(jnp.all(features > -1)):
             index = tuple(int(i) for i in jnp.argwhere(features <= -1)[0])
             raise InputError(f"transform 'log1p' needs features > -1, got {float(features[index])} at index {index}")
         per_state = _transform(features, transform).reshape(-1, features.shape[-1])

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InputError
-from ..mdp import MDP, GridMDP, _is_concrete
+from ..mdp import MDP, GridMDP, is_concrete
 from ..planning.common import working_dtype
 
 __all__ = ["as_state_features", "design_matrix"]
@@ -38,7 +38,7 @@ def as_state_features(mdp: MDP, features: Any) -> jax.Array:
         )
     if features.shape[1] == 0:
         raise InputError("features have depth D = 0: at least one feature is needed")
-    if _is_concrete(features):
+    if is_concrete(features):
         bad = ~np.isfinite(np.asarray(features))
         if bad.any():
             s, k = np.argwhere(bad)[0]

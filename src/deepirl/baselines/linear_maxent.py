@@ -59,10 +59,10 @@ from ..validation import check_bool, check_int, check_real, resolve_config, set_
 from ..demos import Demonstrations
 from ..errors import InputError
 from ..maxent import maxent_gradient, maxent_log_likelihood
-from ..maxent import visitation_tol_for as _visitation_tol
+from ..maxent import visitation_tol_for
 from ..mdp import MDP
 from ..planning.common import working_dtype
-from ..rewards import _matmul_last_axis, _prepare_features
+from ..rewards import matmul_last_axis, prepare_features
 from .features import as_state_features, design_matrix
 from .lbfgs import minimise
 
@@ -145,8 +145,8 @@ class LinearMaxEntResult(eqx.Module):
 
     def reward(self, features: Any) -> jax.Array:
         """The reward ``F w`` on any world's features: ``[S, D] → [S]`` or ``[H, W, D] → [H, W]``."""
-        features = _prepare_features(features, self.num_features, (2, 3), "LinearMaxEntResult", self.weights.dtype)
-        reward = _matmul_last_axis(features, self.weights[: self.num_features])
+        features = prepare_features(features, self.num_features, (2, 3), "LinearMaxEntResult", self.weights.dtype)
+        reward = matmul_last_axis(features, self.weights[: self.num_features])
         return reward + self.weights[self.num_features] if self.constant_feature else reward
 
     def __call__(self, features: Any) -> jax.Array:
@@ -176,7 +176,7 @@ class LinearMaxEntResult(eqx.Module):
 
 def _objective(mdp, design, demos, weights, l1, init_v, init_d, tol) -> LinearMaxEntObjective:
     """``J``, ``∇J`` via ``maxent_gradient`` (traceable: validation is skipped under ``jit``)."""
-    solve = maxent_gradient(mdp, design @ weights, demos, tol=tol, visitation_tol=_visitation_tol(tol), init_v=init_v, init_d=init_d)
+    solve = maxent_gradient(mdp, design @ weights, demos, tol=tol, visitation_tol=visitation_tol_for(tol), init_v=init_v, init_d=init_d)
     value = -(solve.log_likelihood - l1 * jnp.sum(jnp.abs(weights)))
     grad = -(design.T @ solve.grad - l1 * jnp.sign(weights))
     return LinearMaxEntObjective(value, grad, solve.v, solve.visitation)
@@ -190,7 +190,7 @@ def _line_search_value(mdp, design, demos, l1, init_v, init_d, tol):
     """
 
     def value(weights):
-        log_likelihood = maxent_log_likelihood(mdp, design @ weights, demos, tol=tol, visitation_tol=_visitation_tol(tol), init_v=init_v, init_d=init_d)
+        log_likelihood = maxent_log_likelihood(mdp, design @ weights, demos, tol=tol, visitation_tol=visitation_tol_for(tol), init_v=init_v, init_d=init_d)
         return -(log_likelihood - l1 * jnp.sum(jnp.abs(weights)))
 
     return value

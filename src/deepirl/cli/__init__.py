@@ -32,9 +32,7 @@ from . import evaluate, predict, reproduce, train, world
 from .arguments import Parser, UsageError, add_cpu_threads_option, configure_cpu_threads
 from .reporting import reported_warnings
 
-# What deepirl.cli offered when it was one module stays importable from here (the tests use a
-# few of its private helpers too).
-from .arguments import _automatic_cpu_threads as _automatic_cpu_threads
+# What deepirl.cli offered when it was one module stays importable from here.
 from .files import load_array as load_array
 from .files import read_json as read_json
 from .files import save_world_arrays as save_world_arrays
@@ -48,8 +46,6 @@ from .run_directory import config_differences as config_differences
 from .run_directory import prepare_run_directory as prepare_run_directory
 from .run_directory import scan_run_directory as scan_run_directory
 from .train import ALGORITHMS as ALGORITHMS
-from .train import _config_lines as _config_lines
-from .train import _over_demos as _over_demos
 from .train import convergence_warning as convergence_warning
 from .train import defaults_text as defaults_text
 from .train import summary_text as summary_text

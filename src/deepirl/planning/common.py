@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InputError, NotConvergedWarning
-from ..mdp import MDP, _is_concrete
+from ..mdp import MDP, is_concrete
 
 __all__ = [
     "SoftSolution",
@@ -96,7 +96,7 @@ def check_reward(mdp: MDP, reward: jax.Array) -> None:
     """A reward is ``[S]`` and, when concrete, finite."""
     if reward.shape != (mdp.num_states,):
         raise InputError(f"reward must have shape ({mdp.num_states},) = [S], got {tuple(reward.shape)}")
-    if _is_concrete(reward):
+    if is_concrete(reward):
         r = np.asarray(reward)
         bad = ~np.isfinite(r)
         if bad.any():
@@ -108,7 +108,7 @@ def check_policy(mdp: MDP, policy: jax.Array) -> None:
     expected = (mdp.num_states, mdp.num_actions)
     if policy.shape != expected:
         raise InputError(f"policy must have shape {expected} = [S, A], got {tuple(policy.shape)}")
-    if _is_concrete(policy):
+    if is_concrete(policy):
         p = np.asarray(policy, np.float64)
         bad = ~np.isfinite(p) | (p < 0)
         if bad.any():
@@ -125,7 +125,7 @@ def check_state_vector(mdp: MDP, x: jax.Array, name: str) -> None:
     """``x`` (called ``name`` in the error) is ``[S]`` and, when concrete, finite."""
     if x.shape != (mdp.num_states,):
         raise InputError(f"{name} must have shape ({mdp.num_states},) = [S], got {tuple(x.shape)}")
-    if _is_concrete(x):
+    if is_concrete(x):
         bad = ~np.isfinite(np.asarray(x))
         if bad.any():
             raise InputError(f"{name} is not finite at state {int(np.argmax(bad))}")
@@ -138,7 +138,7 @@ def check_actions(mdp: MDP, actions: jax.Array, name: str) -> None:
             f"{name} must be integer actions of shape ({mdp.num_states},) = [S], "
             f"got {actions.dtype} of shape {tuple(actions.shape)}"
         )
-    if _is_concrete(actions):
+    if is_concrete(actions):
         a = np.asarray(actions)
         bad = (a < 0) | (a >= mdp.num_actions)
         if bad.any():
@@ -151,7 +151,7 @@ def warn_if_not_converged(result: Any, what: str) -> None:
 
     Called by a public solver on its result, so the warning points at that solver's caller.
     """
-    if _is_concrete(result.converged) and not bool(np.all(np.asarray(result.converged))):
+    if is_concrete(result.converged) and not bool(np.all(np.asarray(result.converged))):
         warnings.warn(
             f"{what} did not converge within {int(np.max(np.asarray(result.iterations)))} sweeps; "
             "raise max_iter or loosen tol",

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InputError
-from ..mdp import MDP, _is_concrete
+from ..mdp import MDP, is_concrete
 from .common import (
     SoftSolution,
     check_policy,
@@ -35,7 +35,7 @@ __all__ = ["goal_soft_value_iteration", "goal_policy_propagation"]
 def _goal_mask(mdp: MDP, goal: Any) -> jax.Array:
     goal = jnp.asarray(goal)
     if goal.ndim == 0:
-        if _is_concrete(goal) and not 0 <= int(goal) < mdp.num_states:
+        if is_concrete(goal) and not 0 <= int(goal) < mdp.num_states:
             raise InputError(f"goal state {int(goal)} is outside 0..{mdp.num_states - 1}")
         return jnp.arange(mdp.num_states) == goal
     if goal.shape != (mdp.num_states,):
@@ -142,7 +142,7 @@ def goal_policy_propagation(
         raise InputError(f"horizon must be a positive number of steps, got {horizon}")
     start = jnp.asarray(start)
     if start.ndim == 0:
-        if _is_concrete(start) and not 0 <= int(start) < mdp.num_states:
+        if is_concrete(start) and not 0 <= int(start) < mdp.num_states:
             raise InputError(f"start state {int(start)} is outside 0..{mdp.num_states - 1}")
         start = (jnp.arange(mdp.num_states) == start).astype(policy.dtype)
     check_state_vector(mdp, start, "start")

@@ -40,12 +40,6 @@ from .step import step_data as step_data
 from .step import step_settings as step_settings
 from .step import train_step as train_step
 
-# Old private names that tests/ and bench/ still import from here; their homes name them
-# step.initial_state, checkpoints.model_fingerprint and step.start_run.
-from .checkpoints import model_fingerprint as _model_fingerprint
-from .step import initial_state as _initial_state
-from .step import start_run as _start
-
 __all__ = [
     "Problem",
     "ModelConfig",

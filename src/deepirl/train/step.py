@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import optax
 
 from ..errors import InputError
-from ..maxent import MaxEntStatistics, _solve, maxent_statistics
+from ..maxent import MaxEntStatistics, solve_maxent, maxent_statistics
 from ..mdp import MDP
 from ..problem import Problem
 from ..rewards import RewardModel, trainable_filter, weight_decay_penalty
@@ -103,7 +103,7 @@ def train_step(state: TrainState, data: StepData, settings: StepSettings) -> tup
         return weight_decay_penalty(eqx.combine(params, data.frozen))
 
     reward, pullback = jax.vjp(rewards, state.params)
-    solved = _solve(
+    solved = solve_maxent(
         data.mdp, reward, data.stats, state.v, state.d, settings.tol, settings.max_iter, settings.visitation_tol
     )
     (data_grad,) = pullback((solved.grad * data.scale).astype(reward.dtype))

@@ -50,6 +50,3 @@ __all__ = [
     "gpirl_objective",
     "inducing_states",
 ]
-
-# The names tests/test_gpirl.py reaches for (they were private to the single module before the split).
-_cholesky_inverse, _eigen_inverse, _safe_inverse = cholesky_inverse, eigen_inverse, safe_inverse

@@ -45,10 +45,10 @@ from ...validation import check_bool, check_int, check_real, resolve_config, set
 from ...demos import Demonstrations
 from ...errors import InputError
 from ...maxent import maxent_gradient, maxent_log_likelihood
-from ...maxent import visitation_tol_for as _visitation_tol
+from ...maxent import visitation_tol_for
 from ...mdp import MDP
 from ...planning.common import working_dtype
-from ...rewards import _prepare_features
+from ...rewards import prepare_features
 from ..features import as_state_features
 from ..lbfgs import LBFGSResult, minimise
 from .kernel import GPIRLParams, reward_and_log_prior
@@ -164,7 +164,7 @@ def _objective(mdp, features, inducing, demos, params, noise, jitter, init_v, in
         return (reward, log_prior), fallback
 
     (reward, log_prior), pull, fallback = jax.vjp(parts, params, has_aux=True)
-    solve = maxent_gradient(mdp, reward, demos, tol=tol, visitation_tol=_visitation_tol(tol), init_v=init_v, init_d=init_d)
+    solve = maxent_gradient(mdp, reward, demos, tol=tol, visitation_tol=visitation_tol_for(tol), init_v=init_v, init_d=init_d)
     (grad,) = pull((solve.grad, jnp.ones_like(log_prior)))
     value = -(solve.log_likelihood + log_prior)
     grad = jax.tree_util.tree_map(jnp.negative, grad)
@@ -180,7 +180,7 @@ def _line_search_value(mdp, features, inducing, demos, noise, jitter, init_v, in
 
     def value(params):
         reward, log_prior, _ = reward_and_log_prior(features, inducing, params, noise, jitter)
-        log_likelihood = maxent_log_likelihood(mdp, reward, demos, tol=tol, visitation_tol=_visitation_tol(tol), init_v=init_v, init_d=init_d)
+        log_likelihood = maxent_log_likelihood(mdp, reward, demos, tol=tol, visitation_tol=visitation_tol_for(tol), init_v=init_v, init_d=init_d)
         return -(log_likelihood + log_prior)
 
     return value
@@ -219,7 +219,7 @@ def gpirl_objective(
     """
     features = as_state_features(mdp, features)
     demos.validate(mdp)
-    inducing = _prepare_features(inducing_features, features.shape[1], (2,), "GPIRL inducing points", features.dtype)
+    inducing = prepare_features(inducing_features, features.shape[1], (2,), "GPIRL inducing points", features.dtype)
     params = _check_params(params, inducing.shape[0], features.shape[1], features.dtype)
     noise = check_real("noise", noise, 0.0, np.inf, open_low=True)
     jitter = check_real("jitter", jitter, 0.0, np.inf)
@@ -310,7 +310,7 @@ class GPIRLResult(eqx.Module):
 
     def reward(self, features: Any) -> jax.Array:
         """``K(X_new, X_u) K_uu⁻¹ u`` on any world's features: ``[S, D] → [S]``, ``[H, W, D] → [H, W]``."""
-        features = _prepare_features(features, self.num_features, (2, 3), "GPIRLResult", self.params.u.dtype)
+        features = prepare_features(features, self.num_features, (2, 3), "GPIRLResult", self.params.u.dtype)
         flat = features.reshape(-1, self.num_features)
         reward, _, _ = reward_and_log_prior(flat, self.inducing_features, self.params, self.noise, self.jitter)
         return reward.reshape(features.shape[:-1])

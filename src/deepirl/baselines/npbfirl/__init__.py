@@ -59,6 +59,3 @@ __all__ = [
     "selector_log_prior",
     "weight_log_prior",
 ]
-
-# The name tests/test_npbfirl.py imports (the chain was private to the single module before the split).
-_Chain = Chain

@@ -28,7 +28,7 @@ from ...mdp import MDP
 from ...planning import DEFAULT_MAX_ITER, DEFAULT_MAX_POLICY_ITER
 from ...planning.common import q_values, working_dtype
 from ...planning.values import solve_policy_evaluation, solve_policy_iteration
-from ...rewards import _prepare_features
+from ...rewards import prepare_features
 from ..features import as_state_features
 from .chain import Chain, Sample, initial_sample
 from .config import NPBFIRLConfig
@@ -134,7 +134,7 @@ class NPBFIRLResult(eqx.Module):
 
     def reward(self, features: Any) -> jax.Array:
         """Mean reward of the samples on any world's binary features: ``[S, D] → [S]``, ``[H, W, D] → [H, W]``."""
-        features = _prepare_features(features, self.num_features, (2, 3), "NPBFIRLResult", self.weights.dtype)
+        features = prepare_features(features, self.num_features, (2, 3), "NPBFIRLResult", self.weights.dtype)
         atoms = atomic_features(features.reshape(-1, self.num_features))
 
         def add_sample(total, sample):

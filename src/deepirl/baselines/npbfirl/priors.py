@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ...errors import InputError
-from ...mdp import _is_concrete
+from ...mdp import is_concrete
 from ..features import design_matrix
 
 __all__ = [
@@ -94,7 +94,7 @@ def atomic_features(features: Any) -> Any:
 
     Raises ``ValueError`` naming the first entry that is not 0 or 1.
     """
-    if _is_concrete(features):
+    if is_concrete(features):
         values = np.asarray(features)
         bad = (values != 0) & (values != 1)
         if bad.any():
