@@ -22,7 +22,8 @@ from pathlib import Path
 
 import deepirl
 from deepirl import runtime
-from deepirl.sampling import demonstration_key, sample_expert_demonstrations
+from deepirl.protocol import sample_expert_demonstrations
+from deepirl.sampling import demonstration_key
 from deepirl.train import Problem, fit, recommended_configs
 
 ITERATIONS = 1000

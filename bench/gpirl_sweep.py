@@ -27,12 +27,11 @@ import numpy as np
 import deepirl
 from deepirl.baselines.gpirl import GPIRLConfig, fit_gpirl
 from deepirl.metrics import (
-    evaluate_transfer,
     expected_value_difference,
     protocol_summary,
-    run_seed,
 )
-from deepirl.sampling import demonstration_key, sample_expert_demonstrations
+from deepirl.protocol import evaluate_transfer, run_seed, sample_expert_demonstrations
+from deepirl.sampling import demonstration_key
 
 #: [GP11] Fig. 1 (SPEC §10.1): features → N → (training, transfer) EVD.
 PUBLISHED = {

@@ -24,8 +24,9 @@ import numpy as np
 
 import deepirl
 from deepirl.baselines import LinearMaxEntConfig, fit_linear_maxent
-from deepirl.metrics import evaluate_transfer, expected_value_difference, protocol_summary, run_seed
-from deepirl.sampling import demonstration_key, sample_expert_demonstrations
+from deepirl.metrics import expected_value_difference, protocol_summary
+from deepirl.protocol import evaluate_transfer, run_seed, sample_expert_demonstrations
+from deepirl.sampling import demonstration_key
 
 #: [GP11] Fig. 1 at N = 64 (SPEC §10.1): (training, transfer) EVD.
 PUBLISHED = {

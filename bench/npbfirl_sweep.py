@@ -29,8 +29,9 @@ import numpy as np
 
 import deepirl
 from deepirl.baselines.npbfirl import NPBFIRLConfig, fit_npbfirl
-from deepirl.metrics import evaluate_transfer, expected_value_difference, protocol_summary, run_seed
-from deepirl.sampling import demonstration_key, sample_expert_demonstrations
+from deepirl.metrics import expected_value_difference, protocol_summary
+from deepirl.protocol import evaluate_transfer, run_seed, sample_expert_demonstrations
+from deepirl.sampling import demonstration_key
 
 #: The binary feature kind NPB-FIRL gets on each benchmark.
 FEATURES = {"objectworld": "discrete", "binaryworld": "neighbourhood"}

@@ -49,7 +49,8 @@ import numpy as np
 
 import deepirl
 from deepirl.baselines.gpirl import GPIRLConfig, fit_gpirl, fit_keys, gpirl_objective, inducing_states, initial_params
-from deepirl.sampling import demonstration_key, sample_expert_demonstrations
+from deepirl.protocol import sample_expert_demonstrations
+from deepirl.sampling import demonstration_key
 from deepirl.train import Problem, fit, recommended_configs, run_steps, step_settings
 from deepirl.train.step import start_run
 

@@ -10,9 +10,10 @@ from matplotlib.image import imread
 
 from deepirl.benchmarks import make
 from deepirl.cli import main
-from deepirl.metrics import score_reward, transfer_seeds
+from deepirl.metrics import score_reward
+from deepirl.protocol import sample_expert_demonstrations, transfer_seeds
 from deepirl.saved import load_model, predict, read_model_info
-from deepirl.sampling import demonstration_key, sample_expert_demonstrations
+from deepirl.sampling import demonstration_key
 
 # Seed 1 at size 8 has positive and negative cells (seed 0's 8x8 reward is all zero), so the
 # correlation is defined and the EVD can be non-zero.

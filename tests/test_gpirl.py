@@ -26,8 +26,8 @@ from deepirl.sampling import (
     demonstration_key,
     expert_policy,
     sample_demonstrations,
-    sample_expert_demonstrations,
 )
+from deepirl.protocol import sample_expert_demonstrations
 
 NOISE = 1e-2  # 2σ², SPEC §7.1
 

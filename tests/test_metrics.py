@@ -14,18 +14,15 @@ import deepirl
 from deepirl.benchmarks import ObjectworldConfig, make
 from deepirl.metrics import (
     RewardScores,
-    evaluate_transfer,
     expected_value_difference,
     held_out_log_likelihood,
     misprediction_rate,
     optimal_policy,
     policy_value,
     reward_correlation,
-    run_seed,
     score_reward,
-    transfer_seeds,
-    transfer_worlds,
 )
+from deepirl.protocol import evaluate_transfer, run_seed, transfer_seeds, transfer_worlds
 from deepirl.sampling import sample_demonstrations
 
 from . import oracles

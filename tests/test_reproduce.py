@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-import deepirl.reproduce.cells as cells_module
-from deepirl.metrics import protocol_summary, transfer_seeds
+import deepirl.protocol as protocol_module
+from deepirl.metrics import protocol_summary
+from deepirl.protocol import transfer_seeds
 from deepirl.reproduce import FULL, QUICK, PRESETS, Cell, Profile, RayExecutor, ResultStore, main, preset_cells, run_sweep, write_report
 from deepirl.reproduce.cells import SCORE_NAMES
 from deepirl.reproduce.executors import LocalExecutor, Progress
@@ -130,8 +131,8 @@ def test_run_cell_follows_the_protocol(sweep):
 def test_rerun_skips_finished_cells(sweep, monkeypatch):
     out, cells, outcome = sweep
     assert len(outcome.computed) == len(cells) == 8 and not outcome.failed
-    counting = CountingFit(cells_module.fit_method)
-    monkeypatch.setattr(cells_module, "fit_method", counting)
+    counting = CountingFit(protocol_module.fit_method)
+    monkeypatch.setattr(protocol_module, "fit_method", counting)
     again = run_sweep(cells, ResultStore.open(out, TINY, [PRESET]), progress=False)
     assert counting.calls == [] and len(again.skipped) == 8 and not again.computed
 
@@ -140,8 +141,8 @@ def test_a_failing_cell_is_recorded_and_retried(tmp_path, monkeypatch):
     cells = preset_cells([PRESET], TINY, METHODS)
     maxent = [c for c in cells if c.method == "maxent"]
     failing = next(c for c in cells if c.method == "deepirl")
-    counting = CountingFit(cells_module.fit_method, fail={"deepirl"})
-    monkeypatch.setattr(cells_module, "fit_method", counting)
+    counting = CountingFit(protocol_module.fit_method, fail={"deepirl"})
+    monkeypatch.setattr(protocol_module, "fit_method", counting)
     store = ResultStore.open(tmp_path, TINY, [PRESET])
     outcome = run_sweep([failing, *maxent], store, progress=False)
     assert [c for c, _ in outcome.failed] == [failing] and outcome.computed == maxent

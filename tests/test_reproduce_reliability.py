@@ -15,7 +15,7 @@ import pytest
 import deepirl.reproduce.cells as cells_module
 import deepirl.reproduce.executors as executors_module
 from deepirl.errors import InputError
-from deepirl.metrics import transfer_seeds
+from deepirl.protocol import transfer_seeds
 from deepirl.reproduce import QUICK, Cell, Profile, ResultStore, main, preset_cells, run_sweep, write_report
 from deepirl.reproduce.cells import SCORE_NAMES, cell_fingerprint, run_cell_safely
 from deepirl.reproduce.executors import LocalExecutor, Progress, SweepInterrupted

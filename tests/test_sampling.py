@@ -14,8 +14,8 @@ from deepirl.sampling import (
     demonstration_key,
     expert_policy,
     sample_demonstrations,
-    sample_expert_demonstrations,
 )
+from deepirl.protocol import sample_expert_demonstrations
 
 from . import oracles
 

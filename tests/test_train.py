@@ -14,7 +14,8 @@ import deepirl
 from deepirl.maxent import maxent_statistics
 from deepirl.metrics import expected_value_difference
 from deepirl.rewards import trainable_filter
-from deepirl.sampling import demonstration_key, sample_expert_demonstrations
+from deepirl.protocol import sample_expert_demonstrations
+from deepirl.sampling import demonstration_key
 from deepirl.train import (
     ModelConfig,
     OptimiserConfig,

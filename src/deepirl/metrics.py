@@ -1,4 +1,6 @@
-"""Scoring a learned reward against the truth (SPEC §5) and the transfer protocol (SPEC §2.6).
+"""Scoring a learned reward against the truth (SPEC §5), and the protocol's aggregation (SPEC §2.6).
+
+The transfer worlds of a run live with the rest of the protocol, in :mod:`deepirl.protocol`.
 
 Two *test models* (SPEC §5): ``standard`` — greedy policies from hard value iteration, ties to the
 lowest action (``stay``), the model of every published EVD plot; ``soft`` — the soft-optimal
@@ -10,7 +12,6 @@ Rewards may be given as ``[S]`` or, on a grid, as ``[H, W]`` maps (row-major).
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import equinox as eqx
@@ -18,8 +19,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .benchmarks.registry import build_world
-from .benchmarks.world import GridWorld
 from .demos import Demonstrations
 from .errors import InputError
 from .mdp import MDP, GridMDP
@@ -35,19 +34,10 @@ __all__ = [
     "reward_correlation",
     "held_out_log_likelihood",
     "score_reward",
-    "run_seed",
-    "transfer_seeds",
-    "transfer_worlds",
-    "evaluate_transfer",
-    "TRANSFER_WORLDS",
-    "TRANSFER_SEED_STRIDE",
     "protocol_summary",
 ]
 
 TEST_MODELS = ("standard", "soft")
-#: Transfer worlds per run, and the seed stride between runs ([TK] ``runtransferseries``, SPEC §2.6).
-TRANSFER_WORLDS = 4
-TRANSFER_SEED_STRIDE = 1000
 
 
 def _state_reward(mdp: MDP, reward: Any, name: str) -> jax.Array:
@@ -171,57 +161,7 @@ def score_reward(mdp: MDP, true_reward: Any, learned_reward: Any) -> RewardScore
     )
 
 
-# --- the transfer protocol (SPEC §2.6) ------------------------------------------------------------
-
-
-def _check_run(run: int) -> None:
-    if isinstance(run, bool) or not isinstance(run, int) or run < 1:
-        raise InputError(f"run must be a positive integer (runs are numbered from 1, as in SPEC §2.6), got {run!r}")
-
-
-def run_seed(run: int, *, base_seed: int = 0) -> int:
-    """World seed of training run ``run`` = 1, 2, …: ``base_seed + run − 1`` ([TK] ``runtestseries``)."""
-    _check_run(run)
-    return base_seed + run - 1
-
-
-def transfer_seeds(run: int, *, base_seed: int = 0, count: int = TRANSFER_WORLDS) -> tuple[int, ...]:
-    """Seeds of run ``run``'s transfer worlds: ``base_seed + 1000·run + t``, t = 1..count (SPEC §2.6).
-
-    Disjoint from the training seeds and from other runs' transfer seeds while ``count < 1000``.
-    """
-    _check_run(run)
-    if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count < TRANSFER_SEED_STRIDE:
-        raise InputError(f"count must be an integer in 1..{TRANSFER_SEED_STRIDE - 1}, got {count!r}")
-    return tuple(base_seed + TRANSFER_SEED_STRIDE * run + t for t in range(1, count + 1))
-
-
-def transfer_worlds(config: Any, run: int, *, base_seed: int = 0, count: int = TRANSFER_WORLDS) -> list[GridWorld]:
-    """New worlds with the training world's config (size, colours, dynamics …) and run ``run``'s transfer seeds."""
-    return [build_world(config, seed=seed) for seed in transfer_seeds(run, base_seed=base_seed, count=count)]
-
-
-def evaluate_transfer(
-    reward_model: Callable[[jax.Array], jax.Array],
-    config: Any,
-    run: int,
-    *,
-    feature_kind: str | None = None,
-    base_seed: int = 0,
-    count: int = TRANSFER_WORLDS,
-) -> list[RewardScores]:
-    """Scores of a learned reward *model* on run ``run``'s transfer worlds (SPEC §2.6).
-
-    ``reward_model`` maps a world's feature map ``[H, W, D]`` of ``feature_kind`` (default: the
-    world's default kind) to its reward, ``[H, W]`` or ``[S]``; it sees nothing but the new world's
-    features. Each world is scored against its own true reward; no demonstrations are involved.
-    """
-    scores = []
-    for world in transfer_worlds(config, run, base_seed=base_seed, count=count):
-        learned = reward_model(world.features(feature_kind))
-        scores.append(score_reward(world.mdp, world.true_reward, learned))
-    return scores
-
+# --- the protocol's aggregation (SPEC §2.6) -------------------------------------------------------
 
 
 def protocol_summary(training_evd: Any, transfer_evd: Any) -> dict[str, float]:

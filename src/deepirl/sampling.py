@@ -1,4 +1,7 @@
-"""Sampling demonstrations from a policy, and the benchmarks' expert (SPEC §2.5).
+"""Sampling demonstrations from a policy, and the expert's policy (SPEC §2.5).
+
+The benchmarks' expert demonstrations (``sample_expert_demonstrations``) are part of the protocol,
+:mod:`deepirl.protocol`; the name stays importable from here.
 
 Each trajectory starts in a state drawn from the MDP's start distribution (uniform on the
 benchmarks); each step records ``(s_t, a_t)`` with ``a_t ~ π(·|s_t)`` — the *intended* action —
@@ -15,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .benchmarks.world import GridWorld, check_key
+from .benchmarks.world import check_key
 from .demos import Demonstrations
 from .errors import InputError
 from .mdp import MDP, GridMDP
@@ -25,7 +28,6 @@ from .planning.common import check_policy
 __all__ = [
     "sample_demonstrations",
     "expert_policy",
-    "sample_expert_demonstrations",
     "demonstration_key",
     "DEFAULT_LENGTH",
     "DEFAULT_RANDOM_ACTION_PROB",
@@ -182,15 +184,11 @@ def expert_policy(
     raise InputError(f"unknown expert {expert!r}; experts: {', '.join(EXPERTS)}")
 
 
-def sample_expert_demonstrations(
-    world: GridWorld,
-    num_trajectories: int,
-    length: int = DEFAULT_LENGTH,
-    *,
-    key: Any,
-    expert: str = "soft",
-    random_action_prob: float = DEFAULT_RANDOM_ACTION_PROB,
-) -> Demonstrations:
-    """Demonstrations of a benchmark world's expert for its true reward (SPEC §2.5 protocol)."""
-    policy = expert_policy(world.mdp, world.true_reward, expert=expert, random_action_prob=random_action_prob)
-    return sample_demonstrations(world.mdp, policy, num_trajectories, length, key=key)
+def __getattr__(name: str) -> Any:
+    """``sample_expert_demonstrations`` lives in :mod:`deepirl.protocol` (above the benchmarks); the
+    README's ``deepirl.sampling.sample_expert_demonstrations`` still finds it."""
+    if name == "sample_expert_demonstrations":
+        from .protocol import sample_expert_demonstrations
+
+        return sample_expert_demonstrations
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -4,7 +4,8 @@
 world of the seed, samples N expert demonstrations (``demonstration_key(seed)``), learns a reward
 (``--algo deepirl``: :func:`deepirl.fit`; ``--algo maxent``: the linear-MaxEnt baseline;
 ``--algo gpirl``: GPIRL; ``--algo npbfirl``: NPB-FIRL, binary features only), scores it on
-the world and on the run's four transfer worlds (SPEC §2.6: run = seed + 1) and writes
+the world and on the run's four transfer worlds (SPEC §2.6: run = seed + 1) — the protocol run of
+:func:`deepirl.protocol.run_protocol`, which the sweep's cells share — and writes
 ``DIR/run.json`` (the effective configuration, before any work), ``DIR/metrics.json`` (last), the
 saved model ``DIR/model/`` (:mod:`deepirl.saved`), ``DIR/world.npz`` (as ``deepirl world`` writes
 it), ``DIR/demos.npz`` (states, actions, mask) and ``DIR/reward.png``. Trainer options left out take
@@ -269,16 +270,6 @@ def _config_lines(run: dict[str, Any]) -> list[str]:
 # --- fitting and reporting -------------------------------------------------------------------------
 
 
-def _fit(args: argparse.Namespace, configs: dict[str, Any], world: Any, demos: Any) -> tuple[Any, dict[str, Any]]:
-    """The trained model and a summary of how its fit ended."""
-    from ..methods import fit_method
-
-    return fit_method(
-        args.algo, world.mdp, world.features(args.features), demos, configs,
-        checkpoint_dir=args.out / "checkpoint", progress=None,
-    )
-
-
 def convergence_warning(algo: str, model: Any, fit_summary: dict[str, Any]) -> str | None:
     """What did not converge in a fit, with the option that helps; None when everything did.
 
@@ -288,16 +279,6 @@ def convergence_warning(algo: str, model: Any, fit_summary: dict[str, Any]) -> s
     iteration cap (maxent, gpirl), a policy-iteration solve (npbfirl).
     """
     return get_method(algo).convergence_note(fit_summary, model)
-
-
-def _transfer_scores(model: Any, config: Any, seed: int, kind: str) -> tuple[tuple[int, ...], list[dict[str, float]]]:
-    """Scores on the transfer worlds of the run whose training world has ``seed`` (run = seed + 1)."""
-    from ..metrics import evaluate_transfer, transfer_seeds
-    from ..saved import predict
-
-    run = seed + 1  # SPEC 2.6: run r trains on world seed r - 1 (metrics.run_seed)
-    scores = evaluate_transfer(lambda features: predict(model, features), config, run, feature_kind=kind)
-    return transfer_seeds(run), [score.as_dict() for score in scores]
 
 
 def _reward_figure(world: Any, learned: np.ndarray, title: str) -> Any:
@@ -347,13 +328,12 @@ def _report_complete(out: Path) -> int:
 
 def run(args: argparse.Namespace) -> int:
     from ..figures import save_figure
-    from ..metrics import held_out_log_likelihood, score_reward
-    from ..saved import predict, save_model
-    from ..sampling import demonstration_key, sample_expert_demonstrations
+    from ..protocol import run_protocol
+    from ..saved import atomic_write, save_model
 
     started = time.perf_counter()
     config, world = build_world(args)
-    features = world.features(args.features)  # an unknown kind fails here, before any work
+    world.features(args.features)  # an unknown kind fails here, before any work
     configs = _algorithm_configs(args)
     run_config = _run_config(args, config, configs)
     check_out_is_directory(args)
@@ -369,42 +349,36 @@ def run(args: argparse.Namespace) -> int:
     write_manifest(out, run_config)
 
     with reported_warnings() as warning_lines:
-        demos = sample_expert_demonstrations(world, args.demos, key=demonstration_key(args.seed), expert=args.expert)
-        fit_started = time.perf_counter()
-        model, fit_summary = _fit(args, configs, world, demos)
-        seconds = time.perf_counter() - fit_started
-        learned = predict(model, features)
-        train_scores = score_reward(world.mdp, world.true_reward, learned).as_dict()
-        seeds, transfer = _transfer_scores(model, config, args.seed, args.features)
-        log_likelihood = float(held_out_log_likelihood(world.mdp, learned, demos))
-        log_likelihood_mean = float(held_out_log_likelihood(world.mdp, learned, demos, mean=True))
-    convergence = convergence_warning(args.algo, model, fit_summary)
-    evd_transfer_all = [score["evd"] for score in transfer]
+        result = run_protocol(
+            args.algo, world, args.seed, args.features, args.demos, configs,
+            expert=args.expert, checkpoint_dir=args.out / "checkpoint", progress=None,
+        )
+    convergence = convergence_warning(args.algo, result.model, result.fit_summary)
+    evd_transfer_all = [score["evd"] for score in result.transfer_scores]
     metrics = {
-        "evd_train": train_scores["evd"],
+        "evd_train": result.train_scores["evd"],
         "evd_transfer": float(np.mean(evd_transfer_all)),
         "evd_transfer_all": evd_transfer_all,
-        "log_likelihood": log_likelihood,
-        "log_likelihood_mean": log_likelihood_mean,
-        "reward_correlation": train_scores["correlation"],
-        "seconds": seconds,
-        "train_scores": train_scores,
-        "transfer_seeds": list(seeds),
-        "transfer_scores": transfer,
-        "fit": fit_summary,
+        "log_likelihood": result.log_likelihood,
+        "log_likelihood_mean": result.log_likelihood_mean,
+        "reward_correlation": result.train_scores["correlation"],
+        "seconds": result.fit_seconds,
+        "train_scores": result.train_scores,
+        "transfer_seeds": list(result.transfer_seeds),
+        "transfer_scores": result.transfer_scores,
+        "fit": result.fit_summary,
         "converged": convergence is None,
         "convergence": convergence,
         "warnings": warning_lines,
         "config": run_config,
     }
-    save_model(model, out / "model", metadata=run_config)
+    save_model(result.model, out / "model", metadata=run_config)
     save_world_arrays(world, out / "world.npz")
-    from ..saved import atomic_write
-
+    demos = result.demos
     demo_arrays = {"states": np.asarray(demos.states), "actions": np.asarray(demos.actions), "mask": np.asarray(demos.mask)}
     atomic_write(out / "demos.npz", lambda file: np.savez(file, **demo_arrays))
     title = f"{args.env} seed {args.seed}, {args.features}, {args.algo}, N = {args.demos}: EVD {metrics['evd_train']:.3f}"
-    save_figure(_reward_figure(world, learned, title), out / "reward.png")
+    save_figure(_reward_figure(world, result.learned, title), out / "reward.png")
     metrics["seconds_total"] = time.perf_counter() - started
     write_record(out / "metrics.json", metrics)  # last: its presence marks the run complete
     print(summary_text(metrics, out))

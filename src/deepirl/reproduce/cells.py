@@ -1,10 +1,10 @@
-"""One cell of a sweep: world → demonstrations → fit → scores, as ``deepirl train`` does, without files.
+"""One cell of a sweep: the protocol run of ``deepirl train`` (:func:`deepirl.protocol.run_protocol`), without files.
 
-:func:`run_cell` is a pure function of the cell: the world of seed ``run − 1``, its N expert
-demonstrations from ``demonstration_key(seed)``, the method's default configs seeded with the same
-seed (as ``deepirl train --seed``) with the cell's options applied, then every score of
-:func:`deepirl.metrics.score_reward` on the training world and the run's transfer worlds. Only the
-``seconds`` fields depend on the machine.
+:func:`run_cell` is a pure function of the cell: the method's default configs seeded with the
+cell's seed (as ``deepirl train --seed``) with the cell's options applied, then the protocol run on
+the world of seed ``run − 1`` — its N expert demonstrations, the fit, every score of
+:func:`deepirl.metrics.score_reward` on the training world and the run's transfer worlds — stored as
+one record. Only the ``seconds`` fields depend on the machine.
 """
 
 from __future__ import annotations
@@ -17,11 +17,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..methods import default_configs, fit_method
-from ..metrics import TRANSFER_WORLDS, evaluate_transfer, held_out_log_likelihood, score_reward, transfer_seeds
-from ..saved import json_ready, predict
-from ..sampling import DEFAULT_LENGTH, demonstration_key, sample_expert_demonstrations
-from ..benchmarks import build_world
+from ..methods import default_configs
+from ..protocol import TRANSFER_WORLDS, run_protocol, world_of_seed
+from ..saved import json_ready
+from ..sampling import DEFAULT_LENGTH
 from .presets import Cell, digest
 
 __all__ = ["cell_configs", "cell_fingerprint", "run_cell", "run_cell_safely", "SCORE_NAMES"]
@@ -75,33 +74,25 @@ def run_cell(cell: Cell) -> dict[str, Any]:
     world (``transfer`` 0) and the transfer worlds 1–4 (SPEC §2.6).
     """
     started = time.perf_counter()
-    config = cell.world_config()
-    world = build_world(config, seed=cell.seed)
-    features = world.features(cell.features)
+    world = world_of_seed(cell.world_config(), cell.seed)
     configs = cell_configs(cell)
-    demos = sample_expert_demonstrations(world, cell.demos, key=demonstration_key(cell.seed), expert=EXPERT)
-    fit_started = time.perf_counter()
-    model, summary = fit_method(cell.method, world.mdp, features, demos, configs, progress=False)
-    fit_seconds = time.perf_counter() - fit_started
-
-    learned = predict(model, features)
-    rows = [_scores_row("training", 0, cell.seed, score_reward(world.mdp, world.true_reward, learned).as_dict())]
-    transfer = evaluate_transfer(lambda f: predict(model, f), config, cell.run, feature_kind=cell.features)
-    seeds = transfer_seeds(cell.run)
-    rows += [_scores_row("transfer", t, seed, s.as_dict()) for t, (seed, s) in enumerate(zip(seeds, transfer), start=1)]
+    result = run_protocol(cell.method, world, cell.seed, cell.features, cell.demos, configs, expert=EXPERT, progress=False)
+    rows = [_scores_row("training", 0, cell.seed, result.train_scores)]
+    rows += [_scores_row("transfer", t, seed, s)
+             for t, (seed, s) in enumerate(zip(result.transfer_seeds, result.transfer_scores), start=1)]
     record = {
         "id": cell.id,
         "status": "done",
         "cell": cell.as_dict(),
         "fingerprint": cell_fingerprint(cell),
         "configs": {name: _jsonable(c) for name, c in configs.items()},
-        "fit": json_ready(summary),
-        "log_likelihood": float(held_out_log_likelihood(world.mdp, learned, demos, mean=True)),
-        "fit_seconds": fit_seconds,
+        "fit": json_ready(result.fit_summary),
+        "log_likelihood": result.log_likelihood_mean,
+        "fit_seconds": result.fit_seconds,
         "seconds": time.perf_counter() - started,
         "scores": json_ready(rows),
     }
-    arrays = {"learned": np.asarray(learned, np.float64).reshape(world.height, world.width),
+    arrays = {"learned": np.asarray(result.learned, np.float64).reshape(world.height, world.width),
               "truth": np.asarray(world.reward_map, np.float64)}
     return {"record": record, "arrays": arrays}
 

@@ -27,7 +27,7 @@ import jax
 from ..benchmarks import get_benchmark, world_config
 from ..errors import InputError
 from ..methods import get_method, registered
-from ..metrics import run_seed
+from ..protocol import run_seed
 
 __all__ = ["Cell", "Profile", "Preset", "FULL", "QUICK", "PROFILES", "PRESETS", "get_preset", "preset_cells", "applicable"]
 

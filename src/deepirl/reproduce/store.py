@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..metrics import transfer_seeds
+from ..protocol import transfer_seeds
 from ..saved import atomic_write
 from .cells import SCORE_NAMES, cell_fingerprint
 from .presets import PRESETS, Cell, Profile
