@@ -71,3 +71,14 @@ def test_the_readme_expert_sampler_is_the_protocols():
     from deepirl.sampling import sample_expert_demonstrations
 
     assert sample_expert_demonstrations is protocol.sample_expert_demonstrations
+
+
+def test_sampling_imports_no_benchmark_module():
+    import ast
+    import pathlib
+
+    import deepirl.sampling
+
+    tree = ast.parse(pathlib.Path(deepirl.sampling.__file__).read_text())
+    modules = [node.module or "" for node in tree.body if isinstance(node, ast.ImportFrom)]
+    assert not [m for m in modules if "benchmarks" in m], modules

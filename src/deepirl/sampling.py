@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .benchmarks.world import check_key
+from .validation import check_key
 from .demos import Demonstrations
 from .errors import InputError
 from .mdp import MDP, GridMDP

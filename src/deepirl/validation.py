@@ -2,7 +2,7 @@
 
 Each check returns the value normalised (``int``, ``float``, ``bool``) or raises
 :class:`~deepirl.InputError` naming the field; :func:`set_frozen` stores the normalised value on a
-frozen dataclass from its ``__post_init__``.
+frozen dataclass from its ``__post_init__``; :func:`check_key` checks a JAX PRNG key argument.
 """
 
 from __future__ import annotations
@@ -10,11 +10,13 @@ from __future__ import annotations
 import numbers
 from typing import Any
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .errors import InputError
 
-__all__ = ["check_int", "check_real", "check_bool", "set_frozen", "resolve_config"]
+__all__ = ["check_int", "check_real", "check_bool", "check_key", "set_frozen", "resolve_config"]
 
 
 def resolve_config(config: Any, config_type: type) -> Any:
@@ -55,3 +57,17 @@ def check_bool(name: str, value: Any) -> bool:
 def set_frozen(obj: Any, name: str, value: Any) -> None:
     """Store a normalised value on a frozen dataclass during ``__post_init__``."""
     object.__setattr__(obj, name, value)
+
+
+def check_key(key: Any) -> None:
+    """Raise ``ValueError`` unless ``key`` is a JAX PRNG key (typed, or a raw ``uint32[2]``)."""
+    if isinstance(key, numbers.Integral):
+        raise InputError(f"key must be a JAX PRNG key, got the integer {key}; pass seed={key} or jax.random.key({key})")
+    dtype = getattr(key, "dtype", None)
+    if dtype is not None and jnp.issubdtype(dtype, jax.dtypes.prng_key):
+        if key.shape != ():
+            raise InputError(f"expected one PRNG key, got an array of keys with shape {key.shape}; vmap over them instead")
+        return
+    if dtype == np.uint32 and getattr(key, "shape", None) == (2,):
+        return
+    raise InputError(f"key must be a JAX PRNG key such as jax.random.key(0), got {type(key).__name__} {getattr(key, 'shape', '')}")

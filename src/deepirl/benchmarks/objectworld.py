@@ -24,8 +24,8 @@ import jax
 import jax.numpy as jnp
 
 from ..mdp import float_dtype
-from ..validation import check_int, check_real, resolve_config, set_frozen
-from .world import GridWorld, check_key, square_grid
+from ..validation import check_int, check_key, check_real, resolve_config, set_frozen
+from .world import GridWorld, square_grid
 
 __all__ = ["ObjectworldConfig", "Objectworld", "make_objectworld", "POSITIVE_LEAF", "NEGATIVE_LEAF"]
 

@@ -14,13 +14,12 @@ from typing import Any, ClassVar
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
-import numpy as np
 
 from ..errors import InputError
 from ..mdp import GridMDP, grid_mdp
+from ..validation import check_key
 
-__all__ = ["GridWorld", "as_key", "check_key"]
+__all__ = ["GridWorld", "as_key"]
 
 
 class GridWorld(eqx.Module):
@@ -69,20 +68,6 @@ class GridWorld(eqx.Module):
     @abc.abstractmethod
     def _features(self, kind: str) -> jax.Array:
         """The ``[H, W, D]`` map of a kind already known to be in ``feature_kinds``."""
-
-
-def check_key(key: Any) -> None:
-    """Raise ``ValueError`` unless ``key`` is a JAX PRNG key (typed, or a raw ``uint32[2]``)."""
-    if isinstance(key, numbers.Integral):
-        raise InputError(f"key must be a JAX PRNG key, got the integer {key}; pass seed={key} or jax.random.key({key})")
-    dtype = getattr(key, "dtype", None)
-    if dtype is not None and jnp.issubdtype(dtype, jax.dtypes.prng_key):
-        if key.shape != ():
-            raise InputError(f"expected one PRNG key, got an array of keys with shape {key.shape}; vmap over them instead")
-        return
-    if dtype == np.uint32 and getattr(key, "shape", None) == (2,):
-        return
-    raise InputError(f"key must be a JAX PRNG key such as jax.random.key(0), got {type(key).__name__} {getattr(key, 'shape', '')}")
 
 
 def as_key(*, key: Any = None, seed: Any = None) -> Any:
