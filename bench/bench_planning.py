@@ -92,7 +92,7 @@ def exp_log_bound(num_states: int, repeats: int) -> float:
 
 def mlp_rewards(features, width: int):
     """A 2-hidden-layer ReLU MLP applied per state: (initial params, params -> rewards [S])."""
-    model = deepirl.MLPReward(features.shape[1], (width, width), key=jax.random.key(1))
+    model = deepirl.rewards.MLPReward(features.shape[1], (width, width), key=jax.random.key(1))
     params, static = eqx.partition(model, eqx.is_inexact_array)
     return params, lambda p: eqx.combine(p, static)(features)
 

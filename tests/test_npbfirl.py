@@ -214,7 +214,7 @@ def test_save_and_load_give_identical_predictions(conjunction_fit, tmp_path):
     _, features, _, _, _, result = conjunction_fit
     save_model(result, tmp_path / "model", metadata={"algo": "npbfirl"})
     loaded = load_model(tmp_path / "model")
-    assert isinstance(loaded, deepirl.NPBFIRLResult) and loaded.estimate == "mean"
+    assert isinstance(loaded, deepirl.baselines.NPBFIRLResult) and loaded.estimate == "mean"
     np.testing.assert_array_equal(predict(loaded, features), predict(result, features))
     np.testing.assert_array_equal(loaded.log_posterior, result.log_posterior)
 
@@ -226,7 +226,7 @@ def test_bad_inputs_raise_value_errors_naming_the_problem(conjunction_fit):
     with pytest.raises(ValueError, match="features must have shape"):
         fit_npbfirl(mdp, features[:10], demos, config)
     with pytest.raises(ValueError, match="config must be of type NPBFIRLConfig"):
-        fit_npbfirl(mdp, features, demos, deepirl.GPIRLConfig())
+        fit_npbfirl(mdp, features, demos, deepirl.baselines.GPIRLConfig())
     for field, value, message in (("eta", 0.0, "eta must lie in"), ("estimate", "median", "estimate must be one of"),
                                   ("max_iterations", 0, "max_iterations must be at least 1"),
                                   ("b", -1.0, "b must lie in"), ("max_pre_iters", -1, "max_pre_iters must be at least 0")):
@@ -246,7 +246,7 @@ def test_registry_and_command_line(tmp_path, capsys):
     demos = sample_demonstrations(world.mdp, expert_policy(world.mdp, world.true_reward), 8, 8, key=jax.random.key(1))
     configs = {"npbfirl": dataclasses.replace(configs["npbfirl"], max_iterations=3)}
     model, summary = fit_method("npbfirl", world.mdp, world.features("neighbourhood"), demos, configs, progress=False)
-    assert isinstance(model, deepirl.NPBFIRLResult) and summary["iterations"] == 3 and summary["converged"]
+    assert isinstance(model, deepirl.baselines.NPBFIRLResult) and summary["iterations"] == 3 and summary["converged"]
     out = tmp_path / "run"
     common = ["train", "--env", "binaryworld", "--size", "6", "--seed", "0", "--algo", "npbfirl", "--demos", "4"]
     assert main(common + ["--features", "neighbourhood", "--iterations", "3", "--out", str(out)]) == 0

@@ -51,7 +51,7 @@ def test_policy_evaluation_matches_oracle(x64, terminal):
         mdp = tabular_from_dense(p, discount, term)
         reward = rng.normal(size=p.shape[0])
         policy = rng.dirichlet(np.ones(p.shape[1]), size=p.shape[0])
-        v = deepirl.policy_evaluation(mdp, jnp.asarray(reward), jnp.asarray(policy), tol=TIGHT)
+        v = deepirl.planning.policy_evaluation(mdp, jnp.asarray(reward), jnp.asarray(policy), tol=TIGHT)
         np.testing.assert_allclose(v, oracles.policy_evaluation(p, reward, policy, discount, term), atol=ORACLE_ATOL)
 
 
@@ -220,7 +220,7 @@ def test_goal_value_iteration_matches_path_enumeration(x64):
     reward = jnp.array([-1.0, -2.0, -0.5, 0.0])
     goal = 3
     horizon = 6
-    sol = deepirl.goal_soft_value_iteration(grid, reward, goal, horizon=horizon)
+    sol = deepirl.planning.goal_soft_value_iteration(grid, reward, goal, horizon=horizon)
 
     # Brute force over action sequences: V_h(s) = log Σ_a exp(r(s) + V_{h-1}(succ(s, a))).
     succ = grid.successor_table()
@@ -235,7 +235,7 @@ def test_goal_value_iteration_matches_path_enumeration(x64):
 
 def test_goal_value_iteration_with_noise_from_minus_infinity_keeps_minus_infinity(x64):
     # With 30 % noise no action sequence reaches the goal with certainty: V stays -inf, π uniform.
-    sol = deepirl.goal_soft_value_iteration(deepirl.grid_mdp(3, 3), -jnp.ones(9), 8, horizon=20)
+    sol = deepirl.planning.goal_soft_value_iteration(deepirl.grid_mdp(3, 3), -jnp.ones(9), 8, horizon=20)
     assert np.all(np.isneginf(np.asarray(sol.v)[:8])) and float(sol.v[8]) == 0.0
     np.testing.assert_allclose(sol.policy, 0.2, atol=1e-12)
 
@@ -244,7 +244,7 @@ def test_goal_value_iteration_converges_from_zero(x64):
     grid = deepirl.grid_mdp(4, 4)
     # Undiscounted soft values are finite only if each step costs more than log(5) (the entropy).
     reward = -3.0 * jnp.ones(16)
-    sol = deepirl.goal_soft_value_iteration(grid, reward, 15, tol=1e-10, init_value=0.0)
+    sol = deepirl.planning.goal_soft_value_iteration(grid, reward, 15, tol=1e-10, init_value=0.0)
     assert bool(sol.converged) and float(sol.v[15]) == 0.0
     assert bool(jnp.all(jnp.isfinite(sol.log_policy)))
     # The goal-conditioned values solve the soft Bellman equation with γ = 1 and an absorbing goal.
@@ -259,7 +259,7 @@ def test_goal_policy_propagation_matches_dense_recursion(x64):
     grid = deepirl.grid_mdp(3, 3)
     p = oracles.grid_dense(3, 3, 0.7)
     policy = np.random.default_rng(2).dirichlet(np.ones(5), size=9)
-    mu = deepirl.goal_policy_propagation(grid, jnp.asarray(policy), 0, 8, horizon=5)
+    mu = deepirl.planning.goal_policy_propagation(grid, jnp.asarray(policy), 0, 8, horizon=5)
     e = np.zeros(9)
     e[0] = 1.0
     total = np.zeros(9)
@@ -294,7 +294,7 @@ def test_policy_iteration_matches_dense_oracle(x64, terminal):
     for rng, p, discount, term in random_cases(terminal):
         mdp = tabular_from_dense(p, discount, term)
         reward = rng.normal(size=p.shape[0])
-        sol = deepirl.policy_iteration(mdp, jnp.asarray(reward), tol=TIGHT)
+        sol = deepirl.planning.policy_iteration(mdp, jnp.asarray(reward), tol=TIGHT)
         v, q = oracles.policy_iteration(p, reward, discount, term)
         assert bool(sol.converged)
         np.testing.assert_allclose(sol.v, v, atol=ORACLE_ATOL)
@@ -303,9 +303,9 @@ def test_policy_iteration_matches_dense_oracle(x64, terminal):
         np.testing.assert_array_equal(np.asarray(sol.actions)[live], np.argmax(q, axis=1)[live])
         # Any warm start reaches the same optimum; from the optimal policy one evaluation suffices.
         start = rng.integers(p.shape[1], size=p.shape[0])
-        warm = deepirl.policy_iteration(mdp, jnp.asarray(reward), init_policy=jnp.asarray(start), tol=TIGHT)
+        warm = deepirl.planning.policy_iteration(mdp, jnp.asarray(reward), init_policy=jnp.asarray(start), tol=TIGHT)
         np.testing.assert_allclose(warm.q, q, atol=ORACLE_ATOL)
-        again = deepirl.policy_iteration(mdp, jnp.asarray(reward), init_policy=sol.actions, init_v=sol.v, tol=TIGHT)
+        again = deepirl.planning.policy_iteration(mdp, jnp.asarray(reward), init_policy=sol.actions, init_v=sol.v, tol=TIGHT)
         assert int(again.iterations) == 1
 
 
@@ -313,7 +313,7 @@ def test_policy_iteration_matches_value_iteration_on_grids(x64):
     for height, width, seed in ((5, 6, 0), (8, 8, 1)):
         grid = deepirl.grid_mdp(height, width, determinism=0.7, discount=0.9)
         reward = jnp.asarray(np.random.default_rng(seed).normal(scale=3.0, size=height * width))
-        pi = deepirl.policy_iteration(grid, reward, tol=TIGHT)
+        pi = deepirl.planning.policy_iteration(grid, reward, tol=TIGHT)
         vi = deepirl.value_iteration(grid, reward, tol=TIGHT)
         assert bool(pi.converged) and 1 < int(pi.iterations) < 20
         np.testing.assert_allclose(pi.v, vi.v, atol=ORACLE_ATOL)
@@ -325,17 +325,17 @@ def test_policy_iteration_matches_value_iteration_on_grids(x64):
 def test_policy_iteration_float32_grid_ties_and_warm_start():
     grid = deepirl.grid_mdp(32, 32)
     # Constant reward: every action ties, the greedy policy is "stay" everywhere.
-    flat = deepirl.policy_iteration(grid, jnp.full(1024, 2.0, jnp.float32))
+    flat = deepirl.planning.policy_iteration(grid, jnp.full(1024, 2.0, jnp.float32))
     assert np.all(np.asarray(flat.actions) == 0) and bool(flat.converged)
     np.testing.assert_allclose(flat.v, 20.0, rtol=1e-5)
     rng = np.random.default_rng(5)
     reward = jnp.asarray(5.0 * (rng.random(1024) < 0.1) - 10.0 * (rng.random(1024) < 0.2), jnp.float32)
-    cold = deepirl.policy_iteration(grid, reward)
+    cold = deepirl.planning.policy_iteration(grid, reward)
     vi = deepirl.value_iteration(grid, reward, tol=1e-6)
     np.testing.assert_allclose(cold.v, vi.v, atol=1e-3)
     nearby = reward.at[500:505].add(2.0)
-    warm = deepirl.policy_iteration(grid, nearby, init_policy=cold.actions, init_v=cold.v)
-    fresh = deepirl.policy_iteration(grid, nearby)
+    warm = deepirl.planning.policy_iteration(grid, nearby, init_policy=cold.actions, init_v=cold.v)
+    fresh = deepirl.planning.policy_iteration(grid, nearby)
     np.testing.assert_allclose(warm.q, fresh.q, atol=1e-3)
     assert int(warm.iterations) < int(fresh.iterations)
 
@@ -344,13 +344,13 @@ def test_policy_iteration_reports_non_convergence_and_rejects_bad_policies():
     grid = deepirl.grid_mdp(6, 6)
     reward = jnp.asarray(np.random.default_rng(0).normal(size=36), jnp.float32)
     with pytest.warns(deepirl.NotConvergedWarning, match="policy iteration"):
-        sol = deepirl.policy_iteration(grid, reward, max_policy_iter=1)
+        sol = deepirl.planning.policy_iteration(grid, reward, max_policy_iter=1)
     assert not bool(sol.converged) and int(sol.iterations) == 1
     with pytest.raises(ValueError, match=r"init_policy must be integer actions of shape \(36,\)"):
-        deepirl.policy_iteration(grid, reward, init_policy=jnp.zeros(35, jnp.int32))
+        deepirl.planning.policy_iteration(grid, reward, init_policy=jnp.zeros(35, jnp.int32))
     with pytest.raises(ValueError, match="init_policy has action 5 at state 3, outside 0..4"):
-        deepirl.policy_iteration(grid, reward, init_policy=jnp.zeros(36, jnp.int32).at[3].set(5))
+        deepirl.planning.policy_iteration(grid, reward, init_policy=jnp.zeros(36, jnp.int32).at[3].set(5))
     with pytest.raises(ValueError, match="init_policy must be integer actions"):
-        deepirl.policy_iteration(grid, reward, init_policy=jnp.zeros(36))
+        deepirl.planning.policy_iteration(grid, reward, init_policy=jnp.zeros(36))
     with pytest.raises(ValueError, match="max_policy_iter must be at least 1"):
-        deepirl.policy_iteration(grid, reward, max_policy_iter=0)
+        deepirl.planning.policy_iteration(grid, reward, max_policy_iter=0)

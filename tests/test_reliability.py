@@ -195,7 +195,7 @@ def test_an_unknown_optimiser_or_model_kind_is_refused():
 
 def test_a_custom_model_of_the_wrong_output_shape_is_refused():
     problem = deepirl.Problem(GRID, np.zeros((S, 3)), deepirl.Demonstrations([[0, 1]], [[2, 0]]))
-    build = lambda features, *, key: deepirl.LinearReward(2, key=key)  # noqa: E731  (depth 2, not 3)
+    build = lambda features, *, key: deepirl.rewards.LinearReward(2, key=key)  # noqa: E731  (depth 2, not 3)
     with pytest.raises(deepirl.InputError):
         deepirl.fit(problem, build, config=deepirl.TrainConfig(iterations=1), progress=False)
     with pytest.raises(deepirl.InputError, match="not a callable equinox.Module"):

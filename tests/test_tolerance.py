@@ -19,12 +19,12 @@ from deepirl.planning import VISITATION_TOL
 TIGHT = 1e-9  # below float32's resolution: the solve stops at the dtype's last bits
 
 
-def _policy(grid: deepirl.GridMDP) -> jax.Array:
+def _policy(grid: deepirl.mdp.GridMDP) -> jax.Array:
     reward = jax.random.normal(jax.random.key(grid.height), (grid.num_states,))
     return deepirl.soft_value_iteration(grid, reward).policy
 
 
-def _start_terms(grid: deepirl.GridMDP, policy: jax.Array) -> dict[str, jax.Array]:
+def _start_terms(grid: deepirl.mdp.GridMDP, policy: jax.Array) -> dict[str, jax.Array]:
     """A uniform start distribution, a point start, and the trainer's demonstration-derived term."""
     demos = deepirl.sample_demonstrations(grid, policy, 64, 8, key=jax.random.key(1))
     return {
@@ -84,7 +84,7 @@ def test_hard_values_and_policy_evaluation_are_the_same_in_any_reward_unit(scale
     assert abs(int(scaled.iterations) - int(reference.iterations)) <= 1  # float32 rounding
     np.testing.assert_array_equal(scaled.actions, reference.actions)
     policy = jnp.full((grid.num_states, 5), 0.2)
-    values = deepirl.policy_evaluation(grid, reward * scale, policy)
+    values = deepirl.planning.policy_evaluation(grid, reward * scale, policy)
     tight = np.linalg.solve(
         np.eye(grid.num_states) - 0.9 * np.einsum("sa,sat->st", np.asarray(policy), grid.to_dense()),
         np.asarray(reward, np.float64) * scale,

@@ -41,7 +41,7 @@ def test_linear_model_gradient_is_the_linear_maxent_formula(x64):
     """With LinearReward and no weight decay, the step's gradient is Fᵀ(μ_D − D) (the paper's remark)."""
     world, problem = _small_problem()
     features = problem.features.reshape(-1, problem.feature_depth)
-    model = deepirl.LinearReward(problem.feature_depth, key=jax.random.key(3))
+    model = deepirl.rewards.LinearReward(problem.feature_depth, key=jax.random.key(3))
     stats = maxent_statistics(problem.mdp, problem.demos)
     cfg = TrainConfig(objective="sum", tol=1e-12, visitation_tol=1e-12)
     opt = OptimiserConfig(name="sgd", learning_rate=1.0, weight_decay=0.0)
@@ -56,7 +56,7 @@ def test_linear_model_gradient_is_the_linear_maxent_formula(x64):
 
 def test_weight_decay_enters_the_step():
     _, problem = _small_problem()
-    model = deepirl.MLPReward(problem.feature_depth, (8, 8), key=jax.random.key(0))
+    model = deepirl.rewards.MLPReward(problem.feature_depth, (8, 8), key=jax.random.key(0))
     stats = maxent_statistics(problem.mdp, problem.demos)
     _, static = eqx.partition(model, trainable_filter(model))
     moves = []
@@ -156,9 +156,9 @@ def test_fit_many_refuses_problems_of_different_shapes():
 
 def test_any_optax_optimiser_and_custom_model():
     _, problem = _small_problem()
-    custom = lambda features, *, key: deepirl.LinearReward(features.shape[-1], key=key)  # noqa: E731
+    custom = lambda features, *, key: deepirl.rewards.LinearReward(features.shape[-1], key=key)  # noqa: E731
     result = fit(problem, custom, OptimiserConfig(name="adam", learning_rate=0.05), TrainConfig(iterations=40, chunk=20), progress=False)
-    assert isinstance(result.model, deepirl.LinearReward)
+    assert isinstance(result.model, deepirl.rewards.LinearReward)
     # Adam trained it: the objective rose and the weights left their initialisation.
     assert result.objective > result.history["objective"][0] + 1e-3
     start = custom(problem.features, key=jax.random.split(jax.random.key(0), 1)[0])

@@ -99,7 +99,7 @@ def test_discount_one_without_escape_stops_with_the_iteration_and_the_cause():
     with pytest.raises(deepirl.DivergedError, match=r"iteration 1: the soft values grew without bound.*discount = 1"):
         deepirl.fit(problem, config=config, progress=False)
     with pytest.raises(deepirl.DivergedError, match=r"problem 0: training diverged at iteration 1"):
-        deepirl.fit_many([problem], config=config, progress=False)
+        deepirl.train.fit_many([problem], config=config, progress=False)
 
 
 class _NaNReward(eqx.Module):
@@ -120,9 +120,9 @@ def test_nan_rewards_stop_training_naming_the_iteration():
 
 
 def test_a_custom_builder_fingerprint_is_its_model_not_its_address():
-    build = lambda features, *, key: deepirl.MLPReward(3, (4,), key=key)  # noqa: E731
-    again = lambda features, *, key: deepirl.MLPReward(3, (4,), key=key)  # noqa: E731
-    other = lambda features, *, key: deepirl.MLPReward(3, (5,), key=key)  # noqa: E731
+    build = lambda features, *, key: deepirl.rewards.MLPReward(3, (4,), key=key)  # noqa: E731
+    again = lambda features, *, key: deepirl.rewards.MLPReward(3, (4,), key=key)  # noqa: E731
+    other = lambda features, *, key: deepirl.rewards.MLPReward(3, (5,), key=key)  # noqa: E731
     key = jax.random.key(0)
     features = jnp.zeros((4, 3))
     fingerprint = model_fingerprint(build, build(features, key=key))
@@ -139,7 +139,7 @@ _RESUME_SCRIPT = textwrap.dedent(
     features = jax.random.normal(jax.random.key(0), (25, 3))
     policy = deepirl.soft_value_iteration(grid, features[:, 0]).policy
     demos = deepirl.sample_demonstrations(grid, policy, 4, 5, key=jax.random.key(1))
-    build = lambda f, *, key: deepirl.MLPReward(3, (8,), key=key)
+    build = lambda f, *, key: deepirl.rewards.MLPReward(3, (8,), key=key)
     config = deepirl.TrainConfig(iterations=int(sys.argv[2]), chunk=2, checkpoint_every=2, patience=0)
     result = deepirl.fit(deepirl.Problem(grid, features, demos), build, config=config,
                          checkpoint_dir=sys.argv[1], progress=False)

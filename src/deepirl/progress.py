@@ -6,7 +6,7 @@
   :func:`is_terminal` tells whether a stream is a terminal.
 * :class:`FitProgress` is an iterative fit's bar — iterations done of all, log-likelihood,
   objective and seconds — shown on a terminal only unless told otherwise (``deepirl.fit``,
-  ``deepirl.fit_many``, ``deepirl.fit_npbfirl``). The sweep's progress
+  ``deepirl.train.fit_many``, ``deepirl.fit_npbfirl``). The sweep's progress
   (:class:`deepirl.reproduce.executors.Progress`) is built from the same pieces.
 """
 

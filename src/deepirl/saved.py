@@ -3,7 +3,7 @@
 A saved model is a directory holding two files:
 
 * ``model.json`` — the format name and version, a description of the model's *skeleton* (its class,
-  feature depth, hidden widths, the inner model of a :class:`~deepirl.StandardisedReward` …), the
+  feature depth, hidden widths, the inner model of a :class:`~deepirl.rewards.StandardisedReward` …), the
   dtype, and free-form ``metadata`` (the training configuration, the world it was trained on …).
 * ``weights.eqx`` — every array leaf, written by ``eqx.tree_serialise_leaves``: weights, biases and
   the feature scaler's mean and std.
@@ -15,8 +15,8 @@ save leaves the previous pair (or nothing), never a half-written file under the 
 
 The description is the model's ``spec()``, and ``from_spec(spec, dtype)`` on the class it names
 rebuilds the skeleton: the saveable classes are the model types of the registered methods
-(:mod:`deepirl.methods`). Built in: :class:`~deepirl.LinearReward`, :class:`~deepirl.MLPReward`, :class:`~deepirl.ConvReward`,
-:class:`~deepirl.StandardisedReward` around any of them, and the baselines'
+(:mod:`deepirl.methods`). Built in: :class:`~deepirl.rewards.LinearReward`, :class:`~deepirl.rewards.MLPReward`, :class:`~deepirl.rewards.ConvReward`,
+:class:`~deepirl.rewards.StandardisedReward` around any of them, and the baselines'
 :class:`~deepirl.baselines.LinearMaxEntResult`, :class:`~deepirl.baselines.GPIRLResult` and
 :class:`~deepirl.baselines.NPBFIRLResult` (its kept samples and chain history).
 """
@@ -345,7 +345,7 @@ def _check_transform_domain(model: SavedModel, features: np.ndarray, name: str) 
 def predict(model: SavedModel, features: Any, *, name: str = "features") -> np.ndarray:
     """The model's reward for ``features``: ``[H, W, D] → [H, W]`` or ``[S, D] → [S]``, any size.
 
-    ``D`` must be the model's feature depth; a :class:`~deepirl.ConvReward` needs a map ``[H, W, D]``.
+    ``D`` must be the model's feature depth; a :class:`~deepirl.rewards.ConvReward` needs a map ``[H, W, D]``.
     The features are checked by :func:`check_features` (errors start with ``name``). A reward that is
     not finite all the same (finite features too large for the network) is an :class:`InputError`
     naming its first cell, never a NaN in the result.

@@ -23,7 +23,7 @@ __all__ = ["GridWorld", "as_key"]
 
 
 class GridWorld(eqx.Module):
-    """A benchmark instance: ``mdp`` (a :class:`~deepirl.GridMDP`), ``reward_map [H, W]`` and features.
+    """A benchmark instance: ``mdp`` (a :class:`~deepirl.mdp.GridMDP`), ``reward_map [H, W]`` and features.
 
     Subclasses name their feature kinds in ``feature_kinds`` and implement :meth:`_features`.
     """

@@ -10,7 +10,7 @@ Priors: ``T ∈ {0,1}^M`` selects which atomic features may be used (Bernoulli w
 rate, integrated out); ``Z ∈ {0,1}^{M×K}`` follows the two-parameter Indian buffet process (α, β),
 so the number of composites ``K`` is unbounded; ``A`` (literal polarity) is Bernoulli(½); weights
 ``w_k ~ N(0, σ²)``. The likelihood is BIRL's: ``P(a|s) = softmax_a(η Q*_r(s, a))`` with ``Q*`` of the
-optimal deterministic policy for ``r`` (exact policy iteration, :func:`deepirl.policy_iteration`,
+optimal deterministic policy for ``r`` (exact policy iteration, :func:`deepirl.planning.policy_iteration`,
 warm-started from the current sample's policy and values), ``log L = Σ_{s,a} cnt(s,a) log P(a|s)``.
 
 :func:`fit_npbfirl` runs the reference's MCMC ([CHOI] ``npbfirlrun``, SPEC §8.2); one sweep is
