@@ -20,6 +20,7 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .benchmarks.registry import build_world
@@ -198,6 +199,9 @@ def run_protocol(
     train_scores = score_reward(world.mdp, world.true_reward, learned).as_dict()
     run = run_of_seed(seed)
     transfer = evaluate_transfer(lambda features: predict(model, features), world.config, run, feature_kind=feature_kind)
+    # One soft value iteration for both: the mean is the sum over the pairs divided by their count,
+    # exactly as held_out_log_likelihood(..., mean=True) divides it (the count is exact in float32).
+    total = held_out_log_likelihood(world.mdp, learned, demos)
     return ProtocolResult(
         world=world,
         demos=demos,
@@ -208,6 +212,6 @@ def run_protocol(
         train_scores=train_scores,
         transfer_seeds=transfer_seeds(run),
         transfer_scores=[score.as_dict() for score in transfer],
-        log_likelihood=float(held_out_log_likelihood(world.mdp, learned, demos)),
-        log_likelihood_mean=float(held_out_log_likelihood(world.mdp, learned, demos, mean=True)),
+        log_likelihood=float(total),
+        log_likelihood_mean=float(total / jnp.asarray(demos.num_pairs, total.dtype)),
     )
