@@ -32,6 +32,7 @@ from deepirl.metrics import (
 )
 from deepirl.protocol import evaluate_transfer, run_seed, sample_expert_demonstrations
 from deepirl.sampling import demonstration_key
+from deepirl.problem import Problem
 
 #: [GP11] Fig. 1 (SPEC §10.1): features → N → (training, transfer) EVD.
 PUBLISHED = {
@@ -49,7 +50,7 @@ def one_run(run: int, num_demos: int, kind: str, warm_up: bool) -> dict:
     times = []
     for _ in range(2 if warm_up else 1):
         start = time.perf_counter()
-        result = fit_gpirl(world.mdp, features, demos, GPIRLConfig(warp=kind == "continuous"))
+        result = fit_gpirl(Problem(world.mdp, features, demos), GPIRLConfig(warp=kind == "continuous"))
         jax.block_until_ready(result.params)
         times.append(time.perf_counter() - start)
     training = float(expected_value_difference(world.mdp, world.true_reward, result(features)))

@@ -27,6 +27,7 @@ from deepirl.baselines import LinearMaxEntConfig, fit_linear_maxent
 from deepirl.metrics import expected_value_difference, protocol_summary
 from deepirl.protocol import evaluate_transfer, run_seed, sample_expert_demonstrations
 from deepirl.sampling import demonstration_key
+from deepirl.problem import Problem
 
 #: [GP11] Fig. 1 at N = 64 (SPEC §10.1): (training, transfer) EVD.
 PUBLISHED = {
@@ -43,7 +44,7 @@ def one_run(run: int, kind: str, l1: float, num_demos: int) -> dict:
     world = deepirl.make("objectworld", seed=seed)
     demos = sample_expert_demonstrations(world, num_demos, key=demonstration_key(seed))
     start = time.perf_counter()
-    result = fit_linear_maxent(world.mdp, world.features(kind), demos, LinearMaxEntConfig(l1=l1))
+    result = fit_linear_maxent(Problem(world.mdp, world.features(kind), demos), LinearMaxEntConfig(l1=l1))
     jax.block_until_ready(result.weights)
     seconds = time.perf_counter() - start
     training = float(expected_value_difference(world.mdp, world.true_reward, result(world.features(kind))))

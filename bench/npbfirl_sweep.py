@@ -32,6 +32,7 @@ from deepirl.baselines.npbfirl import NPBFIRLConfig, fit_npbfirl
 from deepirl.metrics import expected_value_difference, protocol_summary
 from deepirl.protocol import evaluate_transfer, run_seed, sample_expert_demonstrations
 from deepirl.sampling import demonstration_key
+from deepirl.problem import Problem
 
 #: The binary feature kind NPB-FIRL gets on each benchmark.
 FEATURES = {"objectworld": "discrete", "binaryworld": "neighbourhood"}
@@ -44,7 +45,7 @@ def one_run(env: str, run: int, num_demos: int, iterations: int) -> dict:
     features = world.features(kind)
     demos = sample_expert_demonstrations(world, num_demos, key=demonstration_key(seed))
     begin = time.perf_counter()
-    result = fit_npbfirl(world.mdp, features, demos, NPBFIRLConfig(max_iterations=iterations, progress=False))
+    result = fit_npbfirl(Problem(world.mdp, features, demos), NPBFIRLConfig(max_iterations=iterations, progress=False))
     jax.block_until_ready(result.weights)
     seconds = time.perf_counter() - begin
     training = float(expected_value_difference(world.mdp, world.true_reward, result(features)))

@@ -82,7 +82,8 @@ def gpirl_timings(world, features, demos, full_fit: bool) -> dict:
     _time(evaluate)  # compile
     row = {"inducing": int(len(states)), "evaluation_s": statistics.median(_time(evaluate)[0] for _ in range(5))}
     if full_fit:
-        fit_s, result = _time(lambda: fit_gpirl(world.mdp, features, demos, config))
+        problem = Problem(world.mdp, features, demos)
+        fit_s, result = _time(lambda: fit_gpirl(problem, config))
         row.update(fit_s=fit_s, iterations=int(result.iterations))
     return row
 

@@ -23,6 +23,7 @@ from deepirl import cli
 from deepirl.cli import main
 from deepirl.cli.train import _config_lines, _over_demos
 from deepirl.errors import DeepIRLWarning, InputError
+from deepirl.methods import FitSummary
 from deepirl.rewards import LinearReward
 from deepirl.saved import load_model, predict, save_model
 from deepirl.train import ModelConfig, OptimiserConfig, TrainConfig, recommended_configs
@@ -429,7 +430,7 @@ def test_unconverged_solves_are_in_the_summary_and_metrics(tmp_path, capsys):
     assert "WARNING: the solves of 5 of 5 iterations did not converge (raise --max-iter" in out
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["converged"] is False and "did not converge" in metrics["convergence"]
-    assert metrics["fit"]["solver_converged"] is False
+    assert metrics["fit"]["converged"] is False
     warned = [line for line in err.splitlines() if line.startswith("deepirl: warning:")]
     assert len(warned) == len(set(warned))  # each warning once
 
@@ -447,14 +448,15 @@ class _GP:
         ("gpirl", _GP(False), {"converged": False, "iterations": 15}, "L-BFGS stopped after 15 iterations"),
         ("gpirl", _GP(True), {"converged": True, "iterations": 15}, "eigendecomposition fallback"),
         ("npbfirl", None, {"converged": False, "iterations": 3}, "policy-iteration solves of the MCMC chain did not converge"),
-        ("deepirl", None, {"solver_converged": True}, None),
-        ("deepirl", None, {"solver_converged": False}, "some solves did not converge (raise --max-iter"),
-        ("deepirl", None, {"solver_converged": False, "unconverged_iterations": 3, "iterations": 5},
+        ("deepirl", None, {"converged": True, "iterations": 5}, None),
+        ("deepirl", None, {"converged": False, "iterations": 5}, "some solves did not converge (raise --max-iter"),
+        ("deepirl", None, {"converged": False, "unconverged_iterations": 3, "iterations": 5},
          "the solves of 3 of 5 iterations did not converge"),
     ],
 )
 def test_convergence_warning_of_every_method(algo, model, summary, expected):
-    note = cli.convergence_warning(algo, model, summary)
+    fields = {"objective": 0.0, "stopped_early": False, **summary}
+    note = cli.convergence_warning(algo, model, FitSummary(**fields))
     assert note == expected if expected is None else expected in note
 
 

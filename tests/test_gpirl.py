@@ -28,6 +28,7 @@ from deepirl.sampling import (
     sample_demonstrations,
 )
 from deepirl.protocol import sample_expert_demonstrations
+from deepirl.problem import Problem
 
 NOISE = 1e-2  # 2σ², SPEC §7.1
 
@@ -209,7 +210,7 @@ def objectworld_fit():
     world = deepirl.make("objectworld", seed=0, size=8, placement=0.1)
     demos = sample_expert_demonstrations(world, 32, key=demonstration_key(0))
     features = world.features("discrete")
-    return world, features, demos, fit_gpirl(world.mdp, features, demos, FAST)
+    return world, features, demos, fit_gpirl(Problem(world.mdp, features, demos), FAST)
 
 
 def test_recovers_the_nonlinear_objectworld_reward(objectworld_fit):
@@ -236,9 +237,9 @@ def test_recovers_the_nonlinear_objectworld_reward(objectworld_fit):
 def test_same_seed_same_fit_and_the_seed_sets_the_starts():
     mdp, features, demos = _random_problem(5, 3, 20, seed=6)
     config = GPIRLConfig(initialisations=2, max_iterations=5, num_inducing=12)
-    first = fit_gpirl(mdp, features, demos, config)
-    again = fit_gpirl(mdp, features, demos, config)
-    other = fit_gpirl(mdp, features, demos, dataclasses.replace(config, seed=1))
+    first = fit_gpirl(Problem(mdp, features, demos), config)
+    again = fit_gpirl(Problem(mdp, features, demos), config)
+    other = fit_gpirl(Problem(mdp, features, demos), dataclasses.replace(config, seed=1))
     for a, b in zip(jax.tree_util.tree_leaves(first), jax.tree_util.tree_leaves(again)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert not np.array_equal(np.asarray(first.params.u), np.asarray(other.params.u))
@@ -265,7 +266,7 @@ def test_warped_kernel_recovers_the_reward_from_continuous_features():
     demos = sample_expert_demonstrations(world, 32, key=demonstration_key(0))
     features = world.features("continuous")
     config = GPIRLConfig(warp=True, initialisations=1, restarts=1, max_iterations=200)
-    result = fit_gpirl(world.mdp, features, demos, config)
+    result = fit_gpirl(Problem(world.mdp, features, demos), config)
     assert result.params.warped and result.params.log_centre.shape == (4,)
     evd = float(expected_value_difference(world.mdp, world.true_reward, result(features)))
     constant = float(expected_value_difference(world.mdp, world.true_reward, jnp.zeros((8, 8))))
@@ -293,14 +294,14 @@ def test_predicts_on_another_world(objectworld_fit):
 
 def test_bad_inputs_raise_clear_errors():
     mdp, features, demos = _random_problem(4, 3, 4, seed=7)
-    with pytest.raises(ValueError, match=r"\(16, D\)"):
-        fit_gpirl(mdp, features[:15], demos)
-    with pytest.raises(ValueError, match="feature 1 of state 2 is nan"):
-        fit_gpirl(mdp, features.at[2, 1].set(jnp.nan), demos)
+    with pytest.raises(ValueError, match="features describe 15 states but the MDP has 16"):
+        fit_gpirl(Problem(mdp, features[:15], demos))
+    with pytest.raises(ValueError, match="features are nan at state 2, channel 1"):
+        fit_gpirl(Problem(mdp, features.at[2, 1].set(jnp.nan), demos))
     with pytest.raises(ValueError, match="state 30 is outside 0..15"):
-        fit_gpirl(mdp, features, deepirl.Demonstrations([[30]], [[0]]))
+        fit_gpirl(Problem(mdp, features, deepirl.Demonstrations([[30]], [[0]])))
     with pytest.raises(ValueError, match="config must be of type GPIRLConfig"):
-        fit_gpirl(mdp, features, demos, {"seed": 1})
+        fit_gpirl(Problem(mdp, features, demos), {"seed": 1})
     params = _random_params(5, 3, seed=0, dtype=features.dtype)
     with pytest.raises(ValueError, match=r"params.u must have shape \(4,\)"):
         gpirl_objective(mdp, features, features[:4], demos, params)
@@ -335,7 +336,7 @@ def test_config_validation(field, value, message):
 def test_all_states_variant_uses_every_state_as_an_inducing_point():
     # The determinism test's problem: same shapes, so the compiled run is reused.
     mdp, features, demos = _random_problem(5, 3, 20, seed=6)
-    result = fit_gpirl(mdp, features, demos, GPIRLConfig(inducing="all", initialisations=1, max_iterations=3))
+    result = fit_gpirl(Problem(mdp, features, demos), GPIRLConfig(inducing="all", initialisations=1, max_iterations=3))
     np.testing.assert_array_equal(np.asarray(result.inducing_states), np.arange(25))
     np.testing.assert_array_equal(np.asarray(result.inducing_features), np.asarray(features))
     assert result.params.u.shape == (25,) and int(result.iterations) <= 3 * 3

@@ -13,6 +13,7 @@ import deepirl
 from deepirl.baselines import LinearMaxEntConfig, LinearMaxEntResult, fit_linear_maxent, linear_maxent_objective
 from deepirl.metrics import reward_correlation
 from deepirl.sampling import expert_policy, sample_demonstrations
+from deepirl.problem import Problem
 
 
 def _problem(size: int, depth: int, true_weights, num_demos: int, seed: int):
@@ -62,7 +63,7 @@ def test_objective_is_negative_log_likelihood_plus_prior(small):
 
 def test_recovers_a_linear_reward_from_many_demonstrations():
     mdp, features, true_reward, demos = _problem(8, 4, [2.0, -3.0, 1.0, 0.5], 512, seed=3)
-    result = fit_linear_maxent(mdp, features, demos)
+    result = fit_linear_maxent(Problem(mdp, features, demos))
     learned = result.reward(features)
     assert learned.shape == (8, 8)
     assert float(reward_correlation(true_reward, learned)) > 0.9
@@ -75,17 +76,17 @@ def test_recovers_a_linear_reward_from_many_demonstrations():
 
 def test_l1_prior_shrinks_the_weights(small):
     mdp, features, _, demos = small
-    plain = fit_linear_maxent(mdp, features, demos, LinearMaxEntConfig(l1=0.0))
-    sparse = fit_linear_maxent(mdp, features, demos, LinearMaxEntConfig(l1=20.0))
+    plain = fit_linear_maxent(Problem(mdp, features, demos), LinearMaxEntConfig(l1=0.0))
+    sparse = fit_linear_maxent(Problem(mdp, features, demos), LinearMaxEntConfig(l1=20.0))
     assert float(jnp.sum(jnp.abs(sparse.weights))) < 0.5 * float(jnp.sum(jnp.abs(plain.weights)))
 
 
 def test_same_seed_same_fit_and_seed_sets_the_start(small):
     mdp, features, _, demos = small
     config = LinearMaxEntConfig(max_iterations=5)
-    first = fit_linear_maxent(mdp, features, demos, config)
-    again = fit_linear_maxent(mdp, features, demos, config)
-    other = fit_linear_maxent(mdp, features, demos, dataclasses.replace(config, seed=1))
+    first = fit_linear_maxent(Problem(mdp, features, demos), config)
+    again = fit_linear_maxent(Problem(mdp, features, demos), config)
+    other = fit_linear_maxent(Problem(mdp, features, demos), dataclasses.replace(config, seed=1))
     np.testing.assert_array_equal(np.asarray(first.weights), np.asarray(again.weights))
     assert float(first.objective) == float(again.objective)
     assert not np.array_equal(np.asarray(first.weights), np.asarray(other.weights))
@@ -93,7 +94,7 @@ def test_same_seed_same_fit_and_seed_sets_the_start(small):
 
 def test_iteration_limit_and_no_constant_column(small):
     mdp, features, _, demos = small
-    result = fit_linear_maxent(mdp, features, demos, LinearMaxEntConfig(max_iterations=2, constant_feature=False))
+    result = fit_linear_maxent(Problem(mdp, features, demos), LinearMaxEntConfig(max_iterations=2, constant_feature=False))
     assert int(result.iterations) == 2
     assert not bool(result.converged)
     assert result.weights.shape == (3,)
@@ -104,36 +105,36 @@ def test_iteration_limit_and_no_constant_column(small):
 
 def test_predicts_on_worlds_of_other_sizes(small):
     mdp, features, _, demos = small
-    result = fit_linear_maxent(mdp, features, demos, LinearMaxEntConfig(max_iterations=20))
+    result = fit_linear_maxent(Problem(mdp, features, demos), LinearMaxEntConfig(max_iterations=20))
     new = jnp.asarray(np.random.default_rng(7).uniform(size=(3, 7, 3)), features.dtype)
     expected = new @ result.weights[:3] + result.weights[3]
     np.testing.assert_allclose(np.asarray(result(new)), np.asarray(expected), rtol=1e-6, atol=1e-6)
     assert result.reward(new.reshape(21, 3)).shape == (21,)
     # A fit on a flat [S, D] matrix is the same fit.
-    flat = fit_linear_maxent(mdp, features.reshape(25, 3), demos, LinearMaxEntConfig(max_iterations=20))
+    flat = fit_linear_maxent(Problem(mdp, features.reshape(25, 3), demos), LinearMaxEntConfig(max_iterations=20))
     np.testing.assert_allclose(np.asarray(flat.weights), np.asarray(result.weights), rtol=1e-6)
 
 
 def test_bad_inputs_raise_clear_errors(small):
     mdp, features, _, demos = small
-    result = fit_linear_maxent(mdp, features, demos, LinearMaxEntConfig(max_iterations=1))
+    result = fit_linear_maxent(Problem(mdp, features, demos), LinearMaxEntConfig(max_iterations=1))
     assert isinstance(result, LinearMaxEntResult)
     with pytest.raises(ValueError, match="depth D = 3, got depth 4"):
         result.reward(jnp.ones((5, 5, 4)))
     with pytest.raises(ValueError, match=r"\[S, D\] or \[H, W, D\]"):
         result.reward(jnp.ones((5,)))
-    with pytest.raises(ValueError, match=r"\(5, 5, D\)"):
-        fit_linear_maxent(mdp, jnp.ones((4, 5, 3)), demos)
-    with pytest.raises(ValueError, match=r"\(25, D\)"):
-        fit_linear_maxent(mdp, jnp.ones((24, 3)), demos)
-    with pytest.raises(ValueError, match="feature 1 of state 2 is nan"):
-        fit_linear_maxent(mdp, jnp.ones((25, 3)).at[2, 1].set(jnp.nan), demos)
-    with pytest.raises(ValueError, match="depth D = 0"):
-        fit_linear_maxent(mdp, jnp.ones((25, 0)), demos)
+    with pytest.raises(ValueError, match="a map of 4 x 5 cells but the grid is 5 x 5"):
+        fit_linear_maxent(Problem(mdp, jnp.ones((4, 5, 3)), demos))
+    with pytest.raises(ValueError, match="features describe 24 states but the MDP has 25"):
+        fit_linear_maxent(Problem(mdp, jnp.ones((24, 3)), demos))
+    with pytest.raises(ValueError, match="features are nan at state 2, channel 1"):
+        fit_linear_maxent(Problem(mdp, jnp.ones((25, 3)).at[2, 1].set(jnp.nan), demos))
+    with pytest.raises(ValueError, match=r"D >= 1, got shape \(25, 0\)"):
+        fit_linear_maxent(Problem(mdp, jnp.ones((25, 0)), demos))
     with pytest.raises(ValueError, match="state 30 is outside 0..24"):
-        fit_linear_maxent(mdp, features, deepirl.Demonstrations([[30]], [[0]]))
+        fit_linear_maxent(Problem(mdp, features, deepirl.Demonstrations([[30]], [[0]])))
     with pytest.raises(ValueError, match="config must be of type LinearMaxEntConfig"):
-        fit_linear_maxent(mdp, features, demos, {"l1": 1.0})
+        fit_linear_maxent(Problem(mdp, features, demos), {"l1": 1.0})
     with pytest.raises(ValueError, match=r"weights must have shape \(4,\)"):
         linear_maxent_objective(mdp, features, demos, jnp.ones(3))
 

@@ -18,7 +18,7 @@ import deepirl.reproduce.command as reproduce_command
 from deepirl import methods
 from deepirl.cli import main
 from deepirl.errors import InputError
-from deepirl.methods import MethodEntry, get_method, register, registered, unregister
+from deepirl.methods import FitSummary, MethodEntry, get_method, register, registered, unregister
 from deepirl.reproduce import Profile
 from deepirl.saved import load_model, read_model_info
 
@@ -58,16 +58,18 @@ def toy_configs(feature_kind: str, num_demos: int, *, seed: int = 0) -> dict[str
     return {"toy": ToyConfig(seed=seed)}
 
 
-def toy_fit(mdp, features, demos, configs, *, checkpoint_dir=None, progress=None):
+def toy_fit(problem, configs, *, checkpoint_dir=None, progress=None):
+    features = problem.features
     flat = np.asarray(features, np.float64).reshape(-1, np.shape(features)[-1])
-    states = np.asarray(demos.states)[np.asarray(demos.mask, bool)]
+    states = np.asarray(problem.demos.states)[np.asarray(problem.demos.mask, bool)]
     weights = flat[states].mean(axis=0) - flat.mean(axis=0)
     passes = configs["toy"].passes
-    return ToyReward(jnp.asarray(weights, jnp.float32)), {"objective": 0.0, "iterations": passes, "converged": passes >= 5}
+    summary = FitSummary(objective=0.0, iterations=passes, converged=passes >= 5, stopped_early=False)
+    return ToyReward(jnp.asarray(weights, jnp.float32)), summary
 
 
-def toy_note(summary: dict[str, Any], model: Any) -> str | None:
-    return None if summary["converged"] else f"the toy stopped after {summary['iterations']} passes (raise --iterations)"
+def toy_note(summary: FitSummary, model: Any) -> str | None:
+    return None if summary.converged else f"the toy stopped after {summary.iterations} passes (raise --iterations)"
 
 
 TOY = MethodEntry(
@@ -113,7 +115,9 @@ def test_a_registered_method_trains_saves_and_predicts(toy, tmp_path, capsys):
     assert "WARNING: the toy stopped after 3 passes (raise --iterations)" in captured.out
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["config"]["algo"] == "toy" and metrics["config"]["toy"] == {"passes": 3, "seed": 1}
-    assert metrics["fit"] == {"objective": 0.0, "iterations": 3, "converged": False} and not metrics["converged"]
+    assert metrics["fit"] == {
+        "objective": 0.0, "iterations": 3, "converged": False, "stopped_early": False, "unconverged_iterations": None,
+    } and not metrics["converged"]
     assert len(metrics["evd_transfer_all"]) == 4 and metrics["evd_train"] >= 0
 
     # The saved model is described by its spec() and rebuilt by from_spec().

@@ -26,6 +26,7 @@ from deepirl.methods import default_configs, fit_method
 from deepirl.metrics import expected_value_difference, reward_correlation
 from deepirl.saved import load_model, predict, save_model
 from deepirl.sampling import expert_policy, sample_demonstrations
+from deepirl.problem import Problem
 
 SIZE = 8
 
@@ -42,7 +43,7 @@ def conjunction_fit():
     features, reward = _conjunction_world(0)
     demos = sample_demonstrations(mdp, expert_policy(mdp, jnp.asarray(reward)), 64, 8, key=jax.random.key(0))
     config = NPBFIRLConfig(max_iterations=40, seed=0, progress=False)
-    return mdp, features, reward, demos, config, fit_npbfirl(mdp, features, demos, config)
+    return mdp, features, reward, demos, config, fit_npbfirl(Problem(mdp, features, demos), config)
 
 
 # --- priors ----------------------------------------------------------------------------------------
@@ -173,7 +174,7 @@ def test_transfer_rebuilds_the_composites_on_new_features(conjunction_fit):
 
 def test_map_estimate_is_one_kept_sample(conjunction_fit):
     mdp, features, reward, demos, config, mean = conjunction_fit
-    result = fit_npbfirl(mdp, features, demos, dataclasses.replace(config, estimate="map"))
+    result = fit_npbfirl(Problem(mdp, features, demos), dataclasses.replace(config, estimate="map"))
     kept = np.asarray(mean.log_posterior)[config.burn_in + 1 :]
     assert result.num_samples == 1 and float(result.objective) == pytest.approx(float(kept.max()))
     assert float(reward_correlation(reward, result(features))) > 0.95
@@ -182,10 +183,10 @@ def test_map_estimate_is_one_kept_sample(conjunction_fit):
 def test_same_seed_same_chain_and_another_seed_another(conjunction_fit):
     mdp, features, _, demos, config, result = conjunction_fit
     short = dataclasses.replace(config, max_iterations=6)
-    first, again = (fit_npbfirl(mdp, features, demos, short) for _ in range(2))
+    first, again = (fit_npbfirl(Problem(mdp, features, demos), short) for _ in range(2))
     for a, b in zip(jax.tree_util.tree_leaves(first), jax.tree_util.tree_leaves(again)):
         np.testing.assert_array_equal(a, b)
-    other = fit_npbfirl(mdp, features, demos, dataclasses.replace(short, seed=1))
+    other = fit_npbfirl(Problem(mdp, features, demos), dataclasses.replace(short, seed=1))
     assert not np.array_equal(other.log_posterior, first.log_posterior)
     # the first six sweeps of the long chain are this chain's
     np.testing.assert_array_equal(result.log_posterior[:7], first.log_posterior)
@@ -193,8 +194,8 @@ def test_same_seed_same_chain_and_another_seed_another(conjunction_fit):
 
 def test_warm_up_sweeps_under_the_empirical_policy_seed_the_chain(conjunction_fit):
     mdp, features, reward, demos, config, _ = conjunction_fit
-    result = fit_npbfirl(mdp, features, demos, dataclasses.replace(config, max_iterations=4, max_pre_iters=3))
-    cold = fit_npbfirl(mdp, features, demos, dataclasses.replace(config, max_iterations=4, max_pre_iters=0))
+    result = fit_npbfirl(Problem(mdp, features, demos), dataclasses.replace(config, max_iterations=4, max_pre_iters=3))
+    cold = fit_npbfirl(Problem(mdp, features, demos), dataclasses.replace(config, max_iterations=4, max_pre_iters=0))
     assert bool(result.converged) and np.all(np.isfinite(result.log_posterior))
     # The warm-up moved the chain's starting point: without it the chain starts elsewhere.
     assert float(result.log_posterior[0]) != float(cold.log_posterior[0])
@@ -203,8 +204,8 @@ def test_warm_up_sweeps_under_the_empirical_policy_seed_the_chain(conjunction_fi
 def test_fits_a_tabular_mdp_like_its_grid(conjunction_fit):
     mdp, features, reward, demos, config, _ = conjunction_fit
     short = dataclasses.replace(config, max_iterations=3)
-    tabular = fit_npbfirl(mdp.to_tabular(), features, demos, short)
-    grid = fit_npbfirl(mdp, features, demos, short)
+    tabular = fit_npbfirl(Problem(mdp.to_tabular(), features, demos), short)
+    grid = fit_npbfirl(Problem(mdp, features, demos), short)
     # the same chain: stencil and gather backups agree to rounding, far below any acceptance margin
     np.testing.assert_allclose(tabular.log_posterior, grid.log_posterior, rtol=1e-5)
     np.testing.assert_array_equal(tabular.num_composites, grid.num_composites)
@@ -222,11 +223,11 @@ def test_save_and_load_give_identical_predictions(conjunction_fit, tmp_path):
 def test_bad_inputs_raise_value_errors_naming_the_problem(conjunction_fit):
     mdp, features, _, demos, config, _ = conjunction_fit
     with pytest.raises(ValueError, match=r"NPB-FIRL needs binary features \(0 or 1\): feature 1 of state 2 is 3"):
-        fit_npbfirl(mdp, np.where(np.arange(features.size).reshape(features.shape) == 9, 3.0, features), demos, config)
-    with pytest.raises(ValueError, match="features must have shape"):
-        fit_npbfirl(mdp, features[:10], demos, config)
+        fit_npbfirl(Problem(mdp, np.where(np.arange(features.size).reshape(features.shape) == 9, 3.0, features), demos), config)
+    with pytest.raises(ValueError, match="features describe 10 states but the MDP has"):
+        fit_npbfirl(Problem(mdp, features[:10], demos), config)
     with pytest.raises(ValueError, match="config must be of type NPBFIRLConfig"):
-        fit_npbfirl(mdp, features, demos, deepirl.baselines.GPIRLConfig())
+        fit_npbfirl(Problem(mdp, features, demos), deepirl.baselines.GPIRLConfig())
     for field, value, message in (("eta", 0.0, "eta must lie in"), ("estimate", "median", "estimate must be one of"),
                                   ("max_iterations", 0, "max_iterations must be at least 1"),
                                   ("b", -1.0, "b must lie in"), ("max_pre_iters", -1, "max_pre_iters must be at least 0")):
@@ -245,8 +246,10 @@ def test_registry_and_command_line(tmp_path, capsys):
     world = deepirl.make("binaryworld", seed=0, size=6)
     demos = sample_demonstrations(world.mdp, expert_policy(world.mdp, world.true_reward), 8, 8, key=jax.random.key(1))
     configs = {"npbfirl": dataclasses.replace(configs["npbfirl"], max_iterations=3)}
-    model, summary = fit_method("npbfirl", world.mdp, world.features("neighbourhood"), demos, configs, progress=False)
-    assert isinstance(model, deepirl.baselines.NPBFIRLResult) and summary["iterations"] == 3 and summary["converged"]
+    problem = deepirl.Problem(world.mdp, world.features("neighbourhood"), demos)
+    model, summary = fit_method("npbfirl", problem, configs, progress=False)
+    assert isinstance(model, deepirl.baselines.NPBFIRLResult) and summary.iterations == 3 and summary.converged
+    assert not summary.stopped_early and summary.unconverged_iterations is None
     out = tmp_path / "run"
     common = ["train", "--env", "binaryworld", "--size", "6", "--seed", "0", "--algo", "npbfirl", "--demos", "4"]
     assert main(common + ["--features", "neighbourhood", "--iterations", "3", "--out", str(out)]) == 0

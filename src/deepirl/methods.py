@@ -10,9 +10,9 @@ convergence note, whether it trains on one thread). ``deepirl train``, ``deepirl
 * :func:`default_configs` — the configs a method uses for a feature kind and a number of
   demonstrations (DeepIRL: :func:`deepirl.train.recommended_configs`; the baselines: their config
   classes with the pairings of the IRL toolkit), with the method's RNG seeded by ``seed``.
-* :func:`fit_method` — fits those configs on ``(mdp, features, demos)`` and returns the learned
+* :func:`fit_method` — fits those configs on a :class:`deepirl.Problem` and returns the learned
   reward model (anything :func:`deepirl.saved.predict` and :func:`deepirl.saved.save_model` accept)
-  with a JSON-ready summary of how the fit ended.
+  with a :class:`FitSummary` of how the fit ended, the same fields for every method.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from typing import Any
 from .errors import InputError
 
 __all__ = [
-    "METHODS", "MethodEntry", "register", "unregister", "registered", "get_method", "model_classes",
+    "METHODS", "FitSummary", "MethodEntry", "register", "unregister", "registered", "get_method", "model_classes",
     "default_configs", "fit_method",
 ]
 
@@ -34,7 +34,35 @@ __all__ = [
 METHODS = ("deepirl", "maxent", "gpirl", "npbfirl")
 
 
-def _no_note(summary: dict[str, Any], model: Any) -> str | None:
+@dataclass(frozen=True)
+class FitSummary:
+    """How a fit ended, in the same fields for every method (``metrics.json``'s and a sweep record's ``fit``).
+
+    * ``objective`` — the method's final objective (DeepIRL and linear MaxEnt: the negative MaxEnt
+      log-likelihood with its penalty; GPIRL: the negative log posterior; NPB-FIRL: the negative log
+      posterior of its estimate). Comparable within a method, not across methods.
+    * ``iterations`` — iterations run, in the unit of the entry's ``iterations_unit`` (training
+      iterations, L-BFGS iterations, MCMC sweeps).
+    * ``converged`` — every solve and the optimiser met their tolerances (DeepIRL: every soft value
+      iteration and visitation solve; L-BFGS: its stopping rule before the iteration cap; NPB-FIRL:
+      every policy-iteration solve of the chain).
+    * ``stopped_early`` — ended before its iteration budget by its own stopping rule (DeepIRL's
+      early stop on the objective, L-BFGS's tolerances; NPB-FIRL runs all its sweeps: False).
+    * ``unconverged_iterations`` — iterations whose inner solves stopped at their cap, where the
+      method counts them (DeepIRL); None where it does not.
+    """
+
+    objective: float
+    iterations: int
+    converged: bool
+    stopped_early: bool
+    unconverged_iterations: int | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _no_note(summary: FitSummary, model: Any) -> str | None:
     return None
 
 
@@ -50,8 +78,8 @@ class MethodEntry:
       figures and tables; ``description`` — its entry in ``deepirl train --algo``'s help.
     * ``config_types`` — the frozen dataclasses of its configs; ``default_configs(feature_kind, N, *,
       seed)`` returns ``{name: config}`` (and raises :class:`InputError` for a feature kind it refuses).
-    * ``fit(mdp, features, demos, configs, *, checkpoint_dir, progress)`` — ``(reward model, JSON-ready
-      summary)``; the model is callable on features and one of ``model_types``, whose classes have
+    * ``fit(problem, configs, *, checkpoint_dir, progress)`` — ``(reward model, FitSummary)`` for a
+      :class:`deepirl.Problem`; the model is callable on features and one of ``model_types``, whose classes have
       ``spec()`` and ``from_spec(spec, dtype)`` for :mod:`deepirl.saved`.
     * ``binary_features`` — it takes binary feature kinds only (sweeps skip the others).
     * ``iterations`` — ``(config name, field)`` that ``deepirl train --iterations`` sets;
@@ -70,7 +98,7 @@ class MethodEntry:
     label: str
     config_types: tuple[type, ...]
     default_configs: Callable[..., dict[str, Any]]
-    fit: Callable[..., tuple[Any, dict[str, Any]]]
+    fit: Callable[..., tuple[Any, FitSummary]]
     model_types: tuple[type, ...]
     iterations: tuple[str, str]
     description: str = ""
@@ -78,7 +106,7 @@ class MethodEntry:
     iterations_unit: str | None = None
     options: tuple[str, ...] = ()
     apply_options: Callable[[dict[str, Any], Mapping[str, Any]], dict[str, Any]] | None = None
-    convergence_note: Callable[[dict[str, Any], Any], str | None] = _no_note
+    convergence_note: Callable[[FitSummary, Any], str | None] = _no_note
     single_thread_training: bool = False
     network: Callable[[tuple[tuple[str, str, Any], ...]], str] = _no_network
 
@@ -147,20 +175,22 @@ def default_configs(method: str, feature_kind: str, num_demos: int, *, seed: int
 
 def fit_method(
     method: str,
-    mdp: Any,
-    features: Any,
-    demos: Any,
+    problem: Any,
     configs: dict[str, Any],
     *,
     checkpoint_dir: str | os.PathLike | None = None,
     progress: bool | None = None,
-) -> tuple[Any, dict[str, Any]]:
-    """Fit ``method`` with ``configs`` (from :func:`default_configs`); the model and a summary.
+) -> tuple[Any, FitSummary]:
+    """Fit ``method`` with ``configs`` (from :func:`default_configs`) on ``problem`` (a
+    :class:`deepirl.Problem`); the model and a :class:`FitSummary`.
 
     ``checkpoint_dir`` applies to DeepIRL (:func:`deepirl.fit`), ``progress`` to DeepIRL and NPB-FIRL
     (whose MCMC reports each sweep); the other baselines' fits are single jitted L-BFGS runs.
     """
-    return get_method(method).fit(mdp, features, demos, configs, checkpoint_dir=checkpoint_dir, progress=progress)
+    model, summary = get_method(method).fit(problem, configs, checkpoint_dir=checkpoint_dir, progress=progress)
+    if not isinstance(summary, FitSummary):
+        raise TypeError(f"method {method!r}'s fit returned a {type(summary).__name__} summary, not a FitSummary")
+    return model, summary
 
 
 # --- the built-in methods ----------------------------------------------------------------------------
@@ -173,20 +203,19 @@ def _deepirl_configs(feature_kind: str, num_demos: int, *, seed: int = 0) -> dic
     return {"model": model, "optimiser": optimiser, "train": dataclasses.replace(train, seed=seed)}
 
 
-def _deepirl_fit(mdp, features, demos, configs, *, checkpoint_dir=None, progress=None):
-    from .train import Problem, fit
+def _deepirl_fit(problem, configs, *, checkpoint_dir=None, progress=None):
+    from .train import fit
 
     result = fit(
-        Problem(mdp, features, demos), configs["model"], configs["optimiser"], configs["train"],
-        checkpoint_dir=checkpoint_dir, progress=progress,
+        problem, configs["model"], configs["optimiser"], configs["train"], checkpoint_dir=checkpoint_dir, progress=progress,
     )
-    summary = {
-        "objective": result.objective,
-        "iterations": result.iterations,
-        "stopped_early": result.stopped_early,
-        "solver_converged": result.solver_converged,
-        "unconverged_iterations": result.unconverged_iterations,
-    }
+    summary = FitSummary(
+        objective=float(result.objective),
+        iterations=int(result.iterations),
+        converged=bool(result.solver_converged),
+        stopped_early=bool(result.stopped_early),
+        unconverged_iterations=int(result.unconverged_iterations),
+    )
     return result.model, summary
 
 
@@ -222,11 +251,11 @@ def _deepirl_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[
     return {"model": model, "optimiser": optimiser, "train": train}
 
 
-def _deepirl_note(summary: dict[str, Any], model: Any) -> str | None:
-    """Its soft value iteration and visitation solves (``solver_converged``, ``unconverged_iterations``)."""
-    if summary.get("solver_converged", True):
+def _deepirl_note(summary: FitSummary, model: Any) -> str | None:
+    """Its soft value iteration and visitation solves (``converged``, ``unconverged_iterations``)."""
+    if summary.converged:
         return None
-    count, total = summary.get("unconverged_iterations"), summary.get("iterations")
+    count, total = summary.unconverged_iterations, summary.iterations
     which = f"the solves of {count} of {total} iterations" if count else "some solves"
     return f"{which} did not converge (raise --max-iter or check --discount/terminal states)"
 
@@ -235,11 +264,14 @@ def _deepirl_network(options: tuple[tuple[str, str, Any], ...]) -> str:
     return next((v for c, f, v in options if (c, f) == ("model", "kind")), "mlp")
 
 
-def _baseline_fit(name: str, function: str, *, reports_progress: bool = False) -> Callable[..., tuple[Any, dict[str, Any]]]:
-    """A baseline's ``deepirl.baselines.<function>(mdp, features, demos, config)`` as an entry's fit
-    (``configs[name]`` its config, given ``progress`` when it ``reports_progress``); the summary its scalars."""
+def _baseline_fit(
+    name: str, function: str, *, reports_progress: bool = False, stops_early: bool = True,
+) -> Callable[..., tuple[Any, FitSummary]]:
+    """A baseline's ``deepirl.baselines.<function>(problem, config)`` as an entry's fit (``configs[name]``
+    its config, given ``progress`` when it ``reports_progress``); the summary from its scalars. An
+    L-BFGS fit (``stops_early``) that converged stopped by its tolerances, before its cap."""
 
-    def fit(mdp, features, demos, configs, *, checkpoint_dir=None, progress=None):
+    def fit(problem, configs, *, checkpoint_dir=None, progress=None):
         import jax
 
         from . import baselines
@@ -247,20 +279,24 @@ def _baseline_fit(name: str, function: str, *, reports_progress: bool = False) -
         config = configs[name]
         if reports_progress and progress is not None:
             config = dataclasses.replace(config, progress=progress)
-        result = jax.block_until_ready(getattr(baselines, function)(mdp, features, demos, config))
-        summary = {"objective": float(result.objective), "iterations": int(result.iterations), "converged": bool(result.converged)}
+        result = jax.block_until_ready(getattr(baselines, function)(problem, config))
+        converged = bool(result.converged)
+        summary = FitSummary(
+            objective=float(result.objective), iterations=int(result.iterations), converged=converged,
+            stopped_early=stops_early and converged,
+        )
         return result, summary
 
     return fit
 
 
-def _lbfgs_note(summary: dict[str, Any], model: Any) -> str | None:
-    if summary.get("converged", True):
+def _lbfgs_note(summary: FitSummary, model: Any) -> str | None:
+    if summary.converged:
         return None
-    return f"L-BFGS stopped after {summary.get('iterations')} iterations without converging (raise --iterations)"
+    return f"L-BFGS stopped after {summary.iterations} iterations without converging (raise --iterations)"
 
 
-def _gpirl_note(summary: dict[str, Any], model: Any) -> str | None:
+def _gpirl_note(summary: FitSummary, model: Any) -> str | None:
     import numpy as np
 
     notes = [note] if (note := _lbfgs_note(summary, model)) else []
@@ -269,8 +305,8 @@ def _gpirl_note(summary: dict[str, Any], model: Any) -> str | None:
     return "; ".join(notes) or None
 
 
-def _npbfirl_note(summary: dict[str, Any], model: Any) -> str | None:
-    if summary.get("converged", True):
+def _npbfirl_note(summary: FitSummary, model: Any) -> str | None:
+    if summary.converged:
         return None
     return "policy-iteration solves of the MCMC chain did not converge (check --discount)"
 
@@ -326,7 +362,7 @@ def _register_builtins() -> None:
         ("gpirl", "max_iterations"), description="gpirl", iterations_unit="L-BFGS", convergence_note=_gpirl_note,
     ))
     register(MethodEntry(
-        "npbfirl", "NPB-FIRL", (NPBFIRLConfig,), _npbfirl_configs, _baseline_fit("npbfirl", "fit_npbfirl", reports_progress=True), (NPBFIRLResult,),
+        "npbfirl", "NPB-FIRL", (NPBFIRLConfig,), _npbfirl_configs, _baseline_fit("npbfirl", "fit_npbfirl", reports_progress=True, stops_early=False), (NPBFIRLResult,),
         ("npbfirl", "max_iterations"), description="npbfirl (binary features)", binary_features=True,
         iterations_unit="MCMC sweeps", convergence_note=_npbfirl_note,
     ))

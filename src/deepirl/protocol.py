@@ -27,7 +27,8 @@ from .benchmarks.registry import build_world
 from .benchmarks.world import GridWorld
 from .demos import Demonstrations
 from .errors import InputError
-from .methods import fit_method
+from .methods import FitSummary, fit_method
+from .problem import Problem
 from .metrics import RewardScores, held_out_log_likelihood, score_reward
 from .sampling import DEFAULT_LENGTH, DEFAULT_RANDOM_ACTION_PROB, demonstration_key, expert_policy, sample_demonstrations
 
@@ -150,11 +151,10 @@ def fit_run(
     *,
     checkpoint_dir: str | os.PathLike | None = None,
     progress: bool | None = None,
-) -> tuple[Any, dict[str, Any]]:
-    """The fitted model and its summary: :func:`deepirl.methods.fit_method` on the world's features."""
-    return fit_method(
-        method, world.mdp, world.features(feature_kind), demos, configs, checkpoint_dir=checkpoint_dir, progress=progress
-    )
+) -> tuple[Any, FitSummary]:
+    """The fitted model and its summary: :func:`deepirl.methods.fit_method` on the world's problem."""
+    problem = Problem(world.mdp, world.features(feature_kind), demos)
+    return fit_method(method, problem, configs, checkpoint_dir=checkpoint_dir, progress=progress)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -164,7 +164,7 @@ class ProtocolResult:
     world: GridWorld
     demos: Demonstrations
     model: Any
-    fit_summary: dict[str, Any]
+    fit_summary: FitSummary
     fit_seconds: float
     learned: jax.Array  #: the learned reward on the training world, ``[S]`` or ``[H, W]``
     train_scores: dict[str, float]  #: :meth:`RewardScores.as_dict` on the training world

@@ -61,6 +61,7 @@ from ..errors import InputError
 from ..maxent import maxent_gradient, maxent_log_likelihood
 from ..maxent import visitation_tol_for
 from ..mdp import MDP
+from ..problem import Problem
 from ..planning.common import working_dtype
 from ..rewards import matmul_last_axis, prepare_features
 from .features import as_state_features, design_matrix
@@ -244,20 +245,15 @@ def initial_weights(num_weights: int, seed: int, dtype: Any) -> jax.Array:
     return jax.random.uniform(jax.random.key(seed), (num_weights,), dtype)
 
 
-def fit_linear_maxent(
-    mdp: MDP,
-    features: Any,
-    demos: Demonstrations,
-    config: LinearMaxEntConfig | None = None,
-) -> LinearMaxEntResult:
+def fit_linear_maxent(problem: Problem, config: LinearMaxEntConfig | None = None) -> LinearMaxEntResult:
     """Fit ``r = F w`` by L-BFGS on the MaxEnt objective (SPEC §6); see the module docstring.
 
-    ``features`` are ``[S, D]`` or, on a grid, ``[H, W, D]``; ``demos`` are the demonstrations in
-    ``mdp``. The same config and inputs give the same result. Runs in the features' floating dtype.
+    ``problem`` (:class:`deepirl.Problem`) holds the MDP, the features (``[S, D]`` or, on a grid,
+    ``[H, W, D]``) and the demonstrations. The same config and problem give the same result. Runs in the features' floating dtype.
     """
     config = resolve_config(config, LinearMaxEntConfig)
+    mdp, features, demos = problem.mdp, problem.features, problem.demos
     state_features = as_state_features(mdp, features)
-    demos.validate(mdp)
     design = design_matrix(state_features, config.constant_feature)
     dtype = working_dtype(mdp, design)
     design = design.astype(dtype)

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..methods import METHODS, get_method, registered
+from ..methods import METHODS, FitSummary, get_method, registered
 from .arguments import UsageError, add_world_arguments, build_world, check_out_is_directory, output_directory
 from .files import read_json, save_world_arrays, write_record
 from .reporting import reported_warnings
@@ -270,12 +270,12 @@ def _config_lines(run: dict[str, Any]) -> list[str]:
 # --- fitting and reporting -------------------------------------------------------------------------
 
 
-def convergence_warning(algo: str, model: Any, fit_summary: dict[str, Any]) -> str | None:
+def convergence_warning(algo: str, model: Any, fit_summary: FitSummary) -> str | None:
     """What did not converge in a fit, with the option that helps; None when everything did.
 
     The method's registry entry says (:attr:`deepirl.methods.MethodEntry.convergence_note`): DeepIRL
-    its soft value iteration and visitation solves (``FitResult.solver_converged`` and
-    ``unconverged_iterations``); the baselines their ``converged`` flag — L-BFGS stopping at its
+    its soft value iteration and visitation solves (:class:`~deepirl.methods.FitSummary`'s ``converged``
+    and ``unconverged_iterations``); the baselines their ``converged`` flag — L-BFGS stopping at its
     iteration cap (maxent, gpirl), a policy-iteration solve (npbfirl).
     """
     return get_method(algo).convergence_note(fit_summary, model)
@@ -366,7 +366,7 @@ def run(args: argparse.Namespace) -> int:
         "train_scores": result.train_scores,
         "transfer_seeds": list(result.transfer_seeds),
         "transfer_scores": result.transfer_scores,
-        "fit": result.fit_summary,
+        "fit": result.fit_summary.as_dict(),
         "converged": convergence is None,
         "convergence": convergence,
         "warnings": warning_lines,

@@ -86,7 +86,7 @@ def run_cell(cell: Cell) -> dict[str, Any]:
         "cell": cell.as_dict(),
         "fingerprint": cell_fingerprint(cell),
         "configs": {name: _jsonable(c) for name, c in configs.items()},
-        "fit": json_ready(result.fit_summary),
+        "fit": json_ready(result.fit_summary.as_dict()),
         "log_likelihood": result.log_likelihood_mean,
         "fit_seconds": result.fit_seconds,
         "seconds": time.perf_counter() - started,

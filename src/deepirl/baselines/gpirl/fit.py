@@ -47,6 +47,7 @@ from ...errors import InputError
 from ...maxent import maxent_gradient, maxent_log_likelihood
 from ...maxent import visitation_tol_for
 from ...mdp import MDP
+from ...problem import Problem
 from ...planning.common import working_dtype
 from ...rewards import prepare_features
 from ..features import as_state_features
@@ -389,15 +390,15 @@ def fit_keys(config: GPIRLConfig) -> tuple[jax.Array, jax.Array, jax.Array]:
     return keys[0], keys[1 : 1 + config.initialisations], keys[1 + config.initialisations :]
 
 
-def fit_gpirl(mdp: MDP, features: Any, demos: Demonstrations, config: GPIRLConfig | None = None) -> GPIRLResult:
+def fit_gpirl(problem: Problem, config: GPIRLConfig | None = None) -> GPIRLResult:
     """Fit GPIRL by L-BFGS with the toolkit's restarts (SPEC §7); see the module docstring.
 
-    ``features`` are ``[S, D]`` or, on a grid, ``[H, W, D]``. The same config and inputs give the same
-    result. Runs in the features' floating dtype.
+    ``problem`` (:class:`deepirl.Problem`) holds the MDP, the features (``[S, D]`` or, on a grid,
+    ``[H, W, D]``) and the demonstrations. The same config and problem give the same result. Runs in the features' floating dtype.
     """
     config = resolve_config(config, GPIRLConfig)
+    mdp, features, demos = problem.mdp, problem.features, problem.demos
     state_features = as_state_features(mdp, features)
-    demos.validate(mdp)
     dtype = working_dtype(mdp, state_features)
     state_features = state_features.astype(dtype)
     inducing_key, start_keys, restart_keys = fit_keys(config)

@@ -23,8 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ...validation import resolve_config
-from ...demos import Demonstrations
 from ...mdp import MDP
+from ...problem import Problem
 from ...planning import DEFAULT_MAX_ITER, DEFAULT_MAX_POLICY_ITER
 from ...planning.common import q_values, working_dtype
 from ...planning.values import solve_policy_evaluation, solve_policy_iteration
@@ -225,17 +225,17 @@ def _run_sweeps(chain: Chain, sweeps: int, bar: Any, done: int) -> tuple[list[Sa
     return samples, trace
 
 
-def fit_npbfirl(mdp: MDP, features: Any, demos: Demonstrations, config: NPBFIRLConfig | None = None) -> NPBFIRLResult:
+def fit_npbfirl(problem: Problem, config: NPBFIRLConfig | None = None) -> NPBFIRLResult:
     """Sample the NPB-FIRL posterior by the reference's MCMC (SPEC §8); see :mod:`deepirl.baselines.npbfirl`.
 
-    ``features`` are binary, ``[S, D]`` or on a grid ``[H, W, D]``; a constant column is appended.
-    The same config and inputs give the same result. Runs in the features' floating dtype.
+    ``problem.features`` must be binary (``[S, D]``, or ``[H, W, D]`` on a grid); a constant column is
+    appended. The same config and problem give the same result. Runs in the features' floating dtype.
     """
     from ...progress import FitProgress  # the progress bar of deepirl.fit
 
     config = resolve_config(config, NPBFIRLConfig)
+    mdp, features, demos = problem.mdp, problem.features, problem.demos
     state_features = as_state_features(mdp, features)
-    demos.validate(mdp)
     dtype = working_dtype(mdp, state_features)
     atoms = np.asarray(atomic_features(state_features), np.float64)
     counts = demos.state_action_counts(mdp.num_states, mdp.num_actions, dtype)
