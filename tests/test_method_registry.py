@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,7 +19,7 @@ import deepirl.reproduce.command as reproduce_command
 from deepirl import methods
 from deepirl.cli import main
 from deepirl.errors import InputError
-from deepirl.methods import FitSummary, MethodEntry, get_method, register, registered, unregister
+from deepirl.methods import FitSummary, MethodEntry, Option, get_method, register, registered, unregister
 from deepirl.reproduce import Profile
 from deepirl.saved import load_model, read_model_info
 
@@ -31,6 +32,7 @@ class ToyConfig:
 
     passes: int = 7
     seed: int = 0
+    shrink: float = 0.0  # the weights are scaled by 1 - shrink (its own --toy-shrink option)
 
 
 class ToyReward(eqx.Module):
@@ -63,6 +65,7 @@ def toy_fit(problem, configs, *, checkpoint_dir=None, progress=None):
     flat = np.asarray(features, np.float64).reshape(-1, np.shape(features)[-1])
     states = np.asarray(problem.demos.states)[np.asarray(problem.demos.mask, bool)]
     weights = flat[states].mean(axis=0) - flat.mean(axis=0)
+    weights = weights * (1.0 - configs["toy"].shrink)
     passes = configs["toy"].passes
     summary = FitSummary(objective=0.0, iterations=passes, converged=passes >= 5, stopped_early=False)
     return ToyReward(jnp.asarray(weights, jnp.float32)), summary
@@ -72,9 +75,18 @@ def toy_note(summary: FitSummary, model: Any) -> str | None:
     return None if summary.converged else f"the toy stopped after {summary.iterations} passes (raise --iterations)"
 
 
+def toy_options(configs: dict[str, Any], given: dict[str, Any]) -> dict[str, Any]:
+    toy = configs["toy"]
+    changes = {field: given[dest] for field, dest in (("passes", "iterations"), ("shrink", "toy_shrink")) if given[dest] is not None}
+    return {"toy": dataclasses.replace(toy, **changes)}
+
+
 TOY = MethodEntry(
     "toy", "Toy", (ToyConfig,), toy_configs, toy_fit, (ToyReward,), ("toy", "passes"),
     description="toy (a test)", iterations_unit="passes", convergence_note=toy_note,
+    options=(Option("toy_shrink", "--toy-shrink", "shrink the weights by this fraction", {"type": float},
+                    lambda configs: configs["toy"].shrink),),
+    apply_options=toy_options,
 )
 
 
@@ -105,6 +117,10 @@ def test_builtins_are_registered_in_the_papers_order():
     with pytest.raises(InputError, match="needs spec"):
         register(MethodEntry("bad", "Bad", (ToyConfig,), toy_configs, toy_fit, (dict,), ("toy", "passes")))
     assert "bad" not in registered()
+    clash = (Option("lr", "--learning-rate", "another spelling of deepirl's --lr"),)
+    with pytest.raises(InputError, match="--learning-rate \\(dest lr\\) of 'bad' clashes with --lr"):
+        register(MethodEntry("bad", "Bad", (ToyConfig,), toy_configs, toy_fit, (ToyReward,), ("toy", "passes"), options=clash))
+    assert "bad" not in registered()
 
 
 def test_a_registered_method_trains_saves_and_predicts(toy, tmp_path, capsys):
@@ -114,7 +130,7 @@ def test_a_registered_method_trains_saves_and_predicts(toy, tmp_path, capsys):
     assert "deepirl train: toy: passes=3 seed=1" in captured.err
     assert "WARNING: the toy stopped after 3 passes (raise --iterations)" in captured.out
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["config"]["algo"] == "toy" and metrics["config"]["toy"] == {"passes": 3, "seed": 1}
+    assert metrics["config"]["algo"] == "toy" and metrics["config"]["toy"] == {"passes": 3, "seed": 1, "shrink": 0.0}
     assert metrics["fit"] == {
         "objective": 0.0, "iterations": 3, "converged": False, "stopped_early": False, "unconverged_iterations": None,
     } and not metrics["converged"]
@@ -138,11 +154,20 @@ def test_a_registered_method_trains_saves_and_predicts(toy, tmp_path, capsys):
     # The registry entry says which options apply: the deep trainer's are refused.
     assert main(["train", *SMALL, "--algo", "toy", "--lr", "0.1", "--out", str(tmp_path / "other")]) != 0
     assert "--lr applies to --algo deepirl only" in capsys.readouterr().err
+    # Its own option applies to it alone, and changes its fit.
+    assert main(["train", *SMALL, "--algo", "deepirl", "--toy-shrink", "0.5", "--out", str(tmp_path / "other")]) != 0
+    assert "--toy-shrink applies to --algo toy only" in capsys.readouterr().err
+    shrunk = tmp_path / "shrunk"
+    assert main(["train", *SMALL, "--algo", "toy", "--iterations", "3", "--toy-shrink", "0.5", "--out", str(shrunk)]) == 0
+    capsys.readouterr()
+    assert json.loads((shrunk / "metrics.json").read_text())["config"]["toy"]["shrink"] == 0.5
+    np.testing.assert_allclose(np.asarray(load_model(shrunk / "model").weights), 0.5 * np.asarray(model.weights), rtol=1e-6)
     # Its --iterations default and unit are in the help, read from its configs.
     with pytest.raises(SystemExit):
         main(["train", "--help"])
     help_text = " ".join(capsys.readouterr().out.split())
     assert "toy 7 (passes)" in help_text and "toy (a test)" in help_text
+    assert "toy only: --toy-shrink TOY_SHRINK shrink the weights by this fraction; default: 0" in help_text
 
 
 # 8x8 worlds, one run, N = 2: two toy cells (continuous and discrete features).

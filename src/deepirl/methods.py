@@ -26,7 +26,7 @@ from typing import Any
 from .errors import InputError
 
 __all__ = [
-    "METHODS", "FitSummary", "MethodEntry", "register", "unregister", "registered", "get_method", "model_classes",
+    "METHODS", "FitSummary", "MethodEntry", "Option", "register", "unregister", "registered", "get_method", "model_classes",
     "default_configs", "fit_method",
 ]
 
@@ -62,6 +62,24 @@ class FitSummary:
         return dataclasses.asdict(self)
 
 
+@dataclass(frozen=True)
+class Option:
+    """A ``deepirl train`` option of a method: ``--flag`` stored under ``dest`` (None: not given).
+
+    ``arguments`` are :meth:`argparse.ArgumentParser.add_argument`'s further keywords (``type``,
+    ``choices``, ``nargs``, ``action``, ``const``, ``metavar``); ``help`` is completed by the default
+    the method trains with, ``default_of(configs)`` read from its default configs per feature kind
+    and N (``deepirl train --help`` computes it, never writes it out). The entry's ``apply_options``
+    puts the given value into the configs.
+    """
+
+    dest: str
+    flag: str
+    help: str
+    arguments: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    default_of: Callable[[dict[str, Any]], Any] | None = None
+
+
 def _no_note(summary: FitSummary, model: Any) -> str | None:
     return None
 
@@ -84,9 +102,10 @@ class MethodEntry:
     * ``binary_features`` — it takes binary feature kinds only (sweeps skip the others).
     * ``iterations`` — ``(config name, field)`` that ``deepirl train --iterations`` sets;
       ``iterations_unit`` — what it counts, for the help (None: training iterations).
-    * ``options`` — the further ``deepirl train`` options (argparse dests) it takes; ``apply_options
-      (configs, given)`` applies ``{dest: value or None}`` (``iterations`` included) to its configs
-      (None: ``--iterations`` sets the ``iterations`` field).
+    * ``options`` — the further ``deepirl train`` options it takes (:class:`Option`; a method may
+      share one another method declares, with the same dest and flag); ``apply_options(configs,
+      given)`` applies ``{dest: value or None}`` (``iterations`` included) to its configs (None:
+      ``--iterations`` sets the ``iterations`` field).
     * ``convergence_note(summary, model)`` — what did not converge, with the option that helps, or None.
     * ``single_thread_training`` — ``--cpu-threads auto`` runs its training on one thread (a long
       loop of small kernels, where one thread is faster).
@@ -104,7 +123,7 @@ class MethodEntry:
     description: str = ""
     binary_features: bool = False
     iterations_unit: str | None = None
-    options: tuple[str, ...] = ()
+    options: tuple[Option, ...] = ()
     apply_options: Callable[[dict[str, Any], Mapping[str, Any]], dict[str, Any]] | None = None
     convergence_note: Callable[[FitSummary, Any], str | None] = _no_note
     single_thread_training: bool = False
@@ -135,6 +154,12 @@ def register(entry: MethodEntry, *, replace: bool = False) -> MethodEntry:
     for model_type in entry.model_types:
         if not (callable(getattr(model_type, "spec", None)) and callable(getattr(model_type, "from_spec", None))):
             raise InputError(f"model type {model_type.__name__} of {name!r} needs spec() and from_spec(spec, dtype)")
+    for option in entry.options:
+        if not isinstance(option, Option) or not option.flag.startswith("--"):
+            raise InputError(f"option {option!r} of {name!r} must be an Option with a --flag")
+        for other in (o for e in _REGISTRY.values() if e.name != name for o in e.options):
+            if (other.dest == option.dest) != (other.flag == option.flag):
+                raise InputError(f"option {option.flag} (dest {option.dest}) of {name!r} clashes with {other.flag} (dest {other.dest})")
     if name in _REGISTRY and not replace:
         raise InputError(f"a method named {name!r} is already registered (pass replace=True to override it)")
     _REGISTRY[name] = entry
@@ -251,6 +276,33 @@ def _deepirl_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[
     return {"model": model, "optimiser": optimiser, "train": train}
 
 
+def _deepirl_option_list() -> tuple[Option, ...]:
+    """DeepIRL's ``deepirl train`` options: the reward network, the optimiser and the trainer's solves."""
+    from .rewards import FEATURE_TRANSFORMS
+    from .validation import positive_int_text
+
+    def field(config: str, name: str, show: Callable[[Any], Any] = lambda value: value) -> Callable[[dict[str, Any]], Any]:
+        return lambda configs: show(getattr(configs[config], name))
+
+    return (
+        Option("model", "--model", "reward network", {"choices": ("mlp", "linear", "conv")}, field("model", "kind")),
+        Option("hidden", "--hidden", "hidden widths", {"type": positive_int_text, "nargs": "+", "metavar": "WIDTH"},
+               field("model", "hidden")),
+        Option("lr", "--lr", "learning rate", {"type": float}, field("optimiser", "learning_rate")),
+        Option("weight_decay", "--weight-decay", "weight-decay prior lambda", {"type": float}, field("optimiser", "weight_decay")),
+        Option("optimiser", "--optimiser", "an optax optimiser name", {}, field("optimiser", "name")),
+        Option("restarts", "--restarts", "random initialisations", {"type": positive_int_text}, field("train", "restarts")),
+        Option("max_iter", "--max-iter", "sweep cap of every soft value iteration and visitation solve",
+               {"type": positive_int_text}, field("train", "max_iter")),
+        Option("standardise", "--no-standardise",
+               "feed raw features instead of standardising with the training world's statistics",
+               {"action": "store_const", "const": False},
+               field("model", "standardise", lambda value: "standardised" if value else "raw")),
+        Option("feature_transform", "--feature-transform", "applied before standardising (log1p for distances)",
+               {"choices": FEATURE_TRANSFORMS}, field("model", "feature_transform")),
+    )
+
+
 def _deepirl_note(summary: FitSummary, model: Any) -> str | None:
     """Its soft value iteration and visitation solves (``converged``, ``unconverged_iterations``)."""
     if summary.converged:
@@ -347,9 +399,7 @@ def _register_builtins() -> None:
     register(MethodEntry(
         "deepirl", "DeepIRL", (ModelConfig, OptimiserConfig, TrainConfig), _deepirl_configs, _deepirl_fit,
         (LinearReward, MLPReward, ConvReward, StandardisedReward), ("train", "iterations"),
-        description="deepirl", options=(
-            "model", "hidden", "lr", "weight_decay", "optimiser", "restarts", "max_iter", "standardise", "feature_transform",
-        ),
+        description="deepirl", options=_deepirl_option_list(),
         apply_options=_deepirl_options, convergence_note=_deepirl_note, single_thread_training=True,
         network=_deepirl_network,
     ))

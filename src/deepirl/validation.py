@@ -7,6 +7,7 @@ frozen dataclass from its ``__post_init__``; :func:`check_key` checks a JAX PRNG
 
 from __future__ import annotations
 
+import argparse
 import numbers
 from typing import Any
 
@@ -16,7 +17,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["check_int", "check_real", "check_bool", "check_key", "set_frozen", "resolve_config"]
+__all__ = ["check_int", "check_real", "check_bool", "check_key", "set_frozen", "resolve_config", "positive_int_text"]
 
 
 def resolve_config(config: Any, config_type: type) -> Any:
@@ -25,6 +26,17 @@ def resolve_config(config: Any, config_type: type) -> Any:
     if not isinstance(config, config_type):
         raise InputError(f"config must be of type {config_type.__name__}, got {type(config).__name__}")
     return config
+
+
+def positive_int_text(text: str) -> int:
+    """A command-line option's text as a positive integer (an argparse ``type``: its error is the usage message)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
 
 
 def check_int(name: str, value: Any, minimum: int) -> int:

@@ -32,7 +32,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..methods import METHODS, FitSummary, get_method, registered
+from ..methods import METHODS, FitSummary, Option, get_method, registered
+from ..validation import positive_int_text
 from .arguments import UsageError, add_world_arguments, build_world, check_out_is_directory, output_directory
 from .files import read_json, save_world_arrays, write_record
 from .reporting import reported_warnings
@@ -42,29 +43,14 @@ from .run_directory import RUN_DIRECTORIES, RUN_FILES, prepare_run_directory, re
 ALGORITHMS = METHODS
 #: ``--algo``'s default.
 DEFAULT_ALGORITHM = "deepirl"
-#: Options of the deep trainer, with their dest; None means "not given" (the config's default is used).
-#: A method takes those its registry entry lists in ``options``.
-_DEEP_OPTIONS = {
-    "model": "--model",
-    "hidden": "--hidden",
-    "lr": "--lr",
-    "weight_decay": "--weight-decay",
-    "optimiser": "--optimiser",
-    "restarts": "--restarts",
-    "max_iter": "--max-iter",
-    "standardise": "--no-standardise",
-    "feature_transform": "--feature-transform",
-}
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
-    return value
+def method_options() -> dict[str, tuple[Option, tuple[str, ...]]]:
+    """Every registered method's ``deepirl train`` options by dest, with the methods that take each."""
+    options: dict[str, tuple[Option, tuple[str, ...]]] = {}
+    for method in registered():
+        for option in get_method(method).options:
+            first, takers = options.get(option.dest, (option, ()))
+            options[option.dest] = (first, (*takers, method))
+    return options
 
 
 # --- the defaults --help shows: read from the configs the methods use, never written out here -------
@@ -148,10 +134,6 @@ def defaults_text(method: str, field: Callable[[dict[str, Any]], Any]) -> str:
     return ", ".join([f"{value} for {' and '.join(kinds)}" for value, kinds in groups.items()] + [f"{otherwise} otherwise"])
 
 
-def _deep_default(config: str, name: str, show: Callable[[Any], Any] = lambda v: v) -> str:
-    return "default: " + defaults_text("deepirl", lambda configs: show(getattr(configs[config], name)))
-
-
 def _iterations_help() -> str:
     def default(method: str) -> str:
         entry = get_method(method)
@@ -171,7 +153,6 @@ def _algo_help() -> str:
 
 
 def add_parser(subparsers: Any) -> None:
-    from ..rewards import FEATURE_TRANSFORMS
     from ..sampling import EXPERTS
 
     parser = subparsers.add_parser(
@@ -188,7 +169,7 @@ def add_parser(subparsers: Any) -> None:
     )
     add_world_arguments(parser, feature_help="feature kind, e.g. continuous, discrete, neighbourhood", features_required=True)
     parser.add_argument("--algo", choices=registered(), default=DEFAULT_ALGORITHM, help=_algo_help())
-    parser.add_argument("--demos", required=True, type=_positive_int, metavar="N", help="number of demonstrations")
+    parser.add_argument("--demos", required=True, type=positive_int_text, metavar="N", help="number of demonstrations")
     parser.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
     parser.add_argument(
         "--overwrite", action="store_true",
@@ -196,29 +177,18 @@ def add_parser(subparsers: Any) -> None:
         f"({', '.join(RUN_FILES)}, {'/, '.join(RUN_DIRECTORIES)}/); other files are kept",
     )
     parser.add_argument("--expert", choices=EXPERTS, default="soft", help="the demonstrator (default soft)")
-    parser.add_argument("--iterations", type=_positive_int, default=None, help=_iterations_help())
-    deep = parser.add_argument_group(
-        "deepirl only (defaults: deepirl.train.recommended_configs, by feature kind and N)"
-    )
-    deep.add_argument("--model", choices=("mlp", "linear", "conv"), default=None, help="reward network; " + _deep_default("model", "kind"))
-    deep.add_argument("--hidden", type=_positive_int, nargs="+", default=None, metavar="WIDTH", help="hidden widths; " + _deep_default("model", "hidden"))
-    deep.add_argument("--lr", type=float, default=None, help="learning rate; " + _deep_default("optimiser", "learning_rate"))
-    deep.add_argument("--weight-decay", type=float, default=None, help="weight-decay prior lambda; " + _deep_default("optimiser", "weight_decay"))
-    deep.add_argument("--optimiser", default=None, help="an optax optimiser name; " + _deep_default("optimiser", "name"))
-    deep.add_argument("--restarts", type=_positive_int, default=None, help="random initialisations; " + _deep_default("train", "restarts"))
-    deep.add_argument(
-        "--max-iter", type=_positive_int, default=None,
-        help="sweep cap of every soft value iteration and visitation solve; " + _deep_default("train", "max_iter"),
-    )
-    deep.add_argument(
-        "--no-standardise", dest="standardise", action="store_const", const=False, default=None,
-        help="feed raw features instead of standardising with the training world's statistics; "
-        + _deep_default("model", "standardise", lambda v: "standardised" if v else "raw"),
-    )
-    deep.add_argument(
-        "--feature-transform", choices=FEATURE_TRANSFORMS, default=None,
-        help="applied before standardising (log1p for distances); " + _deep_default("model", "feature_transform"),
-    )
+    parser.add_argument("--iterations", type=positive_int_text, default=None, help=_iterations_help())
+    groups: dict[tuple[str, ...], Any] = {}
+    for option, takers in method_options().values():
+        if takers not in groups:
+            title = f"{' and '.join(takers)} only"
+            if "deepirl" in takers:
+                title += " (defaults: deepirl.train.recommended_configs, by feature kind and N)"
+            groups[takers] = parser.add_argument_group(title)
+        text = option.help
+        if option.default_of is not None:
+            text += "; default: " + defaults_text(takers[0], option.default_of)
+        groups[takers].add_argument(option.flag, dest=option.dest, default=None, help=text, **option.arguments)
     parser.set_defaults(run=run)
 
 
@@ -230,12 +200,10 @@ def _algorithm_configs(args: argparse.Namespace) -> dict[str, Any]:
 
     configs = default_configs(args.algo, args.features, args.demos, seed=args.seed)
     entry = get_method(args.algo)
-    given = [flag for dest, flag in _DEEP_OPTIONS.items() if dest not in entry.options and getattr(args, dest) is not None]
-    if given:
-        dest = next(d for d, flag in _DEEP_OPTIONS.items() if flag == given[0])
-        takers = [m for m in registered() if dest in get_method(m).options]
-        raise UsageError(f"deepirl train: {given[0]} applies to --algo {' or '.join(takers)} only")
-    options = {dest: getattr(args, dest) for dest in ("iterations", *entry.options)}
+    for dest, (option, takers) in method_options().items():
+        if args.algo not in takers and getattr(args, dest, None) is not None:
+            raise UsageError(f"deepirl train: {option.flag} applies to --algo {' or '.join(takers)} only")
+    options = {dest: getattr(args, dest) for dest in ("iterations", *(option.dest for option in entry.options))}
     return entry.configure(configs, options)
 
 
