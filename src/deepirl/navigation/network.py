@@ -1,0 +1,571 @@
+"""Cost networks of the navigation model: a map's features in, a non-negative cost per cell out.
+
+A map is ``[H, W, C]`` (``C`` feature channels; cell ``(row, col)``, row 0 the top row,
+docs/own-data.md). A network predicts the cost ``c(s) ≥ 0`` of entering each cell; the reward of the
+navigation MDP is ``r = −c``. Every network takes one map ``[H, W, C] → [H, W]`` or a batch
+``[B, H, W, C] → [B, H, W]``, of any size: no map size is baked into the parameters.
+
+* :class:`ConvCost` — fully convolutional: 3×3 convolutions with ReLU (hidden widths ``hidden``,
+  default (32, 32)), a 1×1 convolution to one channel, softplus.
+* :class:`MLPCost` — the same stack with 1×1 filters only: an MLP applied to each cell on its own.
+* :class:`LinearCost` — ``softplus(w·f + b)``.
+
+Standardisation. Every network first maps features to ``(f − mean) / std`` per channel, with
+``mean`` and ``std`` from :func:`channel_statistics` over the training maps' valid cells. They are
+array leaves (so they are saved with the weights and move through ``jit``), wrapped in
+``stop_gradient`` when used, and excluded by :func:`trainable` so an optimiser never changes them
+(decoupled weight decay included); :func:`weight_decay` ignores them too.
+
+Borders. Each 3×3 layer pads its input by replicating the edge cells (``jnp.pad(..., mode="edge")``)
+and then runs a ``'VALID'`` convolution. Zero padding would invent a feature value at the border:
+after standardisation a 0 means "a cell with the average value of every channel", so each border
+cell would see a ring of fictitious average cells around the map — an obstacle map's edge would
+look cheaper (or dearer) than its interior. Edge replication only repeats values the map has.
+
+Padded batches. Maps of different sizes are stacked into one batch with :func:`pad_map`, which pads
+each map at the bottom and right to the batch size by edge replication and returns its ``valid``
+mask. Replicating the *input* is not enough once two 3×3 layers are stacked (receptive field 5):
+the first layer's outputs on the padded rows differ from a replication of its outputs at the edge
+(they see only copies of the last row, while the edge cell also sees the row above it). So, given
+``valid``, :class:`ConvCost` re-does the edge replication from the valid region before *every*
+3×3 layer (a gather with clipped row and column indices), which is exactly what the unpadded map
+sees: the costs on the valid region are those of the unpadded map (up to float rounding of the
+convolution), whatever the padding holds. The valid region must be the top-left rectangle
+``[:h, :w]`` (what :func:`pad_map` produces); costs outside it are meaningless and must be ignored
+(moves into them do not exist, :mod:`deepirl.navigation.moves`). The per-cell networks ignore
+``valid`` apart from checking it.
+
+Initialisation (as :mod:`deepirl.rewards`): weights are normal with variance ``2 / fan_in`` (He) in
+layers followed by a ReLU and ``1 / fan_in`` (LeCun) in the output layer and in
+:class:`LinearCost`; ``fan_in`` of a ``k×k`` convolution is ``k·k·C_in``. Biases start at zero, so a
+fresh network's costs are ``softplus`` of a roughly unit-variance pre-activation (about 0.7 on
+average). Parameters have the dtype :func:`deepirl.mdp.float_dtype` unless ``dtype`` is given.
+
+Saving. :meth:`spec` describes a network's structure as JSON (kind, hidden, channels, mean, std);
+``from_spec(spec, dtype)`` rebuilds an untrained network of that structure, into which
+``eqx.tree_deserialise_leaves`` loads the parameters. :func:`save_cost_network` /
+:func:`load_cost_network` do both with a directory holding ``spec.json`` and ``weights.eqx``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+import numbers
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..errors import InputError
+from ..mdp import float_dtype, is_concrete
+from ..rewards import DEFAULT_MIN_STD, matmul_last_axis
+
+__all__ = [
+    "KINDS",
+    "ConvCost",
+    "MLPCost",
+    "LinearCost",
+    "CostNetwork",
+    "build_cost_network",
+    "cost_network_from_spec",
+    "channel_statistics",
+    "pad_map",
+    "weight_decay",
+    "trainable",
+    "save_cost_network",
+    "load_cost_network",
+    "read_cost_network_info",
+    "SPEC_FILE",
+    "WEIGHTS_FILE",
+]
+
+#: The network kinds :func:`build_cost_network` builds.
+KINDS = ("conv", "mlp", "linear")
+#: The spatial kernel size of :class:`ConvCost`'s hidden layers.
+KERNEL_SIZE = 3
+
+SPEC_FILE = "spec.json"
+WEIGHTS_FILE = "weights.eqx"
+FORMAT = "deepirl-navigation-cost"
+FORMAT_VERSION = 1
+
+
+# --- checks and shared pieces --------------------------------------------------------------------
+
+
+def _positive_ints(name: str, values: Any) -> tuple[int, ...]:
+    try:
+        values = tuple(values)
+    except TypeError:
+        raise InputError(f"{name} must be a sequence of positive integers, got {values!r}") from None
+    if not all(isinstance(v, numbers.Integral) and not isinstance(v, bool) and v > 0 for v in values):
+        raise InputError(f"{name} must be positive integers, got {values}")
+    return tuple(int(v) for v in values)
+
+
+def _channels(num_channels: Any) -> int:
+    (channels,) = _positive_ints("num_channels", (num_channels,))
+    return channels
+
+
+def _statistic(name: str, value: Any, channels: int, dtype: Any) -> jax.Array:
+    array = np.asarray(value, dtype=np.float64)
+    if array.shape != (channels,):
+        raise InputError(f"{name} must have one value per channel, shape ({channels},), got shape {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise InputError(f"{name} must be finite, got {array.tolist()}")
+    if name == "std" and not np.all(array > 0):
+        raise InputError(f"std must be positive, got {array.tolist()}")
+    return jnp.asarray(array, dtype)
+
+
+def _init_weights(key: jax.Array, shapes: Sequence[tuple[int, ...]], dtype: Any) -> tuple[jax.Array, ...]:
+    """Normal weights of the given shapes (last axis = fan-out): He for all but the last, LeCun for it."""
+    keys = jax.random.split(key, len(shapes))
+    weights = []
+    for i, (k, shape) in enumerate(zip(keys, shapes)):
+        gain = 1.0 if i == len(shapes) - 1 else 2.0
+        fan_in = math.prod(shape[:-1])
+        weights.append(math.sqrt(gain / fan_in) * jax.random.normal(k, shape, dtype))
+    return tuple(weights)
+
+
+def _check_valid(valid: Any, shape: tuple[int, ...], rectangle: bool) -> jax.Array:
+    """``valid`` as a bool array of ``shape`` (``[H, W]`` or ``[B, H, W]``); top-left rectangles if asked."""
+    valid = jnp.asarray(valid)
+    if valid.shape != shape:
+        raise InputError(f"valid must have the map's shape {shape} (its [H, W], per map), got shape {valid.shape}")
+    if valid.dtype != jnp.bool_:
+        raise InputError(f"valid must be a boolean mask, got dtype {valid.dtype}")
+    if is_concrete(valid):
+        masks = np.asarray(valid).reshape((-1,) + shape[-2:])
+        for index, mask in enumerate(masks):
+            which = f" (map {index} of the batch)" if valid.ndim == 3 else ""
+            if not mask.any():
+                raise InputError(f"valid mask{which} has no valid cell")
+            if rectangle:
+                height, width = int(mask[:, 0].sum()), int(mask[0, :].sum())
+                expected = np.zeros_like(mask)
+                expected[:height, :width] = True
+                if not np.array_equal(mask, expected):
+                    raise InputError(
+                        f"valid mask{which} is not a top-left rectangle: the valid region must be [:h, :w] "
+                        "of the padded map, as pad_map makes it"
+                    )
+    return valid
+
+
+def _edge_pad(h: jax.Array, pad: int) -> jax.Array:
+    """``h [B, H, W, C]`` padded by ``pad`` cells on each side, replicating the edge."""
+    return jnp.pad(h, ((0, 0), (pad, pad), (pad, pad), (0, 0)), mode="edge")
+
+
+def _edge_pad_from(h: jax.Array, heights: jax.Array, widths: jax.Array, pad: int) -> jax.Array:
+    """``h [B, H, W, C]`` padded by ``pad`` on each side as if map ``b`` ended at ``heights[b] × widths[b]``.
+
+    Row ``i`` of the result is row ``clip(i − pad, 0, heights[b] − 1)`` of the map (and likewise for
+    columns): the valid region's edge is replicated over the padding, whatever the padding held.
+    """
+    _, height, width, _ = h.shape
+    rows = jnp.clip(jnp.arange(-pad, height + pad)[None, :], 0, heights[:, None] - 1)  # [B, H + 2p]
+    cols = jnp.clip(jnp.arange(-pad, width + pad)[None, :], 0, widths[:, None] - 1)  # [B, W + 2p]
+    return jax.vmap(lambda x, r, c: x[r][:, c])(h, rows, cols)
+
+
+def _conv_valid(h: jax.Array, kernel: jax.Array) -> jax.Array:
+    """A ``'VALID'`` convolution of ``h [B, H + k − 1, W + k − 1, C_in]`` with ``kernel [k, k, C_in, C_out]``."""
+    return jax.lax.conv_general_dilated(
+        h, kernel, window_strides=(1, 1), padding="VALID", dimension_numbers=("NHWC", "HWIO", "NHWC")
+    )
+
+
+# --- the networks --------------------------------------------------------------------------------
+
+
+class _CostNetwork(eqx.Module):
+    """What the three networks share: the statistics, the input checks, the description."""
+
+    weights: tuple[jax.Array, ...]
+    biases: tuple[jax.Array, ...]
+    mean: jax.Array  # [C], not trained
+    std: jax.Array  # [C], positive, not trained
+
+    kind: str = eqx.field(static=True)
+
+    @property
+    def channels(self) -> int:
+        """The number of feature channels ``C`` the network expects."""
+        return int(self.mean.shape[0])
+
+    @property
+    def hidden(self) -> tuple[int, ...]:
+        """The hidden widths (empty for :class:`LinearCost`)."""
+        return tuple(int(w.shape[-1]) for w in self.weights[:-1])
+
+    @property
+    def dtype(self) -> Any:
+        return self.weights[0].dtype
+
+    def _prepare(self, features: Any, valid: Any) -> tuple[jax.Array, jax.Array | None, bool]:
+        """Features as ``[B, H, W, C]`` of the network's dtype, standardised; ``valid`` as ``[B, H, W]``."""
+        name = type(self).__name__
+        features = jnp.asarray(features)
+        if features.ndim not in (3, 4):
+            raise InputError(
+                f"{name} expects features [H, W, {self.channels}] or [B, H, W, {self.channels}], "
+                f"got shape {tuple(features.shape)}"
+            )
+        if features.shape[-1] != self.channels:
+            raise InputError(
+                f"{name} expects {self.channels} feature channels, got features with {features.shape[-1]} "
+                f"channels (shape {tuple(features.shape)})"
+            )
+        if not (jnp.issubdtype(features.dtype, jnp.floating) or jnp.issubdtype(features.dtype, jnp.integer)
+                or features.dtype == jnp.bool_):
+            raise InputError(f"{name}: features must be real numbers, got dtype {features.dtype}")
+        if 0 in features.shape:
+            raise InputError(f"{name}: features have no cells (shape {tuple(features.shape)})")
+        if is_concrete(features):
+            values = np.asarray(features)
+            bad = ~np.isfinite(values)
+            if bad.any():
+                first = tuple(int(i) for i in np.argwhere(bad)[0])
+                raise InputError(f"{name}: features are not finite at index {first} ({values[first]!r})")
+        if valid is not None:
+            valid = _check_valid(valid, tuple(features.shape[:-1]), rectangle=self.kind == "conv")
+        single = features.ndim == 3
+        if single:
+            features = features[None]
+            valid = None if valid is None else valid[None]
+        mean = jax.lax.stop_gradient(self.mean)
+        std = jax.lax.stop_gradient(self.std)
+        return (features.astype(self.dtype) - mean) / std, valid, single
+
+    def __call__(self, features: Any, valid: Any = None) -> jax.Array:
+        """Costs ``[H, W]`` (or ``[B, H, W]``) ``≥ 0`` of features ``[H, W, C]`` (or ``[B, H, W, C]``).
+
+        ``valid`` (bool ``[H, W]`` / ``[B, H, W]``, optional) marks each map's valid region in a padded
+        batch (:func:`pad_map`); costs outside it are meaningless.
+        """
+        h, valid, single = self._prepare(features, valid)
+        cost = jax.nn.softplus(self._pre_activation(h, valid))
+        return cost[0] if single else cost
+
+    def _pre_activation(self, h: jax.Array, valid: jax.Array | None) -> jax.Array:  # pragma: no cover
+        raise NotImplementedError
+
+    def weight_arrays(self) -> tuple[jax.Array, ...]:
+        """The arrays :func:`weight_decay` penalises: weights and kernels, not biases or statistics."""
+        return self.weights
+
+    def spec(self) -> dict[str, Any]:
+        """The JSON description ``from_spec`` rebuilds this network's structure from."""
+        return {
+            "kind": self.kind,
+            "hidden": list(self.hidden),
+            "channels": self.channels,
+            "mean": [float(v) for v in np.asarray(self.mean)],
+            "std": [float(v) for v in np.asarray(self.std)],
+        }
+
+    @classmethod
+    def from_spec(cls, spec: dict[str, Any], dtype: Any = None) -> CostNetwork:
+        """An untrained network of the described structure (load its parameters with ``eqx.tree_deserialise_leaves``)."""
+        network = cost_network_from_spec(spec, dtype)
+        if not isinstance(network, cls):
+            raise InputError(f"the description is of a {type(network).__name__}, not a {cls.__name__}")
+        return network
+
+
+def _mlp_pre_activation(h: jax.Array, weights: Sequence[jax.Array], biases: Sequence[jax.Array]) -> jax.Array:
+    for weight, bias in zip(weights[:-1], biases[:-1]):
+        h = jax.nn.relu(matmul_last_axis(h, weight) + bias)
+    return matmul_last_axis(h, weights[-1])[..., 0] + biases[-1][0]
+
+
+class ConvCost(_CostNetwork):
+    """Fully convolutional cost: 3×3 convolutions + ReLU (widths ``hidden``), a 1×1 convolution, softplus.
+
+    ``weights`` are the kernels ``[3, 3, C_in, C_out]`` (HWIO) of the hidden layers and the output
+    matrix ``[hidden[-1], 1]``. A cell's cost depends on the cells within Chebyshev distance
+    ``len(hidden)`` (:attr:`receptive_field`); borders replicate the edge (module docstring).
+    """
+
+    def __init__(self, num_channels: int, hidden: Sequence[int] = (32, 32), *, mean: Any, std: Any,
+                 key: jax.Array, dtype: Any = None):
+        channels = _channels(num_channels)
+        hidden = _positive_ints("hidden", hidden)
+        if not hidden:
+            raise InputError("a ConvCost needs at least one hidden (3×3) layer; use kind 'linear' for none")
+        dtype = float_dtype() if dtype is None else dtype
+        widths = (channels, *hidden)
+        shapes = [(KERNEL_SIZE, KERNEL_SIZE, widths[i], widths[i + 1]) for i in range(len(hidden))]
+        shapes.append((hidden[-1], 1))
+        self.weights = _init_weights(key, shapes, dtype)
+        self.biases = tuple(jnp.zeros((shape[-1],), dtype) for shape in shapes)
+        self.mean = _statistic("mean", mean, channels, dtype)
+        self.std = _statistic("std", std, channels, dtype)
+        self.kind = "conv"
+
+    @property
+    def receptive_field(self) -> int:
+        """Side of the square of input cells one cost depends on."""
+        return 1 + (KERNEL_SIZE - 1) * (len(self.weights) - 1)
+
+    def _pre_activation(self, h: jax.Array, valid: jax.Array | None) -> jax.Array:
+        pad = KERNEL_SIZE // 2
+        if valid is not None:
+            heights = jnp.sum(valid[:, :, 0], axis=1)
+            widths = jnp.sum(valid[:, 0, :], axis=1)
+        for kernel, bias in zip(self.weights[:-1], self.biases[:-1]):
+            padded = _edge_pad(h, pad) if valid is None else _edge_pad_from(h, heights, widths, pad)
+            h = jax.nn.relu(_conv_valid(padded, kernel) + bias)
+        return matmul_last_axis(h, self.weights[-1])[..., 0] + self.biases[-1][0]
+
+
+class MLPCost(_CostNetwork):
+    """A per-cell MLP (a network of 1×1 convolutions): hidden widths ``hidden`` with ReLU, softplus.
+
+    ``weights`` are matrices ``[C_in, C_out]``, the last ``[hidden[-1], 1]``. A cell's cost depends on
+    its own features only.
+    """
+
+    def __init__(self, num_channels: int, hidden: Sequence[int] = (32, 32), *, mean: Any, std: Any,
+                 key: jax.Array, dtype: Any = None):
+        channels = _channels(num_channels)
+        hidden = _positive_ints("hidden", hidden)
+        dtype = float_dtype() if dtype is None else dtype
+        widths = (channels, *hidden, 1)
+        shapes = [(widths[i], widths[i + 1]) for i in range(len(widths) - 1)]
+        self.weights = _init_weights(key, shapes, dtype)
+        self.biases = tuple(jnp.zeros((shape[-1],), dtype) for shape in shapes)
+        self.mean = _statistic("mean", mean, channels, dtype)
+        self.std = _statistic("std", std, channels, dtype)
+        self.kind = "mlp"
+
+    def _pre_activation(self, h: jax.Array, valid: jax.Array | None) -> jax.Array:
+        return _mlp_pre_activation(h, self.weights, self.biases)
+
+
+class LinearCost(_CostNetwork):
+    """``c = softplus(w·f + b)`` of the standardised features ``f``: ``weights = (w [C, 1],)``, ``biases = (b [1],)``."""
+
+    def __init__(self, num_channels: int, hidden: Sequence[int] = (), *, mean: Any, std: Any,
+                 key: jax.Array, dtype: Any = None):
+        channels = _channels(num_channels)
+        if tuple(hidden):
+            raise InputError(f"a LinearCost has no hidden layers, got hidden={tuple(hidden)}")
+        dtype = float_dtype() if dtype is None else dtype
+        self.weights = _init_weights(key, [(channels, 1)], dtype)
+        self.biases = (jnp.zeros((1,), dtype),)
+        self.mean = _statistic("mean", mean, channels, dtype)
+        self.std = _statistic("std", std, channels, dtype)
+        self.kind = "linear"
+
+    def _pre_activation(self, h: jax.Array, valid: jax.Array | None) -> jax.Array:
+        return _mlp_pre_activation(h, self.weights, self.biases)
+
+
+CostNetwork = ConvCost | MLPCost | LinearCost
+_CLASSES = {"conv": ConvCost, "mlp": MLPCost, "linear": LinearCost}
+
+
+def build_cost_network(kind: str, num_channels: int, *, hidden: Sequence[int] = (32, 32), mean: Any, std: Any,
+                       key: jax.Array, dtype: Any = None) -> CostNetwork:
+    """A fresh cost network of ``kind`` (``"conv"``, ``"mlp"`` or ``"linear"``) for ``num_channels`` channels.
+
+    ``mean`` and ``std`` (``[C]``, usually from :func:`channel_statistics`) standardise the features;
+    ``hidden`` is ignored for ``"linear"``. ``key`` seeds the initialisation (module docstring).
+    """
+    if kind not in _CLASSES:
+        raise InputError(f"unknown cost network kind {kind!r}; kinds: {', '.join(KINDS)}")
+    hidden = () if kind == "linear" else hidden
+    return _CLASSES[kind](num_channels, hidden, mean=mean, std=std, key=key, dtype=dtype)
+
+
+def cost_network_from_spec(spec: dict[str, Any], dtype: Any = None) -> CostNetwork:
+    """An untrained network of the structure :meth:`spec` described (any kind)."""
+    if not isinstance(spec, dict):
+        raise InputError(f"a cost network description must be a JSON object, got {type(spec).__name__}")
+    missing = [name for name in ("kind", "hidden", "channels", "mean", "std") if name not in spec]
+    if missing:
+        raise InputError(f"the cost network description lacks {', '.join(missing)}")
+    return build_cost_network(
+        spec["kind"], spec["channels"], hidden=spec["hidden"], mean=spec["mean"], std=spec["std"],
+        key=jax.random.key(0), dtype=dtype,
+    )
+
+
+# --- statistics and padding ----------------------------------------------------------------------
+
+
+def channel_statistics(maps: Any, valid: Any = None, *, min_std: float = DEFAULT_MIN_STD) -> tuple[jax.Array, jax.Array]:
+    """Per-channel ``(mean, std)`` over the valid cells of all ``maps`` (a list of ``[H, W, C]``, sizes may differ).
+
+    ``valid`` is None (every cell counts) or one bool mask ``[H, W]`` (or None) per map. Computed in
+    float64 and returned in :func:`~deepirl.mdp.float_dtype`. A std at or below ``min_std`` (a
+    channel constant over the training cells) becomes 1, so that channel is centred, not divided by 0.
+    """
+    if isinstance(maps, (np.ndarray, jax.Array)) and np.ndim(maps) == 4:
+        maps = list(maps)
+    maps = list(maps)
+    if not maps:
+        raise InputError("channel_statistics needs at least one map")
+    masks = [None] * len(maps) if valid is None else list(valid)
+    if len(masks) != len(maps):
+        raise InputError(f"channel_statistics got {len(maps)} maps but {len(masks)} valid masks")
+    cells = []
+    channels = None
+    for index, (features, mask) in enumerate(zip(maps, masks)):
+        features = np.asarray(features, dtype=np.float64)
+        if features.ndim != 3:
+            raise InputError(f"map {index}: expected features [H, W, C], got shape {features.shape}")
+        if channels is None:
+            channels = features.shape[-1]
+        elif features.shape[-1] != channels:
+            raise InputError(f"map {index} has {features.shape[-1]} channels, map 0 has {channels}")
+        if mask is None:
+            chosen = features.reshape(-1, channels)
+        else:
+            mask = np.asarray(mask)
+            if mask.shape != features.shape[:2] or mask.dtype != np.bool_:
+                raise InputError(
+                    f"map {index}: valid must be a bool mask of shape {features.shape[:2]}, "
+                    f"got {mask.dtype} of shape {mask.shape}"
+                )
+            chosen = features[mask]
+        if not np.all(np.isfinite(chosen)):
+            raise InputError(f"map {index}: features are not finite on its valid cells")
+        cells.append(chosen)
+    cells = np.concatenate(cells, axis=0)
+    if cells.shape[0] == 0:
+        raise InputError("channel_statistics: the maps have no valid cell")
+    mean = cells.mean(axis=0)
+    std = cells.std(axis=0)
+    std = np.where(std > min_std, std, 1.0)
+    return jnp.asarray(mean, float_dtype()), jnp.asarray(std, float_dtype())
+
+
+def pad_map(features: Any, height: int, width: int) -> tuple[jax.Array, jax.Array]:
+    """``features [H, W, C]`` padded to ``[height, width, C]`` at the bottom and right by edge replication.
+
+    Returns ``(padded, valid)`` with ``valid [height, width]`` True on the original ``[:H, :W]``. Pass
+    both to a cost network (stacked with other maps into a batch): its costs on the valid region are
+    those of the unpadded map.
+    """
+    features = jnp.asarray(features)
+    if features.ndim != 3:
+        raise InputError(f"pad_map expects features [H, W, C], got shape {tuple(features.shape)}")
+    rows, cols = int(features.shape[0]), int(features.shape[1])
+    if rows == 0 or cols == 0:
+        raise InputError(f"pad_map: the map has no cells (shape {tuple(features.shape)})")
+    if height < rows or width < cols:
+        raise InputError(f"pad_map: cannot pad a {rows}×{cols} map to a smaller {height}×{width}")
+    padded = jnp.pad(features, ((0, height - rows), (0, width - cols), (0, 0)), mode="edge")
+    valid = (jnp.arange(height)[:, None] < rows) & (jnp.arange(width)[None, :] < cols)
+    return padded, valid
+
+
+# --- training helpers ----------------------------------------------------------------------------
+
+
+def weight_decay(module: CostNetwork) -> jax.Array:
+    """``½ Σ w²`` over the weight matrices and kernels — not the biases, not the statistics."""
+    return 0.5 * sum(jnp.sum(jnp.square(w)) for w in module.weight_arrays())
+
+
+def trainable(module: CostNetwork) -> Any:
+    """A filter spec for ``eqx.partition`` / ``optax.masked``: True on weights and biases, False on ``mean``/``std``."""
+    spec = jax.tree.map(eqx.is_inexact_array, module)
+    return eqx.tree_at(lambda m: (m.mean, m.std), spec, (False, False))
+
+
+# --- saving and loading --------------------------------------------------------------------------
+
+
+def save_cost_network(module: CostNetwork, directory: str | os.PathLike, metadata: dict[str, Any] | None = None) -> Path:
+    """Save ``module`` to ``directory`` (created if missing) as ``spec.json`` and ``weights.eqx``.
+
+    Both files are written atomically (:func:`deepirl.saved.atomic_write`); ``spec.json`` holds the
+    description, the dtype, ``metadata`` (JSON-serialisable; :func:`read_cost_network_info` returns it)
+    and the SHA-256 of the weights, so a save interrupted between the two files is detected on loading.
+    """
+    from ..saved import atomic_write, write_json
+
+    if not isinstance(module, (ConvCost, MLPCost, LinearCost)):
+        raise InputError(f"cannot save a {type(module).__name__} as a cost network")
+    directory = Path(directory)
+    record = {
+        "format": FORMAT,
+        "version": FORMAT_VERSION,
+        "network": module.spec(),
+        "dtype": str(module.dtype),
+        "metadata": {} if metadata is None else metadata,
+    }
+    try:
+        json.dumps(record)
+    except (TypeError, ValueError) as error:
+        raise InputError(f"metadata is not JSON-serialisable: {error}") from None
+    if directory.exists() and not directory.is_dir():
+        raise InputError(f"cannot save a cost network to {directory}: it exists and is not a directory")
+    directory.mkdir(parents=True, exist_ok=True)
+    buffer = io.BytesIO()
+    eqx.tree_serialise_leaves(buffer, module)
+    weights = buffer.getvalue()
+    record["weights_sha256"] = hashlib.sha256(weights).hexdigest()
+    atomic_write(directory / WEIGHTS_FILE, lambda file: file.write(weights))
+    write_json(directory / SPEC_FILE, record)
+    return directory
+
+
+def read_cost_network_info(directory: str | os.PathLike) -> dict[str, Any]:
+    """The checked contents of a saved cost network's ``spec.json`` (description, dtype, metadata)."""
+    path = Path(directory) / SPEC_FILE
+    if not path.is_file():
+        raise InputError(f"no saved cost network at {directory}: {path} is missing")
+    try:
+        record = json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as error:
+        raise InputError(f"{path} is not a text file ({error.reason} at byte {error.start})") from None
+    except json.JSONDecodeError as error:
+        raise InputError(f"{path} is not valid JSON ({error})") from None
+    if not isinstance(record, dict) or record.get("format") != FORMAT:
+        raise InputError(f"{path} is not a cost network description (no \"format\": \"{FORMAT}\")")
+    if record.get("version") != FORMAT_VERSION:
+        raise InputError(f"{path} has format version {record.get('version')!r}; this deepirl reads {FORMAT_VERSION}")
+    for name in ("network", "dtype", "weights_sha256"):
+        if name not in record:
+            raise InputError(f"{path} lacks {name!r}")
+    return record
+
+
+def load_cost_network(directory: str | os.PathLike) -> CostNetwork:
+    """The network saved by :func:`save_cost_network` in ``directory``, with bit-identical parameters.
+
+    A missing, corrupted or mismatched file is an :class:`~deepirl.InputError` naming it.
+    """
+    directory = Path(directory)
+    record = read_cost_network_info(directory)
+    spec_path, weights_path = directory / SPEC_FILE, directory / WEIGHTS_FILE
+    if not weights_path.is_file():
+        raise InputError(f"no saved cost network at {directory}: {weights_path} is missing")
+    data = weights_path.read_bytes()
+    if hashlib.sha256(data).hexdigest() != record["weights_sha256"]:
+        raise InputError(f"{weights_path} does not match {spec_path} (truncated, changed, or from an interrupted save)")
+    try:
+        skeleton = cost_network_from_spec(record["network"], jnp.dtype(record["dtype"]))
+    except (KeyError, TypeError, ValueError) as error:  # InputError is a ValueError
+        raise InputError(f"{spec_path} has an invalid network description ({error})") from None
+    try:
+        module = eqx.tree_deserialise_leaves(io.BytesIO(data), skeleton)
+    except (RuntimeError, EOFError, OSError, ValueError) as error:
+        raise InputError(f"{weights_path} does not fit {spec_path}: {error.__cause__ or error}") from None
+    return module

@@ -1,0 +1,673 @@
+"""The goal-conditioned soft planner on grid maps (SPEC §14; [DIRL] Algorithms 2 and 3).
+
+Model
+-----
+A map has ``H x W`` cells; ``valid`` (bool ``[H, W]``) marks the cells inside the map (False: the
+padding of a smaller map inside a batch; such cells are never entered and have value ``-inf``). The
+moves are :func:`deepirl.navigation.moves.moves` (8 or 4, deterministic, no "stay"); a move off the
+array or into an invalid cell does not exist. ``reward`` (``[H, W]``, ``= -cost``) is collected in the
+cell being left. For a goal ``g``::
+
+    V(g) = 0                                                  (absorbing)
+    V(s) = r(s) + log sum_{a in A(s)} exp(gamma V(next(s, a)))    for valid s != g
+
+iterated from ``V = -inf`` (except the goal). Cells that cannot reach ``g`` stay ``-inf``. The policy
+is ``log pi(a|s) = r(s) + gamma V(next(s, a)) - V(s)`` (``-inf`` for moves that do not exist, for
+cells of value ``-inf`` and, when the goal is given, in the goal, where no move is taken).
+
+Stopping rule of the values
+    Sweep until ``|V_new - V| <= tol + eps |V_new|`` in every cell finite in both iterates and no
+    cell changed finiteness (a cell becoming finite counts as not converged); ``eps`` is the
+    dtype's machine epsilon, so differences at rounding level count as converged. At most
+    ``max_iter`` sweeps; :class:`GoalSolution` reports ``converged`` and ``sweeps``.
+
+Divergence rule (``diverged``)
+    ``diverged`` is set when a value is NaN or ``+inf``, and — for ``discount == 1`` only, since
+    for ``gamma < 1`` the update is a ``gamma``-contraction and the values are bounded — when a
+    certificate of an infinite path partition function appears. With ``gamma = 1`` and
+    ``Z_i = exp(V_i)``, the iterates are the partial sums ``Z_{i+1} = b + A Z_i`` (``A >= 0`` the
+    move matrix weighted by ``exp(r)``, goal removed), so the increments ``D_i = Z_{i+1} - Z_i =
+    A^i b >= 0`` (the weight of the paths of exactly ``i + 1`` moves). If ``D_{i+2} >= D_i`` in
+    every cell then ``D_{i+2k} >= D_i`` for all ``k`` (``A^2`` is monotone) and ``sum_i D_i``
+    diverges: the fixed point is ``+inf``. Two sweeps apart rather than one because 4-connected
+    grids are bipartite (increments alternate between the two colours of the chessboard). The
+    test is done in log space with a margin, ``log D_{i+2} >= log D_i + 0.01`` in every cell where
+    ``D_i > 0``; a cell whose increment is too small to be resolved in the dtype
+    (``0 < dV <= 1024 eps max(1, |V|)``, or a negative one) makes the test fail, so rounding
+    cannot raise the flag. It certifies a spectral radius ``>= exp(0.005)``; a map that diverges
+    more slowly runs to ``max_iter`` and reports not converged instead. Typical cause: ``gamma = 1``
+    with costs below the moves' entropy ``log K``. :func:`check_solution` turns the flag into
+    :class:`~deepirl.errors.DivergedError`.
+
+Likelihood of the paths of one goal (the key identity)
+    A path ``s_0 .. s_T`` (ending in ``g``) has
+    ``log P = sum_{t<T} log pi(a_t|s_t) = sum_{t<T} [r(s_t) + gamma V(s_{t+1}) - V(s_t)]``.
+    Collect terms by cell: ``r(s)`` and ``-V(s)`` appear once per occurrence of ``s`` as some
+    ``s_t`` with ``t < T`` (count ``left(s)``); ``gamma V(s)`` once per occurrence as ``s_t`` with
+    ``t >= 1`` (count ``entered(s)``). Summed over the paths of one goal::
+
+        LL = sum_s left(s) r(s) + sum_s (gamma entered(s) - left(s)) V(s)
+
+    (``V(g) = 0`` removes the goal's term; products with zero coefficients are dropped, so ``0 *
+    -inf`` never occurs; a path through a cell of value ``-inf`` gets ``LL = -inf``).
+
+Gradient of the likelihood
+    Differentiate the Bellman equation: ``dV(s)/dr(u) = [s = u] + gamma sum_a pi(a|s)
+    dV(next(s, a))/dr(u)`` for ``s != g`` and ``dV(g)/dr = 0``, i.e. ``dV/dr = (I - gamma P)^-1``
+    (``P`` the policy's moves with the goal's column dropped). With ``c = gamma entered - left``,
+    ``dLL/dr = left + w`` where ``w^T = c^T (I - gamma P)^-1``, i.e. ``w = sum_n ((gamma P)^T)^n c``:
+    the forward propagation ``w(s') = c(s') + gamma sum_{s,a: next(s,a)=s'} pi(a|s) w(s)`` with the
+    goal absorbing (``w(g) := 0``, mass that arrives in the goal is dropped) — :func:`propagate`
+    with source ``c``. For ``gamma = 1`` and one path, ``c = -onehot(s_0)`` off the goal, so the
+    gradient is ``mu_path - E[mu]``, Algorithm 3's expected visitation from the start.
+
+Visitation stopping rule
+    :func:`propagate` sums pushes ``E_i`` until ``sum |E_i| <= tol max(sum |source|, tiny)``, at
+    most ``max_iter`` pushes.
+
+The hot loops are written elementwise over the ``K`` shifted ``[H, W]`` arrays (pad with the
+neutral value and slice), not by stacking into one ``[K, H, W]`` array. Float dtype follows the
+reward's. Input checks (:class:`~deepirl.errors.InputError`) run only on concrete values, so every
+function can be traced, jitted and vmapped.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..errors import DivergedError, InputError
+from .moves import check_connectivity, moves
+
+__all__ = [
+    "GoalSolution",
+    "LikelihoodStatus",
+    "goal_values",
+    "log_policy",
+    "propagate",
+    "expected_visitation",
+    "goal_log_likelihood",
+    "goal_log_likelihood_and_status",
+    "check_solution",
+    "path_counts",
+    "batch_counts",
+    "most_likely_path",
+    "sample_paths",
+    "modified_hausdorff",
+]
+
+#: Margin (nats) of the divergence certificate ``log D_{i+2} >= log D_i + margin``.
+DIVERGENCE_MARGIN = 0.01
+#: An increment ``dV`` is resolved when ``dV > DIVERGENCE_RESOLUTION * eps * max(1, |V|)``.
+DIVERGENCE_RESOLUTION = 1024.0
+
+
+class GoalSolution(NamedTuple):
+    """The values of one goal: ``values [H, W]`` (``-inf`` where the goal cannot be reached),
+    ``converged`` and ``diverged`` (bool scalars) and ``sweeps`` (int scalar)."""
+
+    values: jax.Array
+    converged: jax.Array
+    diverged: jax.Array
+    sweeps: jax.Array
+
+
+class LikelihoodStatus(NamedTuple):
+    """The value solve behind a likelihood: ``converged``, ``diverged``, ``sweeps``."""
+
+    converged: jax.Array
+    diverged: jax.Array
+    sweeps: jax.Array
+
+
+# ----------------------------------------------------------------------------------------------
+# input checks (concrete values only)
+
+
+def _concrete(x):
+    """``x`` as a NumPy array when it is concrete, ``None`` when it is traced."""
+    if isinstance(x, jax.core.Tracer):
+        return None
+    try:
+        return np.asarray(x)
+    except Exception:  # pragma: no cover - other abstract values
+        return None
+
+
+def _float_reward(reward):
+    reward = jnp.asarray(reward)
+    if not jnp.issubdtype(reward.dtype, jnp.floating):
+        reward = reward.astype(jnp.result_type(float))
+    if reward.ndim != 2:
+        raise InputError(f"reward must be a [H, W] array of the map's cells, got shape {tuple(reward.shape)}")
+    return reward
+
+
+def _check_map(reward, valid):
+    reward = _float_reward(reward)
+    valid = jnp.asarray(valid)
+    if tuple(valid.shape) != tuple(reward.shape):
+        raise InputError(f"valid must have the reward's shape {tuple(reward.shape)}, got {tuple(valid.shape)}")
+    if valid.dtype != jnp.bool_:
+        v = _concrete(valid)
+        if v is not None and not np.all((v == 0) | (v == 1)):
+            raise InputError(f"valid must be a bool mask (or 0/1), got dtype {valid.dtype} with other values")
+        valid = valid.astype(bool)
+    return reward, valid
+
+
+def _check_cell(cell, valid, what):
+    cell = jnp.asarray(cell)
+    if tuple(cell.shape) != (2,):
+        raise InputError(f"{what} must be a (row, col) pair of shape [2], got shape {tuple(cell.shape)}")
+    if not jnp.issubdtype(cell.dtype, jnp.integer):
+        c = _concrete(cell)
+        if c is not None and not np.all(c == np.round(c)):
+            raise InputError(f"{what} must be integer (row, col), got {c.tolist()}")
+        cell = cell.astype(jnp.int32)
+    c = _concrete(cell)
+    v = _concrete(valid)
+    if c is not None:
+        h, w = valid.shape
+        r, col = int(c[0]), int(c[1])
+        if not (0 <= r < h and 0 <= col < w):
+            raise InputError(f"{what} {(r, col)} is outside the {h}x{w} map")
+        if v is not None and not bool(v[r, col]):
+            raise InputError(f"{what} {(r, col)} is not a valid cell of the map (valid is False there)")
+    return cell
+
+
+def _check_settings(discount, tol, max_iter, tol_name="tol"):
+    d = float(discount)
+    if not (0.0 < d <= 1.0):
+        raise InputError(f"discount must be in (0, 1], got {discount!r}")
+    t = float(tol)
+    if not (t > 0.0):
+        raise InputError(f"{tol_name} must be positive, got {tol!r}")
+    if isinstance(max_iter, bool) or int(max_iter) != max_iter or int(max_iter) < 1:
+        raise InputError(f"max_iter must be a positive integer, got {max_iter!r}")
+    return d, t, int(max_iter)
+
+
+# ----------------------------------------------------------------------------------------------
+# shifted arrays
+
+
+def _take(x, dr: int, dc: int, fill):
+    """``out[i, j] = x[i + dr, j + dc]``, ``fill`` where that lies off the array."""
+    h, w = x.shape
+    p = jnp.pad(x, 1, constant_values=fill)
+    return p[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w]
+
+
+def _goal_mask(shape, goal):
+    rows = jax.lax.broadcasted_iota(jnp.int32, shape, 0)
+    cols = jax.lax.broadcasted_iota(jnp.int32, shape, 1)
+    return (rows == goal[0]) & (cols == goal[1])
+
+
+def _backup(values, reward, keep, goal_mask, deltas, discount):
+    """One soft Bellman sweep: elementwise over the K shifted arrays, stable log-sum-exp."""
+    ninf = jnp.array(-jnp.inf, values.dtype)
+    shifted = [discount * _take(values, dr, dc, ninf) for dr, dc in deltas]
+    m = functools.reduce(jnp.maximum, shifted)
+    m_safe = jnp.where(jnp.isfinite(m), m, 0.0)
+    total = functools.reduce(jnp.add, [jnp.exp(x - m_safe) for x in shifted])
+    lse = jnp.where(jnp.isfinite(m), m_safe + jnp.log(total), ninf)
+    new = jnp.where(keep, reward + lse, ninf)
+    return jnp.where(goal_mask, jnp.zeros((), values.dtype), new)
+
+
+def _log_increment(old, new, eps):
+    """``log(Z_new - Z_old)`` in log space; ``-inf`` for no increment, NaN where unresolved."""
+    fin_old = jnp.isfinite(old)
+    fin_new = jnp.isfinite(new)
+    delta = jnp.where(fin_old & fin_new, new - old, 0.0)
+    resolved = delta > DIVERGENCE_RESOLUTION * eps * jnp.maximum(1.0, jnp.abs(jnp.where(fin_new, new, 0.0)))
+    inc = new + jnp.log(-jnp.expm1(-jnp.where(resolved, delta, 1.0)))
+    out = jnp.where(resolved, inc, jnp.nan)
+    out = jnp.where(fin_old & fin_new & (delta == 0.0), -jnp.inf, out)
+    out = jnp.where(~fin_old & fin_new, new, out)
+    return jnp.where(~fin_new, -jnp.inf, out)
+
+
+@functools.partial(jax.jit, static_argnames=("connectivity", "discount", "tol", "max_iter"))
+def _solve(reward, valid, goal, *, connectivity, discount, tol, max_iter):
+    dtype = reward.dtype
+    eps = jnp.finfo(dtype).eps
+    deltas = moves(connectivity)
+    gmask = _goal_mask(reward.shape, goal)
+    keep = valid & ~gmask
+    ninf = jnp.array(-jnp.inf, dtype)
+    v0 = jnp.where(gmask, jnp.zeros((), dtype), ninf)
+    v0 = jnp.where(valid, v0, ninf)
+    check_div = discount == 1.0
+    d0 = jnp.full(reward.shape, -jnp.inf, dtype)
+
+    def cond(carry):
+        _, _, _, sweeps, converged, diverged = carry
+        return (~converged) & (~diverged) & (sweeps < max_iter)
+
+    def body(carry):
+        v, d1, d2, sweeps, _, _ = carry
+        new = _backup(v, reward, keep, gmask, deltas, discount)
+        fin_old, fin_new = jnp.isfinite(v), jnp.isfinite(new)
+        both = fin_old & fin_new
+        diff = jnp.where(both, jnp.abs(new - v), 0.0)
+        thr = tol + eps * jnp.abs(jnp.where(fin_new, new, 0.0))
+        converged = jnp.all(fin_old == fin_new) & jnp.all(diff <= thr)
+        diverged = jnp.any(jnp.isnan(new) | (new == jnp.inf))
+        if check_div:
+            d = _log_increment(v, new, eps)
+            active = ~(d2 == -jnp.inf)  # D_{i-2} > 0, or unresolved (NaN)
+            ok = jnp.where(active, d >= d2 + DIVERGENCE_MARGIN, True)
+            certificate = jnp.any(jnp.isfinite(d2)) & jnp.all(ok)
+            diverged = diverged | certificate
+            d1, d2 = d, d1
+        return new, d1, d2, sweeps + 1, converged & ~diverged, diverged
+
+    init = (v0, d0, d0, jnp.array(0, jnp.int32), jnp.array(False), jnp.array(False))
+    v, _, _, sweeps, converged, diverged = jax.lax.while_loop(cond, body, init)
+    return GoalSolution(v, converged, diverged, sweeps)
+
+
+def goal_values(
+    reward, valid, goal, *, connectivity: int = 8, discount: float = 0.99, tol: float = 1e-6, max_iter: int = 10_000
+) -> GoalSolution:
+    """Soft values of reaching ``goal`` (``[2]`` ints, may be traced) on the map; see the module doc."""
+    connectivity = check_connectivity(connectivity)
+    discount, tol, max_iter = _check_settings(discount, tol, max_iter)
+    reward, valid = _check_map(reward, valid)
+    goal = _check_cell(goal, valid, "goal")
+    return _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter)
+
+
+def _log_policy_list(reward, values, valid, goal, deltas, discount):
+    ninf = jnp.array(-jnp.inf, values.dtype)
+    finite = valid & jnp.isfinite(values)
+    v_here = jnp.where(finite, values, 0.0)
+    out = []
+    for dr, dc in deltas:
+        nxt = _take(values, dr, dc, ninf)
+        ok = finite & jnp.isfinite(nxt) & _take(valid, dr, dc, False)
+        lp = jnp.where(ok, reward + discount * jnp.where(ok, nxt, 0.0) - v_here, ninf)
+        if goal is not None:
+            lp = jnp.where(_goal_mask(values.shape, goal), ninf, lp)
+        out.append(lp)
+    return out
+
+
+@functools.partial(jax.jit, static_argnames=("connectivity", "discount"))
+def _policy(reward, values, valid, goal, *, connectivity, discount):
+    return jnp.stack(_log_policy_list(reward, values, valid, goal, moves(connectivity), discount))
+
+
+@functools.partial(jax.jit, static_argnames=("connectivity", "discount", "tol", "max_iter"))
+def _adjoint(reward, values, valid, goal, left, entered, *, connectivity, discount, tol, max_iter):
+    """``left + w``: the gradient of the likelihood in ``reward`` (module doc)."""
+    lp = _policy(reward, values, valid, goal, connectivity=connectivity, discount=discount)
+    c = discount * entered - left
+    w, _ = _propagate(lp, valid, c, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter)
+    return jnp.where(valid & jnp.isfinite(values), left + w, 0.0).astype(reward.dtype)
+
+
+def log_policy(reward, values, valid, *, connectivity: int = 8, discount: float = 0.99, goal=None) -> jax.Array:
+    """``log pi(a|s)`` as ``[K, H, W]`` (K moves in :func:`moves` order). ``-inf`` for moves that do not
+    exist and in cells of value ``-inf``; with ``goal`` given, also in the goal (absorbing). Without
+    it the goal's row is ``r(g) + gamma V(next)`` and means nothing."""
+    connectivity = check_connectivity(connectivity)
+    reward, valid = _check_map(reward, valid)
+    values = jnp.asarray(values, reward.dtype)
+    if values.shape != reward.shape:
+        raise InputError(f"values must have the reward's shape {tuple(reward.shape)}, got {tuple(values.shape)}")
+    if goal is not None:
+        goal = _check_cell(goal, valid, "goal")
+    return jnp.stack(_log_policy_list(reward, values, valid, goal, moves(connectivity), float(discount)))
+
+
+@functools.partial(jax.jit, static_argnames=("connectivity", "discount", "tol", "max_iter"))
+def _propagate(log_pi, valid, source, goal, *, connectivity, discount, tol, max_iter):
+    deltas = moves(connectivity)
+    dtype = log_pi.dtype
+    probs = [jnp.exp(log_pi[k]) for k in range(len(deltas))]
+    drop = _goal_mask(valid.shape, goal) | ~valid
+    zero = jnp.zeros((), dtype)
+    e0 = jnp.where(drop, zero, source.astype(dtype))
+    thr = tol * jnp.maximum(jnp.sum(jnp.abs(source.astype(dtype))), jnp.finfo(dtype).tiny)
+
+    def cond(carry):
+        _, _, i, done = carry
+        return (~done) & (i < max_iter)
+
+    def body(carry):
+        e, total, i, _ = carry
+        pushed = [_take(p * e, -dr, -dc, zero) for p, (dr, dc) in zip(probs, deltas)]
+        new = discount * functools.reduce(jnp.add, pushed)
+        new = jnp.where(drop, zero, new)
+        return new, total + new, i + 1, jnp.sum(jnp.abs(new)) <= thr
+
+    init = (e0, e0, jnp.array(0, jnp.int32), jnp.sum(jnp.abs(e0)) <= thr)
+    _, total, _, done = jax.lax.while_loop(cond, body, init)
+    return total, done
+
+
+def propagate(
+    log_pi,
+    valid,
+    source,
+    goal,
+    *,
+    connectivity: int = 8,
+    discount: float = 1.0,
+    tol: float = 1e-6,
+    max_iter: int = 10_000,
+):
+    """``sum_i E_i`` with ``E_0 = source`` (goal and invalid entries zeroed) and
+    ``E_{i+1}(s') = discount sum_{s,a: next(s,a)=s'} pi(a|s) E_i(s)``, goal zeroed after each push.
+    Stops when ``sum |E_i| <= tol max(sum |source|, tiny)``. Returns ``(total [H, W], converged)``."""
+    connectivity = check_connectivity(connectivity)
+    discount, tol, max_iter = _check_settings(discount, tol, max_iter)
+    log_pi = jnp.asarray(log_pi)
+    valid = jnp.asarray(valid).astype(bool)
+    k = len(moves(connectivity))
+    if log_pi.ndim != 3 or log_pi.shape[0] != k or log_pi.shape[1:] != valid.shape:
+        raise InputError(f"log_pi must be [K={k}, H, W] with [H, W] = {tuple(valid.shape)}, got {tuple(log_pi.shape)}")
+    if not jnp.issubdtype(log_pi.dtype, jnp.floating):
+        log_pi = log_pi.astype(jnp.result_type(float))
+    source = jnp.asarray(source)
+    if source.shape != valid.shape:
+        raise InputError(f"source must have the map's shape {tuple(valid.shape)}, got {tuple(source.shape)}")
+    goal = _check_cell(goal, valid, "goal")
+    return _propagate(
+        log_pi, valid, source, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter
+    )
+
+
+def expected_visitation(
+    reward,
+    valid,
+    start,
+    goal,
+    *,
+    connectivity: int = 8,
+    discount: float = 0.99,
+    tol: float = 1e-6,
+    max_iter: int = 10_000,
+    visitation_tol: float = 1e-6,
+):
+    """The forecast distribution: expected visits ``E[mu](s)`` of the cells before reaching the goal
+    (Algorithm 3), for the policy of ``discount``'s values, from one-hot(``start``). The visits are
+    propagated with discount 1 (they count visits, whatever the planning discount), the goal
+    absorbing. Returns ``(visits [H, W], status)`` with ``status`` a :class:`LikelihoodStatus` of the
+    value solve whose ``converged`` also requires the propagation to have converged. Normalise
+    (divide by the sum) for display."""
+    connectivity = check_connectivity(connectivity)
+    discount, tol, max_iter = _check_settings(discount, tol, max_iter)
+    _check_settings(1.0, visitation_tol, max_iter, "visitation_tol")
+    reward, valid = _check_map(reward, valid)
+    goal = _check_cell(goal, valid, "goal")
+    start = _check_cell(start, valid, "start")
+    sol = _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter)
+    lp = _policy(reward, sol.values, valid, goal, connectivity=connectivity, discount=discount)
+    source = _goal_mask(reward.shape, start).astype(reward.dtype)
+    visits, done = _propagate(
+        lp, valid, source, goal, connectivity=connectivity, discount=1.0, tol=visitation_tol, max_iter=max_iter
+    )
+    return visits, LikelihoodStatus(sol.converged & done, sol.diverged, sol.sweeps)
+
+
+# ----------------------------------------------------------------------------------------------
+# likelihood with its custom gradient
+
+
+def _ll_from_values(reward, values, left, entered, discount):
+    coef = discount * entered - left
+    ll = jnp.sum(jnp.where(left != 0, left * reward, 0.0)) + jnp.sum(
+        jnp.where(coef != 0, coef * jnp.where(coef != 0, values, 0.0), 0.0)
+    )
+    used = (left != 0) | (entered != 0)
+    return jnp.where(jnp.any(used & ~jnp.isfinite(values)), -jnp.inf, ll)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6, 7, 8, 9))
+def _ll_core(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, visitation_tol):
+    sol = _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter)
+    ll = _ll_from_values(reward, sol.values, left, entered, discount)
+    return ll, sol.converged, sol.diverged, sol.sweeps
+
+
+def _ll_fwd(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, visitation_tol):
+    sol = _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter)
+    ll = _ll_from_values(reward, sol.values, left, entered, discount)
+    return (ll, sol.converged, sol.diverged, sol.sweeps), (reward, valid, goal, left, entered, sol.values)
+
+
+def _ll_bwd(connectivity, discount, tol, max_iter, visitation_tol, res, cts):
+    reward, valid, goal, left, entered, values = res
+    g = cts[0]
+    grad = _adjoint(
+        reward,
+        values,
+        valid,
+        goal,
+        left,
+        entered,
+        connectivity=connectivity,
+        discount=discount,
+        tol=visitation_tol,
+        max_iter=max_iter,
+    )
+    return g * grad, None, None, jnp.zeros_like(left), jnp.zeros_like(entered)
+
+
+_ll_core.defvjp(_ll_fwd, _ll_bwd)
+
+
+def goal_log_likelihood_and_status(
+    reward,
+    valid,
+    goal,
+    left,
+    entered,
+    *,
+    connectivity: int = 8,
+    discount: float = 0.99,
+    tol: float = 1e-6,
+    max_iter: int = 10_000,
+    visitation_tol: float = 1e-6,
+):
+    """``(ll, status)``: the summed log-likelihood of the paths of one goal given their counts
+    ``left``/``entered`` (:func:`path_counts`; the paths must end in ``goal``), and the value solve's
+    :class:`LikelihoodStatus`. ``ll`` is differentiable in ``reward`` (custom VJP: ``left + w``, the
+    adjoint of the module doc, propagated to ``visitation_tol``); the counts are constants (zero
+    cotangent). Use ``jax.grad(..., has_aux=True)`` to get the gradient and the status together.
+    Works under ``jit`` and ``vmap`` over ``(reward, valid, goal, left, entered)``."""
+    connectivity = check_connectivity(connectivity)
+    discount, tol, max_iter = _check_settings(discount, tol, max_iter)
+    _check_settings(1.0, visitation_tol, max_iter, "visitation_tol")
+    reward, valid = _check_map(reward, valid)
+    goal = _check_cell(goal, valid, "goal")
+    left = jnp.asarray(left, reward.dtype)
+    entered = jnp.asarray(entered, reward.dtype)
+    for name, x in (("left", left), ("entered", entered)):
+        if x.shape != reward.shape:
+            raise InputError(f"{name} must have the reward's shape {tuple(reward.shape)}, got {tuple(x.shape)}")
+    ll, converged, diverged, sweeps = _ll_core(
+        reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, float(visitation_tol)
+    )
+    return ll, LikelihoodStatus(converged, diverged, sweeps)
+
+
+def goal_log_likelihood(reward, valid, goal, left, entered, **settings):
+    """The log-likelihood of :func:`goal_log_likelihood_and_status` without the status."""
+    return goal_log_likelihood_and_status(reward, valid, goal, left, entered, **settings)[0]
+
+
+def check_solution(converged, diverged, what: str = "the goal-conditioned value solve") -> bool:
+    """Raise :class:`~deepirl.errors.DivergedError` if any ``diverged``; return whether all
+    ``converged`` (the caller warns about non-convergence; nothing is issued here)."""
+    if bool(np.any(np.asarray(diverged))):
+        raise DivergedError(
+            f"{what} diverged (values grew without bound or became NaN); the likely cause is discount 1 with "
+            "costs smaller than the moves' entropy log K (log 8 = 2.08 for 8 moves, log 4 = 1.39 for 4): "
+            "use a discount below 1 or larger costs"
+        )
+    return bool(np.all(np.asarray(converged)))
+
+
+# ----------------------------------------------------------------------------------------------
+# paths (NumPy helpers)
+
+
+def path_counts(cells, shape, *, connectivity: int | None = 8):
+    """``(left, entered)`` float64 ``[H, W]`` counts of one path ``cells [T+1, 2]``: ``left`` counts
+    ``s_t`` for ``t < T``, ``entered`` counts ``s_t`` for ``t >= 1``. Consecutive cells must be one
+    move apart under ``connectivity`` (``None``: not checked)."""
+    cells = np.asarray(cells)
+    h, w = (int(shape[0]), int(shape[1]))
+    if cells.ndim != 2 or cells.shape[1] != 2 or cells.shape[0] < 1:
+        raise InputError(f"a path must be an [T+1, 2] array of (row, col) cells, got shape {cells.shape}")
+    if not np.issubdtype(cells.dtype, np.integer):
+        if not np.all(np.isfinite(cells)) or not np.all(cells == np.round(cells)):
+            raise InputError("a path's cells must be integers (row, col)")
+        cells = cells.astype(np.int64)
+    bad = np.flatnonzero((cells[:, 0] < 0) | (cells[:, 0] >= h) | (cells[:, 1] < 0) | (cells[:, 1] >= w))
+    if bad.size:
+        raise InputError(f"path step {bad[0]}: cell {tuple(cells[bad[0]].tolist())} is outside the {h}x{w} map")
+    if connectivity is not None and cells.shape[0] > 1:
+        allowed = set(moves(connectivity))
+        steps = np.diff(cells, axis=0)
+        for t, (dr, dc) in enumerate(steps.tolist()):
+            if (dr, dc) not in allowed:
+                raise InputError(
+                    f"path step {t}: {tuple(cells[t].tolist())} -> {tuple(cells[t + 1].tolist())} is not one move "
+                    f"under {connectivity}-connectivity"
+                )
+    left = np.zeros((h, w))
+    entered = np.zeros((h, w))
+    np.add.at(left, (cells[:-1, 0], cells[:-1, 1]), 1.0)
+    np.add.at(entered, (cells[1:, 0], cells[1:, 1]), 1.0)
+    return left, entered
+
+
+def batch_counts(paths, shape, *, connectivity: int | None = 8):
+    """:func:`path_counts` summed over ``paths`` (all with the same goal)."""
+    left = np.zeros((int(shape[0]), int(shape[1])))
+    entered = np.zeros_like(left)
+    for i, p in enumerate(paths):
+        try:
+            l_, e_ = path_counts(p, shape, connectivity=connectivity)
+        except InputError as err:
+            raise InputError(f"path {i}: {err}") from None
+        left += l_
+        entered += e_
+    return left, entered
+
+
+def _policy_for(reward, valid, start, goal, connectivity, discount, tol, max_iter):
+    connectivity = check_connectivity(connectivity)
+    discount, tol, max_iter = _check_settings(discount, tol, max_iter)
+    reward, valid = _check_map(reward, valid)
+    goal = _check_cell(goal, valid, "goal")
+    start = _check_cell(start, valid, "start")
+    sol = _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter)
+    lp = _policy(reward, sol.values, valid, goal, connectivity=connectivity, discount=discount)
+    return connectivity, lp, start, goal, sol
+
+
+def most_likely_path(
+    reward,
+    valid,
+    start,
+    goal,
+    *,
+    connectivity: int = 8,
+    discount: float = 0.99,
+    tol: float = 1e-6,
+    max_iter: int = 10_000,
+    max_steps: int | None = None,
+):
+    """Follow ``argmax_a pi(a|s)`` (first move on ties) from ``start`` until ``goal``, at most
+    ``max_steps`` moves (default ``4 (H + W)``). Returns ``(cells int [n, 2], reached_goal)``."""
+    connectivity, lp, start, goal, _ = _policy_for(reward, valid, start, goal, connectivity, discount, tol, max_iter)
+    h, w = lp.shape[1:]
+    cap = 4 * (h + w) if max_steps is None else int(max_steps)
+    lp = np.asarray(lp)
+    deltas = np.array(moves(connectivity))
+    cell = np.asarray(start).astype(np.int64)
+    g = tuple(np.asarray(goal).tolist())
+    out = [cell.copy()]
+    for _ in range(cap):
+        if tuple(cell.tolist()) == g:
+            break
+        logits = lp[:, cell[0], cell[1]]
+        if not np.any(np.isfinite(logits)):
+            break
+        cell = cell + deltas[int(np.argmax(logits))]
+        out.append(cell.copy())
+    return np.stack(out), tuple(cell.tolist()) == g
+
+
+@functools.partial(jax.jit, static_argnames=("num", "steps", "connectivity"))
+def _sample(key, lp, start, goal, *, num, steps, connectivity):
+    deltas = jnp.array(moves(connectivity), jnp.int32)
+
+    def one(k):
+        def step(carry, kt):
+            cell, done = carry
+            logits = lp[:, cell[0], cell[1]]
+            stuck = ~jnp.any(jnp.isfinite(logits))
+            a = jax.random.categorical(kt, jnp.where(stuck, 0.0, logits))
+            stop = done | stuck
+            new = jnp.where(stop, cell, cell + deltas[a])
+            return (new, stop | jnp.all(new == goal)), (new, ~stop)
+
+        init = (start.astype(jnp.int32), jnp.all(start == goal))
+        _, (cells, moved) = jax.lax.scan(step, init, jax.random.split(k, steps))
+        return cells, moved
+
+    return jax.vmap(one)(jax.random.split(key, num))
+
+
+def sample_paths(
+    key,
+    reward,
+    valid,
+    start,
+    goal,
+    num: int,
+    *,
+    connectivity: int = 8,
+    discount: float = 0.99,
+    tol: float = 1e-6,
+    max_iter: int = 10_000,
+    max_steps: int | None = None,
+):
+    """``num`` paths sampled from ``pi`` (``jax.random`` ``key``: reproducible), each from ``start``
+    until the goal or ``max_steps`` moves (default ``4 (H + W)``): a list of int ``[n_i, 2]`` arrays."""
+    connectivity, lp, start, goal, _ = _policy_for(reward, valid, start, goal, connectivity, discount, tol, max_iter)
+    h, w = lp.shape[1:]
+    cap = 4 * (h + w) if max_steps is None else int(max_steps)
+    if int(num) < 0:
+        raise InputError(f"num must be a non-negative number of paths, got {num!r}")
+    if int(num) == 0:
+        return []
+    cells, moved = _sample(key, lp, start, goal, num=int(num), steps=cap, connectivity=connectivity)
+    cells, moved = np.asarray(cells), np.asarray(moved)
+    s = np.asarray(start).astype(np.int64)[None]
+    return [np.concatenate([s, cells[i][moved[i]].astype(np.int64)]) for i in range(int(num))]
+
+
+def modified_hausdorff(a, b) -> float:
+    """Dubuisson & Jain (1994): ``max(mean_a min_b |a - b|, mean_b min_a |a - b|)``, Euclidean in cells."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    for name, x in (("a", a), ("b", b)):
+        if x.ndim != 2 or x.shape[1] != 2 or x.shape[0] < 1:
+            raise InputError(f"{name} must be a non-empty [n, 2] array of cells, got shape {x.shape}")
+    d = np.sqrt(((a[:, None, :] - b[None, :, :]) ** 2).sum(-1))
+    return float(max(d.min(axis=1).mean(), d.min(axis=0).mean()))

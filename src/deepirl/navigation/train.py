@@ -1,0 +1,426 @@
+"""Training a cost network on demonstrated paths: the paper's Algorithm 1 on the goal-conditioned model.
+
+Each step takes a batch of maps and every path on them. The network's forward pass runs once per map
+(``[B, H, W, C] -> [B, H, W]`` costs), the reward is ``r = -c``, and the paths of one map that share a
+goal share one goal-conditioned solve: their log-likelihood depends on the paths only through two
+count maps (:func:`deepirl.navigation.planner.goal_log_likelihood`), so a goal's paths are summed into
+one pair of counts. The objective is the negative log-likelihood per move of the batch plus the
+weight-decay prior ``lambda/2 |w|^2``; its gradient with respect to the reward is ``-(left + w)``
+(``mu_D - E[mu]`` for ``gamma = 1``), back-propagated through the network by JAX.
+
+Maps of different sizes are batched without a compilation per size: each map is padded (edge
+replication, :func:`deepirl.navigation.network.pad_map`) to its *bucket*, both sides rounded up to a
+multiple of ``bucket``; a batch holds maps of one bucket, padded to ``batch`` maps (by repeating
+maps whose goals are left out) and to a power-of-two number of goals (goals of weight 0). So the
+compiled step is reused for every batch of a bucket shape and goal count.
+
+Model selection uses the demonstrations only: whole maps are held out (``val_fraction``, or a
+separate validation dataset) and training stops once their NLL per move has not improved for
+``patience`` epochs; the parameters of the best epoch are returned. The best constant cost (one
+number fitted on the training paths) is the yardstick every report stands beside.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from ..errors import InputError, NotConvergedWarning
+from ..mdp import float_dtype
+from ..progress import StatusLine, duration, gauge, is_terminal
+from ..validation import check_int, check_real, set_frozen
+from .data import Dataset
+from .moves import check_connectivity
+from .network import KINDS, CostNetwork, build_cost_network, channel_statistics, pad_map, trainable, weight_decay
+from .planner import check_solution, goal_log_likelihood_and_status, path_counts
+
+__all__ = [
+    "NavigationConfig", "NavigationResult", "PreparedMap", "GoalCounts", "fit_navigation", "prepare_maps",
+    "negative_log_likelihood", "best_constant_cost", "ConstantCost",
+]
+
+
+@dataclass(frozen=True)
+class NavigationConfig:
+    """Settings of :func:`fit_navigation` (the ``deepirl train --data`` options).
+
+    * ``model`` — ``conv`` (fully convolutional, 3x3 layers, any map size), ``mlp`` (per cell) or
+      ``linear``; ``hidden`` its hidden widths.
+    * ``connectivity`` — 8 or 4 neighbouring cells per move; ``discount`` — gamma of the soft values
+      (1 is allowed: divergence is then an error, :class:`~deepirl.DivergedError`).
+    * ``epochs``, ``batch`` (maps per step), ``optimiser`` (an optax name), ``learning_rate``,
+      ``weight_decay`` (lambda of the prior ``lambda/2 |w|^2``, added to the NLL per move).
+    * ``patience`` — epochs without a better held-out NLL before training stops (0: never stop early).
+    * ``bucket`` — map sides are padded up to a multiple of it (fewer compilations; more padding).
+    * ``tol``, ``max_iter`` — the soft value iteration's stopping rule (nats) and sweep cap;
+      ``visitation_tol`` — the adjoint propagation's (relative mass).
+    * ``seed`` — the network's initialisation and the order of the batches.
+    """
+
+    model: str = "conv"
+    hidden: tuple[int, ...] = (32, 32)
+    connectivity: int = 8
+    discount: float = 0.99
+    epochs: int = 40
+    batch: int = 8
+    optimiser: str = "adam"
+    learning_rate: float = 0.01
+    weight_decay: float = 1e-4
+    patience: int = 6
+    bucket: int = 16
+    tol: float = 1e-4
+    max_iter: int = 5000
+    visitation_tol: float = 1e-5
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.model not in KINDS:
+            raise InputError(f"model must be one of {', '.join(KINDS)}, got {self.model!r}")
+        set_frozen(self, "hidden", tuple(check_int("hidden width", width, 1) for width in self.hidden))
+        set_frozen(self, "connectivity", check_connectivity(self.connectivity))
+        set_frozen(self, "discount", check_real("discount", self.discount, 0.0, 1.0, open_low=True))
+        for name, minimum in (("epochs", 1), ("batch", 1), ("patience", 0), ("bucket", 1), ("max_iter", 1), ("seed", 0)):
+            set_frozen(self, name, check_int(name, getattr(self, name), minimum))
+        set_frozen(self, "learning_rate", check_real("learning_rate", self.learning_rate, 0.0, math.inf, open_low=True))
+        set_frozen(self, "weight_decay", check_real("weight_decay", self.weight_decay, 0.0, math.inf))
+        for name in ("tol", "visitation_tol"):
+            set_frozen(self, name, check_real(name, getattr(self, name), 0.0, 1.0, open_low=True))
+        if not callable(getattr(optax, self.optimiser, None)):
+            raise InputError(f"optimiser must name an optax optimiser (adam, adagrad, sgd, ...), got {self.optimiser!r}")
+
+    def solver_settings(self) -> dict[str, Any]:
+        """The keyword settings of :func:`~deepirl.navigation.planner.goal_log_likelihood_and_status`."""
+        return {"connectivity": self.connectivity, "discount": self.discount, "tol": self.tol,
+                "max_iter": self.max_iter, "visitation_tol": self.visitation_tol}
+
+
+# --- the data, padded into buckets ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class GoalCounts:
+    """The paths of one map that end in ``goal``: their summed ``left``/``entered`` counts (bucket-sized)."""
+
+    goal: tuple[int, int]
+    left: np.ndarray
+    entered: np.ndarray
+    moves: int
+    paths: int
+
+
+@dataclass(frozen=True)
+class PreparedMap:
+    """One map padded to its bucket: ``features [Hb, Wb, C]``, ``valid [Hb, Wb]``, its goals' counts."""
+
+    name: str
+    features: np.ndarray
+    valid: np.ndarray
+    goals: tuple[GoalCounts, ...]
+
+    @property
+    def moves(self) -> int:
+        return sum(goal.moves for goal in self.goals)
+
+
+def bucket_shape(height: int, width: int, bucket: int) -> tuple[int, int]:
+    """``(height, width)`` rounded up to multiples of ``bucket``."""
+    return (-(-height // bucket) * bucket, -(-width // bucket) * bucket)
+
+
+def _goal_counts(paths: Sequence[Any], shape: tuple[int, int], connectivity: int) -> tuple[GoalCounts, ...]:
+    by_goal: dict[tuple[int, int], list[Any]] = {}
+    for path in paths:
+        by_goal.setdefault(tuple(int(v) for v in path.goal), []).append(path)
+    counts = []
+    for goal, group in sorted(by_goal.items()):
+        left = np.zeros(shape)
+        entered = np.zeros(shape)
+        for path in group:
+            path_left, path_entered = path_counts(path.cells, shape, connectivity=connectivity)
+            left += path_left
+            entered += path_entered
+        counts.append(GoalCounts(goal, left, entered, sum(p.num_moves for p in group), len(group)))
+    return tuple(counts)
+
+
+def prepare_maps(dataset: Dataset, bucket: int, *, with_paths_only: bool = True) -> list[PreparedMap]:
+    """Every map of ``dataset`` (with at least one path, unless told otherwise) padded to its bucket."""
+    prepared = []
+    for name, features in dataset.maps.items():
+        paths = dataset.paths_on(name)
+        if with_paths_only and not paths:
+            continue
+        shape = bucket_shape(features.shape[0], features.shape[1], bucket)
+        padded, valid = pad_map(features, *shape)
+        prepared.append(PreparedMap(name, np.asarray(padded), np.asarray(valid),
+                                    _goal_counts(paths, shape, dataset.connectivity)))
+    return prepared
+
+
+def _batches(prepared: Sequence[PreparedMap], batch: int, rng: np.random.Generator | None) -> list[list[int]]:
+    """Indices of ``prepared`` in batches of at most ``batch`` maps of one bucket shape; shuffled with ``rng``."""
+    by_shape: dict[tuple[int, ...], list[int]] = {}
+    for index, item in enumerate(prepared):
+        by_shape.setdefault(item.valid.shape, []).append(index)
+    batches = []
+    for indices in by_shape.values():
+        if rng is not None:
+            indices = list(rng.permutation(indices))
+        batches += [indices[i:i + batch] for i in range(0, len(indices), batch)]
+    if rng is not None:
+        batches = [batches[i] for i in rng.permutation(len(batches))]
+    return batches
+
+
+def _stacked(prepared: Sequence[PreparedMap], indices: Sequence[int], batch: int, dtype: Any) -> dict[str, np.ndarray]:
+    """The arrays of one step: ``batch`` maps (repeated to fill) and their goals, padded to a power of two."""
+    chosen = [prepared[i] for i in indices]
+    filled = (chosen * batch)[:batch] if len(chosen) < batch else chosen
+    goals = [(m, goal) for m, item in enumerate(chosen) for goal in item.goals]
+    count = 1 << max(0, math.ceil(math.log2(max(len(goals), 1))))
+    shape = chosen[0].valid.shape
+    goal_map = np.zeros(count, np.int32)
+    goal_cell = np.zeros((count, 2), np.int32)
+    left = np.zeros((count, *shape), dtype)
+    entered = np.zeros((count, *shape), dtype)
+    for g, (m, goal) in enumerate(goals):
+        goal_map[g], goal_cell[g], left[g], entered[g] = m, goal.goal, goal.left, goal.entered
+    first = goals[0][1].goal if goals else (0, 0)
+    goal_cell[len(goals):] = first  # padding goals: weight 0 (no counts), a valid cell of map 0
+    return {
+        "features": np.stack([item.features for item in filled]).astype(dtype),
+        "valid": np.stack([item.valid for item in filled]),
+        "goal_map": goal_map, "goal_cell": goal_cell, "left": left, "entered": entered,
+        "moves": np.asarray(sum(goal.moves for _, goal in goals), dtype),
+    }
+
+
+# --- the objective ----------------------------------------------------------------------------------------
+
+
+def _batch_log_likelihood(network: CostNetwork, arrays: dict[str, jax.Array], settings: dict[str, Any]):
+    """Summed log-likelihood of a batch's paths and the solves' status (one solve per goal)."""
+    reward = -network(arrays["features"], arrays["valid"])
+    solve = jax.vmap(lambda r, v, g, lf, en: goal_log_likelihood_and_status(r, v, g, lf, en, **settings))
+    ll, status = solve(reward[arrays["goal_map"]], arrays["valid"][arrays["goal_map"]], arrays["goal_cell"],
+                       arrays["left"], arrays["entered"])
+    return jnp.sum(ll), status
+
+
+def _objective(params, static, arrays, settings, decay):
+    network = eqx.combine(params, static)
+    ll, status = _batch_log_likelihood(network, arrays, settings)
+    nll = -ll / jnp.maximum(arrays["moves"], 1.0)
+    return nll + decay * weight_decay(network), (nll, status)
+
+
+@eqx.filter_jit
+def _train_step(params, static, opt_state, arrays, optimiser, settings, decay):
+    (_, (nll, status)), grads = jax.value_and_grad(_objective, has_aux=True)(params, static, arrays, settings, decay)
+    updates, opt_state = optimiser.update(grads, opt_state, params)
+    return eqx.apply_updates(params, updates), opt_state, nll, status
+
+
+@eqx.filter_jit
+def _evaluate_batch(network, arrays, settings):
+    return _batch_log_likelihood(network, arrays, settings)
+
+
+def negative_log_likelihood(
+    network: Any, prepared: Sequence[PreparedMap], config: NavigationConfig, *, batch: int | None = None,
+) -> tuple[float, int, bool]:
+    """``(NLL per move, moves, converged)`` of the paths of ``prepared`` under ``network`` (a cost
+    network or :class:`ConstantCost`)."""
+    settings = config.solver_settings()
+    dtype = float_dtype()
+    total, moves, converged = 0.0, 0, True
+    for indices in _batches(prepared, batch or config.batch, None):
+        arrays = _stacked(prepared, indices, batch or config.batch, dtype)
+        ll, status = _evaluate_batch(network, arrays, settings)
+        converged &= check_solution(status.converged, status.diverged)
+        total += float(ll)
+        moves += int(arrays["moves"])
+    return (-total / max(moves, 1), moves, converged)
+
+
+class ConstantCost(eqx.Module):
+    """The same cost on every cell: the yardstick a learned cost map is compared with."""
+
+    cost: jax.Array
+
+    def __call__(self, features: Any, valid: Any = None) -> jax.Array:
+        features = jnp.asarray(features)
+        return jnp.full(features.shape[:-1], self.cost, features.dtype)
+
+
+def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig, *, low: float = 1e-3,
+                       high: float = 30.0, evaluations: int = 24) -> tuple[float, float]:
+    """``(c, NLL per move)``: the constant cost of least NLL on ``prepared``'s paths, by golden-section
+    search over ``log c`` in ``[low, high]`` (the NLL of a constant cost is smooth in ``c``)."""
+    def nll(log_cost: float) -> float:
+        return negative_log_likelihood(ConstantCost(jnp.asarray(math.exp(log_cost), float_dtype())), prepared, config)[0]
+
+    ratio = (math.sqrt(5) - 1) / 2
+    a, b = math.log(low), math.log(high)
+    c, d = b - ratio * (b - a), a + ratio * (b - a)
+    fc, fd = nll(c), nll(d)
+    for _ in range(evaluations - 2):
+        if fc <= fd:
+            b, d, fd = d, c, fc
+            c = b - ratio * (b - a)
+            fc = nll(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + ratio * (b - a)
+            fd = nll(d)
+    best = c if fc <= fd else d
+    return math.exp(best), min(fc, fd)
+
+
+# --- the fit -----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class NavigationResult:
+    """What :func:`fit_navigation` returns: the network of the best held-out epoch and its record."""
+
+    network: CostNetwork
+    config: NavigationConfig
+    history: list[dict[str, float]]  #: per epoch: train_nll, val_nll (per move), seconds
+    best_epoch: int  #: 1-based; the returned network's epoch
+    stopped_early: bool
+    converged: bool  #: every value and adjoint solve met its tolerance
+    constant_cost: float  #: the best constant cost on the training paths
+    constant_train_nll: float
+    constant_val_nll: float | None
+    train_moves: int
+    val_moves: int
+    seconds: float
+
+
+class _EpochProgress:
+    """One line per epoch: redrawn in place on a terminal, whole flushed lines in a log."""
+
+    def __init__(self, total: int, enabled: bool | None):
+        self.total, self.line, self.start = total, StatusLine(), time.perf_counter()
+        self.enabled = True if enabled is None else enabled
+        self.terminal = is_terminal(self.line.stream)
+
+    def update(self, epoch: int, step: int, steps: int, train_nll: float, val_nll: float | None, *,
+               final: bool = False) -> None:
+        if not self.enabled:
+            return
+        seconds = time.perf_counter() - self.start
+        held_out = "" if val_nll is None else f"  val NLL {val_nll:.4f}"
+        text = (f"{gauge(epoch, self.total)} epoch {epoch}/{self.total} step {step}/{steps}  "
+                f"train NLL {train_nll:.4f}{held_out}  {duration(seconds)}")
+        if self.terminal:
+            self.line.redraw(text)
+        elif final:  # a log gets one line per epoch, with its held-out NLL
+            self.line.print(text)
+
+    def close(self) -> None:
+        if self.enabled and self.terminal:
+            self.line.end()
+
+
+def _initial_network(train: list[PreparedMap], config: NavigationConfig, num_channels: int) -> CostNetwork:
+    mean, std = channel_statistics([item.features for item in train], [item.valid for item in train])
+    return build_cost_network(config.model, num_channels, hidden=config.hidden, mean=mean, std=std,
+                              key=jax.random.key(config.seed), dtype=float_dtype())
+
+
+def fit_navigation(
+    train: Dataset,
+    validation: Dataset | None = None,
+    config: NavigationConfig = NavigationConfig(),
+    *,
+    progress: bool | None = None,
+) -> NavigationResult:
+    """Learn a cost network from ``train``'s paths; ``validation``'s (whole maps held out) drive early
+    stopping and the choice of the returned epoch. Without ``validation`` the last epoch is returned.
+
+    Reproducible from ``config.seed``. Solves that hit ``max_iter`` issue one
+    :class:`~deepirl.NotConvergedWarning`; diverging solves raise :class:`~deepirl.DivergedError`.
+    """
+    if not isinstance(config, NavigationConfig):
+        raise InputError(f"config must be a NavigationConfig, got {type(config).__name__}")
+    if train.connectivity != config.connectivity:
+        raise InputError(f"the training paths were checked under {train.connectivity}-connectivity, "
+                         f"the config asks for {config.connectivity}")
+    started = time.perf_counter()
+    train_maps = prepare_maps(train, config.bucket)
+    if not train_maps:
+        raise InputError("the training data has no paths")
+    val_maps = prepare_maps(validation, config.bucket) if validation is not None else []
+    if validation is not None and validation.num_channels != train.num_channels:
+        raise InputError(f"validation maps have {validation.num_channels} channels, training maps {train.num_channels}")
+    if validation is not None and not val_maps:
+        raise InputError("the validation data has no paths")
+
+    network = _initial_network(train_maps, config, train.num_channels)
+    params, static = eqx.partition(network, trainable(network))
+    optimiser = getattr(optax, config.optimiser)(config.learning_rate)
+    opt_state = optimiser.init(params)
+    settings = config.solver_settings()
+    dtype = float_dtype()
+    rng = np.random.default_rng(config.seed)
+
+    history: list[dict[str, float]] = []
+    best = (math.inf, 0, params)
+    converged, stopped_early = True, False
+    bar = _EpochProgress(config.epochs, progress)
+    for epoch in range(1, config.epochs + 1):
+        epoch_started = time.perf_counter()
+        batches = _batches(train_maps, config.batch, rng)
+        total, moves = 0.0, 0
+        for step, indices in enumerate(batches, start=1):
+            arrays = _stacked(train_maps, indices, config.batch, dtype)
+            params, opt_state, nll, status = _train_step(params, static, opt_state, arrays, optimiser, settings,
+                                                         config.weight_decay)
+            converged &= check_solution(status.converged, status.diverged, f"epoch {epoch}'s value solve")
+            total += float(nll) * float(arrays["moves"])
+            moves += int(arrays["moves"])
+            bar.update(epoch, step, len(batches), total / max(moves, 1), history[-1]["val_nll"] if history and val_maps else None)
+        current = eqx.combine(params, static)
+        record = {"epoch": epoch, "train_nll": total / max(moves, 1)}
+        if val_maps:
+            val_nll, _, val_converged = negative_log_likelihood(current, val_maps, config)
+            converged &= val_converged
+            record["val_nll"] = val_nll
+        record["seconds"] = time.perf_counter() - epoch_started
+        history.append(record)
+        bar.update(epoch, len(batches), len(batches), record["train_nll"], record.get("val_nll"), final=True)
+        score = record.get("val_nll", record["train_nll"]) if val_maps else -epoch  # no held-out data: the last epoch
+        if score < best[0]:
+            best = (score, epoch, params)
+        elif config.patience and val_maps and epoch - best[1] >= config.patience:
+            stopped_early = True
+            break
+    bar.close()
+
+    constant, constant_train = best_constant_cost(train_maps, config)
+    constant_val = (negative_log_likelihood(ConstantCost(jnp.asarray(constant, dtype)), val_maps, config)[0]
+                    if val_maps else None)
+    if not converged:
+        warnings.warn(
+            f"some goal-conditioned solves stopped at max_iter = {config.max_iter} sweeps before meeting their "
+            "tolerance; raise --max-iter or lower --discount", NotConvergedWarning, stacklevel=2)
+    return NavigationResult(
+        network=eqx.combine(best[2], static), config=config, history=history, best_epoch=best[1],
+        stopped_early=stopped_early, converged=converged, constant_cost=constant,
+        constant_train_nll=constant_train, constant_val_nll=constant_val,
+        train_moves=sum(item.moves for item in train_maps), val_moves=sum(item.moves for item in val_maps),
+        seconds=time.perf_counter() - started,
+    )
