@@ -4,8 +4,11 @@ One module per command, each with its ``add_parser(subparsers)`` and its user do
 :mod:`.world` (``deepirl world``: one benchmark world's files), :mod:`.train` (``deepirl train``:
 build a world, sample demonstrations, fit, score on the training and transfer worlds, save),
 :mod:`.predict` (``deepirl predict``: a saved model applied to a feature file), :mod:`.evaluate`
-(``deepirl evaluate``: a saved model scored on a benchmark world) and :mod:`.reproduce`
-(``deepirl reproduce``: the paper's experiments, :mod:`deepirl.reproduce`). What several commands
+(``deepirl evaluate``: a saved model scored on a benchmark world), :mod:`.reproduce`
+(``deepirl reproduce``: the paper's experiments, :mod:`deepirl.reproduce`), :mod:`.town` (``deepirl
+town``: the example dataset of own maps and paths) and :mod:`.forecast` (``deepirl forecast``: a
+cost model's forecast from a start to a goal); :mod:`.own_data` holds the ``--data``/``--map`` modes
+of train, evaluate and predict. What several commands
 share: :mod:`.arguments` (the parser, the world options, ``--out`` and ``--cpu-threads``),
 :mod:`.files` (reading and writing user files), :mod:`.run_directory` (a train run's ``run.json``
 and ``--overwrite``, and the record comparison ``deepirl world`` uses too) and :mod:`.reporting`
@@ -28,7 +31,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from ..errors import DeepIRLError
-from . import evaluate, predict, reproduce, train, world
+from . import evaluate, forecast, predict, reproduce, town, train, world
 from .arguments import Parser, UsageError, add_cpu_threads_option, configure_cpu_threads
 from .reporting import reported_warnings
 
@@ -61,6 +64,8 @@ COMMANDS: dict[str, Callable[[Any], None]] = {
     "predict": predict.add_parser,
     "evaluate": evaluate.add_parser,
     "reproduce": reproduce.add_parser,
+    "town": town.add_parser,
+    "forecast": forecast.add_parser,
 }
 
 

@@ -59,6 +59,11 @@ def _flag(field: str) -> str:
     return "--" + field.replace("_", "-")
 
 
+def world_option_flags() -> dict[str, str]:
+    """``{dest: --flag}`` of the world options (:func:`add_world_options`)."""
+    return {field: _flag(field) for field in _world_options()}
+
+
 def add_world_options(parser: argparse.ArgumentParser) -> None:
     """``--size``, ``--colours`` …: one option per config field of any registered benchmark."""
     for field, (kind, defaults) in _world_options().items():
@@ -69,14 +74,27 @@ def add_world_options(parser: argparse.ArgumentParser) -> None:
             parser.add_argument(_flag(field), dest=field, type=kind, default=None, metavar=kind.__name__.upper(), help=where)
 
 
-def add_world_arguments(parser: argparse.ArgumentParser, *, feature_help: str, features_required: bool) -> None:
-    """``--env``, ``--seed``, ``--features`` and the world options (train and evaluate)."""
+def add_world_arguments(parser: argparse.ArgumentParser, *, feature_help: str, features_required: bool,
+                        seed_help: str = "world seed (a non-negative integer)") -> None:
+    """``--env``, ``--seed``, ``--features`` and the world options (train and evaluate). ``--env`` and
+    ``--seed`` (and ``--features`` where ``features_required``) are required of benchmark runs, which
+    :func:`require_world_arguments` checks: the same commands also take ``--data`` instead."""
     from ..benchmarks import registered
 
-    parser.add_argument("--env", required=True, choices=registered(), help="the benchmark")
-    parser.add_argument("--seed", required=True, type=int, help="world seed (a non-negative integer)")
-    parser.add_argument("--features", required=features_required, metavar="KIND", help=feature_help)
+    parser.add_argument("--env", default=None, choices=registered(), help="the benchmark (required without --data)")
+    parser.add_argument("--seed", default=None, type=int, help=seed_help)
+    parser.add_argument("--features", default=None, metavar="KIND", help=feature_help)
+    parser.set_defaults(features_required=features_required)
     add_world_options(parser)
+
+
+def require_world_arguments(args: argparse.Namespace, *also: str) -> None:
+    """A benchmark run's required options (``--env``, ``--seed``, ``--features`` where required, and
+    ``also``, by dest): the usage error argparse gives for missing ones."""
+    dests = ["env", "seed", *(["features"] if args.features_required else []), *also]
+    missing = [f"--{dest.replace('_', '-')}" for dest in dests if getattr(args, dest, None) is None]
+    if missing:
+        raise UsageError(f"deepirl {args.command}: the following arguments are required: {', '.join(missing)}")
 
 
 def _world_overrides(args: argparse.Namespace) -> dict[str, Any]:

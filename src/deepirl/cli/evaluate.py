@@ -2,7 +2,9 @@
 
 ``deepirl evaluate --model DIR/model --env … --seed …`` scores a saved model on any benchmark world
 (EVD standard and soft, misprediction, correlation), with the feature kind it was trained on unless
-``--features`` says otherwise; ``--out`` also writes the scores as JSON.
+``--features`` says otherwise; ``--out`` also writes the scores as JSON. ``deepirl evaluate --model
+RUN/model --data DIR2`` scores a cost model of ``deepirl train --data`` on DIR2's paths
+(:mod:`deepirl.navigation.evaluate`).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InputError
-from .arguments import add_world_arguments, build_world
+from .arguments import add_world_arguments, build_world, require_world_arguments
 from .files import replaced_note, write_record
 
 
@@ -25,8 +27,15 @@ def add_parser(subparsers: Any) -> None:
         description="Score a saved model on one benchmark world: EVD (standard and soft), misprediction, correlation.",
     )
     parser.add_argument("--model", required=True, type=Path, help="a saved model directory (DIR/model of train)")
-    add_world_arguments(parser, feature_help="feature kind (default: the one the model was trained on)", features_required=False)
+    add_world_arguments(parser, feature_help="feature kind (default: the one the model was trained on)", features_required=False,
+                        seed_help="world seed (required without --data); with --data the seed of the sampled paths (default 0)")
     parser.add_argument("--out", type=Path, default=None, help="also write the scores to this JSON file")
+    own = parser.add_argument_group("own maps and paths (a cost model of deepirl train --data)")
+    own.add_argument("--data", type=Path, default=None, metavar="DIR",
+                     help="score on DIR's paths: NLL per move, modified Hausdorff distance of the most likely and of 16 "
+                     "sampled paths, beside the best constant cost")
+    own.add_argument("--fill-gaps", action="store_true", help="as deepirl train --fill-gaps")
+    own.add_argument("--drop-repeats", action="store_true", help="as deepirl train --drop-repeats")
     parser.set_defaults(run=run)
 
 
@@ -54,7 +63,13 @@ def _evaluation_kind(args: argparse.Namespace, metadata: dict[str, Any], world: 
 def run(args: argparse.Namespace) -> int:
     from ..metrics import score_reward
     from ..saved import load_model, predict, read_model_info
+    from .own_data import evaluate_data, is_navigation_model
 
+    if args.data is not None:
+        return evaluate_data(args)
+    require_world_arguments(args)
+    if is_navigation_model(args.model):
+        raise InputError(f"{args.model} is a cost model of deepirl train --data: pass --data DIR")
     model = load_model(args.model)
     metadata = read_model_info(args.model).get("metadata")
     metadata = metadata if isinstance(metadata, dict) else {}  # models saved from Python may carry anything

@@ -2,7 +2,9 @@
 
 ``deepirl predict --model DIR/model --features F.npy|F.npz[:KEY] --out R.npy`` applies a saved model
 to any feature array ``[H, W, D]`` or ``[S, D]`` (:func:`deepirl.saved.check_features` says which
-are refused) and writes the reward ``[H, W]`` or ``[S]`` to exactly ``R.npy``.
+are refused) and writes the reward ``[H, W]`` or ``[S]`` to exactly ``R.npy``. ``deepirl predict
+--model RUN/model --map FILE --out R.npy [--png R.png]`` applies a cost model of ``deepirl train
+--data`` to a map file of the own-data format and writes the reward ``[H, W]`` (``= -cost``).
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from ..errors import InputError
+from .arguments import UsageError
 from .files import load_array, replaced_note, save_array
 
 
@@ -26,18 +30,31 @@ def add_parser(subparsers: Any) -> None:
         ),
     )
     parser.add_argument("--model", required=True, type=Path, help="a saved model directory (DIR/model of train)")
-    parser.add_argument(
-        "--features", required=True, metavar="F.npy|F.npz[:KEY]",
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument(
+        "--features", metavar="F.npy|F.npz[:KEY]",
         help="a feature array [H, W, D] or [S, D]: an .npy file, an .npz with one array, or KEY of an .npz "
         "(e.g. DIR/world.npz:features_continuous)",
     )
+    source.add_argument(
+        "--map", type=Path, metavar="FILE",
+        help="a map file of the own-data format (.npy, .npz, .png, .tif) for a cost model of deepirl train --data",
+    )
     parser.add_argument("--out", required=True, type=Path, help="the .npy file to write (exactly this name)")
+    parser.add_argument("--png", type=Path, default=None, help="with --map: also draw the cost map to this picture")
     parser.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from ..saved import load_model, predict
+    from .own_data import is_navigation_model, predict_map
 
+    if args.map is not None:
+        return predict_map(args)
+    if args.png is not None:
+        raise UsageError("deepirl predict: --png applies to --map")
+    if is_navigation_model(args.model):
+        raise InputError(f"{args.model} is a cost model of deepirl train --data: pass --map FILE")
     model = load_model(args.model)
     reward = predict(model, load_array(args.features), name=args.features)
     replaced = save_array(args.out, reward)

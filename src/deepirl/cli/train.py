@@ -34,7 +34,10 @@ import numpy as np
 from ..errors import InputError
 from ..methods import METHODS, FitSummary, Option, get_method, registered
 from ..validation import positive_int_text
-from .arguments import UsageError, add_world_arguments, build_world, check_out_is_directory, output_directory
+from .arguments import (
+    UsageError, add_world_arguments, build_world, check_out_is_directory, output_directory, require_world_arguments,
+)
+from .own_data import add_data_arguments, train_on_data
 from .files import read_json, save_world_arrays, write_record
 from .reporting import reported_warnings
 from .run_directory import RUN_DIRECTORIES, RUN_FILES, prepare_run_directory, resume_note, write_manifest
@@ -167,9 +170,14 @@ def add_parser(subparsers: Any) -> None:
             "unless --overwrite."
         ),
     )
-    add_world_arguments(parser, feature_help="feature kind, e.g. continuous, discrete, neighbourhood", features_required=True)
+    add_world_arguments(
+        parser, feature_help="feature kind, e.g. continuous, discrete, neighbourhood (required without --data)",
+        features_required=True,
+        seed_help="world seed, a non-negative integer (required without --data); with --data the seed of the "
+        "network's initialisation, the held-out maps and the batch order (default 0)",
+    )
     parser.add_argument("--algo", choices=registered(), default=DEFAULT_ALGORITHM, help=_algo_help())
-    parser.add_argument("--demos", required=True, type=positive_int_text, metavar="N", help="number of demonstrations")
+    parser.add_argument("--demos", type=positive_int_text, metavar="N", help="number of demonstrations (required without --data)")
     parser.add_argument("--out", required=True, type=Path, help="output directory (created if missing)")
     parser.add_argument(
         "--overwrite", action="store_true",
@@ -189,6 +197,7 @@ def add_parser(subparsers: Any) -> None:
         if option.default_of is not None:
             text += "; default: " + defaults_text(takers[0], option.default_of)
         groups[takers].add_argument(option.flag, dest=option.dest, default=None, help=text, **option.arguments)
+    add_data_arguments(parser)
     parser.set_defaults(run=run)
 
 
@@ -299,6 +308,9 @@ def run(args: argparse.Namespace) -> int:
     from ..protocol import run_protocol
     from ..saved import atomic_write, save_model
 
+    if args.data is not None:
+        return train_on_data(args)
+    require_world_arguments(args, "demos")
     started = time.perf_counter()
     config, world = build_world(args)
     world.features(args.features)  # an unknown kind fails here, before any work

@@ -22,7 +22,6 @@ number fitted on the training paths) is the yardstick every report stands beside
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 import warnings
@@ -65,6 +64,10 @@ class NavigationConfig:
     * ``bucket`` — map sides are padded up to a multiple of it (fewer compilations; more padding).
     * ``tol``, ``max_iter`` — the soft value iteration's stopping rule (nats) and sweep cap;
       ``visitation_tol`` — the adjoint propagation's (relative mass).
+    * ``initial_cost`` — the cost the untrained network predicts on average (its output bias); None:
+      ``log K + 1`` for ``K`` moves. Costs below the moves' entropy ``log K`` make soft values
+      positive, so walkers wander instead of heading for the goal and every solve takes ~1/(1 - gamma)
+      sweeps; starting above it keeps the first epochs as fast as the last.
     * ``seed`` — the network's initialisation and the order of the batches.
     """
 
@@ -82,6 +85,7 @@ class NavigationConfig:
     tol: float = 1e-4
     max_iter: int = 5000
     visitation_tol: float = 1e-5
+    initial_cost: float | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -96,6 +100,8 @@ class NavigationConfig:
         set_frozen(self, "weight_decay", check_real("weight_decay", self.weight_decay, 0.0, math.inf))
         for name in ("tol", "visitation_tol"):
             set_frozen(self, name, check_real(name, getattr(self, name), 0.0, 1.0, open_low=True))
+        if self.initial_cost is not None:
+            set_frozen(self, "initial_cost", check_real("initial_cost", self.initial_cost, 0.0, math.inf, open_low=True))
         if not callable(getattr(optax, self.optimiser, None)):
             raise InputError(f"optimiser must name an optax optimiser (adam, adagrad, sgd, ...), got {self.optimiser!r}")
 
@@ -336,9 +342,14 @@ class _EpochProgress:
 
 
 def _initial_network(train: list[PreparedMap], config: NavigationConfig, num_channels: int) -> CostNetwork:
+    """The untrained network: standardised with the training maps' statistics, its output bias set so
+    that the cost of a cell of average features is ``initial_cost`` (softplus(b) = c)."""
     mean, std = channel_statistics([item.features for item in train], [item.valid for item in train])
-    return build_cost_network(config.model, num_channels, hidden=config.hidden, mean=mean, std=std,
-                              key=jax.random.key(config.seed), dtype=float_dtype())
+    network = build_cost_network(config.model, num_channels, hidden=config.hidden, mean=mean, std=std,
+                                 key=jax.random.key(config.seed), dtype=float_dtype())
+    cost = math.log(config.connectivity) + 1.0 if config.initial_cost is None else config.initial_cost
+    bias = math.log(math.expm1(cost))  # the inverse of softplus
+    return eqx.tree_at(lambda net: net.biases[-1], network, jnp.full_like(network.biases[-1], bias))
 
 
 def fit_navigation(

@@ -1,0 +1,313 @@
+"""Users' own maps and paths on the command line: ``deepirl train --data``, ``predict --map``, ``evaluate --data``.
+
+``deepirl train --data DIR --out RUN`` loads DIR (the own-data format, :mod:`deepirl.navigation.data`),
+holds out whole maps (``--val-fraction``, or ``--val DIR2``), fits the goal-conditioned cost model
+(:func:`deepirl.navigation.train.fit_navigation`; held-out NLL drives early stopping) and writes
+``RUN/run.json`` (first), ``RUN/model/`` (the cost network and what it was trained with),
+``RUN/pictures/`` (the NLL curve; cost map, demonstrated path, most likely path and forecast
+distribution of a few held-out maps) and ``RUN/metrics.json`` (last). The model is what ``deepirl
+predict --map``, ``deepirl evaluate --data`` and ``deepirl forecast`` read.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from .files import read_json, write_record
+from .run_directory import config_differences
+
+#: Files and directories ``deepirl train --data`` writes in RUN (``--overwrite`` deletes these only).
+DATA_RUN_FILES = ("run.json", "metrics.json")
+DATA_RUN_DIRECTORIES = ("model", "pictures")
+#: Held-out maps drawn in RUN/pictures.
+PICTURED_MAPS = 3
+#: The benchmark options that make no sense with --data, by dest.
+_BENCHMARK_ONLY = {"env": "--env", "features": "--features", "demos": "--demos", "expert": "--expert",
+                   "iterations": "--iterations", "restarts": "--restarts", "standardise": "--no-standardise",
+                   "feature_transform": "--feature-transform"}
+
+
+def add_data_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``deepirl train --data`` (``--model``, ``--hidden``, ``--lr``, ``--weight-decay``,
+    ``--optimiser``, ``--max-iter`` and ``--discount`` — the gamma of the goal-conditioned soft values,
+    default 0.99 — are shared with the benchmark runs)."""
+    from ..navigation.train import NavigationConfig
+
+    default = NavigationConfig()
+    group = parser.add_argument_group(
+        "own maps and paths (--data DIR: maps/NAME.npy|npz|png|tif, paths.csv, channels.txt; docs/own-data.md)"
+    )
+    group.add_argument("--data", type=Path, default=None, metavar="DIR", help="train on your own maps and paths")
+    group.add_argument("--val", type=Path, default=None, metavar="DIR",
+                       help="held-out maps and paths for early stopping (default: --val-fraction of DIR's maps)")
+    group.add_argument("--val-fraction", type=float, default=0.2, metavar="F",
+                       help="fraction of DIR's maps held out, whole maps (default 0.2; 0: none, train to --epochs)")
+    group.add_argument("--connectivity", type=int, choices=(4, 8), default=default.connectivity,
+                       help=f"neighbouring cells a move reaches (default {default.connectivity})")
+    group.add_argument("--epochs", type=int, default=default.epochs, help=f"passes over the training maps (default {default.epochs})")
+    group.add_argument("--batch", type=int, default=default.batch, help=f"maps per step (default {default.batch})")
+    group.add_argument("--patience", type=int, default=default.patience,
+                       help=f"epochs without a better held-out NLL before stopping; 0: never (default {default.patience})")
+    group.add_argument("--bucket", type=int, default=default.bucket,
+                       help=f"map sides are padded up to a multiple of this, so sizes share compilations (default {default.bucket})")
+    group.add_argument("--fill-gaps", action="store_true",
+                       help="fill a jump between non-neighbouring cells of a path with the straight line between them")
+    group.add_argument("--drop-repeats", action="store_true", help="drop repeated cells of a path (no move) instead of refusing them")
+
+
+def _navigation_config(args: argparse.Namespace) -> Any:
+    from ..navigation.train import NavigationConfig
+
+    fields = {"connectivity": args.connectivity, "epochs": args.epochs, "batch": args.batch,
+              "patience": args.patience, "bucket": args.bucket, "seed": 0 if args.seed is None else args.seed}
+    for field, dest in (("model", "model"), ("hidden", "hidden"), ("learning_rate", "lr"),
+                        ("weight_decay", "weight_decay"), ("optimiser", "optimiser"), ("max_iter", "max_iter"),
+                        ("discount", "discount")):
+        if getattr(args, dest, None) is not None:
+            fields[field] = tuple(getattr(args, dest)) if field == "hidden" else getattr(args, dest)
+    return NavigationConfig(**fields)
+
+
+def _check_no_benchmark_options(args: argparse.Namespace) -> None:
+    from .arguments import UsageError
+
+    from .arguments import world_option_flags
+
+    benchmark_only = {**_BENCHMARK_ONLY, **{dest: flag for dest, flag in world_option_flags().items() if dest != "discount"}}
+    given = [flag for dest, flag in benchmark_only.items() if getattr(args, dest, None) not in (None, "soft")]
+    if args.algo != "deepirl":
+        given.insert(0, "--algo")
+    if given:
+        raise UsageError(f"deepirl train: {given[0]} applies to benchmark runs (--env), not to --data")
+
+
+def _load(args: argparse.Namespace, directory: Path) -> Any:
+    from ..navigation.data import load_dataset
+
+    return load_dataset(directory, connectivity=args.connectivity, fill_gaps=args.fill_gaps, drop_repeats=args.drop_repeats)
+
+
+def _repairs_note(dataset: Any, where: Path) -> str | None:
+    repairs = {name: count for name, count in dataset.repairs.items() if count}
+    if not repairs:
+        return None
+    return f"deepirl train: {where}: " + ", ".join(f"{name.replace('_', ' ')} {count}" for name, count in repairs.items())
+
+
+def _prepare_out(out: Path, run_config: dict[str, Any], overwrite: bool) -> str:
+    """``"new"`` or ``"complete"`` (the same run, finished); another run or other files are refused."""
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} exists and is not a directory")
+    if not out.exists() or not any(out.iterdir()):
+        return "new"
+    ours = [out / name for name in DATA_RUN_FILES + DATA_RUN_DIRECTORIES if (out / name).exists()]
+    others = [path.name for path in out.iterdir() if path not in ours]
+    if overwrite:
+        for path in ours:
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
+        return "new"
+    if others:
+        raise InputError(f"--out {out} holds other files ({', '.join(sorted(others)[:3])}); choose another --out")
+    manifest = out / "run.json"
+    if manifest.exists():
+        earlier = read_json(manifest, what="deepirl run record", hint="; pass --overwrite to replace the earlier run")
+        differences = config_differences(earlier, run_config)
+        if differences:
+            raise InputError(f"--out {out} holds another run ({differences}); pass --overwrite to replace it, or choose another --out")
+        if (out / "metrics.json").exists():
+            return "complete"
+    return "new"  # the same run, unfinished: trained again from the start
+
+
+def _picture_maps(validation: Any, train: Any) -> tuple[Any, str]:
+    source, split = (validation, "held-out") if validation is not None else (train, "training")
+    names = [name for name in source.maps if source.paths_on(name)][:PICTURED_MAPS]
+    return source.select_maps(names), split
+
+
+def _draw_pictures(result: Any, train: Any, validation: Any, pictures: Path) -> list[str]:
+    import jax.numpy as jnp
+
+    from ..figures import save_figure
+    from ..navigation import figures
+    from ..navigation.planner import expected_visitation, most_likely_path
+
+    pictures.mkdir(parents=True, exist_ok=True)
+    written = []
+    curve = figures.nll_curve_figure(result.history, constant_val=result.constant_val_nll,
+                                     constant_train=result.constant_train_nll)
+    written.append(str(save_figure(curve, pictures / "nll.png")))
+    config = result.config
+    settings = {"connectivity": config.connectivity, "discount": config.discount, "tol": config.tol, "max_iter": config.max_iter}
+    chosen, split = _picture_maps(validation, train)
+    for name, features in chosen.maps.items():
+        path = chosen.paths_on(name)[0]
+        cost = np.asarray(result.network(jnp.asarray(features)))
+        valid = jnp.ones(cost.shape, bool)
+        likely, _ = most_likely_path(-jnp.asarray(cost), valid, path.start, path.goal, **settings)
+        forecast, _ = expected_visitation(-jnp.asarray(cost), valid, path.start, path.goal, **settings)
+        figure = figures.path_figure(
+            cost, demonstrated=path.cells, likely=likely, forecast=np.asarray(forecast), base=features,
+            channel_names=list(train.channels), title=f"{split} map {name}, path {path.name}",
+        )
+        written.append(str(save_figure(figure, pictures / f"{name}.png")))
+    return written
+
+
+def train_on_data(args: argparse.Namespace) -> int:
+    """``deepirl train --data DIR --out RUN``."""
+    from ..navigation.network import save_cost_network
+    from ..navigation.train import fit_navigation
+    from ..saved import json_ready, write_json
+    from .reporting import reported_warnings
+
+    started = time.perf_counter()
+    _check_no_benchmark_options(args)
+    config = _navigation_config(args)
+    dataset = _load(args, args.data)
+    for note in filter(None, [_repairs_note(dataset, args.data)]):
+        print(note, file=sys.stderr)
+    if args.val is not None:
+        train, validation = dataset, _load(args, args.val)
+        if validation.num_channels != train.num_channels:
+            raise InputError(f"--val {args.val} maps have {validation.num_channels} channels, --data {args.data} maps "
+                             f"{train.num_channels}")
+    elif args.val_fraction > 0:
+        train, validation = dataset.split(args.val_fraction, seed=config.seed)
+    else:
+        train, validation = dataset, None
+    run_config = {
+        "format": "deepirl-run", "data": str(args.data), "val": None if args.val is None else str(args.val), "val_fraction": args.val_fraction,
+        "fill_gaps": args.fill_gaps, "drop_repeats": args.drop_repeats, "navigation": dataclasses.asdict(config),
+    }
+    run_config = json_ready(run_config)
+    state = _prepare_out(args.out, run_config, args.overwrite)
+    if state == "complete":
+        metrics = read_json(args.out / "metrics.json", what="deepirl metrics record")
+        print(f"deepirl train: {args.out} already holds this run, complete; not training again (--overwrite retrains)", file=sys.stderr)
+        print(_summary_line(metrics, args.out))
+        return 0
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_json(args.out / "run.json", run_config)
+    held_out = "no held-out maps" if validation is None else f"held out: {validation.summary()}"
+    print(f"deepirl train: training on {train.summary()}; {held_out}", file=sys.stderr)
+    fields = " ".join(f"{k}={v}" for k, v in dataclasses.asdict(config).items())
+    print(f"deepirl train: navigation: {fields}", file=sys.stderr)
+
+    with reported_warnings() as warning_lines:
+        result = fit_navigation(train, validation, config, progress=None)
+    metadata = {
+        "kind": "navigation", "channels": list(train.channels), "navigation": dataclasses.asdict(config),
+        "constant_cost": result.constant_cost, "data": str(args.data),
+    }
+    save_cost_network(result.network, args.out / "model", metadata=json_ready(metadata))
+    pictures = _draw_pictures(result, train, validation, args.out / "pictures")
+    best = result.history[result.best_epoch - 1]
+    metrics = {
+        "train_nll": best["train_nll"], "val_nll": best.get("val_nll"),
+        "constant_cost": result.constant_cost, "constant_train_nll": result.constant_train_nll,
+        "constant_val_nll": result.constant_val_nll,
+        "best_epoch": result.best_epoch, "epochs_run": len(result.history), "stopped_early": result.stopped_early,
+        "converged": result.converged, "warnings": warning_lines,
+        "train": train.summary(), "validation": None if validation is None else validation.summary(),
+        "train_moves": result.train_moves, "val_moves": result.val_moves, "repairs": dict(dataset.repairs),
+        "seconds": result.seconds, "seconds_total": time.perf_counter() - started,
+        "history": result.history, "pictures": pictures, "config": run_config,
+    }
+    write_record(args.out / "metrics.json", json_ready(metrics))
+    print(_summary_line(metrics, args.out))
+    return 0
+
+
+def _summary_line(metrics: dict[str, Any], out: Path) -> str:
+    def number(value: Any) -> str:
+        return "n/a" if value is None else f"{value:.4f}"
+
+    held_out = (f"held-out NLL/move {number(metrics['val_nll'])} (constant cost {number(metrics['constant_val_nll'])}), "
+                if metrics.get("val_nll") is not None else "")
+    warning = "" if metrics.get("converged", True) else " — WARNING: some solves did not converge (raise --max-iter)"
+    return (f"{held_out}train NLL/move {number(metrics['train_nll'])} (constant {number(metrics['constant_train_nll'])}); "
+            f"best epoch {metrics['best_epoch']} of {metrics['epochs_run']}; {metrics['seconds']:.1f} s{warning}\n"
+            f"-> {out}/metrics.json, {out}/model, pictures in {out}/pictures")
+
+
+# --- a saved cost model ---------------------------------------------------------------------------------
+
+
+def is_navigation_model(directory: Path) -> bool:
+    from ..navigation.network import SPEC_FILE
+
+    return (Path(directory) / SPEC_FILE).exists()
+
+
+def load_navigation_model(directory: Path) -> tuple[Any, dict[str, Any], Any]:
+    """The cost network in ``directory``, its metadata, and the :class:`NavigationConfig` it was trained with."""
+    from ..navigation.network import load_cost_network, read_cost_network_info
+    from ..navigation.train import NavigationConfig
+
+    network = load_cost_network(directory)
+    metadata = read_cost_network_info(directory).get("metadata") or {}
+    settings = dict(metadata.get("navigation") or {})
+    if "hidden" in settings:
+        settings["hidden"] = tuple(settings["hidden"])
+    try:
+        config = NavigationConfig(**settings)
+    except TypeError as error:
+        raise InputError(f"{directory}: its metadata's navigation settings are not deepirl's: {error}") from None
+    return network, metadata, config
+
+
+def predict_map(args: argparse.Namespace) -> int:
+    """``deepirl predict --model RUN/model --map FILE --out R.npy [--png R.png]``: reward = -cost."""
+    from ..figures import save_figure
+    from ..navigation.data import load_map
+    from .files import replaced_note, save_array
+
+    if not is_navigation_model(args.model):
+        raise InputError(f"--map needs a cost model of deepirl train --data; {args.model} is a benchmark model (use --features)")
+    network, metadata, _ = load_navigation_model(args.model)
+    features = load_map(args.map)
+    reward = -np.asarray(network(features), np.float64)
+    replaced = save_array(args.out, reward)
+    print(f"reward (= -cost) {tuple(reward.shape)} in [{reward.min():.4g}, {reward.max():.4g}] -> {args.out}{replaced_note(replaced)}")
+    if args.png is not None:
+        from ..navigation.figures import path_figure
+
+        save_figure(path_figure(-reward, base=features, channel_names=metadata.get("channels"), title=str(args.map)), args.png)
+        print(f"cost map picture -> {args.png}")
+    return 0
+
+
+def evaluate_data(args: argparse.Namespace) -> int:
+    """``deepirl evaluate --model RUN/model --data DIR2 [--out M.json]``."""
+    from ..navigation.data import load_dataset
+    from ..navigation.evaluate import evaluate_dataset
+    from .files import replaced_note
+
+    if not is_navigation_model(args.model):
+        raise InputError(f"--data needs a cost model of deepirl train --data; {args.model} is a benchmark model (use --env)")
+    network, metadata, config = load_navigation_model(args.model)
+    dataset = load_dataset(args.data, connectivity=config.connectivity, fill_gaps=args.fill_gaps, drop_repeats=args.drop_repeats)
+    if dataset.num_channels != network.channels:
+        raise InputError(f"{args.data} maps have {dataset.num_channels} channels; the model takes {network.channels}")
+    scores = evaluate_dataset(network, float(metadata.get("constant_cost", 1.0)), dataset, config, seed=args.seed or 0)
+    learned, constant = scores["learned"], scores["constant"]
+    print(f"{dataset.summary()}:")
+    print(f"  {'':24}{'learned':>10}{'constant':>10}")
+    for key, label in (("nll_per_move", "NLL per move"), ("hausdorff_most_likely", "MHD most likely (cells)"),
+                       ("hausdorff_sampled", f"MHD {scores['samples']} sampled"), ("most_likely_reached_goal", "most likely reaches goal")):
+        print(f"  {label:24}{learned[key]:>10.4f}{constant[key]:>10.4f}")
+    if args.out is not None:
+        existed = args.out.exists()
+        write_record(args.out, {"data": str(args.data), "model": str(args.model), **scores})
+        print(f"-> {args.out}{replaced_note(existed)}")
+    return 0

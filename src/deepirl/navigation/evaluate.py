@@ -1,0 +1,69 @@
+"""Scores of a cost model on demonstrated paths (SPEC §14 "Metrics"; docs/own-data.md).
+
+* **NLL per move** — ``-log P(path) / T`` under the model's goal-conditioned soft policy, the total
+  over all paths divided by all their moves (every move counts once).
+* **Modified Hausdorff distance** (Dubuisson & Jain 1994), in cells, between each demonstrated path
+  and (a) the model's most likely path from its start to its goal (``argmax_a pi(a|s)``, at most
+  ``4 (H + W)`` moves) and (b) ``samples`` paths sampled from the policy (their mean); averaged over
+  the paths. ``reached`` is the fraction of most likely paths that reach the goal.
+
+Each score is reported for the learned cost and for the best constant cost side by side
+(:func:`evaluate_dataset`), the yardstick a learned cost map must beat.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .data import Dataset
+from .planner import modified_hausdorff, most_likely_path, sample_paths
+from .train import ConstantCost, NavigationConfig, negative_log_likelihood, prepare_maps
+
+__all__ = ["path_scores", "evaluate_dataset"]
+
+
+def path_scores(cost_model: Any, dataset: Dataset, config: NavigationConfig, *, samples: int = 16,
+                seed: int = 0) -> dict[str, Any]:
+    """NLL per move and the modified Hausdorff distances of ``cost_model`` on ``dataset``'s paths."""
+    nll, moves, converged = negative_log_likelihood(cost_model, prepare_maps(dataset, config.bucket), config)
+    settings = {"connectivity": config.connectivity, "discount": config.discount, "tol": config.tol,
+                "max_iter": config.max_iter}
+    key = jax.random.key(seed)
+    likely, sampled, reached = [], [], 0
+    for name, features in dataset.maps.items():
+        paths = dataset.paths_on(name)
+        if not paths:
+            continue
+        reward = -jnp.asarray(cost_model(jnp.asarray(features)))
+        valid = jnp.ones(reward.shape, bool)
+        for path in paths:
+            cells, arrived = most_likely_path(reward, valid, path.start, path.goal, **settings)
+            likely.append(modified_hausdorff(path.cells, cells))
+            reached += bool(arrived)
+            key, draw = jax.random.split(key)
+            drawn = sample_paths(draw, reward, valid, path.start, path.goal, samples, **settings)
+            sampled.append(float(np.mean([modified_hausdorff(path.cells, other) for other in drawn])))
+    return {
+        "nll_per_move": nll,
+        "moves": moves,
+        "paths": len(likely),
+        "hausdorff_most_likely": float(np.mean(likely)),
+        "hausdorff_sampled": float(np.mean(sampled)),
+        "most_likely_reached_goal": reached / max(len(likely), 1),
+        "converged": converged,
+    }
+
+
+def evaluate_dataset(network: Any, constant_cost: float, dataset: Dataset, config: NavigationConfig, *,
+                     samples: int = 16, seed: int = 0) -> dict[str, Any]:
+    """:func:`path_scores` of the learned ``network`` and of the constant ``constant_cost``, side by side."""
+    constant = ConstantCost(jnp.asarray(constant_cost, network.dtype))
+    return {
+        "learned": path_scores(network, dataset, config, samples=samples, seed=seed),
+        "constant": {"cost": float(constant_cost), **path_scores(constant, dataset, config, samples=samples, seed=seed)},
+        "samples": samples,
+    }
