@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from ..navigation.figures import path_figure
     from ..navigation.planner import check_solution, expected_visitation, most_likely_path
     from .files import save_array
-    from .own_data import is_navigation_model, load_navigation_model
+    from .own_data import base_arguments, is_navigation_model, load_navigation_model
 
     if not is_navigation_model(args.model):
         raise InputError(f"{args.model} is not a cost model of deepirl train --data")
@@ -66,8 +66,8 @@ def run(args: argparse.Namespace) -> int:
     visits, status = expected_visitation(reward, valid, start, goal, **settings)
     converged = check_solution(status.converged, status.diverged, "the forecast's solve")
     likely, reached = most_likely_path(reward, valid, start, goal, **settings)
-    figure = path_figure(cost, likely=likely, forecast=np.asarray(visits), base=features,
-                         channel_names=metadata.get("channels"), title=f"{args.map.name}: {start} -> {goal}")
+    figure = path_figure(cost, likely=likely, forecast=np.asarray(visits), **base_arguments(features, metadata.get("channels")),
+                         title=f"{args.map.name}: {start} -> {goal}")
     save_figure(figure, args.out)
     if args.npy is not None:
         save_array(args.npy, np.asarray(visits, np.float64))

@@ -134,6 +134,21 @@ def _picture_maps(validation: Any, train: Any) -> tuple[Any, str]:
     return source.select_maps(names), split
 
 
+def map_picture(features: Any, channels: Any) -> Any:
+    """What a figure shows as the map: the terrain colours when the channels are the town's, else the features."""
+    from ..navigation.figures import terrain_image
+    from ..navigation.town import TERRAIN_COLOURS, TERRAINS
+
+    if channels is not None and tuple(channels)[:len(TERRAINS)] == TERRAINS:
+        return terrain_image(features, TERRAIN_COLOURS)
+    return features
+
+
+def base_arguments(features: Any, channels: Any) -> dict[str, Any]:
+    base = map_picture(features, channels)
+    return {"base": base} if base is not features else {"base": features, "channel_names": None if channels is None else list(channels)}
+
+
 def _draw_pictures(result: Any, train: Any, validation: Any, pictures: Path) -> list[str]:
     import jax.numpy as jnp
 
@@ -156,8 +171,8 @@ def _draw_pictures(result: Any, train: Any, validation: Any, pictures: Path) -> 
         likely, _ = most_likely_path(-jnp.asarray(cost), valid, path.start, path.goal, **settings)
         forecast, _ = expected_visitation(-jnp.asarray(cost), valid, path.start, path.goal, **settings)
         figure = figures.path_figure(
-            cost, demonstrated=path.cells, likely=likely, forecast=np.asarray(forecast), base=features,
-            channel_names=list(train.channels), title=f"{split} map {name}, path {path.name}",
+            cost, demonstrated=path.cells, likely=likely, forecast=np.asarray(forecast),
+            **base_arguments(features, train.channels), title=f"{split} map {name}, path {path.name}",
         )
         written.append(str(save_figure(figure, pictures / f"{name}.png")))
     return written
@@ -282,7 +297,7 @@ def predict_map(args: argparse.Namespace) -> int:
     if args.png is not None:
         from ..navigation.figures import path_figure
 
-        save_figure(path_figure(-reward, base=features, channel_names=metadata.get("channels"), title=str(args.map)), args.png)
+        save_figure(path_figure(-reward, **base_arguments(features, metadata.get("channels")), title=str(args.map)), args.png)
         print(f"cost map picture -> {args.png}")
     return 0
 

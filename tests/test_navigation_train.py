@@ -1,0 +1,139 @@
+"""Training the cost network on demonstrated paths: it recovers the town's known cost (issue's bar:
+held-out NLL closes >= 80 % of the gap between the best constant cost and the true cost; Spearman >= 0.8
+between learned and true cost on non-building cells), reproducibly, and batching changes nothing."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+
+from deepirl.errors import InputError
+from deepirl.navigation.data import dataset_from_arrays
+from deepirl.navigation.example import town_dataset
+from deepirl.navigation.town import BUILDING, SLOPE_CHANNEL, SLOPE_COST, TERRAINS, TRUE_COST, TownConfig
+from deepirl.navigation.train import (
+    ConstantCost, NavigationConfig, best_constant_cost, fit_navigation, negative_log_likelihood, prepare_maps,
+)
+
+
+class TrueTownCost(eqx.Module):
+    """The town's cost table as a cost model (what the paths were sampled from)."""
+
+    table: jax.Array
+
+    def __init__(self):
+        self.table = jnp.asarray([TRUE_COST[name] for name in TERRAINS], jnp.float32)
+
+    def __call__(self, features, valid=None):
+        features = jnp.asarray(features)
+        terrain = features[..., :len(TERRAINS)]
+        slope = features[..., SLOPE_CHANNEL] * (1.0 - features[..., BUILDING])
+        return terrain @ self.table + SLOPE_COST * slope
+
+
+@pytest.fixture(scope="module")
+def towns():
+    return town_dataset(16, 6, seed=0, config=TownConfig(height=32, width=32))
+
+
+@pytest.fixture(scope="module")
+def fitted(towns):
+    train, val = towns.dataset.split(0.25, seed=0)
+    config = NavigationConfig(epochs=15, batch=4)
+    return train, val, config, fit_navigation(train, val, config, progress=False)
+
+
+@pytest.mark.slow
+def test_the_learned_cost_recovers_the_towns_cost(towns, fitted):
+    train, val, config, result = fitted
+    val_maps = prepare_maps(val, config.bucket)
+    learned = negative_log_likelihood(result.network, val_maps, config)[0]
+    true = negative_log_likelihood(TrueTownCost(), val_maps, config)[0]
+    constant = result.constant_val_nll
+    assert true < learned < constant
+    closed = (constant - learned) / (constant - true)
+    assert closed >= 0.8, f"held-out NLL closes {closed:.2f} of the gap (constant {constant:.4f}, true {true:.4f})"
+    for name in val.maps:
+        town = towns.towns[name]
+        cost = np.asarray(result.network(val.maps[name]))
+        rank = spearmanr(cost[town.passable], town.cost[town.passable]).correlation
+        assert rank >= 0.8, f"{name}: Spearman {rank:.3f}"
+    # The returned network is the best held-out epoch's, and its NLL is what the history says.
+    best = min(record["val_nll"] for record in result.history)
+    assert result.history[result.best_epoch - 1]["val_nll"] == best
+    np.testing.assert_allclose(learned, best, rtol=1e-5)
+
+
+@pytest.mark.slow
+def test_training_is_reproducible_and_stops_early(towns):
+    train, val = towns.dataset.select_maps(list(towns.dataset.maps)[:6]).split(0.34, seed=1)
+    config = NavigationConfig(epochs=3, batch=2, seed=3)
+    first, again = (fit_navigation(train, val, config, progress=False) for _ in range(2))
+    assert [r["val_nll"] for r in first.history] == [r["val_nll"] for r in again.history]
+    other = fit_navigation(train, val, dataclasses.replace(config, seed=4), progress=False)
+    assert other.history[0]["train_nll"] != first.history[0]["train_nll"]
+    # A learning rate so large that the held-out NLL gets worse: patience stops the run.
+    wild = fit_navigation(train, val, NavigationConfig(epochs=12, batch=2, learning_rate=3.0, patience=2), progress=False)
+    assert wild.stopped_early and len(wild.history) < 12
+    assert len(wild.history) - wild.best_epoch == 2
+
+
+def test_batching_padding_and_goal_sharing_change_nothing():
+    """The NLL of paths is the same whether maps are padded into a bigger bucket, batched with other
+    maps, or their paths share a goal's solve; and it equals the sum over single paths."""
+    rng = np.random.default_rng(0)
+    maps = {"a": rng.random((7, 9, 2)).astype(np.float32), "b": rng.random((5, 6, 2)).astype(np.float32)}
+    paths = {
+        "p": ("a", [(0, 0), (1, 1), (2, 2), (3, 3)]),
+        "q": ("a", [(6, 0), (5, 1), (4, 2), (3, 3)]),  # the same goal as p: one solve
+        "r": ("a", [(0, 8), (1, 7)]),
+        "s": ("b", [(4, 5), (3, 4), (2, 3), (1, 2), (0, 1)]),
+    }
+    dataset = dataset_from_arrays(maps, paths)
+    cost = ConstantCost(jnp.asarray(3.0, jnp.float32))
+    base = NavigationConfig(bucket=1, batch=1)
+    reference, moves, converged = negative_log_likelihood(cost, prepare_maps(dataset, 1), base)
+    assert moves == 3 + 3 + 1 + 4 and converged
+    for bucket, batch in ((16, 1), (16, 2), (4, 3)):
+        config = dataclasses.replace(base, bucket=bucket, batch=batch)
+        nll, _, _ = negative_log_likelihood(cost, prepare_maps(dataset, bucket), config)
+        np.testing.assert_allclose(nll, reference, rtol=1e-5)
+    singles = 0.0
+    for name, (map_name, cells) in paths.items():
+        one = dataset_from_arrays({map_name: maps[map_name]}, {name: (map_name, cells)})
+        singles += negative_log_likelihood(cost, prepare_maps(one, 1), base)[0] * (len(cells) - 1)
+    np.testing.assert_allclose(reference, singles / moves, rtol=1e-5)
+
+
+def test_best_constant_cost_is_the_minimum():
+    rng = np.random.default_rng(1)
+    maps = {"a": rng.random((8, 8, 1)).astype(np.float32)}
+    dataset = dataset_from_arrays(maps, {"p": ("a", [(0, 0), (1, 1), (2, 2), (2, 3), (3, 4), (4, 4)])})
+    config = NavigationConfig(bucket=8, batch=1)
+    prepared = prepare_maps(dataset, 8)
+    cost, nll = best_constant_cost(prepared, config)
+    for other in (cost * 0.8, cost * 1.25):
+        assert negative_log_likelihood(ConstantCost(jnp.asarray(other, jnp.float32)), prepared, config)[0] > nll - 1e-6
+    assert math.isfinite(cost) and cost > 0
+
+
+def test_bad_settings_and_data_are_refused():
+    with pytest.raises(InputError, match="model must be one of conv, mlp, linear"):
+        NavigationConfig(model="resnet")
+    with pytest.raises(InputError, match="connectivity must be 4 or 8"):
+        NavigationConfig(connectivity=6)
+    with pytest.raises(InputError, match="discount"):
+        NavigationConfig(discount=1.5)
+    with pytest.raises(InputError, match="optax optimiser"):
+        NavigationConfig(optimiser="nonsense")
+    maps = {"a": np.zeros((4, 4, 1), np.float32)}
+    four = dataset_from_arrays(maps, {"p": ("a", [(0, 0), (0, 1)])}, connectivity=4)
+    with pytest.raises(InputError, match="4-connectivity, the config asks for 8"):
+        fit_navigation(four, None, NavigationConfig())
