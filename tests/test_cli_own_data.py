@@ -1,0 +1,160 @@
+"""deepirl train --data, predict --map, evaluate --data, forecast and town: a user's own maps and paths
+from the command line, and the errors bad data gets."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from deepirl.cli import main
+from deepirl.navigation.network import load_cost_network
+
+QUICK = ["--epochs", "2", "--batch", "2"]
+
+
+def write_user_data(directory: Path, rows: list[tuple], *, maps: dict[str, np.ndarray] | None = None) -> Path:
+    """A dataset written by hand, as a user would: maps/NAME.npy and paths.csv."""
+    (directory / "maps").mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    maps = maps or {"street": rng.random((20, 30, 3)).astype(np.float32), "park": rng.random((20, 30, 3)).astype(np.float32)}
+    for name, features in maps.items():
+        np.save(directory / "maps" / f"{name}.npy", features)
+    with open(directory / "paths.csv", "w", newline="") as file:
+        writer = csv.writer(file)
+        writer.writerow(["path", "map", "row", "col"])
+        writer.writerows(rows)
+    return directory
+
+
+def diagonal_rows(path: str, map_name: str, start: tuple[int, int], steps: int) -> list[tuple]:
+    return [(path, map_name, start[0] + i, start[1] + i) for i in range(steps + 1)]
+
+
+@pytest.fixture(scope="module")
+def town_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("own")
+    data = root / "town"
+    assert main(["town", "--out", str(data), "--maps", "4", "--paths", "3", "--size", "16", "--seed", "5"]) == 0
+    run = root / "run"
+    assert main(["train", "--data", str(data), "--out", str(run), "--val-fraction", "0.25", *QUICK]) == 0
+    return data, run
+
+
+def test_town_writes_the_own_data_format(town_run):
+    data, _ = town_run
+    assert sorted(p.name for p in (data / "maps").iterdir()) == [f"town00{i}.npy" for i in range(4)]
+    assert (data / "channels.txt").read_text().split() == ["road", "pavement", "grass", "rough", "building", "slope"]
+    with open(data / "paths.csv", newline="") as file:
+        rows = list(csv.DictReader(file))
+    assert list(rows[0]) == ["path", "map", "row", "col"] and len({row["path"] for row in rows}) == 12
+    assert np.load(data / "true_cost" / "town000.npy").shape == (16, 16)
+    assert json.loads((data / "town.json").read_text())["maps"] == 4
+
+
+def test_train_writes_a_run_and_reports_it(town_run, capsys):
+    data, run = town_run
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["epochs_run"] == 2 and 1 <= metrics["best_epoch"] <= 2
+    assert metrics["val_nll"] is not None and metrics["constant_val_nll"] is not None
+    assert metrics["validation"].startswith("1 map ") and metrics["train"].startswith("3 maps")
+    assert json.loads((run / "run.json").read_text())["navigation"]["epochs"] == 2
+    assert {Path(p).name for p in metrics["pictures"]} >= {"nll.png"} and len(metrics["pictures"]) == 2
+    assert all(Path(p).stat().st_size > 0 for p in metrics["pictures"])
+    # The same command again reports the finished run; a different one is refused without --overwrite.
+    assert main(["train", "--data", str(data), "--out", str(run), "--val-fraction", "0.25", *QUICK]) == 0
+    assert "already holds this run, complete" in capsys.readouterr().err
+    assert main(["train", "--data", str(data), "--out", str(run), "--val-fraction", "0.25", "--epochs", "3", "--batch", "2"]) == 1
+    assert "holds another run (navigation.epochs: 2 there, 3 here" in capsys.readouterr().err
+
+
+def test_predict_evaluate_and_forecast_read_the_model(town_run, tmp_path, capsys):
+    data, run = town_run
+    network = load_cost_network(run / "model")
+    features = np.load(data / "maps" / "town001.npy")
+    out = tmp_path / "reward.npy"
+    assert main(["predict", "--model", str(run / "model"), "--map", str(data / "maps" / "town001.npy"),
+                 "--out", str(out), "--png", str(tmp_path / "cost.png")]) == 0
+    np.testing.assert_allclose(np.load(out), -np.asarray(network(features)), rtol=1e-6)
+    assert (tmp_path / "cost.png").stat().st_size > 0
+
+    scores_file = tmp_path / "scores.json"
+    assert main(["evaluate", "--model", str(run / "model"), "--data", str(data), "--out", str(scores_file)]) == 0
+    printed = capsys.readouterr().out
+    assert "NLL per move" in printed and "MHD most likely" in printed
+    scores = json.loads(scores_file.read_text())
+    for side in ("learned", "constant"):
+        assert scores[side]["paths"] == 12 and scores[side]["nll_per_move"] > 0
+        assert scores[side]["hausdorff_most_likely"] >= 0 and scores[side]["hausdorff_sampled"] >= 0
+    assert scores["constant"]["cost"] == json.loads((run / "metrics.json").read_text())["constant_cost"]
+
+    picture = tmp_path / "forecast.png"
+    assert main(["forecast", "--model", str(run / "model"), "--map", str(data / "maps" / "town001.npy"),
+                 "--start", "1", "1", "--goal", "14", "14", "--out", str(picture), "--npy", str(tmp_path / "f.npy")]) == 0
+    forecast = np.load(tmp_path / "f.npy")
+    assert forecast.shape == (16, 16) and forecast[1, 1] >= 1.0 - 1e-6 and forecast[14, 14] == 0.0
+    assert picture.stat().st_size > 0
+    assert main(["forecast", "--model", str(run / "model"), "--map", str(data / "maps" / "town001.npy"),
+                 "--start", "1", "1", "--goal", "16", "3", "--out", str(picture)]) == 1
+    assert "--goal (16, 3) is off the map of 16 x 16 cells" in capsys.readouterr().err
+
+
+def test_a_users_own_map_and_paths_train_with_no_other_flag(tmp_path, capsys):
+    """The issue's new user: maps of 20 x 30 cells and 3 channels, 12 paths as (row, col) cells."""
+    rows = []
+    for i in range(6):
+        rows += diagonal_rows(f"s{i}", "street", (i, 2 * i), 10)
+        rows += diagonal_rows(f"p{i}", "park", (i + 2, i), 8)
+    data = write_user_data(tmp_path / "data", rows)
+    run = tmp_path / "run"
+    assert main(["train", "--data", str(data), "--out", str(run), "--epochs", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "held-out NLL/move" in out and f"-> {run}/metrics.json" in out
+    assert load_cost_network(run / "model").channels == 3
+
+
+@pytest.mark.parametrize("rows, message", [
+    ([("a", "nowhere", 0, 0), ("a", "nowhere", 1, 1)], r"paths.csv line 2: map 'nowhere' is not in .*known maps: 'park', 'street'"),
+    ([("a", "street", 0, 0), ("a", "street", 20, 1)], r"paths.csv line 3 \(path 'a'\): cell \(row 20, col 1\) is off map 'street', which is 20×30"),
+    ([("a", "street", 0, 0)], r"paths.csv line 2.*one cell"),
+    ([("a", "street", 0, 0), ("a", "street", 0, 3)], r"path 'a' step 1.*--fill-gaps"),
+    ([("a", "street", 0, 0), ("a", "street", 0, 0), ("a", "street", 1, 1)], r"path 'a'.*--drop-repeats"),
+])
+def test_bad_paths_are_refused_naming_file_and_line(tmp_path, capsys, rows, message):
+    data = write_user_data(tmp_path / "data", rows)
+    assert main(["train", "--data", str(data), "--out", str(tmp_path / "run"), "--val-fraction", "0", *QUICK]) == 1
+    error = capsys.readouterr().err
+    assert error.startswith("deepirl: error:") and len(error.strip().splitlines()) == 1
+    import re
+
+    assert re.search(message, error), error
+    assert not (tmp_path / "run").exists()
+
+
+def test_gaps_and_repeats_are_repaired_on_request(tmp_path, capsys):
+    rows = [("a", "street", 0, 0), ("a", "street", 0, 0), ("a", "street", 0, 4), ("a", "street", 1, 5)]
+    data = write_user_data(tmp_path / "data", rows)
+    run = tmp_path / "run"
+    assert main(["train", "--data", str(data), "--out", str(run), "--val-fraction", "0", "--fill-gaps", "--drop-repeats",
+                 *QUICK]) == 0
+    err = capsys.readouterr().err
+    assert "gaps filled 1" in err and "cells added 3" in err and "repeats dropped 1" in err
+    assert json.loads((run / "metrics.json").read_text())["repairs"] == {"gaps_filled": 1, "cells_added": 3, "repeats_dropped": 1}
+
+
+def test_options_of_the_other_mode_are_refused(town_run, tmp_path, capsys):
+    data, run = town_run
+    assert main(["train", "--data", str(data), "--env", "objectworld", "--out", str(tmp_path / "x")]) == 2
+    assert "--env applies to benchmark runs (--env), not to --data" in capsys.readouterr().err
+    assert main(["train", "--data", str(data), "--size", "8", "--out", str(tmp_path / "x")]) == 2
+    assert "--size applies to benchmark runs" in capsys.readouterr().err
+    assert main(["train", "--out", str(tmp_path / "x"), "--env", "objectworld"]) == 2
+    assert "the following arguments are required: --seed, --features, --demos" in capsys.readouterr().err
+    assert main(["predict", "--model", str(run / "model"), "--features", str(data / "maps" / "town000.npy"),
+                 "--out", str(tmp_path / "r.npy")]) == 1
+    assert "is a cost model of deepirl train --data: pass --map FILE" in capsys.readouterr().err
+    assert main(["evaluate", "--model", str(run / "model"), "--env", "objectworld", "--seed", "0"]) == 1
+    assert "pass --data DIR" in capsys.readouterr().err
