@@ -158,3 +158,19 @@ def test_options_of_the_other_mode_are_refused(town_run, tmp_path, capsys):
     assert "is a cost model of deepirl train --data: pass --map FILE" in capsys.readouterr().err
     assert main(["evaluate", "--model", str(run / "model"), "--env", "objectworld", "--seed", "0"]) == 1
     assert "pass --data DIR" in capsys.readouterr().err
+
+
+def test_an_interrupted_run_resumes_from_its_checkpoint(town_run, tmp_path, capsys):
+    data, _ = town_run
+    run = tmp_path / "run"
+    command = ["train", "--data", str(data), "--out", str(run), "--val-fraction", "0.25", *QUICK]
+    assert main(command) == 0
+    first = json.loads((run / "metrics.json").read_text())
+    (run / "metrics.json").unlink()  # as if stopped after the last epoch, before the end
+    capsys.readouterr()
+    assert main(command) == 0
+    assert "unfinished: resuming after epoch 2" in capsys.readouterr().err
+    again = json.loads((run / "metrics.json").read_text())
+    assert [r["val_nll"] for r in again["history"]] == [r["val_nll"] for r in first["history"]]
+    assert main([*command, "--overwrite"]) == 0  # --overwrite deletes the checkpoint too and trains afresh
+    assert "resuming" not in capsys.readouterr().err

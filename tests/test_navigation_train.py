@@ -137,3 +137,19 @@ def test_bad_settings_and_data_are_refused():
     four = dataset_from_arrays(maps, {"p": ("a", [(0, 0), (0, 1)])}, connectivity=4)
     with pytest.raises(InputError, match="4-connectivity, the config asks for 8"):
         fit_navigation(four, None, NavigationConfig())
+
+
+def test_an_interrupted_fit_resumes_to_the_same_result(towns, tmp_path):
+    train, val = towns.dataset.select_maps(list(towns.dataset.maps)[:5]).split(0.4, seed=2)
+    config = NavigationConfig(epochs=4, batch=2)
+    whole = fit_navigation(train, val, config, progress=False)
+    directory = tmp_path / "checkpoint"
+    fit_navigation(train, val, dataclasses.replace(config, epochs=2), progress=False, checkpoint_dir=directory)
+    resumed = fit_navigation(train, val, config, progress=False, checkpoint_dir=directory)
+    assert [r["val_nll"] for r in resumed.history] == [r["val_nll"] for r in whole.history]
+    assert resumed.best_epoch == whole.best_epoch
+    features = next(iter(val.maps.values()))
+    np.testing.assert_array_equal(np.asarray(resumed.network(features)), np.asarray(whole.network(features)))
+    # Another fit's checkpoint is refused, not overwritten.
+    with pytest.raises(InputError, match="checkpoint of another fit"):
+        fit_navigation(train, val, dataclasses.replace(config, learning_rate=0.02), progress=False, checkpoint_dir=directory)

@@ -27,7 +27,7 @@ from .run_directory import config_differences
 
 #: Files and directories ``deepirl train --data`` writes in RUN (``--overwrite`` deletes these only).
 DATA_RUN_FILES = ("run.json", "metrics.json")
-DATA_RUN_DIRECTORIES = ("model", "pictures")
+DATA_RUN_DIRECTORIES = ("model", "pictures", "checkpoint")
 #: Held-out maps drawn in RUN/pictures.
 PICTURED_MAPS = 3
 #: The benchmark options that make no sense with --data, by dest.
@@ -125,7 +125,8 @@ def _prepare_out(out: Path, run_config: dict[str, Any], overwrite: bool) -> str:
             raise InputError(f"--out {out} holds another run ({differences}); pass --overwrite to replace it, or choose another --out")
         if (out / "metrics.json").exists():
             return "complete"
-    return "new"  # the same run, unfinished: trained again from the start
+        return "unfinished"  # the same run, interrupted: it resumes from its checkpoint
+    return "new"
 
 
 def _picture_maps(validation: Any, train: Any) -> tuple[Any, str]:
@@ -211,6 +212,12 @@ def train_on_data(args: argparse.Namespace) -> int:
         print(f"deepirl train: {args.out} already holds this run, complete; not training again (--overwrite retrains)", file=sys.stderr)
         print(_summary_line(metrics, args.out))
         return 0
+    if state == "unfinished":
+        from ..navigation.checkpoints import CHECKPOINT_RECORD
+
+        record = args.out / "checkpoint" / CHECKPOINT_RECORD
+        done = len(read_json(record, what="checkpoint record").get("history", [])) if record.exists() else 0
+        print(f"deepirl train: {args.out} holds this run, unfinished: resuming after epoch {done}", file=sys.stderr)
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / "run.json", run_config)
     held_out = "no held-out maps" if validation is None else f"held out: {validation.summary()}"
@@ -219,7 +226,7 @@ def train_on_data(args: argparse.Namespace) -> int:
     print(f"deepirl train: navigation: {fields}", file=sys.stderr)
 
     with reported_warnings() as warning_lines:
-        result = fit_navigation(train, validation, config, progress=None)
+        result = fit_navigation(train, validation, config, progress=None, checkpoint_dir=args.out / "checkpoint")
     metadata = {
         "kind": "navigation", "channels": list(train.channels), "navigation": dataclasses.asdict(config),
         "constant_cost": result.constant_cost, "data": str(args.data),

@@ -23,10 +23,12 @@ number fitted on the training paths) is the yardstick every report stands beside
 from __future__ import annotations
 
 import math
+import os
 import time
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import equinox as eqx
@@ -39,6 +41,7 @@ from ..errors import InputError, NotConvergedWarning
 from ..mdp import float_dtype
 from ..progress import StatusLine, duration, gauge, is_terminal
 from ..validation import check_int, check_real, set_frozen
+from .checkpoints import fit_fingerprint, read_fit_checkpoint, write_fit_checkpoint
 from .data import Dataset
 from .moves import check_connectivity
 from .network import KINDS, CostNetwork, build_cost_network, channel_statistics, pad_map, trainable, weight_decay
@@ -358,12 +361,16 @@ def fit_navigation(
     config: NavigationConfig = NavigationConfig(),
     *,
     progress: bool | None = None,
+    checkpoint_dir: str | os.PathLike | None = None,
 ) -> NavigationResult:
     """Learn a cost network from ``train``'s paths; ``validation``'s (whole maps held out) drive early
     stopping and the choice of the returned epoch. Without ``validation`` the last epoch is returned.
 
     Reproducible from ``config.seed``. Solves that hit ``max_iter`` issue one
     :class:`~deepirl.NotConvergedWarning`; diverging solves raise :class:`~deepirl.DivergedError`.
+    With ``checkpoint_dir`` the fit saves its state after every epoch and, started again on the same
+    data and settings, resumes from there (:mod:`deepirl.navigation.checkpoints`); the result is the
+    one an uninterrupted fit gives.
     """
     if not isinstance(config, NavigationConfig):
         raise InputError(f"config must be a NavigationConfig, got {type(config).__name__}")
@@ -390,9 +397,21 @@ def fit_navigation(
 
     history: list[dict[str, float]] = []
     best = (math.inf, 0, params)
-    converged, stopped_early = True, False
+    converged, stopped_early, first_epoch = True, False, 1
+    directory = None if checkpoint_dir is None else Path(checkpoint_dir)
+    fingerprint = fit_fingerprint(train, validation, config)
+    if directory is not None:
+        restored = read_fit_checkpoint(directory, (params, opt_state, params), fingerprint)
+        if restored is not None:
+            (params, opt_state, best_params), record = restored
+            history, converged, stopped_early = record["history"], record["converged"], record["stopped_early"]
+            best = (math.inf if record["best_score"] is None else record["best_score"], record["best_epoch"], best_params)
+            rng.bit_generator.state = record["rng"]
+            first_epoch = len(history) + 1
     bar = _EpochProgress(config.epochs, progress)
-    for epoch in range(1, config.epochs + 1):
+    for epoch in range(first_epoch, config.epochs + 1):
+        if stopped_early:
+            break
         epoch_started = time.perf_counter()
         batches = _batches(train_maps, config.batch, rng)
         total, moves = 0.0, 0
@@ -418,7 +437,11 @@ def fit_navigation(
             best = (score, epoch, params)
         elif config.patience and val_maps and epoch - best[1] >= config.patience:
             stopped_early = True
-            break
+        if directory is not None:
+            write_fit_checkpoint(directory, (params, opt_state, best[2]), {
+                "fingerprint": fingerprint, "history": history, "converged": converged, "stopped_early": stopped_early,
+                "best_score": best[0], "best_epoch": best[1], "rng": rng.bit_generator.state,
+            })
     bar.close()
 
     constant, constant_train = best_constant_cost(train_maps, config)
