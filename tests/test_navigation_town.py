@@ -104,8 +104,8 @@ def test_true_cost_table_and_order():
     f[1, np.arange(5), np.arange(5)] = 1.0
     f[1, :, SLOPE_CHANNEL] = 0.5
     cost = true_cost(f)
-    np.testing.assert_allclose(cost[0], [4.0, 2.5, 3.0, 5.0, 30.0])
-    np.testing.assert_allclose(cost[1], [5.0, 3.5, 4.0, 6.0, 30.0])  # no slope term on a building
+    np.testing.assert_allclose(cost[0], [9.0, 6.0, 7.0, 12.0, 40.0])
+    np.testing.assert_allclose(cost[1], [11.0, 8.0, 9.0, 14.0, 40.0])  # no slope term on a building
     assert cost[0, PAVEMENT] < cost[0, GRASS] < cost[0, ROAD] < cost[0, ROUGH] < cost[0, BUILDING]
     with pytest.raises(InputError, match="6 channels"):
         true_cost(np.zeros((3, 3, 5)))

@@ -40,13 +40,13 @@ class TrueTownCost(eqx.Module):
 
 @pytest.fixture(scope="module")
 def towns():
-    return town_dataset(16, 6, seed=0, config=TownConfig(height=32, width=32))
+    return town_dataset(20, 8, seed=0, config=TownConfig(height=32, width=32))
 
 
 @pytest.fixture(scope="module")
 def fitted(towns):
     train, val = towns.dataset.split(0.25, seed=0)
-    config = NavigationConfig(epochs=15, batch=4)
+    config = NavigationConfig(epochs=20, batch=4)
     return train, val, config, fit_navigation(train, val, config, progress=False)
 
 

@@ -1,1 +1,31 @@
-"""Own maps and demonstrated paths: the goal-conditioned navigation model (SPEC §14, docs/own-data.md)."""
+"""Own maps and demonstrated paths: the goal-conditioned navigation model (SPEC §14, docs/own-data.md).
+
+The modules, from the bottom: :mod:`.moves` (8 or 4 neighbours, no staying), :mod:`.data` (the DATA/
+format: maps, paths.csv, channels.txt; building the same from Python), :mod:`.planner` (goal-
+conditioned soft value iteration, the policy, expected visitation, the paths' likelihood and its
+gradient, most likely and sampled paths, the modified Hausdorff distance), :mod:`.network` (cost
+networks c >= 0), :mod:`.train` (the fit), :mod:`.checkpoints`, :mod:`.evaluate` (the scores),
+:mod:`.figures`, :mod:`.town` and :mod:`.example` (the synthetic towns that ship).
+
+The names a user needs are here::
+
+    from deepirl import navigation
+    data = navigation.load_dataset("DATA")                  # or navigation.dataset_from_arrays(maps, paths)
+    train, val = data.split(0.2, seed=0)                    # whole maps held out
+    result = navigation.fit_navigation(train, val, navigation.NavigationConfig())
+    cost = result.network(data.maps["street"])              # [H, W], >= 0; the reward is -cost
+"""
+
+from .data import Dataset, DemoPath, dataset_from_arrays, load_dataset, load_map, write_dataset
+from .evaluate import evaluate_dataset, path_scores
+from .example import town_dataset
+from .network import load_cost_network, save_cost_network
+from .planner import expected_visitation, goal_values, modified_hausdorff, most_likely_path, sample_paths
+from .train import NavigationConfig, NavigationResult, fit_navigation
+
+__all__ = [
+    "Dataset", "DemoPath", "dataset_from_arrays", "load_dataset", "load_map", "write_dataset",
+    "NavigationConfig", "NavigationResult", "fit_navigation", "evaluate_dataset", "path_scores",
+    "load_cost_network", "save_cost_network", "goal_values", "expected_visitation", "most_likely_path",
+    "sample_paths", "modified_hausdorff", "town_dataset",
+]

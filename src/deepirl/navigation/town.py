@@ -67,18 +67,19 @@ ROAD, PAVEMENT, GRASS, ROUGH, BUILDING = range(5)
 #: Index of the slope channel in :attr:`Town.features`.
 SLOPE_CHANNEL = 5
 
-#: The base true cost of one cell of each terrain (for a pedestrian). Every passable cost exceeds
-#: the entropy of the moves (log 8 = 2.08): a walker then heads for its goal instead of wandering,
-#: and soft value iteration converges quickly at any discount (SPEC §14; docs/own-data.md).
+#: The base true cost of one cell of each terrain (for a pedestrian). Every passable cost is well
+#: above the entropy of the moves (log 8 = 2.08): with discount gamma a walker L moves from its goal
+#: heads for it only while c L < (c - log 8) / (1 - gamma), about L < 65 moves for c = 6 and gamma =
+#: 0.99 (docs/own-data.md, "Discount and distance"); cheaper cells would make distant walkers wander.
 TRUE_COST: Mapping[str, float] = {
-    "road": 4.0,  # crossing allowed, but costly
-    "pavement": 2.5,  # cheapest
-    "grass": 3.0,
-    "rough": 5.0,
-    "building": 30.0,  # effectively impassable, but finite
+    "road": 9.0,  # crossing allowed, but costly
+    "pavement": 6.0,  # cheapest
+    "grass": 7.0,
+    "rough": 12.0,
+    "building": 40.0,  # effectively impassable, but finite
 }
 #: Added cost per unit of slope on every non-building cell.
-SLOPE_COST = 2.0
+SLOPE_COST = 4.0
 
 #: An RGB colour (0..255) per terrain, in :data:`TERRAINS` order, for figures.
 TERRAIN_COLOURS: tuple[tuple[int, int, int], ...] = (

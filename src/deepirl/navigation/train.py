@@ -67,10 +67,11 @@ class NavigationConfig:
     * ``bucket`` — map sides are padded up to a multiple of it (fewer compilations; more padding).
     * ``tol``, ``max_iter`` — the soft value iteration's stopping rule (nats) and sweep cap;
       ``visitation_tol`` — the adjoint propagation's (relative mass).
-    * ``initial_cost`` — the cost the untrained network predicts on average (its output bias); None:
-      ``log K + 1`` for ``K`` moves. Costs below the moves' entropy ``log K`` make soft values
-      positive, so walkers wander instead of heading for the goal and every solve takes ~1/(1 - gamma)
-      sweeps; starting above it keeps the first epochs as fast as the last.
+    * ``initial_cost`` — the cost the untrained network predicts for a cell of average features (its
+      output bias); None: the best constant cost of the training paths, so training starts from the
+      yardstick it is compared with. (Costs below the moves' entropy ``log K`` would make soft values
+      positive: walkers wander instead of heading for the goal and every solve takes ~1/(1 - gamma)
+      sweeps.)
     * ``seed`` — the network's initialisation and the order of the batches.
     """
 
@@ -273,10 +274,11 @@ class ConstantCost(eqx.Module):
         return jnp.full(features.shape[:-1], self.cost, features.dtype)
 
 
-def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig, *, low: float = 1e-3,
-                       high: float = 30.0, evaluations: int = 24) -> tuple[float, float]:
+def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig, *, low: float = 0.05,
+                       high: float = 100.0, evaluations: int = 16) -> tuple[float, float]:
     """``(c, NLL per move)``: the constant cost of least NLL on ``prepared``'s paths, by golden-section
-    search over ``log c`` in ``[low, high]`` (the NLL of a constant cost is smooth in ``c``)."""
+    search over ``log c`` in ``[low, high]`` (the NLL of a constant cost is smooth in ``c``; 16
+    evaluations locate it to about 2 % of ``c``)."""
     def nll(log_cost: float) -> float:
         return negative_log_likelihood(ConstantCost(jnp.asarray(math.exp(log_cost), float_dtype())), prepared, config)[0]
 
@@ -344,13 +346,12 @@ class _EpochProgress:
             self.line.end()
 
 
-def _initial_network(train: list[PreparedMap], config: NavigationConfig, num_channels: int) -> CostNetwork:
+def _initial_network(train: list[PreparedMap], config: NavigationConfig, num_channels: int, cost: float) -> CostNetwork:
     """The untrained network: standardised with the training maps' statistics, its output bias set so
-    that the cost of a cell of average features is ``initial_cost`` (softplus(b) = c)."""
+    that the cost of a cell of average features is ``cost`` (softplus(b) = c)."""
     mean, std = channel_statistics([item.features for item in train], [item.valid for item in train])
     network = build_cost_network(config.model, num_channels, hidden=config.hidden, mean=mean, std=std,
                                  key=jax.random.key(config.seed), dtype=float_dtype())
-    cost = math.log(config.connectivity) + 1.0 if config.initial_cost is None else config.initial_cost
     bias = math.log(math.expm1(cost))  # the inverse of softplus
     return eqx.tree_at(lambda net: net.biases[-1], network, jnp.full_like(network.biases[-1], bias))
 
@@ -387,7 +388,9 @@ def fit_navigation(
     if validation is not None and not val_maps:
         raise InputError("the validation data has no paths")
 
-    network = _initial_network(train_maps, config, train.num_channels)
+    constant, constant_train = best_constant_cost(train_maps, config)
+    initial = constant if config.initial_cost is None else config.initial_cost
+    network = _initial_network(train_maps, config, train.num_channels, initial)
     params, static = eqx.partition(network, trainable(network))
     optimiser = getattr(optax, config.optimiser)(config.learning_rate)
     opt_state = optimiser.init(params)
@@ -444,7 +447,6 @@ def fit_navigation(
             })
     bar.close()
 
-    constant, constant_train = best_constant_cost(train_maps, config)
     constant_val = (negative_log_likelihood(ConstantCost(jnp.asarray(constant, dtype)), val_maps, config)[0]
                     if val_maps else None)
     if not converged:
