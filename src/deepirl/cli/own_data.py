@@ -226,7 +226,7 @@ def train_on_data(args: argparse.Namespace) -> int:
     print(f"deepirl train: navigation: {fields}", file=sys.stderr)
 
     with reported_warnings() as warning_lines:
-        result = fit_navigation(train, validation, config, progress=None, checkpoint_dir=args.out / "checkpoint")
+        result = fit_navigation(train, validation, config, progress=True, checkpoint_dir=args.out / "checkpoint")
     metadata = {
         "kind": "navigation", "channels": list(train.channels), "navigation": dataclasses.asdict(config),
         "constant_cost": result.constant_cost, "data": str(args.data),

@@ -321,11 +321,12 @@ class NavigationResult:
 
 
 class _EpochProgress:
-    """One line per epoch: redrawn in place on a terminal, whole flushed lines in a log."""
+    """The fit's bar: redrawn in place on a terminal; forced on (``enabled=True``) off a terminal, one
+    flushed line per epoch; None shows it on a terminal only, as :class:`deepirl.progress.FitProgress`."""
 
     def __init__(self, total: int, enabled: bool | None):
         self.total, self.line, self.start = total, StatusLine(), time.perf_counter()
-        self.enabled = True if enabled is None else enabled
+        self.enabled = is_terminal(self.line.stream) if enabled is None else enabled
         self.terminal = is_terminal(self.line.stream)
 
     def update(self, epoch: int, step: int, steps: int, train_nll: float, val_nll: float | None, *,
