@@ -14,3 +14,5 @@ echo "== a fit: 1000 DeepIRL iterations on 32x32 Objectworld"
 timeout 60 python bench/fit_speed.py --worlds 3 --features continuous --cpu-threads all
 echo "== issue 14: the visitation's stopping rule before and after"
 (cd bench && timeout 90 python stopping_rules.py --sizes 32 512 1024 --steps 10 --out "../$OUT/stopping_rules.json")
+echo "== own maps and paths: one training epoch, 1000 paths on 250 maps of 64x64"
+timeout 120 python bench/navigation_speed.py --headline-only --epochs 3 || echo "navigation bench failed or timed out"
