@@ -122,6 +122,11 @@ def test_best_constant_cost_is_the_minimum():
     for other in (cost * 0.8, cost * 1.25):
         assert negative_log_likelihood(ConstantCost(jnp.asarray(other, jnp.float32)), prepared, config)[0] > nll - 1e-6
     assert math.isfinite(cost) and cost > 0
+    # With discount 1 a constant cost below the moves' entropy has no finite likelihood (the solve
+    # diverges): the search treats it as infinitely bad instead of failing.
+    undiscounted = dataclasses.replace(config, discount=1.0)
+    cost_one, nll_one = best_constant_cost(prepared, undiscounted)
+    assert cost_one > math.log(8) and math.isfinite(nll_one)
 
 
 def test_bad_settings_and_data_are_refused():

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..errors import InputError, NotConvergedWarning
+from ..errors import DivergedError, InputError, NotConvergedWarning
 from ..mdp import float_dtype
 from ..progress import StatusLine, duration, gauge, is_terminal
 from ..validation import check_int, check_real, set_frozen
@@ -280,7 +280,10 @@ def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig
     search over ``log c`` in ``[low, high]`` (the NLL of a constant cost is smooth in ``c``; 16
     evaluations locate it to about 2 % of ``c``)."""
     def nll(log_cost: float) -> float:
-        return negative_log_likelihood(ConstantCost(jnp.asarray(math.exp(log_cost), float_dtype())), prepared, config)[0]
+        try:
+            return negative_log_likelihood(ConstantCost(jnp.asarray(math.exp(log_cost), float_dtype())), prepared, config)[0]
+        except DivergedError:  # discount 1 and a cost below the moves' entropy: no finite likelihood
+            return math.inf
 
     ratio = (math.sqrt(5) - 1) / 2
     a, b = math.log(low), math.log(high)
