@@ -158,3 +158,19 @@ def test_an_interrupted_fit_resumes_to_the_same_result(towns, tmp_path):
     # Another fit's checkpoint is refused, not overwritten.
     with pytest.raises(InputError, match="checkpoint of another fit"):
         fit_navigation(train, val, dataclasses.replace(config, learning_rate=0.02), progress=False, checkpoint_dir=directory)
+
+
+def test_maps_of_different_sizes_share_buckets_and_train_together():
+    rng = np.random.default_rng(3)
+    sizes = {"a": (17, 20), "b": (20, 30), "c": (25, 18), "d": (9, 9)}
+    maps = {name: rng.random((*shape, 2)).astype(np.float32) for name, shape in sizes.items()}
+    paths = {f"{name}{k}": (name, [(k, 0), (k + 1, 1), (k + 2, 2), (k + 3, 3)]) for name in sizes for k in range(3)}
+    dataset = dataset_from_arrays(maps, paths)
+    prepared = prepare_maps(dataset, 16)
+    assert {item.name: item.valid.shape for item in prepared} == {"a": (32, 32), "b": (32, 32), "c": (32, 32), "d": (16, 16)}
+    for item in prepared:  # the padding is outside the map: never valid
+        assert item.valid.sum() == np.prod(sizes[item.name])
+    result = fit_navigation(dataset, None, NavigationConfig(epochs=2, batch=2, bucket=16), progress=False)
+    assert len(result.history) == 2 and all(math.isfinite(r["train_nll"]) for r in result.history)
+    for name, features in maps.items():  # the network works on each map at its own size
+        assert result.network(features).shape == sizes[name]
