@@ -46,7 +46,12 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group(
         "own maps and paths (--data DIR: maps/NAME.npy|npz|png|tif, paths.csv, channels.txt; docs/own-data.md)"
     )
-    group.add_argument("--data", type=Path, default=None, metavar="DIR", help="train on your own maps and paths")
+    group.add_argument("--data", type=Path, default=None, metavar="DIR",
+                       help="train on your own maps and paths; with it, --discount is the soft values' gamma (default "
+                       f"{default.discount}), --model conv|mlp|linear (default {default.model}), --hidden (default "
+                       f"{' '.join(map(str, default.hidden))}), --lr (default {default.learning_rate}), --weight-decay "
+                       f"(default {default.weight_decay}), --optimiser (default {default.optimiser}) and --max-iter "
+                       f"(default {default.max_iter}) set the network and its solves")
     group.add_argument("--val", type=Path, default=None, metavar="DIR",
                        help="held-out maps and paths for early stopping (default: --val-fraction of DIR's maps)")
     group.add_argument("--val-fraction", type=float, default=0.2, metavar="F",
