@@ -274,14 +274,31 @@ class ConstantCost(eqx.Module):
         return jnp.full(features.shape[:-1], self.cost, features.dtype)
 
 
+def _search_sample(prepared: Sequence[PreparedMap], max_paths: int, seed: int) -> list[PreparedMap]:
+    """Whole maps, in an order drawn from ``seed``, until they hold ``max_paths`` paths (all if fewer)."""
+    order = np.random.default_rng(seed).permutation(len(prepared))
+    chosen, paths = [], 0
+    for index in order:
+        if paths >= max_paths:
+            break
+        chosen.append(prepared[index])
+        paths += sum(goal.paths for goal in prepared[index].goals)
+    return chosen
+
+
 def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig, *, low: float = 0.05,
-                       high: float = 100.0, evaluations: int = 16) -> tuple[float, float]:
-    """``(c, NLL per move)``: the constant cost of least NLL on ``prepared``'s paths, by golden-section
-    search over ``log c`` in ``[low, high]`` (the NLL of a constant cost is smooth in ``c``; 16
-    evaluations locate it to about 2 % of ``c``)."""
-    def nll(log_cost: float) -> float:
+                       high: float = 100.0, evaluations: int = 16, max_paths: int = 128) -> tuple[float, float]:
+    """``(c, NLL per move)``: the constant cost of least NLL on ``prepared``'s paths, and its NLL on all
+    of them. Golden-section search over ``log c`` in ``[low, high]`` (the NLL of a constant cost is
+    smooth in ``c``; 16 evaluations locate it to about 2 % of ``c``), on whole maps holding at least
+    ``max_paths`` paths (drawn by ``config.seed``) — one constant is well determined by a hundred
+    paths, and the search then costs a fraction of an epoch on large datasets."""
+    sample = _search_sample(prepared, max_paths, config.seed)
+
+    def nll(log_cost: float, maps: Sequence[PreparedMap] = sample) -> float:
+        cost = ConstantCost(jnp.asarray(math.exp(log_cost), float_dtype()))
         try:
-            return negative_log_likelihood(ConstantCost(jnp.asarray(math.exp(log_cost), float_dtype())), prepared, config)[0]
+            return negative_log_likelihood(cost, maps, config)[0]
         except DivergedError:  # discount 1 and a cost below the moves' entropy: no finite likelihood
             return math.inf
 
@@ -299,7 +316,7 @@ def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig
             d = a + ratio * (b - a)
             fd = nll(d)
     best = c if fc <= fd else d
-    return math.exp(best), min(fc, fd)
+    return math.exp(best), (min(fc, fd) if len(sample) == len(prepared) else nll(best, prepared))
 
 
 # --- the fit -----------------------------------------------------------------------------------------------
