@@ -77,6 +77,10 @@ def test_training_is_reproducible_and_stops_early(towns):
     config = NavigationConfig(epochs=3, batch=2, seed=3)
     first, again = (fit_navigation(train, val, config, progress=False) for _ in range(2))
     assert [r["val_nll"] for r in first.history] == [r["val_nll"] for r in again.history]
+    side_by_side = fit_navigation(train, val, dataclasses.replace(config, goal_solves="vmap"), progress=False)
+    one_by_one = fit_navigation(train, val, dataclasses.replace(config, goal_solves="map"), progress=False)
+    np.testing.assert_allclose([r["val_nll"] for r in side_by_side.history], [r["val_nll"] for r in one_by_one.history],
+                               rtol=1e-4)
     other = fit_navigation(train, val, dataclasses.replace(config, seed=4), progress=False)
     assert other.history[0]["train_nll"] != first.history[0]["train_nll"]
     # A learning rate so large that the held-out NLL gets worse: patience stops the run.
@@ -101,8 +105,8 @@ def test_batching_padding_and_goal_sharing_change_nothing():
     base = NavigationConfig(bucket=1, batch=1)
     reference, moves, converged = negative_log_likelihood(cost, prepare_maps(dataset, 1), base)
     assert moves == 3 + 3 + 1 + 4 and converged
-    for bucket, batch in ((16, 1), (16, 2), (4, 3)):
-        config = dataclasses.replace(base, bucket=bucket, batch=batch)
+    for bucket, batch, solves in ((16, 1, "map"), (16, 2, "vmap"), (16, 2, "map"), (4, 3, "vmap")):
+        config = dataclasses.replace(base, bucket=bucket, batch=batch, goal_solves=solves)
         nll, _, _ = negative_log_likelihood(cost, prepare_maps(dataset, bucket), config)
         np.testing.assert_allclose(nll, reference, rtol=1e-5)
     singles = 0.0

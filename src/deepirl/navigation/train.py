@@ -47,6 +47,9 @@ from .moves import check_connectivity
 from .network import KINDS, CostNetwork, build_cost_network, channel_statistics, pad_map, trainable, weight_decay
 from .planner import check_solution, goal_log_likelihood_and_status, path_counts
 
+#: How a batch's goal solves run (:attr:`NavigationConfig.goal_solves`).
+GOAL_SOLVES = ("auto", "vmap", "map")
+
 __all__ = [
     "NavigationConfig", "NavigationResult", "PreparedMap", "GoalCounts", "fit_navigation", "prepare_maps",
     "negative_log_likelihood", "best_constant_cost", "ConstantCost",
@@ -72,6 +75,11 @@ class NavigationConfig:
       yardstick it is compared with. (Costs below the moves' entropy ``log K`` would make soft values
       positive: walkers wander instead of heading for the goal and every solve takes ~1/(1 - gamma)
       sweeps.)
+    * ``goal_solves`` — how a batch's goal solves run: ``vmap`` (side by side: every solve runs until
+      the slowest of the batch has converged; what keeps an accelerator busy), ``map`` (one after
+      another inside the compiled step, each to its own convergence: 1.5x faster on the CPU, where
+      side by side buys nothing) or ``auto`` (``map`` on the CPU, ``vmap`` elsewhere). The results
+      are the same.
     * ``seed`` — the network's initialisation and the order of the batches.
     """
 
@@ -90,6 +98,7 @@ class NavigationConfig:
     max_iter: int = 5000
     visitation_tol: float = 1e-5
     initial_cost: float | None = None
+    goal_solves: str = "auto"
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -106,8 +115,16 @@ class NavigationConfig:
             set_frozen(self, name, check_real(name, getattr(self, name), 0.0, 1.0, open_low=True))
         if self.initial_cost is not None:
             set_frozen(self, "initial_cost", check_real("initial_cost", self.initial_cost, 0.0, math.inf, open_low=True))
+        if self.goal_solves not in GOAL_SOLVES:
+            raise InputError(f"goal_solves must be one of {', '.join(GOAL_SOLVES)}, got {self.goal_solves!r}")
         if not callable(getattr(optax, self.optimiser, None)):
             raise InputError(f"optimiser must name an optax optimiser (adam, adagrad, sgd, ...), got {self.optimiser!r}")
+
+    def goal_solve_mode(self) -> str:
+        """``vmap`` or ``map``: :attr:`goal_solves` with ``auto`` resolved for the default backend."""
+        if self.goal_solves != "auto":
+            return self.goal_solves
+        return "map" if jax.default_backend() == "cpu" else "vmap"
 
     def solver_settings(self) -> dict[str, Any]:
         """The keyword settings of :func:`~deepirl.navigation.planner.goal_log_likelihood_and_status`."""
@@ -219,32 +236,37 @@ def _stacked(prepared: Sequence[PreparedMap], indices: Sequence[int], batch: int
 # --- the objective ----------------------------------------------------------------------------------------
 
 
-def _batch_log_likelihood(network: CostNetwork, arrays: dict[str, jax.Array], settings: dict[str, Any]):
-    """Summed log-likelihood of a batch's paths and the solves' status (one solve per goal)."""
+def _batch_log_likelihood(network: CostNetwork, arrays: dict[str, jax.Array], settings: dict[str, Any], mode: str):
+    """Summed log-likelihood of a batch's paths and the solves' status (one solve per goal, side by
+    side under ``vmap`` or one after another under ``lax.map``: :attr:`NavigationConfig.goal_solves`)."""
     reward = -network(arrays["features"], arrays["valid"])
-    solve = jax.vmap(lambda r, v, g, lf, en: goal_log_likelihood_and_status(r, v, g, lf, en, **settings))
-    ll, status = solve(reward[arrays["goal_map"]], arrays["valid"][arrays["goal_map"]], arrays["goal_cell"],
-                       arrays["left"], arrays["entered"])
+    goals = (reward[arrays["goal_map"]], arrays["valid"][arrays["goal_map"]], arrays["goal_cell"],
+             arrays["left"], arrays["entered"])
+
+    def solve(r, v, g, left, entered):
+        return goal_log_likelihood_and_status(r, v, g, left, entered, **settings)
+
+    ll, status = jax.vmap(solve)(*goals) if mode == "vmap" else jax.lax.map(lambda args: solve(*args), goals)
     return jnp.sum(ll), status
 
 
-def _objective(params, static, arrays, settings, decay):
+def _objective(params, static, arrays, settings, mode, decay):
     network = eqx.combine(params, static)
-    ll, status = _batch_log_likelihood(network, arrays, settings)
+    ll, status = _batch_log_likelihood(network, arrays, settings, mode)
     nll = -ll / jnp.maximum(arrays["moves"], 1.0)
     return nll + decay * weight_decay(network), (nll, status)
 
 
 @eqx.filter_jit
-def _train_step(params, static, opt_state, arrays, optimiser, settings, decay):
-    (_, (nll, status)), grads = jax.value_and_grad(_objective, has_aux=True)(params, static, arrays, settings, decay)
+def _train_step(params, static, opt_state, arrays, optimiser, settings, mode, decay):
+    (_, (nll, status)), grads = jax.value_and_grad(_objective, has_aux=True)(params, static, arrays, settings, mode, decay)
     updates, opt_state = optimiser.update(grads, opt_state, params)
     return eqx.apply_updates(params, updates), opt_state, nll, status
 
 
 @eqx.filter_jit
-def _evaluate_batch(network, arrays, settings):
-    return _batch_log_likelihood(network, arrays, settings)
+def _evaluate_batch(network, arrays, settings, mode):
+    return _batch_log_likelihood(network, arrays, settings, mode)
 
 
 def negative_log_likelihood(
@@ -257,7 +279,7 @@ def negative_log_likelihood(
     total, moves, converged = 0.0, 0, True
     for indices in _batches(prepared, batch or config.batch, None):
         arrays = _stacked(prepared, indices, batch or config.batch, dtype)
-        ll, status = _evaluate_batch(network, arrays, settings)
+        ll, status = _evaluate_batch(network, arrays, settings, config.goal_solve_mode())
         converged &= check_solution(status.converged, status.diverged)
         total += float(ll)
         moves += int(arrays["moves"])
@@ -442,7 +464,7 @@ def fit_navigation(
         for step, indices in enumerate(batches, start=1):
             arrays = _stacked(train_maps, indices, config.batch, dtype)
             params, opt_state, nll, status = _train_step(params, static, opt_state, arrays, optimiser, settings,
-                                                         config.weight_decay)
+                                                         config.goal_solve_mode(), config.weight_decay)
             converged &= check_solution(status.converged, status.diverged, f"epoch {epoch}'s value solve")
             total += float(nll) * float(arrays["moves"])
             moves += int(arrays["moves"])
