@@ -43,11 +43,11 @@ class CountingFit:
     def __init__(self, fit, fail=()):
         self.fit, self.fail, self.calls = fit, set(fail), []
 
-    def __call__(self, method, mdp, features, demos, configs, **kwargs):
-        self.calls.append((method, int(demos.states.shape[0]), configs))
+    def __call__(self, method, problem, configs, **kwargs):
+        self.calls.append((method, int(problem.demos.states.shape[0]), configs))
         if method in self.fail:
             raise RuntimeError(f"{method} diverged (test)")
-        return self.fit(method, mdp, features, demos, configs, **kwargs)
+        return self.fit(method, problem, configs, **kwargs)
 
 
 @pytest.fixture(scope="module")

@@ -137,13 +137,30 @@ class NavigationConfig:
 
 @dataclass(frozen=True)
 class GoalCounts:
-    """The paths of one map that end in ``goal``: their summed ``left``/``entered`` counts (bucket-sized)."""
+    """The paths of one map that end in ``goal``: their summed ``left``/``entered`` counts, kept sparse
+    (the cells a path visits, ``[n, 2]``, with their counts) so that a dataset of many paths takes
+    memory in proportion to its moves, not to paths times cells; :meth:`dense` draws them on the
+    bucket-sized ``[Hb, Wb]`` grid when a batch is built."""
 
     goal: tuple[int, int]
-    left: np.ndarray
-    entered: np.ndarray
+    cells: np.ndarray  # int32 [n, 2]: every cell with a nonzero count
+    left_counts: np.ndarray  # [n]
+    entered_counts: np.ndarray  # [n]
     moves: int
     paths: int
+
+    @classmethod
+    def of(cls, goal: tuple[int, int], left: np.ndarray, entered: np.ndarray, moves: int, paths: int) -> GoalCounts:
+        cells = np.argwhere((left != 0) | (entered != 0)).astype(np.int32)
+        rows, cols = cells[:, 0], cells[:, 1]
+        return cls(goal, cells, left[rows, cols].astype(np.float32), entered[rows, cols].astype(np.float32), moves, paths)
+
+    def dense(self, shape: tuple[int, int], dtype: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``(left, entered)`` as ``[H, W]`` arrays of ``dtype``."""
+        left, entered = np.zeros(shape, dtype), np.zeros(shape, dtype)
+        left[self.cells[:, 0], self.cells[:, 1]] = self.left_counts
+        entered[self.cells[:, 0], self.cells[:, 1]] = self.entered_counts
+        return left, entered
 
 
 @dataclass(frozen=True)
@@ -177,7 +194,7 @@ def _goal_counts(paths: Sequence[Any], shape: tuple[int, int], connectivity: int
             path_left, path_entered = path_counts(path.cells, shape, connectivity=connectivity)
             left += path_left
             entered += path_entered
-        counts.append(GoalCounts(goal, left, entered, sum(p.num_moves for p in group), len(group)))
+        counts.append(GoalCounts.of(goal, left, entered, sum(p.num_moves for p in group), len(group)))
     return tuple(counts)
 
 
@@ -222,7 +239,8 @@ def _stacked(prepared: Sequence[PreparedMap], indices: Sequence[int], batch: int
     left = np.zeros((count, *shape), dtype)
     entered = np.zeros((count, *shape), dtype)
     for g, (m, goal) in enumerate(goals):
-        goal_map[g], goal_cell[g], left[g], entered[g] = m, goal.goal, goal.left, goal.entered
+        goal_map[g], goal_cell[g] = m, goal.goal
+        left[g], entered[g] = goal.dense(shape, dtype)
     first = goals[0][1].goal if goals else (0, 0)
     goal_cell[len(goals):] = first  # padding goals: weight 0 (no counts), a valid cell of map 0
     return {
