@@ -174,3 +174,33 @@ def test_an_interrupted_run_resumes_from_its_checkpoint(town_run, tmp_path, caps
     assert [r["val_nll"] for r in again["history"]] == [r["val_nll"] for r in first["history"]]
     assert main([*command, "--overwrite"]) == 0  # --overwrite deletes the checkpoint too and trains afresh
     assert "resuming" not in capsys.readouterr().err
+
+
+def test_geotiff_maps_with_world_coordinates_train_and_predict(tmp_path, capsys):
+    rasterio = pytest.importorskip("rasterio")
+    from rasterio.transform import from_origin
+
+    data = tmp_path / "data"
+    (data / "maps").mkdir(parents=True)
+    rng = np.random.default_rng(7)
+    transform = from_origin(500000.0, 4000000.0, 0.25, 0.25)  # 0.25 m cells, as the authors' driving maps
+    for name in ("north", "south"):
+        with rasterio.open(data / "maps" / f"{name}.tif", "w", driver="GTiff", height=12, width=16, count=2,
+                           dtype="float32", crs="EPSG:32630", transform=transform) as dst:
+            dst.write(rng.random((2, 12, 16)).astype(np.float32))
+    lines = ["path,map,x,y"]
+    for name in ("north", "south"):
+        for k in range(3):  # cell (row r, col c) is centred on x = 500000 + 0.25 (c + 0.5), y = 4000000 - 0.25 (r + 0.5)
+            lines += [f"{name}{k},{name},{500000 + 0.25 * (c + 0.5)},{4000000 - 0.25 * (k + 0.5)}" for c in range(2, 9)]
+    (data / "paths.csv").write_text("\n".join(lines) + "\n")
+    run = tmp_path / "run"
+    assert main(["train", "--data", str(data), "--out", str(run), "--val-fraction", "0.5", *QUICK]) == 0
+    from deepirl.navigation.data import load_dataset
+
+    first = load_dataset(data).paths[0]  # the points landed on the cells they are centred on
+    assert first.map == "north" and first.cells.tolist() == [[0, c] for c in range(2, 9)]
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["train_moves"] + metrics["val_moves"] == 6 * 6
+    out = tmp_path / "reward.npy"
+    assert main(["predict", "--model", str(run / "model"), "--map", str(data / "maps" / "north.tif"), "--out", str(out)]) == 0
+    assert np.load(out).shape == (12, 16)
