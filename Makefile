@@ -7,7 +7,7 @@ export OMP_NUM_THREADS ?= 2
 export OPENBLAS_NUM_THREADS ?= 2
 export MKL_NUM_THREADS ?= 2
 
-.PHONY: run test test-fast bench demo install install-test clean
+.PHONY: run test test-fast bench bench-navigation demo install install-test clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -36,6 +36,10 @@ test-fast: install-test
 
 bench: install
 	$(PY) bench/bench_planning.py
+
+# Own maps and paths: one training epoch, 1000 paths on 250 maps of 64x64, beside a per-path loop (docs/performance.md; measured there pinned to one core with taskset).
+bench-navigation: install
+	$(PY) bench/navigation_speed.py --headline-only
 
 # Planning on a 32x32 grid with solver timings: the foundation at a glance.
 demo: install

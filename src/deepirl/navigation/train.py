@@ -52,7 +52,8 @@ GOAL_SOLVES = ("auto", "vmap", "map")
 
 __all__ = [
     "NavigationConfig", "NavigationResult", "PreparedMap", "GoalCounts", "fit_navigation", "prepare_maps",
-    "negative_log_likelihood", "best_constant_cost", "ConstantCost",
+    "negative_log_likelihood", "best_constant_cost", "ConstantCost", "bucket_shape", "batch_indices", "batch_arrays",
+    "train_step", "initial_network",
 ]
 
 
@@ -212,7 +213,7 @@ def prepare_maps(dataset: Dataset, bucket: int, *, with_paths_only: bool = True)
     return prepared
 
 
-def _batches(prepared: Sequence[PreparedMap], batch: int, rng: np.random.Generator | None) -> list[list[int]]:
+def batch_indices(prepared: Sequence[PreparedMap], batch: int, rng: np.random.Generator | None) -> list[list[int]]:
     """Indices of ``prepared`` in batches of at most ``batch`` maps of one bucket shape; shuffled with ``rng``."""
     by_shape: dict[tuple[int, ...], list[int]] = {}
     for index, item in enumerate(prepared):
@@ -227,7 +228,7 @@ def _batches(prepared: Sequence[PreparedMap], batch: int, rng: np.random.Generat
     return batches
 
 
-def _stacked(prepared: Sequence[PreparedMap], indices: Sequence[int], batch: int, dtype: Any) -> dict[str, np.ndarray]:
+def batch_arrays(prepared: Sequence[PreparedMap], indices: Sequence[int], batch: int, dtype: Any) -> dict[str, np.ndarray]:
     """The arrays of one step: ``batch`` maps (repeated to fill) and their goals, padded to a power of two."""
     chosen = [prepared[i] for i in indices]
     filled = (chosen * batch)[:batch] if len(chosen) < batch else chosen
@@ -276,7 +277,10 @@ def _objective(params, static, arrays, settings, mode, decay):
 
 
 @eqx.filter_jit
-def _train_step(params, static, opt_state, arrays, optimiser, settings, mode, decay):
+def train_step(params, static, opt_state, arrays, optimiser, settings, mode, decay):
+    """One optimiser step on a batch (:func:`batch_arrays`): ``(params, opt_state, NLL per move, the
+    solves' status)``. ``mode`` is :meth:`NavigationConfig.goal_solve_mode`, ``decay`` the weight decay;
+    one compiled program per bucket shape and goal count."""
     (_, (nll, status)), grads = jax.value_and_grad(_objective, has_aux=True)(params, static, arrays, settings, mode, decay)
     updates, opt_state = optimiser.update(grads, opt_state, params)
     return eqx.apply_updates(params, updates), opt_state, nll, status
@@ -295,8 +299,8 @@ def negative_log_likelihood(
     settings = config.solver_settings()
     dtype = float_dtype()
     total, moves, converged = 0.0, 0, True
-    for indices in _batches(prepared, batch or config.batch, None):
-        arrays = _stacked(prepared, indices, batch or config.batch, dtype)
+    for indices in batch_indices(prepared, batch or config.batch, None):
+        arrays = batch_arrays(prepared, indices, batch or config.batch, dtype)
         ll, status = _evaluate_batch(network, arrays, settings, config.goal_solve_mode())
         converged &= check_solution(status.converged, status.diverged)
         total += float(ll)
@@ -407,7 +411,7 @@ class _EpochProgress:
             self.line.end()
 
 
-def _initial_network(train: list[PreparedMap], config: NavigationConfig, num_channels: int, cost: float) -> CostNetwork:
+def initial_network(train: list[PreparedMap], config: NavigationConfig, num_channels: int, cost: float) -> CostNetwork:
     """The untrained network: standardised with the training maps' statistics, its output bias set so
     that the cost of a cell of average features is ``cost`` (softplus(b) = c)."""
     mean, std = channel_statistics([item.features for item in train], [item.valid for item in train])
@@ -451,7 +455,7 @@ def fit_navigation(
 
     constant, constant_train = best_constant_cost(train_maps, config)
     initial = constant if config.initial_cost is None else config.initial_cost
-    network = _initial_network(train_maps, config, train.num_channels, initial)
+    network = initial_network(train_maps, config, train.num_channels, initial)
     params, static = eqx.partition(network, trainable(network))
     optimiser = getattr(optax, config.optimiser)(config.learning_rate)
     opt_state = optimiser.init(params)
@@ -477,11 +481,11 @@ def fit_navigation(
         if stopped_early:
             break
         epoch_started = time.perf_counter()
-        batches = _batches(train_maps, config.batch, rng)
+        batches = batch_indices(train_maps, config.batch, rng)
         total, moves = 0.0, 0
         for step, indices in enumerate(batches, start=1):
-            arrays = _stacked(train_maps, indices, config.batch, dtype)
-            params, opt_state, nll, status = _train_step(params, static, opt_state, arrays, optimiser, settings,
+            arrays = batch_arrays(train_maps, indices, config.batch, dtype)
+            params, opt_state, nll, status = train_step(params, static, opt_state, arrays, optimiser, settings,
                                                          config.goal_solve_mode(), config.weight_decay)
             converged &= check_solution(status.converged, status.diverged, f"epoch {epoch}'s value solve")
             total += float(nll) * float(arrays["moves"])
