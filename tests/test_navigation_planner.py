@@ -430,3 +430,72 @@ def test_inputs_are_checked():
         P.batch_counts([np.array([[0, 0], [0, 1]]), np.array([[0, 0], [1, 1]])], (4, 5), connectivity=4)
     with pytest.raises(InputError, match="left must have"):
         P.goal_log_likelihood(reward, valid, np.array([0, 0]), np.zeros((3, 3)), np.zeros((4, 5)))
+
+
+# --- stopping on the paths' cells (value_stop="paths") ------------------------------------------------
+
+
+def _random_path(rng, shape, connectivity, steps):
+    deltas = moves(connectivity)
+    cells = [(int(rng.integers(shape[0])), int(rng.integers(shape[1])))]
+    while len(cells) <= steps:
+        dr, dc = deltas[int(rng.integers(len(deltas)))]
+        nxt = (cells[-1][0] + dr, cells[-1][1] + dc)
+        if 0 <= nxt[0] < shape[0] and 0 <= nxt[1] < shape[1] and nxt not in cells:
+            cells.append(nxt)
+    return np.array(cells)
+
+
+@pytest.mark.parametrize("connectivity, discount", [(8, 0.99), (4, 0.9), (8, 1.0), (4, 1.0)])
+def test_stopping_on_the_paths_cells_keeps_the_likelihood_and_gradient(x64, connectivity, discount):
+    """value_stop="paths" gives the likelihood and gradient of the full rule to the tolerance, in no
+    more sweeps."""
+    rng = np.random.default_rng(11)
+    for _ in range(6):
+        shape = (14, 17)
+        reward = -jnp.asarray(rng.uniform(3.0, 9.0, shape))
+        valid = jnp.ones(shape, bool)
+        cells = _random_path(rng, shape, connectivity, 6)
+        left, entered = P.path_counts(cells, shape, connectivity=connectivity)
+        goal = jnp.asarray(cells[-1])
+        settings = dict(connectivity=connectivity, discount=discount, tol=1e-8, max_iter=20_000, visitation_tol=1e-10)
+        results = {}
+        for stop in ("all", "paths"):
+            def ll(r, stop=stop):
+                return P.goal_log_likelihood_and_status(r, valid, goal, left, entered, value_stop=stop, **settings)
+            (value, status), grad = jax.value_and_grad(ll, has_aux=True)(reward)
+            results[stop] = (float(value), np.asarray(grad), int(status.sweeps), bool(status.converged))
+        (full, g_full, s_full, c_full), (fast, g_fast, s_fast, c_fast) = results["all"], results["paths"]
+        assert c_full and c_fast and s_fast <= s_full
+        np.testing.assert_allclose(fast, full, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(g_fast, g_full, rtol=0, atol=1e-6 * np.abs(g_full).sum())
+
+
+def test_stopping_on_the_paths_cells_is_stable_where_far_cells_wander():
+    """Cheap cells (below log 8) at discount 0.99: far cells wander and are left unconverged. The
+    gradient stays finite and close to the full rule's (its adjoint uses the normalised policy)."""
+    rng = np.random.default_rng(5)
+    shape = (48, 48)
+    reward = -jnp.asarray(rng.uniform(1.5, 4.0, shape), jnp.float32)
+    valid = jnp.ones(shape, bool)
+    cells = np.array([(20 + i, 20 + i) for i in range(8)])
+    left, entered = P.path_counts(cells, shape)
+    goal = jnp.asarray(cells[-1])
+    settings = dict(connectivity=8, discount=0.99, tol=1e-4, max_iter=5000, visitation_tol=1e-6)
+    grads, sweeps = {}, {}
+    for stop in ("all", "paths"):
+        def ll(r, stop=stop):
+            return P.goal_log_likelihood_and_status(r, valid, goal, left, entered, value_stop=stop, **settings)
+        (_, status), grads[stop] = jax.value_and_grad(ll, has_aux=True)(reward)
+        sweeps[stop] = int(status.sweeps)
+    assert sweeps["paths"] < sweeps["all"]
+    assert np.all(np.isfinite(np.asarray(grads["paths"])))
+    error = np.abs(np.asarray(grads["paths"]) - np.asarray(grads["all"])).sum() / np.abs(np.asarray(grads["all"])).sum()
+    assert error < 1e-2, error
+
+
+def test_value_stop_is_checked():
+    reward, valid = -jnp.ones((4, 4)), jnp.ones((4, 4), bool)
+    left, entered = P.path_counts(np.array([(0, 0), (1, 1)]), (4, 4))
+    with pytest.raises(InputError, match="value_stop must be one of all, paths"):
+        P.goal_log_likelihood_and_status(reward, valid, jnp.asarray((1, 1)), left, entered, value_stop="some")

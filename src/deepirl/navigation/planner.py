@@ -61,6 +61,17 @@ Gradient of the likelihood
     with source ``c``. For ``gamma = 1`` and one path, ``c = -onehot(s_0)`` off the goal, so the
     gradient is ``mu_path - E[mu]``, Algorithm 3's expected visitation from the start.
 
+Stopping on the paths' cells (``value_stop="paths"``, opt-in)
+    A likelihood reads the values of its paths' cells, and its gradient the policy there and where
+    the adjoint's mass goes, mostly next to the paths. Cells far from the goal can take hundreds of
+    sweeps more to converge (at ``gamma < 1`` they prefer wandering and converge at the rate
+    ``gamma``) while barely contributing. This rule stops once no cell changed finiteness and, on two
+    consecutive sweeps, every watched cell (:func:`watch_region`: the paths' cells and their
+    neighbours) met the values' tolerance (two: 4-connected grids are bipartite). The values are then
+    exact to the tolerance on the watched cells only; the far cells' policy need not sum to one, so
+    the gradient's adjoint uses the policy normalised per cell (without it, sums of 1e16 made the
+    adjoint blow up).
+
 Visitation stopping rule
     :func:`propagate` sums pushes ``E_i`` until ``sum |E_i| <= tol max(sum |source|, tiny)``, at
     most ``max_iter`` pushes.
@@ -98,6 +109,8 @@ __all__ = [
     "most_likely_path",
     "sample_paths",
     "modified_hausdorff",
+    "watch_region",
+    "VALUE_STOPS",
 ]
 
 #: Margin (nats) of the divergence certificate ``log D_{i+2} >= log D_i + margin``.
@@ -236,7 +249,9 @@ def _log_increment(old, new, eps):
 
 
 @functools.partial(jax.jit, static_argnames=("connectivity", "discount", "tol", "max_iter"))
-def _solve(reward, valid, goal, *, connectivity, discount, tol, max_iter):
+def _solve(reward, valid, goal, *, connectivity, discount, tol, max_iter, watch=None):
+    """The soft values (module doc). With ``watch`` (bool ``[H, W]``) the stopping rule looks only at
+    the watched cells' changes (module doc, "Stopping on the paths' cells")."""
     dtype = reward.dtype
     eps = jnp.finfo(dtype).eps
     deltas = moves(connectivity)
@@ -249,17 +264,23 @@ def _solve(reward, valid, goal, *, connectivity, discount, tol, max_iter):
     d0 = jnp.full(reward.shape, -jnp.inf, dtype)
 
     def cond(carry):
-        _, _, _, sweeps, converged, diverged = carry
+        _, _, _, sweeps, converged, diverged, _ = carry
         return (~converged) & (~diverged) & (sweeps < max_iter)
 
     def body(carry):
-        v, d1, d2, sweeps, _, _ = carry
+        v, d1, d2, sweeps, _, _, quiet_before = carry
         new = _backup(v, reward, keep, gmask, deltas, discount)
         fin_old, fin_new = jnp.isfinite(v), jnp.isfinite(new)
         both = fin_old & fin_new
         diff = jnp.where(both, jnp.abs(new - v), 0.0)
         thr = tol + eps * jnp.abs(jnp.where(fin_new, new, 0.0))
-        converged = jnp.all(fin_old == fin_new) & jnp.all(diff <= thr)
+        frontier_done = jnp.all(fin_old == fin_new)
+        if watch is None:
+            quiet = jnp.all(diff <= thr)
+            converged = frontier_done & quiet
+        else:
+            quiet = jnp.all(jnp.where(watch, diff <= thr, True))
+            converged = frontier_done & quiet & quiet_before
         diverged = jnp.any(jnp.isnan(new) | (new == jnp.inf))
         if check_div:
             d = _log_increment(v, new, eps)
@@ -268,11 +289,22 @@ def _solve(reward, valid, goal, *, connectivity, discount, tol, max_iter):
             certificate = jnp.any(jnp.isfinite(d2)) & jnp.all(ok)
             diverged = diverged | certificate
             d1, d2 = d, d1
-        return new, d1, d2, sweeps + 1, converged & ~diverged, diverged
+        return new, d1, d2, sweeps + 1, converged & ~diverged, diverged, quiet & frontier_done
 
-    init = (v0, d0, d0, jnp.array(0, jnp.int32), jnp.array(False), jnp.array(False))
-    v, _, _, sweeps, converged, diverged = jax.lax.while_loop(cond, body, init)
+    init = (v0, d0, d0, jnp.array(0, jnp.int32), jnp.array(False), jnp.array(False), jnp.array(False))
+    v, _, _, sweeps, converged, diverged, _ = jax.lax.while_loop(cond, body, init)
     return GoalSolution(v, converged, diverged, sweeps)
+
+
+#: Which cells the value solve's stopping rule looks at (:func:`goal_log_likelihood_and_status`).
+VALUE_STOPS = ("all", "paths")
+
+
+def watch_region(left, entered, valid, connectivity: int = 8):
+    """The cells a likelihood reads: those its paths visit and their neighbours (one move away)."""
+    used = (left != 0) | (entered != 0)
+    ring = [used] + [_take(used, dr, dc, False) for dr, dc in moves(connectivity)]
+    return functools.reduce(jnp.logical_or, ring) & valid
 
 
 def goal_values(
@@ -301,15 +333,22 @@ def _log_policy_list(reward, values, valid, goal, deltas, discount):
     return out
 
 
-@functools.partial(jax.jit, static_argnames=("connectivity", "discount"))
-def _policy(reward, values, valid, goal, *, connectivity, discount):
-    return jnp.stack(_log_policy_list(reward, values, valid, goal, moves(connectivity), discount))
+@functools.partial(jax.jit, static_argnames=("connectivity", "discount", "normalise"))
+def _policy(reward, values, valid, goal, *, connectivity, discount, normalise=False):
+    lp = jnp.stack(_log_policy_list(reward, values, valid, goal, moves(connectivity), discount))
+    if not normalise:
+        return lp
+    # Where the values have not converged (value_stop="paths" leaves far cells short of their fixed
+    # point) the moves' probabilities need not sum to one; the adjoint then grows without bound
+    # (sums up to 1e16 were seen). Normalised per cell, the policy is a proper one everywhere.
+    total = jax.scipy.special.logsumexp(lp, axis=0)
+    return jnp.where(jnp.isfinite(total), lp - jnp.where(jnp.isfinite(total), total, 0.0), lp)
 
 
-@functools.partial(jax.jit, static_argnames=("connectivity", "discount", "tol", "max_iter"))
-def _adjoint(reward, values, valid, goal, left, entered, *, connectivity, discount, tol, max_iter):
+@functools.partial(jax.jit, static_argnames=("connectivity", "discount", "tol", "max_iter", "normalise"))
+def _adjoint(reward, values, valid, goal, left, entered, *, connectivity, discount, tol, max_iter, normalise=False):
     """``left + w``: the gradient of the likelihood in ``reward`` (module doc)."""
-    lp = _policy(reward, values, valid, goal, connectivity=connectivity, discount=discount)
+    lp = _policy(reward, values, valid, goal, connectivity=connectivity, discount=discount, normalise=normalise)
     c = discount * entered - left
     w, _ = _propagate(lp, valid, c, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter)
     return jnp.where(valid & jnp.isfinite(values), left + w, 0.0).astype(reward.dtype)
@@ -433,20 +472,26 @@ def _ll_from_values(reward, values, left, entered, discount):
     return jnp.where(jnp.any(used & ~jnp.isfinite(values)), -jnp.inf, ll)
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6, 7, 8, 9))
-def _ll_core(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, visitation_tol):
-    sol = _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter)
+def _ll_solve(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, value_stop):
+    watch = None if value_stop == "all" else watch_region(left, entered, valid, connectivity)
+    return _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter,
+                  watch=watch)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6, 7, 8, 9, 10))
+def _ll_core(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, visitation_tol, value_stop):
+    sol = _ll_solve(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, value_stop)
     ll = _ll_from_values(reward, sol.values, left, entered, discount)
     return ll, sol.converged, sol.diverged, sol.sweeps
 
 
-def _ll_fwd(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, visitation_tol):
-    sol = _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter)
+def _ll_fwd(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, visitation_tol, value_stop):
+    sol = _ll_solve(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, value_stop)
     ll = _ll_from_values(reward, sol.values, left, entered, discount)
     return (ll, sol.converged, sol.diverged, sol.sweeps), (reward, valid, goal, left, entered, sol.values)
 
 
-def _ll_bwd(connectivity, discount, tol, max_iter, visitation_tol, res, cts):
+def _ll_bwd(connectivity, discount, tol, max_iter, visitation_tol, value_stop, res, cts):
     reward, valid, goal, left, entered, values = res
     g = cts[0]
     grad = _adjoint(
@@ -460,6 +505,7 @@ def _ll_bwd(connectivity, discount, tol, max_iter, visitation_tol, res, cts):
         discount=discount,
         tol=visitation_tol,
         max_iter=max_iter,
+        normalise=value_stop != "all",
     )
     return g * grad, None, None, jnp.zeros_like(left), jnp.zeros_like(entered)
 
@@ -479,13 +525,18 @@ def goal_log_likelihood_and_status(
     tol: float = 1e-6,
     max_iter: int = 10_000,
     visitation_tol: float = 1e-6,
+    value_stop: str = "all",
 ):
     """``(ll, status)``: the summed log-likelihood of the paths of one goal given their counts
     ``left``/``entered`` (:func:`path_counts`; the paths must end in ``goal``), and the value solve's
     :class:`LikelihoodStatus`. ``ll`` is differentiable in ``reward`` (custom VJP: ``left + w``, the
     adjoint of the module doc, propagated to ``visitation_tol``); the counts are constants (zero
     cotangent). Use ``jax.grad(..., has_aux=True)`` to get the gradient and the status together.
-    Works under ``jit`` and ``vmap`` over ``(reward, valid, goal, left, entered)``."""
+    Works under ``jit`` and ``vmap`` over ``(reward, valid, goal, left, entered)``. ``value_stop``:
+    ``"all"`` stops the value solve when every cell has converged; ``"paths"`` when the cells the
+    paths visit and their neighbours have (module doc, "Stopping on the paths' cells")."""
+    if value_stop not in VALUE_STOPS:
+        raise InputError(f"value_stop must be one of {', '.join(VALUE_STOPS)}, got {value_stop!r}")
     connectivity = check_connectivity(connectivity)
     discount, tol, max_iter = _check_settings(discount, tol, max_iter)
     _check_settings(1.0, visitation_tol, max_iter, "visitation_tol")
@@ -497,7 +548,7 @@ def goal_log_likelihood_and_status(
         if x.shape != reward.shape:
             raise InputError(f"{name} must have the reward's shape {tuple(reward.shape)}, got {tuple(x.shape)}")
     ll, converged, diverged, sweeps = _ll_core(
-        reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, float(visitation_tol)
+        reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, float(visitation_tol), value_stop
     )
     return ll, LikelihoodStatus(converged, diverged, sweeps)
 

@@ -45,7 +45,7 @@ from .checkpoints import fit_fingerprint, read_fit_checkpoint, write_fit_checkpo
 from .data import Dataset
 from .moves import check_connectivity
 from .network import KINDS, CostNetwork, build_cost_network, channel_statistics, pad_map, trainable, weight_decay
-from .planner import check_solution, goal_log_likelihood_and_status, path_counts
+from .planner import VALUE_STOPS, check_solution, goal_log_likelihood_and_status, path_counts
 
 #: How a batch's goal solves run (:attr:`NavigationConfig.goal_solves`).
 GOAL_SOLVES = ("auto", "vmap", "map")
@@ -81,6 +81,9 @@ class NavigationConfig:
       another inside the compiled step, each to its own convergence: 1.5x faster on the CPU, where
       side by side buys nothing) or ``auto`` (``map`` on the CPU, ``vmap`` elsewhere). The results
       are the same.
+    * ``value_stop`` — ``all`` (default): a value solve stops when every cell has converged;
+      ``paths`` (opt-in, experimental): when the cells the paths visit and their neighbours have
+      (:mod:`deepirl.navigation.planner`, "Stopping on the paths' cells"); fewer sweeps on large maps.
     * ``seed`` — the network's initialisation and the order of the batches.
     """
 
@@ -100,6 +103,7 @@ class NavigationConfig:
     visitation_tol: float = 1e-5
     initial_cost: float | None = None
     goal_solves: str = "auto"
+    value_stop: str = "all"
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -116,6 +120,8 @@ class NavigationConfig:
             set_frozen(self, name, check_real(name, getattr(self, name), 0.0, 1.0, open_low=True))
         if self.initial_cost is not None:
             set_frozen(self, "initial_cost", check_real("initial_cost", self.initial_cost, 0.0, math.inf, open_low=True))
+        if self.value_stop not in VALUE_STOPS:
+            raise InputError(f"value_stop must be one of {', '.join(VALUE_STOPS)}, got {self.value_stop!r}")
         if self.goal_solves not in GOAL_SOLVES:
             raise InputError(f"goal_solves must be one of {', '.join(GOAL_SOLVES)}, got {self.goal_solves!r}")
         if not callable(getattr(optax, self.optimiser, None)):
@@ -130,7 +136,7 @@ class NavigationConfig:
     def solver_settings(self) -> dict[str, Any]:
         """The keyword settings of :func:`~deepirl.navigation.planner.goal_log_likelihood_and_status`."""
         return {"connectivity": self.connectivity, "discount": self.discount, "tol": self.tol,
-                "max_iter": self.max_iter, "visitation_tol": self.visitation_tol}
+                "max_iter": self.max_iter, "visitation_tol": self.visitation_tol, "value_stop": self.value_stop}
 
 
 # --- the data, padded into buckets ---------------------------------------------------------------------
