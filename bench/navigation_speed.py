@@ -89,7 +89,8 @@ def _epoch(prepared, params, static, opt_state, optimiser, settings, config, rng
     import numpy as np
 
     from deepirl.navigation.planner import check_solution
-    from deepirl.navigation.train import batch_indices, batch_arrays, train_step
+    from deepirl.navigation.batches import batch_arrays, batch_indices
+    from deepirl.navigation.train import train_step
 
     started, cpu_started = time.perf_counter(), time.process_time()
     host = 0.0
@@ -136,7 +137,8 @@ def _train_epochs(dataset, epochs: int, goal_solves: str | None = None):
 
     from deepirl.mdp import float_dtype
     from deepirl.navigation.network import trainable
-    from deepirl.navigation.train import NavigationConfig, initial_network, best_constant_cost, prepare_maps
+    from deepirl.navigation.batches import prepare_maps
+    from deepirl.navigation.train import NavigationConfig, initial_network, best_constant_cost
 
     config = NavigationConfig(epochs=epochs) if goal_solves is None else NavigationConfig(epochs=epochs,
                                                                                           goal_solves=goal_solves)
@@ -175,7 +177,8 @@ def _yardstick(dataset, prepared, config, limit: int, start) -> dict:
 
     from deepirl.mdp import float_dtype
     from deepirl.navigation.network import trainable, weight_decay
-    from deepirl.navigation.planner import check_solution, goal_log_likelihood_and_status, path_counts
+    from deepirl.navigation.paths import path_counts
+    from deepirl.navigation.planner import check_solution, goal_log_likelihood_and_status
     from deepirl.navigation.train import initial_network
 
     dtype = float_dtype()

@@ -14,11 +14,9 @@ from deepirl.navigation.data import (
     dataset_from_arrays,
     fill_line,
     load_dataset,
-    load_map,
-    map_transform,
     write_dataset,
-    xy_to_cell,
 )
+from deepirl.navigation.maps import load_map, map_transform, xy_to_cell
 from deepirl.navigation.moves import are_neighbours
 
 

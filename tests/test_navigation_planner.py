@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from deepirl.errors import DivergedError, InputError
+from deepirl.navigation import paths as W
 from deepirl.navigation import planner as P
 from deepirl.navigation.moves import moves
 
@@ -131,7 +132,7 @@ def test_walled_off_cells_stay_minus_inf():
     # no move of the left part crosses the wall
     assert np.all(lp[:, :, 2][[3, 5, 7]] == -np.inf)  # right, up-right, down-right from column 2
     # a path from the right side has likelihood -inf
-    left, entered = P.path_counts(np.array([[2, 4], [2, 5]]), (7, 7))
+    left, entered = W.path_counts(np.array([[2, 4], [2, 5]]), (7, 7))
     assert P.goal_log_likelihood(reward, valid, np.array([2, 1]), left, entered) == -np.inf
 
 
@@ -149,12 +150,12 @@ def test_likelihood_gradient_matches_finite_differences(x64, discount):
     reward = -rng.uniform(low, low + 1.0, size=shape)
     goal, start = np.array([0, 1]), np.array([4, 3])
     settings = dict(connectivity=8, discount=discount, tol=1e-13, visitation_tol=1e-13)
-    paths = P.sample_paths(
+    paths = W.sample_paths(
         jax.random.PRNGKey(1), reward, valid, start, goal, 3, discount=discount, tol=1e-13, max_steps=200
     )
     paths.append(np.array([[1, 1], [0, 1]]))
     assert all(tuple(p[-1]) == (0, 1) for p in paths) and max(len(p) for p in paths) > 3
-    left, entered = P.batch_counts(paths, shape)
+    left, entered = W.batch_counts(paths, shape)
 
     def f(r):
         return P.goal_log_likelihood(r, valid, goal, left, entered, **settings)
@@ -180,7 +181,7 @@ def test_gradient_discount_one_single_path_is_mu_minus_expected_visitation(x64):
     reward = -rng.uniform(3.0, 4.0, size=shape)
     goal, start = np.array([0, 0]), np.array([4, 4])
     path = np.array([[4, 4], [3, 3], [3, 2], [2, 1], [1, 1], [0, 0]])
-    left, entered = P.path_counts(path, shape)
+    left, entered = W.path_counts(path, shape)
     grad = jax.grad(P.goal_log_likelihood)(
         jnp.asarray(reward), valid, goal, left, entered, discount=1.0, tol=1e-13, visitation_tol=1e-13
     )
@@ -204,7 +205,7 @@ def test_expected_visitation_matches_monte_carlo():
     ev = np.asarray(ev)
     assert bool(status.converged)
     n = 4000
-    paths = P.sample_paths(jax.random.PRNGKey(0), reward, valid, start, goal, n, discount=0.9, max_steps=300)
+    paths = W.sample_paths(jax.random.PRNGKey(0), reward, valid, start, goal, n, discount=0.9, max_steps=300)
     assert all(tuple(p[-1]) == (0, 0) for p in paths)
     counts = np.zeros((n,) + shape)
     for i, p in enumerate(paths):
@@ -220,9 +221,9 @@ def test_expected_visitation_matches_monte_carlo():
 def test_sample_paths_reproducible():
     reward, valid, goal = random_map(2)
     start = tuple(int(x) for x in np.argwhere(valid)[0])
-    a = P.sample_paths(jax.random.PRNGKey(7), reward, valid, start, goal, 5)
-    b = P.sample_paths(jax.random.PRNGKey(7), reward, valid, start, goal, 5)
-    c = P.sample_paths(jax.random.PRNGKey(8), reward, valid, start, goal, 5)
+    a = W.sample_paths(jax.random.PRNGKey(7), reward, valid, start, goal, 5)
+    b = W.sample_paths(jax.random.PRNGKey(7), reward, valid, start, goal, 5)
+    c = W.sample_paths(jax.random.PRNGKey(8), reward, valid, start, goal, 5)
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
     assert not all(len(x) == len(y) and np.array_equal(x, y) for x, y in zip(a, c))
     assert all(len(p) <= 4 * sum(SHAPE) + 1 for p in a)
@@ -240,7 +241,7 @@ def test_likelihood_equals_sum_of_step_log_policies(x64, connectivity, discount)
     settings = dict(connectivity=connectivity, discount=discount, tol=1e-12)
     paths = []
     for i, s in enumerate(starts):
-        paths += P.sample_paths(jax.random.PRNGKey(i), reward, valid, s, goal, 2, max_steps=100, **settings)
+        paths += W.sample_paths(jax.random.PRNGKey(i), reward, valid, s, goal, 2, max_steps=100, **settings)
     paths = [p for p in paths if tuple(p[-1]) == goal]
     assert len(paths) >= 4
     sol = P.goal_values(reward, valid, np.array(goal), **settings)
@@ -251,7 +252,7 @@ def test_likelihood_equals_sum_of_step_log_policies(x64, connectivity, discount)
         for t in range(len(p) - 1):
             k = index[tuple((p[t + 1] - p[t]).tolist())]
             expected += lp[k, p[t][0], p[t][1]]
-    left, entered = P.batch_counts(paths, reward.shape, connectivity=connectivity)
+    left, entered = W.batch_counts(paths, reward.shape, connectivity=connectivity)
     ll, status = P.goal_log_likelihood_and_status(reward, valid, np.array(goal), left, entered, **settings)
     assert bool(status.converged) and not bool(status.diverged)
     assert abs(float(ll) - expected) < 1e-8 * max(1.0, abs(expected))
@@ -277,7 +278,7 @@ def test_vmap_over_goals_of_padded_maps():
     lefts, entereds = np.zeros((3,) + full), np.zeros((3,) + full)
     for b, (h, w) in enumerate(sizes):
         valids[b, :h, :w] = True
-        lefts[b], entereds[b] = P.path_counts(paths[b], full)
+        lefts[b], entereds[b] = W.path_counts(paths[b], full)
     goal_arr = np.array(goals)
 
     sols = jax.jit(jax.vmap(lambda r, v, g: P.goal_values(r, v, g, discount=0.95)))(rewards, valids, goal_arr)
@@ -294,7 +295,7 @@ def test_vmap_over_goals_of_padded_maps():
         np.testing.assert_allclose(v[:h, :w], np.asarray(one.values), rtol=1e-6, atol=1e-5)
         assert np.all(v[~valids[b]] == -np.inf)
         assert bool(sols.converged[b]) and int(sols.sweeps[b]) == int(one.sweeps)
-        left, entered = P.path_counts(paths[b], (h, w))
+        left, entered = W.path_counts(paths[b], (h, w))
         ll_one = P.goal_log_likelihood(r, np.ones((h, w), bool), np.array(goals[b]), left, entered, discount=0.95)
         np.testing.assert_allclose(float(lls[b]), float(ll_one), rtol=1e-5)
         g_one = jax.grad(P.goal_log_likelihood)(
@@ -318,7 +319,7 @@ def test_discount_one_with_small_costs_diverges(connectivity, cost):
     assert int(sol.sweeps) < 200
     with pytest.raises(DivergedError, match="discount 1"):
         P.check_solution(sol.converged, sol.diverged, "map 0")
-    left, entered = P.path_counts(np.array([[0, 0], [1, 1], [2, 2], [2, 3]]), (6, 6))
+    left, entered = W.path_counts(np.array([[0, 0], [1, 1], [2, 2], [2, 3]]), (6, 6))
     _, status = P.goal_log_likelihood_and_status(
         reward, valid, np.array([2, 3]), left, entered, connectivity=connectivity, discount=1.0
     )
@@ -384,13 +385,13 @@ def test_most_likely_path_follows_cheap_corridor():
         cost[cell] = 1.0
     valid = np.ones(shape, bool)
     # discount 1: with a discount below 1 and costs below log K, wandering forever beats the goal
-    path, reached = P.most_likely_path(-cost, valid, np.array([7, 0]), np.array([1, 1]), discount=1.0)
+    path, reached = W.most_likely_path(-cost, valid, np.array([7, 0]), np.array([1, 1]), discount=1.0)
     assert reached and tuple(path[0]) == (7, 0) and tuple(path[-1]) == (1, 1)
     # every cell left (the goal's cost is not collected) is on the corridor, moves are one step
     assert all(cost[tuple(c)] == 1.0 for c in path[:-1])
     assert np.all(np.abs(np.diff(path, axis=0)).max(axis=1) == 1)
     # the cap: not reached within 2 moves
-    short, reached_short = P.most_likely_path(
+    short, reached_short = W.most_likely_path(
         -cost, valid, np.array([7, 0]), np.array([1, 1]), discount=1.0, max_steps=2
     )
     assert not reached_short and len(short) == 3
@@ -398,11 +399,11 @@ def test_most_likely_path_follows_cheap_corridor():
 
 def test_modified_hausdorff_hand_examples():
     a = np.array([[0, 0], [1, 1], [2, 3]])
-    assert P.modified_hausdorff(a, a) == 0.0
-    assert P.modified_hausdorff([[0, 0]], [[0, 3], [4, 0]]) == pytest.approx(3.5)
-    assert P.modified_hausdorff([[0, 0], [0, 1]], [[0, 0]]) == pytest.approx(0.5)
-    assert P.modified_hausdorff([[0, 0]], [[3, 4]]) == pytest.approx(5.0)
-    assert P.modified_hausdorff(a, [[0, 0]]) == P.modified_hausdorff([[0, 0]], a)
+    assert W.modified_hausdorff(a, a) == 0.0
+    assert W.modified_hausdorff([[0, 0]], [[0, 3], [4, 0]]) == pytest.approx(3.5)
+    assert W.modified_hausdorff([[0, 0], [0, 1]], [[0, 0]]) == pytest.approx(0.5)
+    assert W.modified_hausdorff([[0, 0]], [[3, 4]]) == pytest.approx(5.0)
+    assert W.modified_hausdorff(a, [[0, 0]]) == W.modified_hausdorff([[0, 0]], a)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -423,11 +424,11 @@ def test_inputs_are_checked():
     with pytest.raises(InputError, match="connectivity"):
         P.goal_values(reward, valid, np.array([0, 0]), connectivity=6)
     with pytest.raises(InputError, match=r"start \(0, 9\)"):
-        P.most_likely_path(reward, valid, np.array([0, 9]), np.array([0, 0]))
+        W.most_likely_path(reward, valid, np.array([0, 9]), np.array([0, 0]))
     with pytest.raises(InputError, match="path step 1"):
-        P.path_counts(np.array([[0, 0], [0, 1], [0, 3]]), (4, 5))
+        W.path_counts(np.array([[0, 0], [0, 1], [0, 3]]), (4, 5))
     with pytest.raises(InputError, match="path 1: path step 0"):
-        P.batch_counts([np.array([[0, 0], [0, 1]]), np.array([[0, 0], [1, 1]])], (4, 5), connectivity=4)
+        W.batch_counts([np.array([[0, 0], [0, 1]]), np.array([[0, 0], [1, 1]])], (4, 5), connectivity=4)
     with pytest.raises(InputError, match="left must have"):
         P.goal_log_likelihood(reward, valid, np.array([0, 0]), np.zeros((3, 3)), np.zeros((4, 5)))
 
@@ -456,7 +457,7 @@ def test_stopping_on_the_paths_cells_keeps_the_likelihood_and_gradient(x64, conn
         reward = -jnp.asarray(rng.uniform(3.0, 9.0, shape))
         valid = jnp.ones(shape, bool)
         cells = _random_path(rng, shape, connectivity, 6)
-        left, entered = P.path_counts(cells, shape, connectivity=connectivity)
+        left, entered = W.path_counts(cells, shape, connectivity=connectivity)
         goal = jnp.asarray(cells[-1])
         settings = dict(connectivity=connectivity, discount=discount, tol=1e-8, max_iter=20_000, visitation_tol=1e-10)
         results = {}
@@ -479,7 +480,7 @@ def test_stopping_on_the_paths_cells_is_stable_where_far_cells_wander():
     reward = -jnp.asarray(rng.uniform(1.5, 4.0, shape), jnp.float32)
     valid = jnp.ones(shape, bool)
     cells = np.array([(20 + i, 20 + i) for i in range(8)])
-    left, entered = P.path_counts(cells, shape)
+    left, entered = W.path_counts(cells, shape)
     goal = jnp.asarray(cells[-1])
     settings = dict(connectivity=8, discount=0.99, tol=1e-4, max_iter=5000, visitation_tol=1e-6)
     grads, sweeps = {}, {}
@@ -496,6 +497,6 @@ def test_stopping_on_the_paths_cells_is_stable_where_far_cells_wander():
 
 def test_value_stop_is_checked():
     reward, valid = -jnp.ones((4, 4)), jnp.ones((4, 4), bool)
-    left, entered = P.path_counts(np.array([(0, 0), (1, 1)]), (4, 4))
+    left, entered = W.path_counts(np.array([(0, 0), (1, 1)]), (4, 4))
     with pytest.raises(InputError, match="value_stop must be one of all, paths"):
         P.goal_log_likelihood_and_status(reward, valid, jnp.asarray((1, 1)), left, entered, value_stop="some")

@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["check_int", "check_real", "check_bool", "check_key", "set_frozen", "resolve_config", "positive_int_text"]
+__all__ = ["check_int", "check_real", "check_bool", "check_key", "set_frozen", "resolve_config", "positive_int_text", "listed"]
 
 
 def resolve_config(config: Any, config_type: type) -> Any:
@@ -26,6 +26,15 @@ def resolve_config(config: Any, config_type: type) -> Any:
     if not isinstance(config, config_type):
         raise InputError(f"config must be of type {config_type.__name__}, got {type(config).__name__}")
     return config
+
+
+def listed(names: Any, limit: int = 5) -> str:
+    """``'a', 'b', ... (12 in all)``: up to ``limit`` names for a message, ``none`` when there are none."""
+    names = list(names)
+    shown = ", ".join(repr(n) for n in names[:limit])
+    if len(names) > limit:
+        shown += f", ... ({len(names)} in all)"
+    return shown or "none"
 
 
 def positive_int_text(text: str) -> int:

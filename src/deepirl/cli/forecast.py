@@ -46,9 +46,10 @@ def run(args: argparse.Namespace) -> int:
     import jax.numpy as jnp
 
     from ..figures import save_figure
-    from ..navigation.data import load_map
+    from ..navigation.maps import load_map
     from ..navigation.figures import path_figure
-    from ..navigation.planner import check_solution, expected_visitation, most_likely_path
+    from ..navigation.paths import most_likely_path
+    from ..navigation.planner import check_solution, expected_visitation
     from .files import save_array
     from .own_data import base_arguments, is_navigation_model, load_navigation_model
 

@@ -160,7 +160,8 @@ def _draw_pictures(result: Any, train: Any, validation: Any, pictures: Path) -> 
 
     from ..figures import save_figure
     from ..navigation import figures
-    from ..navigation.planner import expected_visitation, most_likely_path
+    from ..navigation.paths import most_likely_path
+    from ..navigation.planner import expected_visitation
 
     pictures.mkdir(parents=True, exist_ok=True)
     written = []
@@ -296,7 +297,7 @@ def load_navigation_model(directory: Path) -> tuple[Any, dict[str, Any], Any]:
 def predict_map(args: argparse.Namespace) -> int:
     """``deepirl predict --model RUN/model --map FILE --out R.npy [--png R.png]``: reward = -cost."""
     from ..figures import save_figure
-    from ..navigation.data import load_map
+    from ..navigation.maps import load_map
     from .files import replaced_note, save_array
 
     if not is_navigation_model(args.model):

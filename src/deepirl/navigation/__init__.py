@@ -1,10 +1,11 @@
 """Own maps and demonstrated paths: the goal-conditioned navigation model (SPEC §14, docs/own-data.md).
 
-The modules, from the bottom: :mod:`.moves` (8 or 4 neighbours, no staying), :mod:`.data` (the DATA/
-format: maps, paths.csv, channels.txt; building the same from Python), :mod:`.planner` (goal-
+The modules, from the bottom: :mod:`.moves` (8 or 4 neighbours, no staying), :mod:`.planner` (goal-
 conditioned soft value iteration, the policy, expected visitation, the paths' likelihood and its
-gradient, most likely and sampled paths, the modified Hausdorff distance), :mod:`.network` (cost
-networks c >= 0), :mod:`.train` (the fit), :mod:`.checkpoints`, :mod:`.evaluate` (the scores),
+gradient), :mod:`.paths` (count maps; most likely and sampled paths; the modified Hausdorff
+distance), :mod:`.maps` (map files) and :mod:`.data` (the Dataset, paths.csv, channels.txt, the DATA/
+directory; building the same from Python), :mod:`.network` (cost networks c >= 0), :mod:`.batches`
+(buckets and batches), :mod:`.train` (the fit), :mod:`.checkpoints`, :mod:`.evaluate` (the scores),
 :mod:`.figures`, :mod:`.town` and :mod:`.example` (the synthetic towns that ship).
 
 The names a user needs are here::
@@ -16,11 +17,13 @@ The names a user needs are here::
     cost = result.network(data.maps["street"])              # [H, W], >= 0; the reward is -cost
 """
 
-from .data import Dataset, DemoPath, dataset_from_arrays, load_dataset, load_map, write_dataset
+from .data import Dataset, DemoPath, dataset_from_arrays, load_dataset, write_dataset
+from .maps import load_map
 from .evaluate import evaluate_dataset, path_scores
 from .example import town_dataset
 from .network import load_cost_network, save_cost_network
-from .planner import expected_visitation, goal_values, modified_hausdorff, most_likely_path, sample_paths
+from .paths import modified_hausdorff, most_likely_path, sample_paths
+from .planner import expected_visitation, goal_values
 from .train import NavigationConfig, NavigationResult, fit_navigation
 
 __all__ = [

@@ -44,28 +44,22 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..validation import listed
+from .maps import GEO_SUFFIXES, MAP_SUFFIXES, as_features, load_map, map_transform, xy_to_cell
 from .moves import check_connectivity, moves
 
 __all__ = [
-    "MAP_SUFFIXES",
     "DemoPath",
     "Dataset",
     "dataset_from_arrays",
     "load_dataset",
-    "load_map",
-    "map_transform",
-    "xy_to_cell",
     "write_dataset",
     "fill_line",
 ]
 
-#: The map file extensions read from maps/ (compared without regard to case).
-MAP_SUFFIXES = (".npy", ".npz", ".png", ".tif", ".tiff")
-_GEO_SUFFIXES = (".tif", ".tiff")
 _HEADER_ROWCOL = ("path", "map", "row", "col")
 _HEADER_XY = ("path", "map", "x", "y")
 _REPAIR_KEYS = ("gaps_filled", "cells_added", "repeats_dropped")
-_RASTERIO_MISSING = "reading GeoTIFF maps needs rasterio: pip install 'deepirl[geo]'"
 
 
 def _zero_repairs() -> dict[str, int]:
@@ -74,14 +68,6 @@ def _zero_repairs() -> dict[str, int]:
 
 def _plural(n: int, word: str) -> str:
     return f"{n} {word}" if n == 1 else f"{n} {word}s"
-
-
-def _few(names: Iterable[str], limit: int = 5) -> str:
-    names = list(names)
-    shown = ", ".join(repr(n) for n in names[:limit])
-    if len(names) > limit:
-        shown += f", ... ({len(names)} in all)"
-    return shown or "none"
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -267,153 +253,6 @@ def _check_cells(
 
 
 # ----------------------------------------------------------------------------------------------------
-# Features and map files
-
-
-def _as_features(array: Any, where: str) -> np.ndarray:
-    """``array`` as read-only float features ``[H, W, C]``; ``where`` names it in errors."""
-    try:
-        arr = np.asarray(array)
-    except Exception as exc:  # ragged lists and the like
-        raise InputError(f"{where}: features are not an array ({exc})") from None
-    kind = arr.dtype.kind
-    if kind == "c":
-        raise InputError(f"{where}: features are complex ({arr.dtype}); they must be real numbers")
-    if kind not in "biuf":
-        raise InputError(f"{where}: features must be numbers, got {arr.dtype} values")
-    if arr.ndim == 2:
-        arr = arr[:, :, None]
-    if arr.ndim != 3:
-        raise InputError(f"{where}: features must be [H, W] or [H, W, C], got shape {list(arr.shape)}")
-    if min(arr.shape) == 0:
-        raise InputError(f"{where}: features of shape {list(arr.shape)} are empty")
-    dtype = np.float64 if arr.dtype == np.float64 else np.float32
-    with np.errstate(over="ignore", invalid="ignore"):
-        out = np.array(arr, dtype=dtype, copy=True)
-    bad = ~np.isfinite(out)
-    if bad.any():
-        r, c, k = (int(v) for v in np.argwhere(bad)[0])
-        more = int(bad.sum()) - 1
-        raise InputError(
-            f"{where}: feature at row {r}, col {c}, channel {k} is {float(out[r, c, k])}"
-            + (f" ({more} more non-finite values)" if more else "")
-            + "; features must be finite"
-        )
-    out.setflags(write=False)
-    return out
-
-
-def _read_png(path: Path) -> np.ndarray:
-    from PIL import Image
-
-    try:
-        with Image.open(path) as img:
-            img.load()
-            mode = img.mode
-            if mode == "P":
-                img = img.convert("RGBA" if "transparency" in img.info else "RGB")
-            elif mode == "1":
-                img = img.convert("L")
-            elif mode == "PA":
-                img = img.convert("RGBA")
-            if img.mode not in ("L", "LA", "RGB", "RGBA"):
-                raise InputError(
-                    f"{path}: image mode {mode!r} is not an 8-bit grey, RGB or RGBA image; "
-                    "save other features as .npy, .npz or GeoTIFF"
-                )
-            data = np.asarray(img)
-    except InputError:
-        raise
-    except Exception as exc:
-        raise InputError(f"{path}: cannot read the image ({exc})") from None
-    return data.astype(np.float32) / np.float32(255.0)
-
-
-def _open_geotiff(path: Path):
-    try:
-        import rasterio
-    except ImportError:
-        raise InputError(_RASTERIO_MISSING) from None
-    try:
-        return rasterio.open(path)
-    except Exception as exc:
-        raise InputError(f"{path}: cannot read the GeoTIFF ({exc})") from None
-
-
-def _read_geotiff(path: Path) -> np.ndarray:
-    with _open_geotiff(path) as src:
-        try:
-            bands = src.read()  # [C, H, W]
-        except Exception as exc:
-            raise InputError(f"{path}: cannot read the GeoTIFF's bands ({exc})") from None
-        nodata = src.nodatavals
-    if bands.dtype.kind in "iub":
-        bands = bands.astype(np.float32)
-    data = np.moveaxis(bands, 0, -1)
-    for k, value in enumerate(nodata):
-        if value is not None and data.dtype.kind == "f":
-            data[..., k][data[..., k] == value] = np.nan  # reported as non-finite, naming the cell
-    return data
-
-
-def load_map(path: str | os.PathLike) -> np.ndarray:
-    """The features ``[H, W, C]`` of one map file: .npy, .npz (key ``"features"``), .png or .tif/.tiff.
-
-    Features are read-only, float32 (float64 when the file holds float64). A PNG's bands are scaled to
-    [0, 1]; a GeoTIFF's bands are its channels and its nodata cells are refused as non-finite.
-    """
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in MAP_SUFFIXES:
-        raise InputError(f"{path}: maps must be one of {', '.join(MAP_SUFFIXES)} files")
-    if not path.is_file():
-        raise InputError(f"{path}: no such map file")
-    if suffix == ".npy":
-        try:
-            data = np.load(path, allow_pickle=False)
-        except Exception as exc:
-            raise InputError(f"{path}: cannot read the array ({exc})") from None
-    elif suffix == ".npz":
-        try:
-            with np.load(path, allow_pickle=False) as archive:
-                if "features" not in archive.files:
-                    raise InputError(
-                        f"{path}: no array under the key 'features' (it has {_few(archive.files)})"
-                    )
-                data = archive["features"]
-        except InputError:
-            raise
-        except Exception as exc:
-            raise InputError(f"{path}: cannot read the archive ({exc})") from None
-    elif suffix == ".png":
-        data = _read_png(path)
-    else:
-        data = _read_geotiff(path)
-    return _as_features(data, str(path))
-
-
-def map_transform(path: str | os.PathLike):
-    """The affine transform of a GeoTIFF map (``rasterio``'s ``Affine``): ``transform * (col, row) -> (x, y)``."""
-    path = Path(path)
-    if path.suffix.lower() not in _GEO_SUFFIXES:
-        raise InputError(f"{path}: only GeoTIFF maps (.tif, .tiff) have a transform to map x, y to cells")
-    with _open_geotiff(path) as src:
-        return src.transform
-
-
-def xy_to_cell(transform, x: float, y: float) -> tuple[int, int]:
-    """The cell ``(row, col)`` holding point ``(x, y)`` of a raster with affine ``transform``."""
-    inverse = ~transform  # maps (x, y) to (col, row)
-    x, y = float(x), float(y)
-    if all(hasattr(inverse, name) for name in "abcdef"):  # an affine.Affine: written out, as its operator changes
-        col = inverse.a * x + inverse.b * y + inverse.c
-        row = inverse.d * x + inverse.e * y + inverse.f
-    else:
-        col, row = inverse * (x, y)
-    return int(math.floor(row)), int(math.floor(col))
-
-
-# ----------------------------------------------------------------------------------------------------
 # Dataset
 
 
@@ -457,7 +296,7 @@ class Dataset:
                 and arr.dtype in (np.float32, np.float64)
             )
             if not held:  # read-only float [H, W, C] arrays were checked when first taken in
-                arr = _as_features(features, f"map {name!r}")
+                arr = as_features(features, f"map {name!r}")
             if first is not None and arr.shape[2] != maps[first].shape[2]:
                 raise InputError(
                     f"map {name!r} has {_plural(arr.shape[2], 'channel')} but map {first!r} has "
@@ -491,7 +330,7 @@ class Dataset:
                 raise InputError(f"two paths are named {p.name!r}; path names must differ")
             seen.add(p.name)
             if p.map not in maps:
-                raise InputError(f"path {p.name!r} is on map {p.map!r}, which is not one of the maps ({_few(maps)})")
+                raise InputError(f"path {p.name!r} is on map {p.map!r}, which is not one of the maps ({listed(maps)})")
             h, w = maps[p.map].shape[:2]
             cells = p.cells
             if (
@@ -522,7 +361,7 @@ class Dataset:
     def paths_on(self, map_name: str) -> tuple[DemoPath, ...]:
         """The paths demonstrated on map ``map_name``, in order."""
         if map_name not in self.maps:
-            raise InputError(f"no map {map_name!r} (maps: {_few(self.maps)})")
+            raise InputError(f"no map {map_name!r} (maps: {listed(self.maps)})")
         return tuple(p for p in self.paths if p.map == map_name)
 
     def select_maps(self, names: Iterable[str]) -> Dataset:
@@ -532,7 +371,7 @@ class Dataset:
         chosen = list(dict.fromkeys(names))
         unknown = [n for n in chosen if n not in self.maps]
         if unknown:
-            raise InputError(f"no map {_few(unknown)} in this dataset (maps: {_few(self.maps)})")
+            raise InputError(f"no map {listed(unknown)} in this dataset (maps: {listed(self.maps)})")
         keep = set(chosen)
         return Dataset(
             maps={n: self.maps[n] for n in chosen},
@@ -641,7 +480,7 @@ def dataset_from_arrays(
     checked: dict[str, np.ndarray] = {}
     for name, features in maps.items():
         _check_name(name, "map")
-        checked[name] = _as_features(features, f"map {name!r}")
+        checked[name] = as_features(features, f"map {name!r}")
     if isinstance(paths, Mapping):
         items = [(str(k), v) for k, v in paths.items()]
         if len({k for k, _ in items}) != len(items):
@@ -662,7 +501,7 @@ def dataset_from_arrays(
         except (TypeError, ValueError):
             raise InputError(f"path {name!r}: expected (map_name, cells), got {type(entry).__name__}") from None
         if map_name not in checked:
-            raise InputError(f"path {name!r} is on map {map_name!r}, which is not one of the maps ({_few(checked)})")
+            raise InputError(f"path {name!r} is on map {map_name!r}, which is not one of the maps ({listed(checked)})")
         arr = _python_cells(name, cells)
         arr = _check_cells(
             name, map_name, arr, checked[map_name].shape[:2], connectivity=connectivity,
@@ -758,10 +597,10 @@ def _read_paths_csv(path: Path, map_files: dict[str, Path], maps: dict[str, np.n
                     if Path(map_name).suffix.lower() in MAP_SUFFIXES and stem in map_files:
                         hint = f"; write the map's name without its extension ({stem!r})"
                     raise InputError(
-                        f"{at}: map {map_name!r} is not in {path.parent / 'maps'} (known maps: {_few(map_files)}){hint}"
+                        f"{at}: map {map_name!r} is not in {path.parent / 'maps'} (known maps: {listed(map_files)}){hint}"
                     )
                 if use_xy:
-                    if map_files[map_name].suffix.lower() not in _GEO_SUFFIXES:
+                    if map_files[map_name].suffix.lower() not in GEO_SUFFIXES:
                         raise InputError(
                             f"{at}: x, y coordinates need a GeoTIFF map, but map {map_name!r} is "
                             f"{map_files[map_name].name}; give its cells with the header path,map,row,col"

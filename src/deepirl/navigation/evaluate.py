@@ -20,8 +20,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from .data import Dataset
-from .planner import modified_hausdorff, most_likely_path, sample_paths
-from .train import ConstantCost, NavigationConfig, negative_log_likelihood, prepare_maps
+from .paths import follow_policy, modified_hausdorff, sample_from_policy
+from .planner import goal_policy
+from .batches import prepare_maps
+from .train import ConstantCost, NavigationConfig, negative_log_likelihood
 
 __all__ = ["path_scores", "evaluate_dataset"]
 
@@ -41,11 +43,13 @@ def path_scores(cost_model: Any, dataset: Dataset, config: NavigationConfig, *, 
         reward = -jnp.asarray(cost_model(jnp.asarray(features)))
         valid = jnp.ones(reward.shape, bool)
         for path in paths:
-            cells, arrived = most_likely_path(reward, valid, path.start, path.goal, **settings)
+            log_pi, _ = goal_policy(reward, valid, path.goal, **settings)  # one solve for both walks
+            walk = {"connectivity": config.connectivity}
+            cells, arrived = follow_policy(log_pi, path.start, path.goal, **walk)
             likely.append(modified_hausdorff(path.cells, cells))
             reached += bool(arrived)
             key, draw = jax.random.split(key)
-            drawn = sample_paths(draw, reward, valid, path.start, path.goal, samples, **settings)
+            drawn = sample_from_policy(draw, log_pi, path.start, path.goal, samples, **walk)
             sampled.append(float(np.mean([modified_hausdorff(path.cells, other) for other in drawn])))
     return {
         "nll_per_move": nll,

@@ -20,7 +20,7 @@ from ..errors import InputError
 from ..validation import check_int
 from .data import Dataset, dataset_from_arrays
 from .moves import check_connectivity
-from .planner import sample_paths
+from .paths import sample_paths
 from .town import TOWN_CHANNELS, Town, TownConfig, make_town, sample_endpoints
 
 __all__ = ["TownDataset", "town_dataset", "map_name"]
