@@ -129,7 +129,7 @@ def _epoch(prepared, params, static, opt_state, optimiser, settings, config, rng
     return params, opt_state, record
 
 
-def _train_epochs(dataset, epochs: int, goal_solves: str | None = None):
+def _train_epochs(dataset, epochs: int, goal_solves: str | None = None, value_stop: str | None = None):
     """Per-epoch records of the default NavigationConfig's training loop on ``dataset``."""
     import equinox as eqx
     import numpy as np
@@ -140,8 +140,8 @@ def _train_epochs(dataset, epochs: int, goal_solves: str | None = None):
     from deepirl.navigation.batches import prepare_maps
     from deepirl.navigation.train import NavigationConfig, initial_network, best_constant_cost
 
-    config = NavigationConfig(epochs=epochs) if goal_solves is None else NavigationConfig(epochs=epochs,
-                                                                                          goal_solves=goal_solves)
+    chosen = {"goal_solves": goal_solves, "value_stop": value_stop}
+    config = NavigationConfig(epochs=epochs, **{k: v for k, v in chosen.items() if v is not None})
     t0 = time.perf_counter()
     prepared = prepare_maps(dataset, config.bucket)
     prepare_s = time.perf_counter() - t0
@@ -249,7 +249,8 @@ def _yardstick(dataset, prepared, config, limit: int, start) -> dict:
     }
 
 
-def run_single(side: int, paths: int, epochs: int, yardstick_paths: int, goal_solves: str | None) -> dict:
+def run_single(side: int, paths: int, epochs: int, yardstick_paths: int, goal_solves: str | None,
+               value_stop: str | None = None) -> dict:
     import jax
 
     from deepirl import runtime
@@ -265,12 +266,13 @@ def run_single(side: int, paths: int, epochs: int, yardstick_paths: int, goal_so
     generate_s = time.perf_counter() - t0
     dataset = town.dataset
     rss_after_data = _rss_mib()
-    config, prepared, setup, history, trained = _train_epochs(dataset, epochs, goal_solves)
+    config, prepared, setup, history, trained = _train_epochs(dataset, epochs, goal_solves, value_stop)
     warm = [h["seconds"] for h in history[1:]]
     epoch_s = statistics.median(warm)
     actual = len(dataset.paths)
     row = {
         "goal_solves": _mode(config),  # how a batch's goal solves ran: vmap (side by side) or map (one by one)
+        "value_stop": config.value_stop,
         "side": side,
         "cells": side * side,
         "maps": maps,
@@ -381,6 +383,9 @@ def main() -> None:
     parser.add_argument("--total-budget", type=float, default=3000.0, help="stop starting runs after this (s)")
     parser.add_argument("--goal-solves", choices=["vmap", "map"], default=None,
                         help="NavigationConfig.goal_solves (default: the config's default, auto)")
+    parser.add_argument("--value-stop", choices=["all", "paths"], default=None,
+                        help="NavigationConfig.value_stop (default: the config's); 'paths' writes "
+                             "results/navigation_speed_value_stop_paths.json")
     parser.add_argument("--append", action="store_true",
                         help="keep the rows of the existing JSON that this invocation does not measure")
     parser.add_argument("--check", action="store_true", help="also check the bench loop against fit_navigation")
@@ -390,7 +395,8 @@ def main() -> None:
     if args.epochs < 4:
         parser.error("--epochs must be at least 4: one compiling epoch and at least 3 timed ones")
     if args.single:
-        print(json.dumps(run_single(*args.single, args.epochs, args.yardstick_paths, args.goal_solves)))
+        print(json.dumps(run_single(*args.single, args.epochs, args.yardstick_paths, args.goal_solves,
+                                    args.value_stop)))
         return
     if args.check_only:
         print(json.dumps(run_check()))
@@ -416,7 +422,12 @@ def main() -> None:
     configs = [HEADLINE] if args.headline_only else sorted(
         {(s, p) for s in args.sides for p in args.paths} | ({HEADLINE} if 64 in args.sides and 1000 in args.paths else set()),
         key=lambda c: (c[0] ** 3 * c[1], c))
-    path = Path(__file__).parent / "results" / "navigation_speed.json"
+    from deepirl.navigation.train import NavigationConfig
+
+    value_stop = args.value_stop or NavigationConfig().value_stop
+    out["value_stop"] = value_stop
+    name = "navigation_speed.json" if value_stop == NavigationConfig().value_stop else f"navigation_speed_value_stop_{value_stop}.json"
+    path = Path(__file__).parent / "results" / name
     old = json.loads(path.read_text()) if args.append and path.exists() else {}
     old_rows = old.get("rows", [])
     for r in old_rows:  # rows written before NavigationConfig had goal_solves ran the only mode there was
@@ -448,7 +459,8 @@ def main() -> None:
         t0 = time.perf_counter()
         row = _subprocess(["--single", str(side), str(paths), "--epochs", str(args.epochs),
                            "--yardstick-paths", str(yardstick)]
-                          + (["--goal-solves", args.goal_solves] if args.goal_solves else []),
+                          + (["--goal-solves", args.goal_solves] if args.goal_solves else [])
+                          + (["--value-stop", args.value_stop] if args.value_stop else []),
                           timeout=args.run_budget * 1.5 + 60)
         row.setdefault("goal_solves", mode)
         row.setdefault("side", side)

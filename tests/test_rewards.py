@@ -15,6 +15,7 @@ from deepirl.rewards import (
     LinearReward,
     MLPReward,
     StandardisedReward,
+    input_relevance_penalty,
     trainable_filter,
     weight_decay_penalty,
 )
@@ -290,6 +291,40 @@ def test_weight_decay_gradient_is_the_weights():
     for g, w in zip(grads.weights, model.weights):
         np.testing.assert_allclose(g, w, rtol=1e-6)
     assert all(not np.any(g) for g in grads.biases)
+
+
+@pytest.mark.parametrize("name", ["linear", "mlp", "standardised mlp", "conv"])
+def test_input_relevance_penalty_is_the_sum_of_the_first_layers_input_row_norms(name):
+    model = _all_models()[name]
+    first = np.asarray(model.weight_arrays()[0], np.float64)
+    axis = 0 if first.ndim == 1 else first.ndim - 2
+    rows = np.moveaxis(first, axis, 0).reshape(DEPTH, -1)
+    expected = np.sum(np.sqrt(np.sum(rows**2, axis=1)))
+    np.testing.assert_allclose(float(input_relevance_penalty(model)), expected, rtol=1e-5)
+    # Deeper layers and biases do not count.
+    grads = jax.grad(input_relevance_penalty)(model)
+    assert np.any(grads.weight_arrays()[0])
+    assert all(not np.any(g) for g in grads.weight_arrays()[1:])
+
+
+def test_input_relevance_penalty_gradient_matches_finite_differences(x64):
+    model = MLPReward(DEPTH, hidden=(5,), key=jax.random.key(4), dtype=jnp.float64)
+    # One input row exactly zero: the smoothed norm is differentiable there, with gradient zero.
+    model = eqx.tree_at(lambda m: m.weights[0], model, model.weights[0].at[1].set(0.0))
+    grad = np.asarray(jax.grad(input_relevance_penalty)(model).weights[0])
+    w0 = np.asarray(model.weights[0])
+    numeric = np.zeros_like(w0)
+    h = 1e-6
+    for idx in np.ndindex(w0.shape):
+        if idx[0] == 1:
+            continue  # at the kink's smoothed bottom the central difference is 0 as well, but of order h/ε
+        plus = eqx.tree_at(lambda m: m.weights[0], model, jnp.asarray(w0).at[idx].add(h))
+        minus = eqx.tree_at(lambda m: m.weights[0], model, jnp.asarray(w0).at[idx].add(-h))
+        numeric[idx] = (float(input_relevance_penalty(plus)) - float(input_relevance_penalty(minus))) / (2 * h)
+    np.testing.assert_allclose(grad[[0, 2]], numeric[[0, 2]], rtol=1e-6, atol=1e-8)
+    np.testing.assert_array_equal(grad[1], 0.0)
+    # Each row's gradient is its unit direction: a constant pull, unlike weight decay's w.
+    np.testing.assert_allclose(np.linalg.norm(grad[[0, 2]], axis=1), 1.0, rtol=1e-6)
 
 
 # --- errors --------------------------------------------------------------------------------------

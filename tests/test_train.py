@@ -70,6 +70,36 @@ def test_weight_decay_enters_the_step():
     np.testing.assert_allclose(moves[1] - moves[0], -1e-3 * 10.0 * w, rtol=1e-3, atol=1e-7)
 
 
+def test_input_penalty_enters_the_step_and_the_objective():
+    _, problem = _small_problem()
+    model = deepirl.rewards.MLPReward(problem.feature_depth, (8, 8), key=jax.random.key(0))
+    stats = maxent_statistics(problem.mdp, problem.demos)
+    _, static = eqx.partition(model, trainable_filter(model))
+    moves, objectives = [], []
+    for rho in (0.0, 2.0):
+        opt = OptimiserConfig(name="sgd", learning_rate=1e-3, weight_decay=0.0, input_penalty=rho)
+        state = initial_state(model, opt.build(), problem, stats, batched=False)
+        data, settings = step_data(problem, static, stats, opt, TrainConfig()), step_settings(opt, TrainConfig())
+        new_state, record = train_step(state, data, settings)
+        moves.append(np.asarray(new_state.params.weights[0] - state.params.weights[0]))
+        objectives.append(float(record.objective))
+    w = np.asarray(model.weights[0])
+    unit_rows = w / np.linalg.norm(w, axis=1, keepdims=True)
+    np.testing.assert_allclose(moves[1] - moves[0], -1e-3 * 2.0 * unit_rows, rtol=1e-3, atol=1e-7)
+    penalty = float(deepirl.rewards.input_relevance_penalty(model))
+    np.testing.assert_allclose(objectives[0] - objectives[1], 2.0 * penalty, rtol=1e-4)
+
+
+def test_an_option_added_later_leaves_records_of_configs_without_it_unchanged():
+    from deepirl.validation import config_record
+
+    assert "input_penalty" not in config_record(OptimiserConfig())
+    assert config_record(OptimiserConfig(input_penalty=0.1))["input_penalty"] == 0.1
+    assert set(config_record(OptimiserConfig())) == {"name", "learning_rate", "weight_decay"}
+    with pytest.raises(ValueError, match="input_penalty must be >= 0"):
+        OptimiserConfig(input_penalty=-1.0)
+
+
 def test_training_a_small_world_end_to_end_lowers_evd():
     world, problem = _small_problem(size=10, n=48)
     constant = float(expected_value_difference(world.mdp, world.true_reward, jnp.zeros(world.mdp.num_states)))

@@ -30,6 +30,7 @@ from .sampling import sample_demonstrations as sample_demonstrations
 from .saved import load_model as load_model
 from .saved import predict as predict
 from .saved import save_model as save_model
+from .selection import select_configs as select_configs
 from .train import ModelConfig as ModelConfig
 from .train import OptimiserConfig as OptimiserConfig
 from .train import TrainConfig as TrainConfig
@@ -38,7 +39,7 @@ from .train import fit as fit
 __all__ = [
     "make", "grid_mdp", "TabularMDP", "Demonstrations", "sample_demonstrations", "Problem",
     "soft_value_iteration", "value_iteration", "state_visitation", "maxent_log_likelihood", "maxent_gradient",
-    "ModelConfig", "OptimiserConfig", "TrainConfig", "fit", "fit_linear_maxent", "fit_gpirl", "fit_npbfirl",
+    "ModelConfig", "OptimiserConfig", "TrainConfig", "fit", "select_configs", "fit_linear_maxent", "fit_gpirl", "fit_npbfirl",
     "expected_value_difference", "save_model", "load_model", "predict",
     "InputError", "DivergedError", "DeepIRLWarning", "NotConvergedWarning",
 ]

@@ -266,6 +266,7 @@ def _deepirl_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[
         name=_given(given, "optimiser", optimiser.name),
         learning_rate=_given(given, "lr", optimiser.learning_rate),
         weight_decay=_given(given, "weight_decay", optimiser.weight_decay),
+        input_penalty=_given(given, "input_penalty", optimiser.input_penalty),
     )
     train = dataclasses.replace(
         train,
@@ -290,6 +291,9 @@ def _deepirl_option_list() -> tuple[Option, ...]:
                field("model", "hidden")),
         Option("lr", "--lr", "learning rate", {"type": float}, field("optimiser", "learning_rate")),
         Option("weight_decay", "--weight-decay", "weight-decay prior lambda", {"type": float}, field("optimiser", "weight_decay")),
+        Option("input_penalty", "--input-penalty",
+               "group lasso rho on the first layer's weights per input feature (switches off unsupported features)",
+               {"type": float}, field("optimiser", "input_penalty")),
         Option("optimiser", "--optimiser", "an optax optimiser name", {}, field("optimiser", "name")),
         Option("restarts", "--restarts", "random initialisations", {"type": positive_int_text}, field("train", "restarts")),
         Option("max_iter", "--max-iter", "sweep cap of every soft value iteration and visitation solve",

@@ -172,6 +172,8 @@ class ProtocolResult:
     transfer_scores: list[dict[str, float]]  #: one per transfer world, in seed order
     log_likelihood: float  #: of the training demonstrations under the learned reward's soft policy
     log_likelihood_mean: float  #: the same per (state, action) pair
+    configs: dict[str, Any] | None = None  #: the configs the model was fitted with (after any selection)
+    selection: Any = None  #: the :class:`deepirl.selection.SelectionResult` when candidates were given
 
 
 def run_protocol(
@@ -185,14 +187,31 @@ def run_protocol(
     expert: str = "soft",
     checkpoint_dir: str | os.PathLike | None = None,
     progress: bool | None = None,
+    candidates: list[dict[str, Any]] | None = None,
+    folds: int = 4,
+    selection_progress: Any = None,
+    selection_record: str | os.PathLike | None = None,
 ) -> ProtocolResult:
     """One run of the protocol on ``world`` (the world of ``seed``, :func:`world_of_seed`): its
     demonstrations, the fit, the scores on the training world and on the transfer worlds of
-    ``run_of_seed(seed)``, the training log-likelihoods."""
+    ``run_of_seed(seed)``, the training log-likelihoods.
+
+    ``candidates`` (override dicts of ``configs``, :mod:`deepirl.selection`): first choose among
+    them by ``folds``-fold held-out log-likelihood of the demonstrations (seeded by ``seed``;
+    ``selection_progress`` gets a line per candidate; the table is written to ``selection_record``
+    when given, so an interrupted selection resumes), then fit the choice on all of them.
+    """
     from .saved import predict
+    from .selection import select_configs
 
     demos = run_demonstrations(world, seed, num_demos, expert=expert)
     fit_started = time.perf_counter()
+    selection = None
+    if candidates:
+        problem = Problem(world.mdp, world.features(feature_kind), demos)
+        selection = select_configs(method, problem, configs, candidates, folds=folds, seed=seed,
+                                   progress=selection_progress, record_path=selection_record)
+        configs = selection.configs
     model, summary = fit_run(method, world, feature_kind, demos, configs, checkpoint_dir=checkpoint_dir, progress=progress)
     fit_seconds = time.perf_counter() - fit_started
     learned = predict(model, world.features(feature_kind))
@@ -214,4 +233,6 @@ def run_protocol(
         transfer_scores=[score.as_dict() for score in transfer],
         log_likelihood=float(total),
         log_likelihood_mean=float(total / jnp.asarray(demos.num_pairs, total.dtype)),
+        configs=dict(configs),
+        selection=selection,
     )

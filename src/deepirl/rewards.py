@@ -13,7 +13,8 @@ cast to the model's dtype.
   layers, 1×1 after, same padding.
 * :class:`FeatureScaler`, :class:`StandardisedReward` — feature standardisation (after an optional
   ``log1p`` transform) inside the model.
-* :func:`weight_decay_penalty` — the weight-decay prior ``L_θ``; :func:`trainable_filter` — the leaves
+* :func:`weight_decay_penalty` — the weight-decay prior ``L_θ``; :func:`input_relevance_penalty` — a
+  group lasso on the first layer's input rows (an ARD analogue); :func:`trainable_filter` — the leaves
   an optimiser may update.
 
 Initialisation: layers followed by a ReLU use He-normal weights (normal, variance ``2 / fan_in``), the
@@ -48,6 +49,8 @@ __all__ = [
     "StandardisedReward",
     "RewardModel",
     "weight_decay_penalty",
+    "input_relevance_penalty",
+    "INPUT_PENALTY_SMOOTHING",
     "trainable_filter",
 ]
 
@@ -488,6 +491,33 @@ def weight_decay_penalty(model: RewardModel) -> jax.Array:
     two or more dimensions counts as a weight (matrices and kernels; vectors are taken for biases).
     """
     return 0.5 * sum(jnp.sum(jnp.square(w)) for w in _weights_of(model))
+
+
+INPUT_PENALTY_SMOOTHING = 1e-6
+"""ε of :func:`input_relevance_penalty`'s ``√(‖w_j‖² + ε²) − ε``: differentiable at a pruned row."""
+
+
+def input_relevance_penalty(model: RewardModel, smoothing: float = INPUT_PENALTY_SMOOTHING) -> jax.Array:
+    """``Σ_j ‖W₁[j]‖`` — a group lasso over the input features of the model's first layer.
+
+    ``W₁[j]`` is every weight that reads input feature (channel) ``j``: row ``j`` of the first
+    matrix ``[D, H₁]``, the slice ``[:, :, j, :]`` of a first ``k×k`` kernel, or the single weight
+    ``θ_j`` of :class:`LinearReward`. Unlike ``½ Σ w²``, whose pull on a weight vanishes as it
+    shrinks, the norm pulls a whole row with constant force, so features the demonstrations do not
+    support are switched off together — what automatic relevance determination does for GPIRL's
+    kernel. Each norm is smoothed as ``√(‖w‖² + ε²) − ε`` so that the gradient exists at zero
+    (it is ``w / √(‖w‖² + ε²)``, of length below one). With standardised inputs every row reads a
+    feature of unit scale, so one strength fits all features.
+    """
+    weights = _weights_of(model)
+    if not weights:
+        return jnp.zeros(())
+    first = weights[0]
+    axis = 0 if first.ndim == 1 else first.ndim - 2  # the input axis: [D], [D, out] or [k, k, D, out]
+    others = tuple(i for i in range(first.ndim) if i != axis)
+    squares = jnp.sum(jnp.square(first), axis=others) if others else jnp.square(first)
+    eps = jnp.asarray(smoothing, first.dtype)
+    return jnp.sum(jnp.sqrt(squares + eps * eps) - eps)
 
 
 def _weights_of(model: RewardModel) -> tuple[jax.Array, ...]:

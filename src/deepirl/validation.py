@@ -2,12 +2,14 @@
 
 Each check returns the value normalised (``int``, ``float``, ``bool``) or raises
 :class:`~deepirl.InputError` naming the field; :func:`set_frozen` stores the normalised value on a
-frozen dataclass from its ``__post_init__``; :func:`check_key` checks a JAX PRNG key argument.
+frozen dataclass from its ``__post_init__``; :func:`check_key` checks a JAX PRNG key argument;
+:func:`config_record` is what identifies a config in stored records.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import numbers
 from typing import Any
 
@@ -17,7 +19,23 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["check_int", "check_real", "check_bool", "check_key", "set_frozen", "resolve_config", "positive_int_text", "listed"]
+__all__ = ["check_int", "check_real", "check_bool", "check_key", "set_frozen", "resolve_config", "positive_int_text", "listed",
+           "RECORDED_WHEN_SET", "config_record"]
+
+
+RECORDED_WHEN_SET = {"recorded_when_set": True}
+"""Field metadata of an option added after results were stored: :func:`config_record` leaves it out
+at its default, so the stored results of runs that do not use it keep their fingerprints."""
+
+
+def config_record(config: Any) -> dict[str, Any]:
+    """``dataclasses.asdict(config)`` less the :data:`RECORDED_WHEN_SET` fields left at their defaults:
+    what identifies a config in run records and the sweep's fingerprints."""
+    record = dataclasses.asdict(config)
+    for field in dataclasses.fields(config):
+        if field.metadata.get("recorded_when_set") and getattr(config, field.name) == field.default:
+            del record[field.name]
+    return record
 
 
 def resolve_config(config: Any, config_type: type) -> Any:

@@ -22,7 +22,7 @@ from .files import read_json
 RUN_MANIFEST = "run.json"
 MANIFEST_FORMAT = "deepirl-run"
 #: Files deepirl train writes at the top of DIR, and its directories with the files in them.
-RUN_FILES = (RUN_MANIFEST, "metrics.json", "world.npz", "demos.npz", "reward.png")
+RUN_FILES = (RUN_MANIFEST, "metrics.json", "world.npz", "demos.npz", "reward.png", "selection.json")
 RUN_DIRECTORIES = {"model": ("model.json", "weights.eqx"), "checkpoint": ("checkpoint.json", "checkpoint.eqx")}
 #: What a complete run holds besides metrics.json, which is written last.
 _COMPLETE_RUN = ("model/model.json", "model/weights.eqx", "world.npz", "demos.npz", "reward.png")

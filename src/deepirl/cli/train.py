@@ -33,7 +33,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..methods import METHODS, FitSummary, Option, get_method, registered
-from ..validation import positive_int_text
+from ..validation import config_record, positive_int_text
 from .arguments import (
     UsageError, add_world_arguments, build_world, check_out_is_directory, output_directory, require_world_arguments,
 )
@@ -197,8 +197,58 @@ def add_parser(subparsers: Any) -> None:
         if option.default_of is not None:
             text += "; default: " + defaults_text(takers[0], option.default_of)
         groups[takers].add_argument(option.flag, dest=option.dest, default=None, help=text, **option.arguments)
+    selection = parser.add_argument_group(
+        "settings chosen from the demonstrations (deepirl.select_configs)",
+        "choose among candidate settings by k-fold held-out log-likelihood of the demonstrations "
+        "(whole trajectories held out; no true reward used), then train the choice on all of them",
+    )
+    selection.add_argument(
+        "--select", action="append", default=None, metavar="FIELD=V1,V2,...", type=select_text,
+        help="candidate values of a config field, e.g. weight_decay=1e-3,1e-2 or hidden=64:64,32:32 "
+        "(repeatable: every combination is a candidate; fields as in deepirl.ModelConfig, OptimiserConfig, "
+        "TrainConfig or the baseline's config)",
+    )
+    selection.add_argument("--folds", type=positive_int_text, default=4, help="folds of --select (default 4)")
     add_data_arguments(parser)
     parser.set_defaults(run=run)
+
+
+def _select_value(text: str) -> Any:
+    """One candidate value: an integer, a float, ``true``/``false``, ``a:b`` as a tuple, else the text."""
+    if ":" in text:
+        return tuple(_select_value(part) for part in text.split(":") if part)
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(text.lower(), text)
+
+
+def select_text(text: str) -> tuple[str, list[Any]]:
+    """``FIELD=V1,V2,...`` of ``--select`` as ``(field, values)``."""
+    field, sep, values = text.partition("=")
+    items = [v for v in values.split(",") if v.strip()]
+    if not sep or not field.strip() or not items:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected FIELD=V1,V2,... (e.g. weight_decay=1e-3,1e-2)")
+    return field.strip(), [_select_value(v.strip()) for v in items]
+
+
+def _candidates(args: argparse.Namespace, configs: dict[str, Any]) -> list[dict[str, Any]] | None:
+    """The ``--select`` candidates, each checked against the configs before any work."""
+    from ..selection import apply_overrides, candidate_grid
+
+    if not args.select:
+        return None
+    grid: dict[str, list[Any]] = {}
+    for field, values in args.select:
+        if field in grid:
+            raise UsageError(f"deepirl train: --select {field} given twice")
+        grid[field] = values
+    candidates = candidate_grid(grid)
+    for candidate in candidates:
+        apply_overrides(configs, candidate)
+    return candidates
 
 
 def _algorithm_configs(args: argparse.Namespace) -> dict[str, Any]:
@@ -226,7 +276,7 @@ def _run_config(args: argparse.Namespace, world_config: Any, configs: dict[str, 
         "demos": args.demos,
         "expert": args.expert,
         "seed": args.seed,
-        **{name: dataclasses.asdict(config) for name, config in configs.items()},
+        **{name: config_record(config) for name, config in configs.items()},
     }
 
 
@@ -315,7 +365,11 @@ def run(args: argparse.Namespace) -> int:
     config, world = build_world(args)
     world.features(args.features)  # an unknown kind fails here, before any work
     configs = _algorithm_configs(args)
+    candidates = _candidates(args, configs)
     run_config = _run_config(args, config, configs)
+    if candidates is not None:
+        # Flat, so the configuration lines show it as "select: folds=4 weight_decay=0.001 0.01".
+        run_config["select"] = {"folds": args.folds, **{field: values for field, values in args.select}}
     check_out_is_directory(args)
     state = prepare_run_directory(args.out, run_config, overwrite=args.overwrite)
     if state == "complete":
@@ -332,7 +386,12 @@ def run(args: argparse.Namespace) -> int:
         result = run_protocol(
             args.algo, world, args.seed, args.features, args.demos, configs,
             expert=args.expert, checkpoint_dir=args.out / "checkpoint", progress=None,
+            candidates=candidates, folds=args.folds, selection_record=args.out / "selection.json",
+            selection_progress=lambda line: print(f"deepirl train: select: {line}", file=sys.stderr, flush=True),
         )
+    if result.selection is not None:
+        chosen = ", ".join(f"{k}={_show(v)}" for k, v in result.selection.best.items())
+        print(f"deepirl train: selected {chosen} by {args.folds}-fold held-out log-likelihood", file=sys.stderr)
     convergence = convergence_warning(args.algo, result.model, result.fit_summary)
     evd_transfer_all = [score["evd"] for score in result.transfer_scores]
     metrics = {
@@ -352,7 +411,11 @@ def run(args: argparse.Namespace) -> int:
         "warnings": warning_lines,
         "config": run_config,
     }
-    save_model(result.model, out / "model", metadata=run_config)
+    if result.selection is not None:
+        metrics["selection"] = result.selection.as_dict()
+        metrics["selected_configs"] = {name: config_record(c) for name, c in result.configs.items()}
+    model_metadata = run_config if result.selection is None else {**run_config, "selected": result.selection.best}
+    save_model(result.model, out / "model", metadata=model_metadata)
     save_world_arrays(world, out / "world.npz")
     demos = result.demos
     demo_arrays = {"states": np.asarray(demos.states), "actions": np.asarray(demos.actions), "mask": np.asarray(demos.mask)}

@@ -20,6 +20,7 @@ from ..errors import InputError
 from ..methods import default_configs
 from ..protocol import TRANSFER_WORLDS, run_protocol, world_of_seed
 from ..saved import json_ready
+from ..validation import config_record
 from ..sampling import DEFAULT_LENGTH
 from .presets import Cell, digest
 
@@ -45,7 +46,7 @@ def cell_configs(cell: Cell) -> dict[str, Any]:
 
 
 def _jsonable(value: Any) -> Any:
-    return json_ready(dataclasses.asdict(value)) if dataclasses.is_dataclass(value) else json_ready(value)
+    return json_ready(config_record(value)) if dataclasses.is_dataclass(value) else json_ready(value)
 
 
 def cell_fingerprint(cell: Cell) -> str:

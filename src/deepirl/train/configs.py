@@ -27,7 +27,8 @@ from ..rewards import (
     RewardModel,
     StandardisedReward,
 )
-from ..validation import check_int, check_real
+from ..validation import RECORDED_WHEN_SET, check_int, check_real
+
 
 __all__ = ["ModelConfig", "OptimiserConfig", "TrainConfig", "recommended_configs", "build_optimiser"]
 
@@ -87,11 +88,15 @@ class OptimiserConfig:
       discrete features wanted 0.01).
     * ``weight_decay``: λ of the prior ``L_θ = −λ ½ Σ w²`` over weights (not biases); 1e-2
       (calibration, N ≤ 64).
+    * ``input_penalty``: ρ of the input-relevance prior ``−ρ Σ_j ‖W₁[j]‖``, a group lasso over the
+      first layer's weights per input feature (:func:`deepirl.rewards.input_relevance_penalty`);
+      0 (off). Added to ``L_θ``; for many features of which few matter (distractors).
     """
 
     name: str = "adagrad"
     learning_rate: float = 0.1
     weight_decay: float = 1e-2
+    input_penalty: float = dataclasses.field(default=0.0, metadata=RECORDED_WHEN_SET)
 
     def __post_init__(self):
         factory = getattr(optax, self.name, None)
@@ -101,6 +106,8 @@ class OptimiserConfig:
             raise InputError(f"learning_rate must be positive, got {self.learning_rate}")
         if not self.weight_decay >= 0:
             raise InputError(f"weight_decay must be >= 0, got {self.weight_decay}")
+        if not self.input_penalty >= 0:
+            raise InputError(f"input_penalty must be >= 0, got {self.input_penalty}")
 
     def build(self) -> optax.GradientTransformation:
         return build_optimiser(self.name, self.learning_rate)

@@ -2,7 +2,8 @@
 
 Each iteration is one step over all states (full batch): reward forward pass → soft value
 iteration → visitation → ``∂L_D/∂r = μ_D − E[μ]`` → back-propagation through the network → optimiser
-update, ascending ``L_D + L_θ`` with the weight-decay prior ``L_θ = −λ ½ Σ w²``. Soft value
+update, ascending ``L_D + L_θ`` with the prior ``L_θ = −λ ½ Σ w² − ρ Σ_j ‖W₁[j]‖`` (weight decay and
+the optional input-relevance group lasso). Soft value
 iteration and the visitation are warm-started from the previous iteration's solution.
 
 The step is a module-level function of (state, data, settings): everything that varies between
@@ -28,7 +29,7 @@ from ..errors import InputError
 from ..maxent import MaxEntStatistics, solve_maxent, maxent_statistics
 from ..mdp import MDP
 from ..problem import Problem
-from ..rewards import RewardModel, trainable_filter, weight_decay_penalty
+from ..rewards import RewardModel, input_relevance_penalty, trainable_filter, weight_decay_penalty
 from .configs import OptimiserConfig, TrainConfig, build_optimiser
 
 __all__ = [
@@ -69,6 +70,7 @@ class StepData(eqx.Module):
     scale: jax.Array  # 1 / demonstrated pairs for the mean objective, 1 for the sum
     learning_rate: jax.Array
     weight_decay: jax.Array
+    input_penalty: jax.Array
 
 
 class StepSettings(NamedTuple):
@@ -99,18 +101,19 @@ def train_step(state: TrainState, data: StepData, settings: StepSettings) -> tup
     def rewards(params):
         return eqx.combine(params, data.frozen)(data.features).reshape(-1)
 
-    def penalty(params):
-        return weight_decay_penalty(eqx.combine(params, data.frozen))
+    def prior(params):  # L_θ = −(λ ½ Σ w² + ρ Σ_j ‖W₁[j]‖), returned negated
+        model = eqx.combine(params, data.frozen)
+        return data.weight_decay * weight_decay_penalty(model) + data.input_penalty * input_relevance_penalty(model)
 
     reward, pullback = jax.vjp(rewards, state.params)
     solved = solve_maxent(
         data.mdp, reward, data.stats, state.v, state.d, settings.tol, settings.max_iter, settings.visitation_tol
     )
     (data_grad,) = pullback((solved.grad * data.scale).astype(reward.dtype))
-    prior, prior_grad = jax.value_and_grad(penalty)(state.params)
-    objective = solved.log_likelihood * data.scale - data.weight_decay * prior
+    penalty, penalty_grad = jax.value_and_grad(prior)(state.params)
+    objective = solved.log_likelihood * data.scale - penalty
     # Optax minimises: hand it the negative of the ascent direction of L_D + L_θ.
-    descent = jax.tree.map(lambda g, p: -(g - data.weight_decay * p), data_grad, prior_grad)
+    descent = jax.tree.map(lambda g, p: -(g - p), data_grad, penalty_grad)
     optimiser = build_optimiser(settings.optimiser, data.learning_rate)
     updates, opt_state = optimiser.update(descent, state.opt_state, state.params)
     improved = objective > state.best_objective
@@ -175,6 +178,7 @@ def step_data(problem: Problem, frozen: Any, stats: MaxEntStatistics, optimiser:
         jnp.asarray(scale, dtype),
         jnp.asarray(optimiser.learning_rate, dtype),
         jnp.asarray(optimiser.weight_decay, dtype),
+        jnp.asarray(optimiser.input_penalty, dtype),
     )
 
 
