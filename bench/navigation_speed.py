@@ -129,7 +129,8 @@ def _epoch(prepared, params, static, opt_state, optimiser, settings, config, rng
     return params, opt_state, record
 
 
-def _train_epochs(dataset, epochs: int, goal_solves: str | None = None, value_stop: str | None = None):
+def _train_epochs(dataset, epochs: int, goal_solves: str | None = None, value_stop: str | None = None,
+                  discount: float | None = None):
     """Per-epoch records of the default NavigationConfig's training loop on ``dataset``."""
     import equinox as eqx
     import numpy as np
@@ -140,7 +141,7 @@ def _train_epochs(dataset, epochs: int, goal_solves: str | None = None, value_st
     from deepirl.navigation.batches import prepare_maps
     from deepirl.navigation.train import NavigationConfig, initial_network, best_constant_cost
 
-    chosen = {"goal_solves": goal_solves, "value_stop": value_stop}
+    chosen = {"goal_solves": goal_solves, "value_stop": value_stop, "discount": discount}
     config = NavigationConfig(epochs=epochs, **{k: v for k, v in chosen.items() if v is not None})
     t0 = time.perf_counter()
     prepared = prepare_maps(dataset, config.bucket)
@@ -250,7 +251,7 @@ def _yardstick(dataset, prepared, config, limit: int, start) -> dict:
 
 
 def run_single(side: int, paths: int, epochs: int, yardstick_paths: int, goal_solves: str | None,
-               value_stop: str | None = None) -> dict:
+               value_stop: str | None = None, discount: float | None = None) -> dict:
     import jax
 
     from deepirl import runtime
@@ -266,13 +267,14 @@ def run_single(side: int, paths: int, epochs: int, yardstick_paths: int, goal_so
     generate_s = time.perf_counter() - t0
     dataset = town.dataset
     rss_after_data = _rss_mib()
-    config, prepared, setup, history, trained = _train_epochs(dataset, epochs, goal_solves, value_stop)
+    config, prepared, setup, history, trained = _train_epochs(dataset, epochs, goal_solves, value_stop, discount)
     warm = [h["seconds"] for h in history[1:]]
     epoch_s = statistics.median(warm)
     actual = len(dataset.paths)
     row = {
         "goal_solves": _mode(config),  # how a batch's goal solves ran: vmap (side by side) or map (one by one)
         "value_stop": config.value_stop,
+        "discount": config.discount,
         "side": side,
         "cells": side * side,
         "maps": maps,
@@ -386,6 +388,9 @@ def main() -> None:
     parser.add_argument("--value-stop", choices=["all", "paths"], default=None,
                         help="NavigationConfig.value_stop (default: the config's); 'paths' writes "
                              "results/navigation_speed_value_stop_paths.json")
+    parser.add_argument("--discount", type=float, default=None,
+                        help="NavigationConfig.discount (default: the config's); another writes "
+                             "results/navigation_speed[_value_stop_paths]_discount_<d>.json")
     parser.add_argument("--append", action="store_true",
                         help="keep the rows of the existing JSON that this invocation does not measure")
     parser.add_argument("--check", action="store_true", help="also check the bench loop against fit_navigation")
@@ -396,7 +401,7 @@ def main() -> None:
         parser.error("--epochs must be at least 4: one compiling epoch and at least 3 timed ones")
     if args.single:
         print(json.dumps(run_single(*args.single, args.epochs, args.yardstick_paths, args.goal_solves,
-                                    args.value_stop)))
+                                    args.value_stop, args.discount)))
         return
     if args.check_only:
         print(json.dumps(run_check()))
@@ -426,7 +431,10 @@ def main() -> None:
 
     value_stop = args.value_stop or NavigationConfig().value_stop
     out["value_stop"] = value_stop
-    name = "navigation_speed.json" if value_stop == NavigationConfig().value_stop else f"navigation_speed_value_stop_{value_stop}.json"
+    name = "navigation_speed" + ("" if value_stop == NavigationConfig().value_stop else f"_value_stop_{value_stop}")
+    discount = NavigationConfig().discount if args.discount is None else args.discount
+    out["discount"] = discount
+    name += ("" if discount == NavigationConfig().discount else f"_discount_{discount:g}") + ".json"
     path = Path(__file__).parent / "results" / name
     old = json.loads(path.read_text()) if args.append and path.exists() else {}
     old_rows = old.get("rows", [])
@@ -460,7 +468,8 @@ def main() -> None:
         row = _subprocess(["--single", str(side), str(paths), "--epochs", str(args.epochs),
                            "--yardstick-paths", str(yardstick)]
                           + (["--goal-solves", args.goal_solves] if args.goal_solves else [])
-                          + (["--value-stop", args.value_stop] if args.value_stop else []),
+                          + (["--value-stop", args.value_stop] if args.value_stop else [])
+                          + (["--discount", str(args.discount)] if args.discount is not None else []),
                           timeout=args.run_budget * 1.5 + 60)
         row.setdefault("goal_solves", mode)
         row.setdefault("side", side)

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from jax.flatten_util import ravel_pytree
 
+import deepirl
+
 from deepirl.rewards import (
     ConvReward,
     FeatureScaler,
@@ -365,3 +367,37 @@ def test_bad_configurations_are_refused():
         FeatureScaler(jnp.zeros(DEPTH), jnp.zeros(DEPTH))
     with pytest.raises(ValueError, match=r"scaler has depth D = 2 but the model expects D = 3"):
         StandardisedReward(FeatureScaler(jnp.zeros(2), jnp.ones(2)), MLPReward(DEPTH, key=key))
+
+
+@pytest.mark.parametrize("spatial_layers", [1, 2])
+def test_outside_border_reads_the_map_as_if_surrounded_by_empty_cells(x64, spatial_layers):
+    features = _features(3) + 2.0  # far from zero, so "empty" and "mean" cells differ
+    scaler = FeatureScaler.fit(features)
+    kwargs = dict(spatial_layers=spatial_layers, key=jax.random.key(1), dtype=jnp.float64)
+    outside = StandardisedReward(scaler, ConvReward(DEPTH, (4, 5), border="outside", **kwargs))
+    zeros = StandardisedReward(scaler, ConvReward(DEPTH, (4, 5), **kwargs))
+    # The same network on the map embedded in a larger world of empty cells (raw value 0), away from its edge.
+    margin = 4
+    embedded = jnp.pad(features, ((margin, margin), (margin, margin), (0, 0)))
+    reference = zeros(embedded)[margin:-margin, margin:-margin]
+    np.testing.assert_allclose(outside(features), reference, atol=1e-12)
+    # Zero padding after standardising reads the border as the mean cell instead: it differs there.
+    assert float(jnp.max(jnp.abs(zeros(features) - reference))) > 1e-3
+    pad = spatial_layers  # 3×3 kernels: one cell per spatial layer
+    np.testing.assert_allclose(zeros(features)[pad:-pad, pad:-pad], reference[pad:-pad, pad:-pad], atol=1e-12)
+
+
+def test_conv_border_survives_its_spec_and_is_checked():
+    from deepirl.saved import model_from_spec
+
+    model = ConvReward(DEPTH, (4,), spatial_layers=1, border="outside", key=jax.random.key(0))
+    assert model.spec()["border"] == "outside"
+    assert model_from_spec(model.spec(), jnp.float32).border == "outside"
+    assert "border" not in ConvReward(DEPTH, (4,), key=jax.random.key(0)).spec()  # older specs read as zeros
+    with pytest.raises(ValueError, match="border must be one of zeros, outside"):
+        ConvReward(DEPTH, (4,), border="reflect", key=jax.random.key(0))
+    with pytest.raises(ValueError, match="apply to kind 'conv' only"):
+        deepirl.ModelConfig(kind="mlp", border="outside")
+    config = deepirl.ModelConfig(kind="conv", hidden=(8, 8), spatial_layers=1, border="outside")
+    built = config.build(_features(0), key=jax.random.key(0))
+    assert built.model.border == "outside" and built.model.receptive_field == 3

@@ -260,6 +260,8 @@ def _deepirl_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[
         hidden=tuple(_given(given, "hidden", model.hidden)),
         standardise=standardise,
         feature_transform=_given(given, "feature_transform", transform),
+        spatial_layers=_given(given, "spatial_layers", model.spatial_layers),
+        border=_given(given, "border", model.border),
     )
     optimiser = dataclasses.replace(
         optimiser,
@@ -279,7 +281,7 @@ def _deepirl_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[
 
 def _deepirl_option_list() -> tuple[Option, ...]:
     """DeepIRL's ``deepirl train`` options: the reward network, the optimiser and the trainer's solves."""
-    from .rewards import FEATURE_TRANSFORMS
+    from .rewards import CONV_BORDERS, FEATURE_TRANSFORMS
     from .validation import positive_int_text
 
     def field(config: str, name: str, show: Callable[[Any], Any] = lambda value: value) -> Callable[[dict[str, Any]], Any]:
@@ -304,6 +306,11 @@ def _deepirl_option_list() -> tuple[Option, ...]:
                field("model", "standardise", lambda value: "standardised" if value else "raw")),
         Option("feature_transform", "--feature-transform", "applied before standardising (log1p for distances)",
                {"choices": FEATURE_TRANSFORMS}, field("model", "feature_transform")),
+        Option("spatial_layers", "--spatial-layers", "--model conv: how many layers, from the first, are 3x3 (the rest 1x1)",
+               {"type": int}, field("model", "spatial_layers")),
+        Option("border", "--border",
+               "--model conv: beyond the map, zeros (each layer zero-padded) or outside (raw map padded with empty cells)",
+               {"choices": CONV_BORDERS}, field("model", "border")),
     )
 
 

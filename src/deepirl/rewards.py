@@ -44,6 +44,7 @@ __all__ = [
     "LinearReward",
     "MLPReward",
     "ConvReward",
+    "CONV_BORDERS",
     "FeatureScaler",
     "FEATURE_TRANSFORMS",
     "StandardisedReward",
@@ -60,6 +61,9 @@ __all__ = [
 DEFAULT_MIN_STD = 1e-6
 
 _SHAPE_NAMES = {2: "[S, D]", 3: "[H, W, D]"}
+
+#: What :class:`ConvReward` reads beyond the map's border (its docstring).
+CONV_BORDERS = ("zeros", "outside")
 
 
 # --- shared pieces: validation, initialisation, the ReLU layer stack ------------------------------
@@ -152,23 +156,40 @@ def _conv_same_by_shifts(h: jax.Array, kernel: jax.Array) -> jax.Array:
     return out.reshape(height, width, kernel.shape[-1])
 
 
-def _apply_layer(h: jax.Array, weight: jax.Array, bias: jax.Array) -> jax.Array:
+def _conv_valid_by_shifts(h: jax.Array, kernel: jax.Array) -> jax.Array:
+    """The unpadded (``"VALID"``) ``k×k`` convolution of ``h [H, W, D_in]``: ``[H − k + 1, W − k + 1, D_out]``,
+    as :func:`_conv_same_by_shifts` computes it, for an input already padded by the caller."""
+    size = kernel.shape[0]
+    height, width, depth = h.shape[0] - size + 1, h.shape[1] - size + 1, h.shape[2]
+    out = None
+    for dy in range(size):
+        for dx in range(size):
+            window = h[dy : dy + height, dx : dx + width].reshape(height * width, depth)
+            term = window @ kernel[dy, dx]
+            out = term if out is None else out + term
+    return out.reshape(height, width, kernel.shape[-1])
+
+
+def _apply_layer(h: jax.Array, weight: jax.Array, bias: jax.Array, padding: str = "SAME") -> jax.Array:
     if weight.ndim == 2:
         return matmul_last_axis(h, weight) + bias
     if jax.default_backend() == "cpu":
-        return _conv_same_by_shifts(h, weight) + bias
+        conv = _conv_same_by_shifts if padding == "SAME" else _conv_valid_by_shifts
+        return conv(h, weight) + bias
     # A single map as a batch of one; NHWC/HWIO match the [H, W, D] layout, so nothing is transposed.
     out = jax.lax.conv_general_dilated(
-        h[None], weight, window_strides=(1, 1), padding="SAME", dimension_numbers=("NHWC", "HWIO", "NHWC")
+        h[None], weight, window_strides=(1, 1), padding=padding, dimension_numbers=("NHWC", "HWIO", "NHWC")
     )
     return out[0] + bias
 
 
-def _apply_layers(h: jax.Array, weights: Sequence[jax.Array], biases: Sequence[jax.Array]) -> jax.Array:
+def _apply_layers(
+    h: jax.Array, weights: Sequence[jax.Array], biases: Sequence[jax.Array], padding: str = "SAME"
+) -> jax.Array:
     """ReLU between layers, none after the last, whose single output channel is dropped."""
     for weight, bias in zip(weights[:-1], biases[:-1]):
-        h = jax.nn.relu(_apply_layer(h, weight, bias))
-    return _apply_layer(h, weights[-1], biases[-1])[..., 0]
+        h = jax.nn.relu(_apply_layer(h, weight, bias, padding))
+    return _apply_layer(h, weights[-1], biases[-1], padding)[..., 0]
 
 
 #: States per block when a per-state network runs on the CPU (:func:`_apply_per_state`).
@@ -282,14 +303,23 @@ class ConvReward(eqx.Module):
 
     ``len(hidden) + 1`` layers with ReLU between; the first ``spatial_layers`` are
     ``kernel_size × kernel_size`` convolutions, the rest 1×1. The defaults give the paper's five layers
-    with 3×3 convolutions in the first two (widths unstated there; 32 is a non-paper default). Same
-    padding (zeros beyond the border) keeps the reward map the size of the feature map; a cell's
-    reward sees the cells within Chebyshev distance ``receptive_field // 2``.
+    with 3×3 convolutions in the first two (widths unstated there; 32 is a non-paper default). A
+    cell's reward sees the cells within Chebyshev distance ``receptive_field // 2``; the reward map
+    has the size of the feature map. What lies beyond the border (``border``):
+
+    * ``"zeros"`` — every spatial layer pads its own input with zeros ("same" padding): beyond the
+      border the first layer reads features of value 0 — after standardising, the *mean* cell — and
+      deeper layers read activations of 0;
+    * ``"outside"`` — the input map is padded once, by ``receptive_field // 2`` cells of raw value 0
+      (an empty cell: no object, not blue), and the layers run unpadded, so every layer computes
+      the same function at the border as inside. Under :class:`StandardisedReward` the padding is
+      added before standardising, so the outside is an empty cell in the world's own terms.
     """
 
     weights: tuple[jax.Array, ...]  # [k, k, D_in, D_out] (HWIO) for spatial layers, [D_in, D_out] for 1×1
     biases: tuple[jax.Array, ...]  # [D_out] per layer
     in_features: int = eqx.field(static=True)
+    border: str = eqx.field(static=True, default="zeros")
 
     def __init__(
         self,
@@ -298,10 +328,14 @@ class ConvReward(eqx.Module):
         *,
         spatial_layers: int = 2,
         kernel_size: int = 3,
+        border: str = "zeros",
         key: jax.Array,
         dtype: Any = None,
     ):
         (self.in_features,) = _check_positive_ints("in_features", (in_features,))
+        if border not in CONV_BORDERS:
+            raise InputError(f"border must be one of {', '.join(CONV_BORDERS)}, got {border!r}")
+        self.border = border
         widths = (in_features, *_check_positive_ints("hidden", hidden), 1)
         num_layers = len(widths) - 1
         if not (isinstance(spatial_layers, int) and 0 <= spatial_layers <= num_layers):
@@ -321,7 +355,18 @@ class ConvReward(eqx.Module):
     def __call__(self, features: jax.Array) -> jax.Array:
         """``[H, W, D] → [H, W]``; per-state features ``[S, D]`` have no spatial layout and are refused."""
         features = prepare_features(features, self.in_features, (3,), "ConvReward", self.weights[0].dtype)
-        return _apply_layers(features, self.weights, self.biases)
+        if self.border == "zeros":
+            return _apply_layers(features, self.weights, self.biases)
+        return self.on_padded(self.pad_outside(features))
+
+    def pad_outside(self, features: jax.Array, value: Any = 0.0) -> jax.Array:
+        """``features [H, W, D]`` padded by ``receptive_field // 2`` cells of ``value`` (border ``"outside"``)."""
+        pad = self.receptive_field // 2
+        return jnp.pad(features, ((pad, pad), (pad, pad), (0, 0)), constant_values=value)
+
+    def on_padded(self, padded: jax.Array) -> jax.Array:
+        """The reward map ``[H, W]`` of a map :meth:`pad_outside` padded (unpadded layers)."""
+        return _apply_layers(padded, self.weights, self.biases, "VALID")
 
     def weight_arrays(self) -> tuple[jax.Array, ...]:
         """The arrays the weight-decay prior penalises (kernels and matrices, not biases)."""
@@ -337,6 +382,7 @@ class ConvReward(eqx.Module):
             "hidden": _layer_widths(self.weights),
             "spatial_layers": len(spatial),
             "kernel_size": int(spatial[0].shape[0]) if spatial else 1,
+            **({} if self.border == "zeros" else {"border": self.border}),
         }
 
     @classmethod
@@ -347,7 +393,7 @@ class ConvReward(eqx.Module):
         kernel = kernel if kernel % 2 else 1
         return cls(
             int(spec["in_features"]), spec["hidden"], spatial_layers=int(spec["spatial_layers"]), kernel_size=kernel,
-            key=jax.random.key(0), dtype=dtype,
+            border=spec.get("border", "zeros"), key=jax.random.key(0), dtype=dtype,
         )
 
 
@@ -457,6 +503,10 @@ class StandardisedReward(eqx.Module):
         return self.model.in_features
 
     def __call__(self, features: jax.Array) -> jax.Array:
+        if isinstance(self.model, ConvReward) and self.model.border == "outside":
+            # Pad the raw map, then standardise: the outside is an empty cell, not the mean cell.
+            raw = prepare_features(features, self.in_features, (3,), "ConvReward", self.model.weights[0].dtype)
+            return self.model.on_padded(self.scaler(self.model.pad_outside(raw)))
         return self.model(self.scaler(features))
 
     def spec(self) -> dict[str, Any]:

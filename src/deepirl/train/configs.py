@@ -19,6 +19,7 @@ import optax
 from ..errors import InputError
 from ..planning import DEFAULT_MAX_ITER, VALUE_TOL, VISITATION_TOL
 from ..rewards import (
+    CONV_BORDERS,
     FEATURE_TRANSFORMS,
     ConvReward,
     FeatureScaler,
@@ -46,12 +47,19 @@ class ModelConfig:
     * ``feature_transform``: ``"identity"`` or ``"log1p"`` — ``log(1 + f)`` before standardising
       (needs ``standardise``), for distances: measured on continuous Objectworld it lowers the EVD
       (docs/deepirl.md).
+    * ``spatial_layers`` (conv only): how many of the layers are 3×3 convolutions, from the first
+      (2, the paper's; the rest are 1×1).
+    * ``border`` (conv only): what the network reads beyond the map — ``"zeros"`` (every layer
+      zero-padded, after standardising) or ``"outside"`` (the raw map padded with empty cells before
+      standardising; :class:`deepirl.rewards.ConvReward`).
     """
 
     kind: str = "mlp"
     hidden: tuple[int, ...] = (64, 64)
     standardise: bool = True
     feature_transform: str = "identity"
+    spatial_layers: int = dataclasses.field(default=2, metadata=RECORDED_WHEN_SET)
+    border: str = dataclasses.field(default="zeros", metadata=RECORDED_WHEN_SET)
 
     def __post_init__(self):
         if self.kind not in ("mlp", "linear", "conv"):
@@ -63,6 +71,13 @@ class ModelConfig:
         if self.feature_transform != "identity" and not self.standardise:
             raise InputError(f"feature_transform {self.feature_transform!r} is part of standardisation: needs standardise=True")
         object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
+        object.__setattr__(self, "spatial_layers", check_int("spatial_layers", self.spatial_layers, 0))
+        if self.border not in CONV_BORDERS:
+            raise InputError(f"unknown border {self.border!r}; borders: {', '.join(CONV_BORDERS)}")
+        if self.kind != "conv" and (self.spatial_layers != 2 or self.border != "zeros"):
+            raise InputError(f"spatial_layers and border apply to kind 'conv' only, not {self.kind!r}")
+        if self.kind == "conv" and self.spatial_layers > len(self.hidden) + 1:
+            raise InputError(f"spatial_layers {self.spatial_layers} exceeds the {len(self.hidden) + 1} layers of hidden {self.hidden}")
 
     def build(self, features: jax.Array, *, key: jax.Array) -> RewardModel:
         """A freshly initialised model for ``features`` (its depth, and its statistics if standardised)."""
@@ -72,7 +87,7 @@ class ModelConfig:
         elif self.kind == "linear":
             model = LinearReward(depth, key=key)
         else:
-            model = ConvReward(depth, self.hidden, key=key)
+            model = ConvReward(depth, self.hidden, spatial_layers=self.spatial_layers, border=self.border, key=key)
         if self.standardise:
             model = StandardisedReward(FeatureScaler.fit(features, transform=self.feature_transform), model)
         return model
