@@ -143,17 +143,8 @@ def _conv_same_by_shifts(h: jax.Array, kernel: jax.Array) -> jax.Array:
     the shifted products keeps one padded copy of the input, not the ``k²``-times larger im2col matrix
     (5.1 ms, but 9× the memory on a large map).
     """
-    size = kernel.shape[0]
-    pad = size // 2
-    height, width, depth = h.shape
-    padded = jnp.pad(h, ((pad, pad), (pad, pad), (0, 0)))
-    out = None
-    for dy in range(size):
-        for dx in range(size):
-            window = padded[dy : dy + height, dx : dx + width].reshape(height * width, depth)
-            term = window @ kernel[dy, dx]
-            out = term if out is None else out + term
-    return out.reshape(height, width, kernel.shape[-1])
+    pad = kernel.shape[0] // 2
+    return _conv_valid_by_shifts(jnp.pad(h, ((pad, pad), (pad, pad), (0, 0))), kernel)
 
 
 def _conv_valid_by_shifts(h: jax.Array, kernel: jax.Array) -> jax.Array:
