@@ -153,6 +153,12 @@ def test_channel_statistics_over_valid_cells_only():
         channel_statistics([a, a[..., :2]])
     with pytest.raises(InputError, match="no valid cell"):
         channel_statistics([a], [np.zeros((4, 5), bool)])
+    # Accumulated map by map: maps of different sizes and offsets give the statistics of all their cells.
+    many = [rng.normal(loc=10.0 * k, scale=1.0 + k, size=(2 + k, 3, C)) for k in range(6)]
+    every = np.concatenate([m.reshape(-1, C) for m in many])
+    mean, std = channel_statistics(many)
+    np.testing.assert_allclose(mean, every.mean(axis=0), rtol=1e-6)
+    np.testing.assert_allclose(std, every.std(axis=0), rtol=1e-6)
 
 
 def test_standardisation_is_applied_first():

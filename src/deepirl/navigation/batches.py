@@ -95,9 +95,11 @@ def prepare_maps(dataset: Dataset, bucket: int, *, with_paths_only: bool = True)
         if with_paths_only and not paths:
             continue
         shape = bucket_shape(features.shape[0], features.shape[1], bucket)
-        padded, valid = pad_map(features, *shape)
-        prepared.append(PreparedMap(name, np.asarray(padded), np.asarray(valid),
-                                    _goal_counts(paths, shape, dataset.connectivity)))
+        if shape == tuple(features.shape[:2]):  # already a bucket's size: the dataset's array, not a copy
+            padded, valid = np.asarray(features), np.ones(shape, bool)
+        else:
+            padded, valid = (np.asarray(a) for a in pad_map(features, *shape))
+        prepared.append(PreparedMap(name, padded, valid, _goal_counts(paths, shape, dataset.connectivity)))
     return prepared
 
 

@@ -422,7 +422,10 @@ def channel_statistics(maps: Any, valid: Any = None, *, min_std: float = DEFAULT
     masks = [None] * len(maps) if valid is None else list(valid)
     if len(masks) != len(maps):
         raise InputError(f"channel_statistics got {len(maps)} maps but {len(masks)} valid masks")
-    cells = []
+    # Accumulated map by map (Chan et al.'s pairwise update of count, mean and squared deviations), so
+    # that memory stays that of one map: concatenating every valid cell in float64 took 1.4 GB on
+    # 2,500 maps of 64×64×6.
+    count, mean, squares = 0, None, None
     channels = None
     for index, (features, mask) in enumerate(zip(maps, masks)):
         features = np.asarray(features, dtype=np.float64)
@@ -430,6 +433,7 @@ def channel_statistics(maps: Any, valid: Any = None, *, min_std: float = DEFAULT
             raise InputError(f"map {index}: expected features [H, W, C], got shape {features.shape}")
         if channels is None:
             channels = features.shape[-1]
+            mean, squares = np.zeros(channels), np.zeros(channels)
         elif features.shape[-1] != channels:
             raise InputError(f"map {index} has {features.shape[-1]} channels, map 0 has {channels}")
         if mask is None:
@@ -444,12 +448,19 @@ def channel_statistics(maps: Any, valid: Any = None, *, min_std: float = DEFAULT
             chosen = features[mask]
         if not np.all(np.isfinite(chosen)):
             raise InputError(f"map {index}: features are not finite on its valid cells")
-        cells.append(chosen)
-    cells = np.concatenate(cells, axis=0)
-    if cells.shape[0] == 0:
+        n = chosen.shape[0]
+        if n == 0:
+            continue
+        map_mean = chosen.mean(axis=0)
+        map_squares = np.sum(np.square(chosen - map_mean), axis=0)
+        total = count + n
+        delta = map_mean - mean
+        mean = mean + delta * (n / total)
+        squares = squares + map_squares + np.square(delta) * (count * n / total)
+        count = total
+    if count == 0:
         raise InputError("channel_statistics: the maps have no valid cell")
-    mean = cells.mean(axis=0)
-    std = cells.std(axis=0)
+    std = np.sqrt(squares / count)
     std = np.where(std > min_std, std, 1.0)
     return jnp.asarray(mean, float_dtype()), jnp.asarray(std, float_dtype())
 
