@@ -1,0 +1,51 @@
+"""Markdown tables of bench/deepirl_select.py's results: one per results file, one row per candidate.
+
+Run: ``python bench/select_tables.py [NAME ...]`` (default: every bench/results/deepirl_select_*.json).
+Columns: the candidate's overrides, training and transfer EVD (mean ± s.e. over the runs; transfer
+per run is the mean over its 4 transfer worlds), the mean held-out log-likelihood per pair over the
+folds and runs (what selection sees), and in how many runs selection chose it; the last row is what
+per-run selection scored. Not part of the test suite.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+RESULTS = Path(__file__).parent / "results"
+
+
+def _overrides(overrides: dict) -> str:
+    return ", ".join(f"{k} {v}" for k, v in overrides.items()) or "recommended configs"
+
+
+def table(path: Path) -> str:
+    out = json.loads(path.read_text())
+    summary = out.get("summary")
+    if not summary:
+        return f"{path.name}: no finished run\n"
+    head = (f"**{path.stem.removeprefix('deepirl_select_')}** — {out['env']} {out['features']}, N = {out['demos']}"
+            + (f", {', '.join(out['world'])}" if out.get("world") else "")
+            + (f", every candidate {_overrides(out['set'])}" if out.get("set") else "")
+            + f"; {summary['runs']} runs, {out['folds']} folds\n\n")
+    rows = ["| candidate | training EVD | transfer EVD | held-out log-lik. per pair | chosen |", "|---|---|---|---|---|"]
+    best = max(summary["candidates"], key=lambda r: r["held_out_ll"][0])
+    for r in summary["candidates"]:
+        mark = "**" if r is best else ""
+        rows.append(f"| {mark}{_overrides(r['overrides'])}{mark} | {r['training'][0]:.2f} ± {r['training'][1]:.2f} | "
+                    f"{r['transfer'][0]:.2f} ± {r['transfer'][1]:.2f} | {r['held_out_ll'][0]:.4f} | {r['chosen_in']} |")
+    s = summary["selected"]
+    rows.append(f"| selected per run | {s['training'][0]:.2f} ± {s['training'][1]:.2f} | "
+                f"{s['transfer'][0]:.2f} ± {s['transfer'][1]:.2f} | | |")
+    return head + "\n".join(rows) + "\n"
+
+
+def main() -> None:
+    names = sys.argv[1:]
+    paths = [RESULTS / f"deepirl_select_{n}.json" for n in names] if names else sorted(RESULTS.glob("deepirl_select_*.json"))
+    print("\n".join(table(p) for p in paths))
+
+
+if __name__ == "__main__":
+    main()
