@@ -396,8 +396,37 @@ def test_conv_border_survives_its_spec_and_is_checked():
     assert "border" not in ConvReward(DEPTH, (4,), key=jax.random.key(0)).spec()  # older specs read as zeros
     with pytest.raises(ValueError, match="border must be one of zeros, outside"):
         ConvReward(DEPTH, (4,), border="reflect", key=jax.random.key(0))
-    with pytest.raises(ValueError, match="apply to kind 'conv' only"):
+    with pytest.raises(ValueError, match="apply to kind .conv. only"):
         deepirl.ModelConfig(kind="mlp", border="outside")
     config = deepirl.ModelConfig(kind="conv", hidden=(8, 8), spatial_layers=1, border="outside")
     built = config.build(_features(0), key=jax.random.key(0))
     assert built.model.border == "outside" and built.model.receptive_field == 3
+
+
+@pytest.mark.parametrize("border", ["zeros", "outside"])
+def test_a_symmetric_conv_reward_turns_with_its_map(x64, border):
+    features = _features(6) + 1.0
+    network = ConvReward(DEPTH, (4, 5), border=border, symmetric=True, key=jax.random.key(2), dtype=jnp.float64)
+    model = StandardisedReward(FeatureScaler.fit(features), network)
+    reward = model(features)
+    assert reward.shape == (HEIGHT, WIDTH)
+    for turns in range(4):
+        for mirror in (False, True):
+            turned = jnp.rot90(features, turns, axes=(0, 1))
+            turned = turned[:, ::-1] if mirror else turned
+            expected = jnp.rot90(reward, turns)
+            expected = expected[:, ::-1] if mirror else expected
+            np.testing.assert_allclose(model(turned), expected, atol=1e-12)
+    # The same weights untied are not invariant; tied, they are the plain network on symmetrised kernels.
+    plain = StandardisedReward(model.scaler, ConvReward(DEPTH, (4, 5), border=border, key=jax.random.key(2), dtype=jnp.float64))
+    assert float(jnp.max(jnp.abs(plain(jnp.rot90(features, 1, axes=(0, 1))) - jnp.rot90(plain(features))))) > 1e-3
+    from deepirl.rewards import symmetric_kernel
+
+    tied = eqx.tree_at(lambda m: m.model.weights, plain, network.layer_weights())
+    np.testing.assert_allclose(reward, tied(features), atol=1e-12)
+    kernel = symmetric_kernel(network.weights[0])
+    np.testing.assert_allclose(kernel[0, 0], kernel[2, 2], atol=1e-12)  # corners alike
+    np.testing.assert_allclose(kernel[0, 1], kernel[1, 2], atol=1e-12)  # sides alike
+    from deepirl.saved import model_from_spec
+
+    assert model_from_spec(network.spec(), jnp.float64).symmetric and "symmetric" not in plain.model.spec()

@@ -262,6 +262,7 @@ def _deepirl_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[
         feature_transform=_given(given, "feature_transform", transform),
         spatial_layers=_given(given, "spatial_layers", model.spatial_layers),
         border=_given(given, "border", model.border),
+        symmetric=_given(given, "symmetric", model.symmetric),
     )
     optimiser = dataclasses.replace(
         optimiser,
@@ -311,6 +312,9 @@ def _deepirl_option_list() -> tuple[Option, ...]:
         Option("border", "--border",
                "--model conv: beyond the map, zeros (each layer zero-padded) or outside (raw map padded with empty cells)",
                {"choices": CONV_BORDERS}, field("model", "border")),
+        Option("symmetric", "--symmetric",
+               "--model conv: average the network over the map's 8 rotations and reflections (an invariant reward)",
+               {"action": "store_const", "const": True}, field("model", "symmetric")),
     )
 
 

@@ -45,6 +45,7 @@ __all__ = [
     "MLPReward",
     "ConvReward",
     "CONV_BORDERS",
+    "symmetric_kernel",
     "FeatureScaler",
     "FEATURE_TRANSFORMS",
     "StandardisedReward",
@@ -159,6 +160,18 @@ def _conv_valid_by_shifts(h: jax.Array, kernel: jax.Array) -> jax.Array:
             term = window @ kernel[dy, dx]
             out = term if out is None else out + term
     return out.reshape(height, width, kernel.shape[-1])
+
+
+def symmetric_kernel(kernel: jax.Array) -> jax.Array:
+    """The mean of a ``[k, k, D_in, D_out]`` kernel over the 8 rotations and reflections of its ``k×k``
+    window: a kernel that weighs a cell's neighbours by their offset's length class only (for 3×3: the
+    centre, the 4 sides, the 4 corners), so its convolution commutes with turning and mirroring the map."""
+    total = None
+    for turns in range(4):
+        turned = jnp.rot90(kernel, turns, axes=(0, 1))
+        for variant in (turned, turned[:, ::-1]):
+            total = variant if total is None else total + variant
+    return total / 8.0
 
 
 def _apply_layer(h: jax.Array, weight: jax.Array, bias: jax.Array, padding: str = "SAME") -> jax.Array:
@@ -305,12 +318,21 @@ class ConvReward(eqx.Module):
       (an empty cell: no object, not blue), and the layers run unpadded, so every layer computes
       the same function at the border as inside. Under :class:`StandardisedReward` the padding is
       added before standardising, so the outside is an empty cell in the world's own terms.
+
+    ``symmetric``: every spatial kernel is used through :func:`symmetric_kernel` (tied weights), so
+    each layer commutes with the 8 rotations and reflections of the map and a rotated or mirrored map
+    gets the rotated or mirrored reward. On a grid with the four compass moves this is an exact symmetry
+    of the dynamics, and a reward of isotropic neighbourhood features (Binaryworld's counts,
+    Objectworld's distances) has it too; the network then need not learn each orientation from the
+    demonstrations. It costs what the plain network costs; averaging the plain network's output over
+    the 8 orientations instead (more expressive: oriented filters) measured 36× slower per fit.
     """
 
     weights: tuple[jax.Array, ...]  # [k, k, D_in, D_out] (HWIO) for spatial layers, [D_in, D_out] for 1×1
     biases: tuple[jax.Array, ...]  # [D_out] per layer
     in_features: int = eqx.field(static=True)
     border: str = eqx.field(static=True, default="zeros")
+    symmetric: bool = eqx.field(static=True, default=False)
 
     def __init__(
         self,
@@ -320,6 +342,7 @@ class ConvReward(eqx.Module):
         spatial_layers: int = 2,
         kernel_size: int = 3,
         border: str = "zeros",
+        symmetric: bool = False,
         key: jax.Array,
         dtype: Any = None,
     ):
@@ -327,6 +350,7 @@ class ConvReward(eqx.Module):
         if border not in CONV_BORDERS:
             raise InputError(f"border must be one of {', '.join(CONV_BORDERS)}, got {border!r}")
         self.border = border
+        self.symmetric = bool(symmetric)
         widths = (in_features, *_check_positive_ints("hidden", hidden), 1)
         num_layers = len(widths) - 1
         if not (isinstance(spatial_layers, int) and 0 <= spatial_layers <= num_layers):
@@ -347,7 +371,7 @@ class ConvReward(eqx.Module):
         """``[H, W, D] → [H, W]``; per-state features ``[S, D]`` have no spatial layout and are refused."""
         features = prepare_features(features, self.in_features, (3,), "ConvReward", self.weights[0].dtype)
         if self.border == "zeros":
-            return _apply_layers(features, self.weights, self.biases)
+            return self._oriented(lambda h, weights: _apply_layers(h, weights, self.biases), features)
         return self.on_padded(self.pad_outside(features))
 
     def pad_outside(self, features: jax.Array, value: Any = 0.0) -> jax.Array:
@@ -357,7 +381,16 @@ class ConvReward(eqx.Module):
 
     def on_padded(self, padded: jax.Array) -> jax.Array:
         """The reward map ``[H, W]`` of a map :meth:`pad_outside` padded (unpadded layers)."""
-        return _apply_layers(padded, self.weights, self.biases, "VALID")
+        return self._oriented(lambda h, weights: _apply_layers(h, weights, self.biases, "VALID"), padded)
+
+    def _oriented(self, network: Any, h: jax.Array) -> jax.Array:
+        return network(h, self.layer_weights())
+
+    def layer_weights(self) -> tuple[jax.Array, ...]:
+        """The weights the layers compute with: the spatial kernels symmetrised when ``symmetric``."""
+        if not self.symmetric:
+            return self.weights
+        return tuple(symmetric_kernel(w) if w.ndim == 4 else w for w in self.weights)
 
     def weight_arrays(self) -> tuple[jax.Array, ...]:
         """The arrays the weight-decay prior penalises (kernels and matrices, not biases)."""
@@ -374,6 +407,7 @@ class ConvReward(eqx.Module):
             "spatial_layers": len(spatial),
             "kernel_size": int(spatial[0].shape[0]) if spatial else 1,
             **({} if self.border == "zeros" else {"border": self.border}),
+            **({"symmetric": True} if self.symmetric else {}),
         }
 
     @classmethod
@@ -384,7 +418,8 @@ class ConvReward(eqx.Module):
         kernel = kernel if kernel % 2 else 1
         return cls(
             int(spec["in_features"]), spec["hidden"], spatial_layers=int(spec["spatial_layers"]), kernel_size=kernel,
-            border=spec.get("border", "zeros"), key=jax.random.key(0), dtype=dtype,
+            border=spec.get("border", "zeros"), symmetric=bool(spec.get("symmetric", False)),
+            key=jax.random.key(0), dtype=dtype,
         )
 
 

@@ -28,7 +28,7 @@ from ..rewards import (
     RewardModel,
     StandardisedReward,
 )
-from ..validation import RECORDED_WHEN_SET, check_int, check_real
+from ..validation import RECORDED_WHEN_SET, check_bool, check_int, check_real
 
 
 __all__ = ["ModelConfig", "OptimiserConfig", "TrainConfig", "recommended_configs", "build_optimiser"]
@@ -52,6 +52,8 @@ class ModelConfig:
     * ``border`` (conv only): what the network reads beyond the map — ``"zeros"`` (every layer
       zero-padded, after standardising) or ``"outside"`` (the raw map padded with empty cells before
       standardising; :class:`deepirl.rewards.ConvReward`).
+    * ``symmetric`` (conv only): average the network over the map's 8 rotations and reflections, so
+      the reward is invariant to them (:class:`deepirl.rewards.ConvReward`).
     """
 
     kind: str = "mlp"
@@ -60,6 +62,7 @@ class ModelConfig:
     feature_transform: str = "identity"
     spatial_layers: int = dataclasses.field(default=2, metadata=RECORDED_WHEN_SET)
     border: str = dataclasses.field(default="zeros", metadata=RECORDED_WHEN_SET)
+    symmetric: bool = dataclasses.field(default=False, metadata=RECORDED_WHEN_SET)
 
     def __post_init__(self):
         if self.kind not in ("mlp", "linear", "conv"):
@@ -74,8 +77,9 @@ class ModelConfig:
         object.__setattr__(self, "spatial_layers", check_int("spatial_layers", self.spatial_layers, 0))
         if self.border not in CONV_BORDERS:
             raise InputError(f"unknown border {self.border!r}; borders: {', '.join(CONV_BORDERS)}")
-        if self.kind != "conv" and (self.spatial_layers != 2 or self.border != "zeros"):
-            raise InputError(f"spatial_layers and border apply to kind 'conv' only, not {self.kind!r}")
+        object.__setattr__(self, "symmetric", check_bool("symmetric", self.symmetric))
+        if self.kind != "conv" and (self.spatial_layers != 2 or self.border != "zeros" or self.symmetric):
+            raise InputError(f"spatial_layers, border and symmetric apply to kind 'conv' only, not {self.kind!r}")
         if self.kind == "conv" and self.spatial_layers > len(self.hidden) + 1:
             raise InputError(f"spatial_layers {self.spatial_layers} exceeds the {len(self.hidden) + 1} layers of hidden {self.hidden}")
 
@@ -87,7 +91,8 @@ class ModelConfig:
         elif self.kind == "linear":
             model = LinearReward(depth, key=key)
         else:
-            model = ConvReward(depth, self.hidden, spatial_layers=self.spatial_layers, border=self.border, key=key)
+            model = ConvReward(depth, self.hidden, spatial_layers=self.spatial_layers, border=self.border,
+                               symmetric=self.symmetric, key=key)
         if self.standardise:
             model = StandardisedReward(FeatureScaler.fit(features, transform=self.feature_transform), model)
         return model
