@@ -21,6 +21,8 @@ def _overrides(overrides: dict) -> str:
 
 
 def table(path: Path) -> str:
+    if not path.exists():
+        return f"{path.name}: not run\n"
     out = json.loads(path.read_text())
     summary = out.get("summary")
     if not summary:

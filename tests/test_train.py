@@ -227,9 +227,13 @@ def test_recommended_configs_follow_the_measurements():
     assert not model.standardise and opt.learning_rate == 0.01 and opt.weight_decay == 1e-3
     assert train.iterations == 2000
     assert recommended_configs("discrete", 64)[1].weight_decay == 1e-2
+    assert opt.input_penalty == 0.03 and recommended_configs("discrete", 64)[1].input_penalty == 0.0
     model, opt, train = recommended_configs("continuous", 64)
     assert model == ModelConfig(feature_transform="log1p") and opt.weight_decay == 3e-3 and train.iterations == 3000
-    assert recommended_configs("continuous", 128)[1].weight_decay == 2e-3
+    assert opt.input_penalty == 0.03 and recommended_configs("continuous", 32)[1].input_penalty == 0.1
+    assert recommended_configs("continuous", 128)[1].weight_decay == 1e-3
+    model = recommended_configs("raw", 128)[0]
+    assert model.kind == "conv" and model.border == "outside" and model.symmetric and model.spatial_layers == 2
     assert recommended_configs("neighbourhood", 64) == (ModelConfig(), OptimiserConfig(), TrainConfig())
     with pytest.raises(ValueError, match="num_demonstrations must be positive"):
         recommended_configs("continuous", 0)

@@ -260,9 +260,7 @@ def _deepirl_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[
         hidden=tuple(_given(given, "hidden", model.hidden)),
         standardise=standardise,
         feature_transform=_given(given, "feature_transform", transform),
-        spatial_layers=_given(given, "spatial_layers", model.spatial_layers),
-        border=_given(given, "border", model.border),
-        symmetric=_given(given, "symmetric", model.symmetric),
+        **_conv_fields(model, given),
     )
     optimiser = dataclasses.replace(
         optimiser,
@@ -280,10 +278,21 @@ def _deepirl_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[
     return {"model": model, "optimiser": optimiser, "train": train}
 
 
+def _conv_fields(model: Any, given: Mapping[str, Any]) -> dict[str, Any]:
+    """The conv-only fields: as given, else the defaults' — which a non-conv ``--model`` leaves out
+    (the recommended configs of raw features are a convolutional network's)."""
+    kind = _given(given, "model", model.kind)
+    names = ("spatial_layers", "border", "symmetric")
+    if kind == "conv":
+        return {name: _given(given, name, getattr(model, name)) for name in names}
+    plain = {f.name: f.default for f in dataclasses.fields(model) if f.name in names}
+    return {name: _given(given, name, plain[name]) for name in names}
+
+
 def _deepirl_option_list() -> tuple[Option, ...]:
     """DeepIRL's ``deepirl train`` options: the reward network, the optimiser and the trainer's solves."""
     from .rewards import CONV_BORDERS, FEATURE_TRANSFORMS
-    from .validation import positive_int_text
+    from .validation import positive_int_text, yes_no_text
 
     def field(config: str, name: str, show: Callable[[Any], Any] = lambda value: value) -> Callable[[dict[str, Any]], Any]:
         return lambda configs: show(getattr(configs[config], name))
@@ -313,8 +322,9 @@ def _deepirl_option_list() -> tuple[Option, ...]:
                "--model conv: beyond the map, zeros (each layer zero-padded) or outside (raw map padded with empty cells)",
                {"choices": CONV_BORDERS}, field("model", "border")),
         Option("symmetric", "--symmetric",
-               "--model conv: average the network over the map's 8 rotations and reflections (an invariant reward)",
-               {"action": "store_const", "const": True}, field("model", "symmetric")),
+               "--model conv: yes ties each 3x3 kernel to its 8 rotations and reflections (a reward that turns with the map)",
+               {"type": yes_no_text, "metavar": "yes|no"},
+               field("model", "symmetric", lambda value: "yes" if value else "no")),
     )
 
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["check_int", "check_real", "check_bool", "check_key", "set_frozen", "resolve_config", "positive_int_text", "listed",
+__all__ = ["check_int", "check_real", "check_bool", "check_key", "set_frozen", "resolve_config", "positive_int_text", "yes_no_text", "listed",
            "RECORDED_WHEN_SET", "config_record"]
 
 
@@ -53,6 +53,14 @@ def listed(names: Any, limit: int = 5) -> str:
     if len(names) > limit:
         shown += f", ... ({len(names)} in all)"
     return shown or "none"
+
+
+def yes_no_text(text: str) -> bool:
+    """A command-line option's ``yes``/``no`` (also ``true``/``false``) as a bool."""
+    value = {"yes": True, "true": True, "no": False, "false": False}.get(text.strip().lower())
+    if value is None:
+        raise argparse.ArgumentTypeError(f"expected yes or no, got {text!r}")
+    return value
 
 
 def positive_int_text(text: str) -> int:

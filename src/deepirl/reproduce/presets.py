@@ -213,8 +213,20 @@ COMPARED = ("deepirl", "gpirl", "maxent", "npbfirl")
 #: (benchmark, feature kind) of the demonstration sweeps: Figure 5 a–d and Figure 6.
 OBJECTWORLD_KINDS = ("continuous", "discrete")
 BINARYWORLD_KINDS = ("neighbourhood",)
-#: The paper's spatial network (§4.3): five layers, 3×3 convolutions in the first two (widths: ours).
+#: The paper's spatial network (§4.3): five layers, 3×3 convolutions in the first two (widths: ours);
+#: the rest of its settings are recommended_configs("raw", N)'s (the outside read as empty cells,
+#: kernels tied to the grid's symmetries).
 CONV_OPTIONS = (("model", "kind", "conv"), ("model", "hidden", (32, 32, 32, 32)))
+#: 3×3 layers of the spatial network per benchmark, chosen by the held-out log-likelihood of the
+#: protocol's demonstrations (docs/deepirl.md): Binaryworld's reward reads the 3×3 neighbourhood,
+#: Objectworld's distances up to 3 cells.
+CONV_SPATIAL_LAYERS = {"objectworld": 2, "binaryworld": 1}
+
+
+def conv_options(env: str) -> tuple[tuple[str, str, Any], ...]:
+    """The options of the spatial experiment's convolutional cells on ``env``."""
+    layers = CONV_SPATIAL_LAYERS[env]
+    return CONV_OPTIONS + ((("model", "spatial_layers", layers),) if layers != 2 else ())
 #: Spatial experiment: (benchmark, designed kind, raw kind).
 SPATIAL = (("objectworld", "continuous", "raw"), ("binaryworld", "neighbourhood", "raw"))
 
@@ -291,7 +303,7 @@ def _spatial(profile: Profile) -> list[Cell]:
     return [
         _cell(profile, "deepirl", env, kind, n, run, options=options)
         for env, designed, raw in SPATIAL
-        for kind, options in ((designed, ()), (raw, CONV_OPTIONS))
+        for kind, options in ((designed, ()), (raw, conv_options(env)))
         for n in profile.demos
         for run in range(1, profile.runs + 1)
     ]

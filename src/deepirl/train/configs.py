@@ -175,15 +175,36 @@ class TrainConfig:
         object.__setattr__(self, "min_improvement", check_real("min_improvement", self.min_improvement, 0.0, np.inf))
 
 
+#: Settings chosen by held-out log-likelihood of the demonstrations (docs/deepirl.md, issue 17): the
+#: input-relevance strength ρ of continuous Objectworld features, by the smallest N it applies from.
+CONTINUOUS_INPUT_PENALTY = ((128, 0.03), (64, 0.03), (1, 0.1))
+#: The network for raw per-cell inputs: the paper's five layers (widths ours), 3×3 in the first two,
+#: the outside read as empty cells, kernels tied to the grid's symmetries.
+RAW_MODEL = dict(kind="conv", hidden=(32, 32, 32, 32), border="outside", symmetric=True)
+
+
+def _by_demonstrations(table: tuple[tuple[int, Any], ...], num_demonstrations: int) -> Any:
+    return next(value for smallest, value in table if num_demonstrations >= smallest)
+
+
 def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[ModelConfig, OptimiserConfig, TrainConfig]:
     """The measured best settings for a benchmark feature kind (docs/deepirl.md has the tables).
 
+    Weight decay, iterations and learning rates were measured by EVD on the protocol's worlds
+    (issues 4 and 10); the settings added in issue 17 — the input-relevance strength and the raw
+    network's border, symmetry and depth — were chosen by the mean k-fold held-out log-likelihood
+    of the protocol's demonstrations (:mod:`deepirl.selection`), EVD only reported.
+
     * Binary threshold indicators (Objectworld ``discrete``): raw (not standardised) features,
       AdaGrad lr 0.01 (at >= 0.05 the reward spikes, then collapses to a constant) for 2000
-      iterations; weight decay 1e-3 from N = 128 on (measured 0.55 / 1.09 EVD at N = 128), 1e-2 below.
+      iterations; weight decay 1e-3 from N = 128 on (measured 0.55 / 1.09 EVD at N = 128), 1e-2 below;
+      from N = 128 on the input-relevance prior ρ = 0.03 (not measured below).
     * Distances (Objectworld ``continuous``): ``log1p`` then standardised, AdaGrad lr 0.1, 3000
-      iterations, weight decay 3e-3 below N = 128 and 2e-3 from there (measured 1.47 / 2.35 EVD at
-      N = 64 and 0.99 / 2.27 at N = 128, against 2.11 / 2.73 and 1.38 / 3.14 with the class defaults).
+      iterations; weight decay 3e-3 below N = 128 and 1e-3 from there; input-relevance prior
+      ρ = 0.1 below N = 64, 0.03 from there (:data:`CONTINUOUS_INPUT_PENALTY`; measured at N = 32,
+      64 and 128, and taken for N < 32 from N = 32).
+    * Raw per-cell inputs (``raw``): :data:`RAW_MODEL`, a symmetric convolutional network with the
+      outside read as empty cells, standardised, AdaGrad lr 0.1, weight decay 1e-2, 1000 iterations.
     * Everything else (Binaryworld ``neighbourhood``): the class defaults — standardised features,
       AdaGrad lr 0.1, weight decay 1e-2, 1000 iterations (Binaryworld N = 128: 0.92 / 1.22 EVD).
     """
@@ -191,14 +212,22 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
         raise InputError(f"num_demonstrations must be positive, got {num_demonstrations}")
     if feature_kind == "discrete":
         decay = 1e-3 if num_demonstrations >= 128 else 1e-2
+        penalty = 0.03 if num_demonstrations >= 128 else 0.0
         return (
             ModelConfig(standardise=False),
-            OptimiserConfig(learning_rate=0.01, weight_decay=decay),
+            OptimiserConfig(learning_rate=0.01, weight_decay=decay, input_penalty=penalty),
             TrainConfig(iterations=2000),
         )
     if feature_kind == "continuous":
-        decay = 2e-3 if num_demonstrations >= 128 else 3e-3
-        return ModelConfig(feature_transform="log1p"), OptimiserConfig(weight_decay=decay), TrainConfig(iterations=3000)
+        decay = 1e-3 if num_demonstrations >= 128 else 3e-3
+        penalty = _by_demonstrations(CONTINUOUS_INPUT_PENALTY, num_demonstrations)
+        return (
+            ModelConfig(feature_transform="log1p"),
+            OptimiserConfig(weight_decay=decay, input_penalty=penalty),
+            TrainConfig(iterations=3000),
+        )
+    if feature_kind == "raw":
+        return ModelConfig(**RAW_MODEL), OptimiserConfig(), TrainConfig()
     return ModelConfig(), OptimiserConfig(), TrainConfig()
 
 
