@@ -46,3 +46,16 @@ def random_cases(terminal: bool = False):
             rng = np.random.default_rng(1000 * shape_index + seed)
             p, discount, term = random_dense_mdp(rng, num_states, num_actions, terminal=terminal)
             yield rng, p, discount, term
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Drop JAX's compiled programs after each test module.
+
+    One process runs the whole suite, and every compiled CPU program keeps its own memory mappings;
+    by the last modules their count reached the kernel's limit (vm.max_map_count, 65,530 here) and
+    the process died with a segmentation fault. Modules do not share compiled programs, so clearing
+    between them costs nothing but the memory.
+    """
+    yield
+    jax.clear_caches()
