@@ -48,14 +48,27 @@ def random_cases(terminal: bool = False):
             yield rng, p, discount, term
 
 
+#: Mappings above which the compiled programs are dropped between modules (a quarter of the limit).
+MAPPINGS_BEFORE_CLEARING = 16_000
+
+
+def _mappings() -> int:
+    try:
+        with open("/proc/self/maps") as maps:
+            return sum(1 for _ in maps)
+    except OSError:  # not Linux: no such limit to watch
+        return 0
+
+
 @pytest.fixture(autouse=True, scope="module")
 def _release_compiled_programs():
-    """Drop JAX's compiled programs after each test module.
+    """Drop JAX's compiled programs after a test module once the process holds many memory mappings.
 
-    One process runs the whole suite, and every compiled CPU program keeps its own memory mappings;
-    by the last modules their count reached the kernel's limit (vm.max_map_count, 65,530 here) and
-    the process died with a segmentation fault. Modules do not share compiled programs, so clearing
-    between them costs nothing but the memory.
+    One process runs the whole suite, and every compiled CPU program keeps its own mappings; by the
+    last modules their count reached the kernel's limit (vm.max_map_count, 65,530 here) and the
+    process died with a segmentation fault (one module adds up to ~6,000). Clearing only past a
+    threshold keeps the programs that later modules reuse.
     """
     yield
-    jax.clear_caches()
+    if _mappings() > MAPPINGS_BEFORE_CLEARING:
+        jax.clear_caches()
