@@ -28,7 +28,7 @@ import numpy as np
 from .demos import Demonstrations
 from .mdp import MDP
 from .planning import DEFAULT_MAX_ITER, VALUE_TOL, VISITATION_TOL
-from .planning.common import check_reward, check_state_vector, warn_if_not_converged, working_dtype
+from .planning.common import check_reward, check_state_vector, warn_if_not_converged, working_dtype, zero_cotangent
 from .planning.values import solve_soft_value_iteration
 from .planning.visitation import solve_state_visitation
 
@@ -169,16 +169,6 @@ def maxent_gradient(
     return result
 
 
-def _zero_cotangent(tree: Any) -> Any:
-    def zero(x):
-        x = jnp.asarray(x)
-        if jnp.issubdtype(x.dtype, jnp.inexact):
-            return jnp.zeros_like(x)
-        return np.zeros(x.shape, dtype=jax.dtypes.float0)
-
-    return jax.tree_util.tree_map(zero, tree)
-
-
 @functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6, 7))
 def _log_likelihood(reward, mdp, stats, init_v, init_d, tol, max_iter, visitation_tol):
     return log_likelihood_and_policy(mdp, reward, stats, init_v, tol, max_iter)[0]
@@ -193,7 +183,7 @@ def _log_likelihood_bwd(tol, max_iter, visitation_tol, residuals, g):
     solution, mdp, stats, init_v, init_d = residuals
     d, _, _ = _visitation(mdp, solution, stats, init_d, visitation_tol, max_iter)
     grad = g * (stats.state_counts - d)
-    zeros = [_zero_cotangent(x) for x in (mdp, stats, init_v, init_d)]
+    zeros = [zero_cotangent(x) for x in (mdp, stats, init_v, init_d)]
     return (grad.astype(solution.v.dtype), *zeros)
 
 

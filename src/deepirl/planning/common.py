@@ -36,6 +36,7 @@ __all__ = [
     "q_values",
     "soft_sweep",
     "soft_solution",
+    "zero_cotangent",
 ]
 
 
@@ -190,3 +191,15 @@ def soft_solution(mdp, reward, v, discount, terminal, sweeps, converged) -> Soft
     # A state that cannot reach any reward (V = -inf, goal-conditioned only) gets a uniform policy.
     log_policy = jnp.where(jnp.isfinite(v_out)[:, None], log_policy, log_uniform)
     return SoftSolution(v_out, q, log_policy, sweeps, converged)
+
+
+def zero_cotangent(tree: Any) -> Any:
+    """Zero cotangents for the non-differentiated inputs of a custom VJP (``float0`` for integers)."""
+
+    def zero(x):
+        x = jnp.asarray(x)
+        if jnp.issubdtype(x.dtype, jnp.inexact):
+            return jnp.zeros_like(x)
+        return np.zeros(x.shape, dtype=jax.dtypes.float0)
+
+    return jax.tree_util.tree_map(zero, tree)
