@@ -17,6 +17,7 @@ import numpy as np
 import optax
 
 from ..errors import InputError
+from ..mce import MCE_STARTS
 from ..planning import DEFAULT_MAX_ITER, VALUE_TOL, VISITATION_TOL
 from ..rewards import (
     CONV_BORDERS,
@@ -149,6 +150,13 @@ class TrainConfig:
     * ``chunk``: iterations per jitted call; progress, early stopping and checkpoints happen between.
     * ``checkpoint_every``: iterations between checkpoints when a checkpoint directory is given.
     * ``seed``: initialisation seed.
+    * ``horizon``: ``None`` — the discounted infinite-horizon objective (:mod:`deepirl.maxent`, the
+      benchmarks'); a number ``H`` — the finite-horizon MCE objective over ``H`` decisions
+      (:mod:`deepirl.mce`, imitation's): ``horizon_start`` ``"initial"`` (the process starts from the
+      MDP's start distribution; the occupancy-matching dual) or ``"demonstrations"`` (the exact
+      log-likelihood of the demonstrated actions); ``horizon_discount`` its discount (default the
+      MDP's; 1 is allowed on any MDP). ``tol``, ``visitation_tol`` and ``max_iter`` do not apply:
+      the ``H`` steps are exact.
     """
 
     iterations: int = 1000
@@ -162,8 +170,17 @@ class TrainConfig:
     chunk: int = 50
     checkpoint_every: int = 200
     seed: int = 0
+    horizon: int | None = dataclasses.field(default=None, metadata=RECORDED_WHEN_SET)
+    horizon_start: str = dataclasses.field(default="initial", metadata=RECORDED_WHEN_SET)
+    horizon_discount: float | None = dataclasses.field(default=None, metadata=RECORDED_WHEN_SET)
 
     def __post_init__(self):
+        if self.horizon is not None:
+            object.__setattr__(self, "horizon", check_int("horizon", self.horizon, 1))
+        if self.horizon_start not in MCE_STARTS:
+            raise InputError(f"horizon_start must be one of {', '.join(MCE_STARTS)}, got {self.horizon_start!r}")
+        if self.horizon_discount is not None:
+            object.__setattr__(self, "horizon_discount", check_real("horizon_discount", self.horizon_discount, 0.0, 1.0))
         if self.objective not in ("mean", "sum"):
             raise InputError(f"objective must be 'mean' or 'sum', got {self.objective!r}")
         for name in ("iterations", "restarts", "chunk", "checkpoint_every", "max_iter"):

@@ -27,6 +27,7 @@ import optax
 
 from ..errors import InputError
 from ..maxent import MaxEntStatistics, solve_maxent, maxent_statistics
+from ..mce import MCEStatistics, mce_statistics, solve_mce
 from ..mdp import MDP
 from ..problem import Problem
 from ..rewards import RewardModel, input_relevance_penalty, trainable_filter, weight_decay_penalty
@@ -65,7 +66,7 @@ class StepData(eqx.Module):
 
     mdp: MDP
     features: jax.Array
-    stats: MaxEntStatistics
+    stats: MaxEntStatistics | MCEStatistics  # the second for a finite horizon (TrainConfig.horizon)
     frozen: Any  # the model less its trainable arrays: structure and scaler statistics
     scale: jax.Array  # 1 / demonstrated pairs for the mean objective, 1 for the sum
     learning_rate: jax.Array
@@ -80,6 +81,27 @@ class StepSettings(NamedTuple):
     tol: float
     visitation_tol: float
     max_iter: int
+    horizon: int | None = None  # None: the discounted objective; H: the finite-horizon one
+
+
+class _Solved(NamedTuple):
+    """What a step needs from the objective's solve, whichever objective it is."""
+
+    log_likelihood: jax.Array
+    grad: jax.Array  # ∂L_D/∂r
+    v: jax.Array  # the next warm start of the values (unused by the finite horizon's exact steps)
+    d: jax.Array  # the next warm start of the visitation (likewise)
+    sweeps: jax.Array
+    converged: jax.Array
+
+
+def _solve(data: StepData, reward: jax.Array, state: "TrainState", settings: StepSettings) -> _Solved:
+    if settings.horizon is None:
+        s = solve_maxent(data.mdp, reward, data.stats, state.v, state.d, settings.tol, settings.max_iter, settings.visitation_tol)
+        return _Solved(s.log_likelihood, s.grad, s.v, s.visitation, s.value_sweeps + s.visitation_sweeps, s.converged)
+    s = solve_mce(data.mdp, reward, data.stats)
+    # H backups and H pushes, exact: nothing to converge.
+    return _Solved(s.log_likelihood, s.grad, s.v, s.occupancy, jnp.asarray(2 * settings.horizon), jnp.asarray(True))
 
 
 class StepRecord(eqx.Module):
@@ -106,9 +128,7 @@ def train_step(state: TrainState, data: StepData, settings: StepSettings) -> tup
         return data.weight_decay * weight_decay_penalty(model) + data.input_penalty * input_relevance_penalty(model)
 
     reward, pullback = jax.vjp(rewards, state.params)
-    solved = solve_maxent(
-        data.mdp, reward, data.stats, state.v, state.d, settings.tol, settings.max_iter, settings.visitation_tol
-    )
+    solved = _solve(data, reward, state, settings)
     (data_grad,) = pullback((solved.grad * data.scale).astype(reward.dtype))
     penalty, penalty_grad = jax.value_and_grad(prior)(state.params)
     objective = solved.log_likelihood * data.scale - penalty
@@ -122,7 +142,7 @@ def train_step(state: TrainState, data: StepData, settings: StepSettings) -> tup
         optax.apply_updates(state.params, updates),
         opt_state,
         solved.v,
-        solved.visitation,
+        solved.d,
         best_params,
         jnp.maximum(objective, state.best_objective),
     )
@@ -130,7 +150,7 @@ def train_step(state: TrainState, data: StepData, settings: StepSettings) -> tup
         objective,
         solved.log_likelihood,
         solved.converged,
-        solved.value_sweeps + solved.visitation_sweeps,
+        solved.sweeps,
         jnp.max(jnp.abs(solved.v)),
         jnp.max(jnp.abs(reward)),
     )
@@ -165,10 +185,26 @@ def run_steps(
     return new_state, records
 
 
-def step_data(problem: Problem, frozen: Any, stats: MaxEntStatistics, optimiser: OptimiserConfig, cfg: TrainConfig) -> StepData:
+def _demonstrated_pairs(stats: MaxEntStatistics | MCEStatistics) -> jax.Array:
+    return stats.num_pairs if isinstance(stats, MCEStatistics) else stats.pair_counts.sum()
+
+
+def _state_vector(stats: MaxEntStatistics | MCEStatistics) -> jax.Array:
+    """The visitation's first warm start: the demonstrated counts (the target, for a finite horizon)."""
+    return stats.target if isinstance(stats, MCEStatistics) else stats.state_counts
+
+
+def statistics(problem: Problem, cfg: TrainConfig) -> MaxEntStatistics | MCEStatistics:
+    """What the demonstrations contribute to the run's objective (discounted or finite-horizon)."""
+    if cfg.horizon is None:
+        return maxent_statistics(problem.mdp, problem.demos)
+    return mce_statistics(problem.mdp, problem.demos, cfg.horizon, discount=cfg.horizon_discount, start=cfg.horizon_start)
+
+
+def step_data(problem: Problem, frozen: Any, stats: MaxEntStatistics | MCEStatistics, optimiser: OptimiserConfig, cfg: TrainConfig) -> StepData:
     """The fixed arrays of a run of ``problem``."""
-    dtype = stats.state_counts.dtype
-    num_pairs = jnp.maximum(stats.pair_counts.sum(), 1.0)
+    dtype = _state_vector(stats).dtype
+    num_pairs = jnp.maximum(_demonstrated_pairs(stats), 1.0)
     scale = 1.0 / num_pairs if cfg.objective == "mean" else jnp.ones((), dtype)
     return StepData(
         problem.mdp,
@@ -183,7 +219,7 @@ def step_data(problem: Problem, frozen: Any, stats: MaxEntStatistics, optimiser:
 
 
 def step_settings(optimiser: OptimiserConfig, cfg: TrainConfig) -> StepSettings:
-    return StepSettings(optimiser.name, float(cfg.tol), float(cfg.visitation_tol), int(cfg.max_iter))
+    return StepSettings(optimiser.name, float(cfg.tol), float(cfg.visitation_tol), int(cfg.max_iter), cfg.horizon)
 
 
 # --- a run's first state and fixed data -----------------------------------------------------------
@@ -195,16 +231,17 @@ def initial_keys(seed: int, restarts: int) -> jax.Array:
 
 
 def initial_state(
-    models: Any, optimiser: optax.GradientTransformation, problem: Problem, stats: MaxEntStatistics, batched: bool
+    models: Any, optimiser: optax.GradientTransformation, problem: Problem, stats: MaxEntStatistics | MCEStatistics,
+    batched: bool,
 ) -> TrainState:
     """The first state of a run of ``models`` (one, or a restart axis of several when ``batched``)."""
     params, _ = eqx.partition(models, trainable_filter(models))
     opt_state = (jax.vmap(optimiser.init) if batched else optimiser.init)(params)
     shape = (len(jax.tree.leaves(params)[0]),) if batched else ()
-    dtype = stats.state_counts.dtype
-    v = jnp.zeros(shape + (problem.mdp.num_states,), dtype)
-    d = jnp.broadcast_to(stats.state_counts, shape + stats.state_counts.shape)
-    return TrainState(params, opt_state, v, d, params, jnp.full(shape, -jnp.inf, dtype))
+    counts = _state_vector(stats)
+    v = jnp.zeros(shape + (problem.mdp.num_states,), counts.dtype)
+    d = jnp.broadcast_to(counts, shape + counts.shape)
+    return TrainState(params, opt_state, v, d, params, jnp.full(shape, -jnp.inf, counts.dtype))
 
 
 def check_model(model: Any, problem: Problem) -> None:
@@ -226,7 +263,7 @@ def start_run(
     problem: Problem, build: Callable[..., RewardModel], optimiser: OptimiserConfig, config: TrainConfig, seed: int
 ) -> tuple[TrainState, StepData]:
     """The initial state and the fixed data of one run of ``problem`` from ``seed``."""
-    stats = maxent_statistics(problem.mdp, problem.demos)
+    stats = statistics(problem, config)
     transform = optimiser.build()
     batched = config.restarts > 1
     keys = initial_keys(seed, config.restarts)
