@@ -245,7 +245,7 @@ def test_seals_from_the_registry():
 def test_seals_errors():
     env = cliff_world(False)
     with _raises("CliffWorldEnv: a discount of 1 needs terminal states, and this MDP has none (its episodes end after horizon=8 steps)"):
-        mdp_from_seals(env)  # seals' own objective (discount 1, finite horizon) is not a TabularMDP
+        mdp_from_seals(env, discount=1.0)  # an infinite-horizon MDP; the finite horizon takes its own discount
     with _raises("mdp_from_seals expects a seals TabularModelPOMDP or TabularModelMDP"):
         mdp_from_seals(object())
     with _raises("has no transition_matrix; for a toy-text environment with a transition table P use mdp_from_gymnasium"):
