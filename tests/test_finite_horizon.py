@@ -290,3 +290,58 @@ def _feasible(p, first, count, length):
     for _ in range(length - 1):
         states.append(int(np.argmax(p[states[-1], 0])))
     return np.tile(np.array(states), (count, 1))
+
+
+# --- training on the finite horizon ----------------------------------------------------------------
+
+
+def test_fit_with_a_horizon_ascends_the_finite_horizon_objective_to_its_optimum():
+    from deepirl.train import ModelConfig, OptimiserConfig, TrainConfig
+
+    rng, p, gamma, term, start, mdp, reward = case(9)
+    features = rng.normal(size=(7, 3))
+    demos = demonstrations_of(rng, p, mdp, features @ np.array([1.0, -0.5, 0.3]), start, term, 6, 40, gamma=gamma)
+    problem = deepirl.Problem(mdp, jnp.asarray(features), demos)
+    for horizon_start in ("initial", "demonstrations"):
+        config = TrainConfig(horizon=6, horizon_start=horizon_start, iterations=1500, patience=0)
+        result = deepirl.fit(problem, ModelConfig(kind="linear", standardise=False),
+                             OptimiserConfig(name="adam", learning_rate=0.05, weight_decay=0.0), config, progress=False)
+        learned = np.asarray(result.model(jnp.asarray(features))).reshape(-1)
+        value = mce_log_likelihood(mdp, learned, demos, 6, start=horizon_start)
+        np.testing.assert_allclose(result.log_likelihood, value, rtol=1e-9)
+        assert result.history["objective"][-1] > result.history["objective"][0]
+        # The gradient in θ, Φᵀ ∂L/∂r, has all but vanished (from its size at θ = 0).
+        at_zero = np.linalg.norm(features.T @ mce_gradient(mdp, np.zeros(7), demos, 6, start=horizon_start).grad)
+        at_end = np.linalg.norm(features.T @ mce_gradient(mdp, learned, demos, 6, start=horizon_start).grad)
+        assert at_end < 1e-3 * at_zero, (at_end, at_zero)
+        assert set(result.history["sweeps"]) == {12}  # H backups and H pushes, exactly
+
+
+def test_the_horizon_settings_are_checked():
+    from deepirl.train import TrainConfig
+
+    with pytest.raises(InputError, match="horizon"):
+        TrainConfig(horizon=0)
+    with pytest.raises(InputError, match="horizon_start must be one of initial, demonstrations"):
+        TrainConfig(horizon=3, horizon_start="uniform")
+    with pytest.raises(InputError, match=r"horizon_discount must lie in \[0, 1\]"):
+        TrainConfig(horizon=3, horizon_discount=1.5)
+
+
+def test_train_with_a_horizon_and_held_out_selection_on_the_command_line(tmp_path, capsys):
+    import json
+
+    from deepirl.cli import main
+
+    args = ["train", "--env", "objectworld", "--seed", "1", "--size", "8", "--features", "continuous",
+            "--demos", "9", "--iterations", "20", "--hidden", "4", "--horizon", "8", "--horizon-discount", "1",
+            "--select", "weight_decay=100,0.001", "--folds", "3", "--out", str(tmp_path)]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "horizon=8 horizon_discount=1" in err and "selected weight_decay=0.001" in err
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["selected_configs"]["train"]["horizon"] == 8
+    table = json.loads((tmp_path / "selection.json").read_text())["table"]
+    assert all(np.isfinite(row["mean"]) for row in table)
+    assert main(args[:-2] + ["--horizon", "4", "--out", str(tmp_path / "short")]) != 0
+    assert "trajectory 0 has 8 steps, more than the horizon of 4" in capsys.readouterr().err

@@ -274,6 +274,9 @@ def _deepirl_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[
         iterations=_given(given, "iterations", train.iterations),
         restarts=_given(given, "restarts", train.restarts),
         max_iter=_given(given, "max_iter", train.max_iter),
+        horizon=_given(given, "horizon", train.horizon),
+        horizon_start=_given(given, "horizon_start", train.horizon_start),
+        horizon_discount=_given(given, "horizon_discount", train.horizon_discount),
     )
     return {"model": model, "optimiser": optimiser, "train": train}
 
@@ -291,6 +294,7 @@ def _conv_fields(model: Any, given: Mapping[str, Any]) -> dict[str, Any]:
 
 def _deepirl_option_list() -> tuple[Option, ...]:
     """DeepIRL's ``deepirl train`` options: the reward network, the optimiser and the trainer's solves."""
+    from .mce import MCE_STARTS
     from .rewards import CONV_BORDERS, FEATURE_TRANSFORMS
     from .validation import positive_int_text, yes_no_text
 
@@ -310,6 +314,14 @@ def _deepirl_option_list() -> tuple[Option, ...]:
         Option("restarts", "--restarts", "random initialisations", {"type": positive_int_text}, field("train", "restarts")),
         Option("max_iter", "--max-iter", "sweep cap of every soft value iteration and visitation solve",
                {"type": positive_int_text}, field("train", "max_iter")),
+        Option("horizon", "--horizon",
+               "train on the finite-horizon MCE objective over this many decisions (imitation's) instead of the discounted one",
+               {"type": positive_int_text}, field("train", "horizon", lambda value: "none (discounted)" if value is None else value)),
+        Option("horizon_start", "--horizon-start",
+               "--horizon: the process starts from the MDP's start distribution (initial) or the demonstrations' states",
+               {"choices": MCE_STARTS}, field("train", "horizon_start")),
+        Option("horizon_discount", "--horizon-discount", "--horizon: its discount (default the MDP's; 1 is allowed)",
+               {"type": float}, field("train", "horizon_discount", lambda value: "the MDP's" if value is None else value)),
         Option("standardise", "--no-standardise",
                "feed raw features instead of standardising with the training world's statistics",
                {"action": "store_const", "const": False},

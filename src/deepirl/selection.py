@@ -144,7 +144,6 @@ def select_configs(
     no true reward, no EVD.
     """
     from .methods import fit_method
-    from .metrics import held_out_log_likelihood
     from .saved import predict
 
     candidates = [dict(c) for c in candidates]
@@ -169,7 +168,7 @@ def select_configs(
         for kept, held in splits:
             model, _ = fit_method(method, Problem(problem.mdp, problem.features, kept), candidate_configs, progress=False)
             learned = predict(model, problem.features)
-            scores.append(float(held_out_log_likelihood(problem.mdp, learned, held, mean=True)))
+            scores.append(_held_out_score(problem.mdp, learned, held, candidate_configs))
         finite = [s for s in scores if math.isfinite(s)]
         mean = float(np.mean(scores)) if len(finite) == len(scores) else -math.inf
         stderr = float(np.std(scores, ddof=1) / math.sqrt(len(scores))) if len(finite) == len(scores) else math.nan
@@ -184,6 +183,22 @@ def select_configs(
     if not math.isfinite(table[best_index]["mean"]):
         raise InputError("every candidate gave some held-out demonstration probability 0; no setting can be chosen")
     return SelectionResult(dict(candidates[best_index]), resolved[best_index], table, int(folds), int(seed))
+
+
+def _held_out_score(mdp: Any, learned: Any, held: Demonstrations, configs: Mapping[str, Any]) -> float:
+    """The held-out log-likelihood per pair under the model the configs train: the discounted
+    soft policy, or with ``TrainConfig.horizon`` the time-indexed one (the demonstrated actions'
+    exact log-likelihood, whichever start the training used)."""
+    from .mce import mce_log_likelihood
+    from .metrics import held_out_log_likelihood
+
+    train = configs.get("train")
+    horizon = getattr(train, "horizon", None)
+    if horizon is None:
+        return float(held_out_log_likelihood(mdp, learned, held, mean=True))
+    total = mce_log_likelihood(mdp, np.asarray(learned).reshape(-1), held, horizon,
+                               discount=train.horizon_discount, start="demonstrations")
+    return float(total) / max(float(held.num_pairs), 1.0)
 
 
 def _demonstrations_digest(demos: Demonstrations) -> str:
