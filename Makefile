@@ -27,12 +27,13 @@ install-test: $(VENV)/.installed-test
 run: install
 	$(VENV)/bin/deepirl train --env objectworld --features continuous --algo deepirl --demos 64 --seed 0 --out runs/default --overwrite
 
+# Two test processes, one per core (pytest-xdist), whole modules to each so compiled programs are reused.
 test: install-test
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 # While iterating: everything but the tests marked slow.
 test-fast: install-test
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -n 2 --dist loadfile -m "not slow"
 
 bench: install
 	$(PY) bench/bench_planning.py

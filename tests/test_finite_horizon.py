@@ -182,7 +182,7 @@ def test_the_initial_form_is_the_log_likelihood_for_deterministic_moves_from_one
     reward = rng.normal(size=num_states)
     demos = demonstrations_of(rng, p, mdp, reward, start, np.zeros(num_states, bool), 5, 9, gamma=1.0)
     other = rng.normal(size=num_states)
-    initial = mce_log_likelihood(mdp, other, demos, 5, discount=1.0)
+    initial = mce_log_likelihood(mdp, other, demos, 5, discount=1.0, start="initial")
     actions = mce_log_likelihood(mdp, other, demos, 5, discount=1.0, start="demonstrations")
     np.testing.assert_allclose(initial, actions, rtol=1e-12)
 
@@ -236,7 +236,7 @@ def test_at_the_optimum_of_the_initial_form_the_occupancies_match():
     start = np.eye(7)[0]
     mdp = deepirl.TabularMDP.from_dense(p, discount=gamma, start=start)
     demos = demonstrations_of(rng, p, mdp, reward, start, term, 4, 200, gamma=gamma)
-    stats = mce_statistics(mdp, demos, 4)
+    stats = mce_statistics(mdp, demos, 4, start="initial")
     ascend = jax.jit(lambda r: jax.lax.fori_loop(0, 8000, lambda _, r: r + 0.5 * mce_gradient(mdp, r, stats).grad / 200, r))
     r = ascend(jnp.zeros(7))
     solution = finite_horizon_soft_values(mdp, r, 4)
@@ -273,11 +273,11 @@ def test_bad_demonstrations_are_named():
     with pytest.raises(InputError, match="trajectory 1 has a gap at step 1"):
         mce_statistics(mdp0, Demonstrations(states, actions, gap), 4)
     with pytest.raises(InputError, match="trajectory 0 starts in state 3, which the MDP's start distribution gives probability 0"):
-        mce_statistics(mdp0, Demonstrations([[3]], [[0]]), 1)
+        mce_statistics(mdp0, Demonstrations([[3]], [[0]]), 1, start="initial")
     short = np.ones((3, 4), bool)
     short[2, 2:] = False
     with pytest.raises(InputError, match="trajectory 2 has 2 steps, fewer than the horizon of 4"):
-        mce_statistics(mdp0, Demonstrations(states, actions, short), 4)
+        mce_statistics(mdp0, Demonstrations(states, actions, short), 4, start="initial")
     with pytest.raises(InputError, match="start must be one of"):
         mce_statistics(mdp0, Demonstrations([[0]], [[0]]), 1, start="uniform")
     with pytest.raises(InputError, match="give the horizon"):

@@ -90,7 +90,7 @@ def test_the_demonstrations_occupancy_is_imitations_less_the_final_observation(n
     mdp = imported_mdp(arrays)
     paths = trajectories(arrays)
     demos = demonstrations_from_trajectories(paths)
-    stats = mce_statistics(mdp, demos, arrays.horizon, discount=arrays.discount)
+    stats = mce_statistics(mdp, demos, arrays.horizon, discount=arrays.discount, start="initial")
     last = np.bincount(final_states(paths), minlength=mdp.num_states)
     imitation_style = (np.asarray(stats.target) + arrays.discount ** arrays.horizon * last) / len(paths)
     np.testing.assert_allclose(imitation_style, arrays.get("learned/demo_state_om"), rtol=1e-12, atol=1e-12)
@@ -134,10 +134,10 @@ def test_imitations_optimum_is_reached_with_its_update_and_deepirls_with_the_exa
     problem = deepirl.Problem(mdp, jnp.asarray(arrays.features), demos)
     result = deepirl.fit(
         problem, ModelConfig(kind="linear", standardise=False), OptimiserConfig(name="adam", learning_rate=0.05, weight_decay=0.0),
-        TrainConfig(horizon=horizon, horizon_discount=discount, iterations=2000, patience=0), progress=False,
+        TrainConfig(horizon=horizon, horizon_start="initial", horizon_discount=discount, iterations=2000, patience=0), progress=False,
     )
     reward = np.asarray(result.model(jnp.asarray(arrays.features))).reshape(-1)
-    exact = mce_gradient(mdp, reward, demos, horizon, discount=discount).grad / len(paths)
+    exact = mce_gradient(mdp, reward, demos, horizon, discount=discount, start="initial").grad / len(paths)
     assert np.linalg.norm(arrays.features.T @ exact) < 1e-4  # within imitation's own stopping rule
     # The two optima differ by the conventions only (the final observation; the undiscounted policy).
     assert np.corrcoef(centred(reward), centred(arrays.get("learned/reward")))[0, 1] > 0.99

@@ -10,10 +10,14 @@ demonstration's step ``t`` scored by the policy of time ``t``. Two forms, by whe
   the log-partition function from the MDP's start distribution. Its gradient is the occupancy gap
   ``Σ_t γ^t (μ_{D,t} - N D_t)`` with ``D_t`` the policy's occupancy from ``P_0``: at the optimum the
   model visits what the demonstrations visit. For deterministic dynamics, ``γ = 1`` and one start
-  state it equals the log-likelihood of the demonstrated actions.
-* ``start="demonstrations"``: the log-likelihood of the demonstrated actions, exactly,
+  state it equals the log-likelihood of the demonstrated actions. With stochastic dynamics and
+  finitely many demonstrations their occupancy is often one no policy produces, and then the dual
+  is unbounded above: the reward grows without limit (imitation's trainer meets the same on
+  CliffWorld). Use it to reproduce imitation; train on data with the default.
+* ``start="demonstrations"`` (the default): the log-likelihood of the demonstrated actions, exactly,
   ``L(r) = Σ_{i,t} log π_t(a_it | s_it)`` — the finite-horizon counterpart of :mod:`deepirl.maxent`.
-  Demonstrations are not discounted here: ``γ`` enters only through the values.
+  Demonstrations are not discounted here: ``γ`` enters only through the values. It is at most 0, so
+  its maximum exists whenever the reward is bounded.
 
 Both are ``L(r) = target · r - Σ_{t<H} sources_t · V_t`` with fixed ``target [S]`` and
 ``sources [H, S]`` from the demonstrations (:class:`MCEStatistics`), so both have the gradient
@@ -149,7 +153,7 @@ def mce_statistics(
     horizon: int,
     *,
     discount: float | None = None,
-    start: str = "initial",
+    start: str = "demonstrations",
     dtype: Any = None,
 ) -> MCEStatistics:
     """The target and sources of the finite-horizon objective (module docstring), checked.
@@ -275,7 +279,7 @@ def mce_log_likelihood(
     horizon: int | None = None,
     *,
     discount: float | None = None,
-    start: str = "initial",
+    start: str = "demonstrations",
 ) -> jax.Array:
     """The finite-horizon MCE objective (module docstring), differentiable in ``reward [S]``.
 
@@ -294,7 +298,7 @@ def mce_gradient(
     horizon: int | None = None,
     *,
     discount: float | None = None,
-    start: str = "initial",
+    start: str = "demonstrations",
 ) -> MCEGradient:
     """The objective, its gradient, ``V_0`` and the summed occupancy ``Σ_{t<H} D_t``, in one call."""
     reward, stats = _prepare(mdp, reward, demos, horizon, discount, start)

@@ -318,7 +318,7 @@ def _deepirl_option_list() -> tuple[Option, ...]:
                "train on the finite-horizon MCE objective over this many decisions (imitation's) instead of the discounted one",
                {"type": positive_int_text}, field("train", "horizon", lambda value: "none (discounted)" if value is None else value)),
         Option("horizon_start", "--horizon-start",
-               "--horizon: the process starts from the MDP's start distribution (initial) or the demonstrations' states",
+               "--horizon: score the demonstrated actions (demonstrations, the default) or match occupancy from the MDP's start (initial, imitation's)",
                {"choices": MCE_STARTS}, field("train", "horizon_start")),
         Option("horizon_discount", "--horizon-discount", "--horizon: its discount (default the MDP's; 1 is allowed)",
                {"type": float}, field("train", "horizon_discount", lambda value: "the MDP's" if value is None else value)),

@@ -152,9 +152,10 @@ class TrainConfig:
     * ``seed``: initialisation seed.
     * ``horizon``: ``None`` — the discounted infinite-horizon objective (:mod:`deepirl.maxent`, the
       benchmarks'); a number ``H`` — the finite-horizon MCE objective over ``H`` decisions
-      (:mod:`deepirl.mce`, imitation's): ``horizon_start`` ``"initial"`` (the process starts from the
-      MDP's start distribution; the occupancy-matching dual) or ``"demonstrations"`` (the exact
-      log-likelihood of the demonstrated actions); ``horizon_discount`` its discount (default the
+      (:mod:`deepirl.mce`, imitation's): ``horizon_start`` ``"demonstrations"`` (the exact
+      log-likelihood of the demonstrated actions, bounded) or ``"initial"`` (imitation's
+      occupancy-matching dual from the MDP's start distribution, unbounded when the demonstrations'
+      occupancy is one no policy produces); ``horizon_discount`` its discount (default the
       MDP's; 1 is allowed on any MDP). ``tol``, ``visitation_tol`` and ``max_iter`` do not apply:
       the ``H`` steps are exact.
     """
@@ -171,7 +172,7 @@ class TrainConfig:
     checkpoint_every: int = 200
     seed: int = 0
     horizon: int | None = dataclasses.field(default=None, metadata=RECORDED_WHEN_SET)
-    horizon_start: str = dataclasses.field(default="initial", metadata=RECORDED_WHEN_SET)
+    horizon_start: str = dataclasses.field(default="demonstrations", metadata=RECORDED_WHEN_SET)
     horizon_discount: float | None = dataclasses.field(default=None, metadata=RECORDED_WHEN_SET)
 
     def __post_init__(self):
