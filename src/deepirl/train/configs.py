@@ -196,6 +196,9 @@ class TrainConfig:
 #: Settings chosen by held-out log-likelihood of the demonstrations (docs/deepirl.md, issue 17): the
 #: input-relevance strength ρ of continuous Objectworld features, by the smallest N it applies from.
 CONTINUOUS_INPUT_PENALTY = ((128, 0.03), (64, 0.03), (1, 0.1))
+#: AdaGrad's learning rate on continuous Objectworld features, chosen the same way (0.3 over 0.1 at
+#: N = 16, 32, 64 and 128 and with 12 colours at N = 32; 1 and 3 lost at N = 64).
+CONTINUOUS_LEARNING_RATE = 0.3
 #: The network for raw per-cell inputs: the paper's five layers (widths ours), 3×3 in the first two,
 #: the outside read as empty cells, kernels tied to the grid's symmetries.
 RAW_MODEL = dict(kind="conv", hidden=(32, 32, 32, 32), border="outside", symmetric=True)
@@ -217,7 +220,8 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
       AdaGrad lr 0.01 (at >= 0.05 the reward spikes, then collapses to a constant) for 2000
       iterations; weight decay 1e-3 from N = 128 on (measured 0.55 / 1.09 EVD at N = 128), 1e-2 below;
       from N = 128 on the input-relevance prior ρ = 0.03 (not measured below).
-    * Distances (Objectworld ``continuous``): ``log1p`` then standardised, AdaGrad lr 0.1, 3000
+    * Distances (Objectworld ``continuous``): ``log1p`` then standardised, AdaGrad lr 0.3
+      (:data:`CONTINUOUS_LEARNING_RATE`, chosen by held-out likelihood at N = 16–128), 3000
       iterations; weight decay 3e-3 below N = 128 and 1e-3 from there; input-relevance prior
       ρ = 0.1 below N = 64, 0.03 from there (:data:`CONTINUOUS_INPUT_PENALTY`; measured at N = 32,
       64 and 128, and taken for N < 32 from N = 32).
@@ -241,7 +245,7 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
         penalty = _by_demonstrations(CONTINUOUS_INPUT_PENALTY, num_demonstrations)
         return (
             ModelConfig(feature_transform="log1p"),
-            OptimiserConfig(weight_decay=decay, input_penalty=penalty),
+            OptimiserConfig(learning_rate=CONTINUOUS_LEARNING_RATE, weight_decay=decay, input_penalty=penalty),
             TrainConfig(iterations=3000),
         )
     if feature_kind == "raw":
