@@ -342,7 +342,7 @@ def test_a_complete_run_is_not_trained_again(complete_run, capsys):
         (MAXENT, 'algo: "deepirl" there, "maxent" here'),
         ([*DEEP, "--seed", "2"], "seed: 1 there, 2 here"),
         ([*DEEP, "--demos", "5"], "demos: 4 there, 5 here"),
-        ([*DEEP, "--lr", "0.05"], "optimiser.learning_rate: 0.1 there, 0.05 here"),
+        ([*DEEP, "--lr", "0.05"], "optimiser.learning_rate: 0.3 there, 0.05 here"),
         ([*DEEP, "--size", "9"], "world.size: 8 there, 9 here"),
     ],
 )

@@ -63,7 +63,7 @@ def test_train_writes_every_file(trained):
     assert config["env"] == "objectworld" and config["world"]["size"] == 8 and config["features"] == "continuous"
     assert config["algo"] == "deepirl" and config["demos"] == 8 and config["seed"] == SEED
     assert config["model"]["hidden"] == [8, 8] and config["train"]["iterations"] == 30 and config["train"]["seed"] == SEED
-    assert config["optimiser"] == {"name": "adagrad", "learning_rate": 0.1, "weight_decay": 0.003, "input_penalty": 0.1}
+    assert config["optimiser"] == {"name": "adagrad", "learning_rate": 0.3, "weight_decay": 0.003, "input_penalty": 0.1}
     assert config["model"]["feature_transform"] == "log1p" and config["model"]["standardise"]
     image = imread(trained / "reward.png")
     assert image.ndim == 3 and image.shape[1] > image.shape[0]  # two panels side by side
