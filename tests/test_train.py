@@ -224,7 +224,9 @@ def test_recommended_configs_follow_the_measurements():
     from deepirl.train import recommended_configs
 
     model, opt, train = recommended_configs("discrete", 128)
-    assert not model.standardise and opt.learning_rate == 0.01 and opt.weight_decay == 1e-3
+    assert not model.standardise and opt.learning_rate == 0.03 and opt.weight_decay == 1e-3
+    assert recommended_configs("discrete", 64)[1].learning_rate == 0.01
+    assert recommended_configs("continuous", 128)[1].learning_rate == 0.6
     assert train.iterations == 2000
     assert recommended_configs("discrete", 64)[1].weight_decay == 1e-2
     assert opt.input_penalty == 0.03 and recommended_configs("discrete", 64)[1].input_penalty == 0.0

@@ -196,9 +196,13 @@ class TrainConfig:
 #: Settings chosen by held-out log-likelihood of the demonstrations (docs/deepirl.md, issue 17): the
 #: input-relevance strength ρ of continuous Objectworld features, by the smallest N it applies from.
 CONTINUOUS_INPUT_PENALTY = ((128, 0.03), (64, 0.03), (1, 0.1))
-#: AdaGrad's learning rate on continuous Objectworld features, chosen the same way (0.3 over 0.1 at
-#: N = 16, 32, 64 and 128 and with 12 colours at N = 32; 1 and 3 lost at N = 64).
-CONTINUOUS_LEARNING_RATE = 0.3
+#: AdaGrad's learning rate on continuous Objectworld features, chosen the same way, by the smallest N
+#: it applies from: 0.3 over 0.1 at N = 8–128 and with 12 colours at N = 32 (1 and 3 lost at N = 64),
+#: 0.6 over 0.3 at N = 128.
+CONTINUOUS_LEARNING_RATE = ((128, 0.6), (1, 0.3))
+#: AdaGrad's learning rate on discrete Objectworld features (raw indicators), chosen the same way:
+#: 0.03 over 0.02 and 0.01 at N = 128; below, the earlier 0.01 (not measured again).
+DISCRETE_LEARNING_RATE = ((128, 0.03), (1, 0.01))
 #: The network for raw per-cell inputs: the paper's five layers (widths ours), 3×3 in the first two,
 #: the outside read as empty cells, kernels tied to the grid's symmetries.
 RAW_MODEL = dict(kind="conv", hidden=(32, 32, 32, 32), border="outside", symmetric=True)
@@ -217,11 +221,11 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
     of the protocol's demonstrations (:mod:`deepirl.selection`), EVD only reported.
 
     * Binary threshold indicators (Objectworld ``discrete``): raw (not standardised) features,
-      AdaGrad lr 0.01 (at >= 0.05 the reward spikes, then collapses to a constant) for 2000
-      iterations; weight decay 1e-3 from N = 128 on (measured 0.55 / 1.09 EVD at N = 128), 1e-2 below;
+      AdaGrad lr 0.01, from N = 128 on 0.03 (:data:`DISCRETE_LEARNING_RATE`, chosen by held-out
+      likelihood; at >= 0.1 the reward spikes, then collapses to a constant) for 2000 iterations; weight decay 1e-3 from N = 128 on (measured 0.55 / 1.09 EVD at N = 128), 1e-2 below;
       from N = 128 on the input-relevance prior ρ = 0.03 (not measured below).
-    * Distances (Objectworld ``continuous``): ``log1p`` then standardised, AdaGrad lr 0.3
-      (:data:`CONTINUOUS_LEARNING_RATE`, chosen by held-out likelihood at N = 16–128), 3000
+    * Distances (Objectworld ``continuous``): ``log1p`` then standardised, AdaGrad lr 0.3, from
+      N = 128 on 0.6 (:data:`CONTINUOUS_LEARNING_RATE`, chosen by held-out likelihood), 3000
       iterations; weight decay 3e-3 below N = 128 and 1e-3 from there; input-relevance prior
       ρ = 0.1 below N = 64, 0.03 from there (:data:`CONTINUOUS_INPUT_PENALTY`; measured at N = 32,
       64 and 128, and taken for N < 32 from N = 32).
@@ -237,7 +241,11 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
         penalty = 0.03 if num_demonstrations >= 128 else 0.0
         return (
             ModelConfig(standardise=False),
-            OptimiserConfig(learning_rate=0.01, weight_decay=decay, input_penalty=penalty),
+            OptimiserConfig(
+                learning_rate=_by_demonstrations(DISCRETE_LEARNING_RATE, num_demonstrations),
+                weight_decay=decay,
+                input_penalty=penalty,
+            ),
             TrainConfig(iterations=2000),
         )
     if feature_kind == "continuous":
@@ -245,7 +253,11 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
         penalty = _by_demonstrations(CONTINUOUS_INPUT_PENALTY, num_demonstrations)
         return (
             ModelConfig(feature_transform="log1p"),
-            OptimiserConfig(learning_rate=CONTINUOUS_LEARNING_RATE, weight_decay=decay, input_penalty=penalty),
+            OptimiserConfig(
+                learning_rate=_by_demonstrations(CONTINUOUS_LEARNING_RATE, num_demonstrations),
+                weight_decay=decay,
+                input_penalty=penalty,
+            ),
             TrainConfig(iterations=3000),
         )
     if feature_kind == "raw":
