@@ -42,7 +42,7 @@ def _value(text: str):
         except ValueError:
             pass
     if "," in text or text.startswith("("):
-        return tuple(int(x) for x in text.strip("()").split(",") if x)
+        return tuple(_value(x) for x in text.strip("()").split(",") if x)
     return {"true": True, "false": False}.get(text.lower(), text)
 
 

@@ -98,6 +98,17 @@ def test_train_prints_a_summary(tmp_path, capsys):
     assert "EVD train" in out and "transfer" in out and str(tmp_path / "reward.png") in out
 
 
+def test_train_layer_decay(tmp_path, capsys):
+    base = ["train", *SMALL, "--features", "continuous", "--demos", "4", "--iterations", "3", "--hidden", "4", "4"]
+    status, _, err = run([*base, "--layer-decay", "1", "1", "0.1", "--out", tmp_path / "ok"], capsys)
+    assert status == 0, err
+    assert "weight_decay=0.003 input_penalty=0.1 layer_decay=1,1,0.1" in err
+    optimiser = json.loads((tmp_path / "ok" / "metrics.json").read_text())["config"]["optimiser"]
+    assert optimiser["layer_decay"] == [1.0, 1.0, 0.1]
+    status, _, err = run([*base, "--layer-decay", "1", "0.1", "--out", tmp_path / "bad"], capsys)
+    assert status != 0 and "layer_decay has 2 values" in err and "has 3 weight arrays" in err, err
+
+
 def test_train_maxent(tmp_path, capsys):
     status, out, err = run(["train", *SMALL, "--features", "continuous", "--algo", "maxent", "--demos", "8",
                             "--iterations", "20", "--out", tmp_path], capsys)

@@ -20,6 +20,7 @@ from deepirl.rewards import (
     input_relevance_penalty,
     trainable_filter,
     weight_decay_penalty,
+    weight_layer_count,
 )
 
 DEPTH = 3
@@ -285,6 +286,20 @@ def test_weight_decay_counts_weights_only():
     np.testing.assert_allclose(weight_decay_penalty(linear), 0.5 * float(jnp.sum(linear.weights**2)), rtol=1e-6)
     conv = _all_models()["conv"]
     np.testing.assert_allclose(weight_decay_penalty(conv), 0.5 * sum(float(jnp.sum(w**2)) for w in conv.weights), rtol=1e-6)
+
+
+def test_layer_scales_weight_each_layer_of_the_decay():
+    model = MLPReward(DEPTH, hidden=(8, 6), key=jax.random.key(2))
+    scales = jnp.array([0.0, 2.0, 0.5])
+    expected = 0.5 * sum(float(s) * float(jnp.sum(w**2)) for s, w in zip(scales, model.weights))
+    np.testing.assert_allclose(weight_decay_penalty(model, scales), expected, rtol=1e-6)
+    np.testing.assert_allclose(weight_decay_penalty(model, jnp.ones(3)), weight_decay_penalty(model), rtol=1e-7)
+    grads = jax.grad(lambda m: weight_decay_penalty(m, scales))(model)
+    for s, g, w in zip(scales, grads.weights, model.weights):
+        np.testing.assert_allclose(g, s * w, rtol=1e-6)
+    assert weight_layer_count(model) == 3 and weight_layer_count(_all_models()["conv"]) == len(_all_models()["conv"].weights)
+    with pytest.raises(ValueError, match="layer_scales has shape \\(2,\\), but MLPReward has 3 weight arrays"):
+        weight_decay_penalty(model, jnp.ones(2))
 
 
 def test_weight_decay_gradient_is_the_weights():

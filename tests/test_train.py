@@ -90,12 +90,49 @@ def test_input_penalty_enters_the_step_and_the_objective():
     np.testing.assert_allclose(objectives[0] - objectives[1], 2.0 * penalty, rtol=1e-4)
 
 
+def test_layer_decay_scales_each_layers_pull_in_the_step():
+    _, problem = _small_problem()
+    model = deepirl.rewards.MLPReward(problem.feature_depth, (8, 8), key=jax.random.key(0))
+    stats = maxent_statistics(problem.mdp, problem.demos)
+    _, static = eqx.partition(model, trainable_filter(model))
+    scales = (0.0, 1.0, 0.25)
+
+    def moved(opt):
+        state = initial_state(model, opt.build(), problem, stats, batched=False)
+        data = step_data(problem, static, stats, opt, TrainConfig(), opt.layer_scales(model))
+        new_state, _ = train_step(state, data, step_settings(opt, TrainConfig()))
+        return [np.asarray(new - old) for new, old in zip(new_state.params.weights, state.params.weights)]
+
+    free = moved(OptimiserConfig(name="sgd", learning_rate=1e-3, weight_decay=0.0))
+    scaled = moved(OptimiserConfig(name="sgd", learning_rate=1e-3, weight_decay=10.0, layer_decay=scales))
+    for layer, (s, w) in enumerate(zip(scales, model.weights)):
+        np.testing.assert_allclose(scaled[layer] - free[layer], -1e-3 * 10.0 * s * np.asarray(w), rtol=1e-3, atol=1e-7,
+                                   err_msg=f"layer {layer}")
+    # All ones is plain weight decay, exactly.
+    plain = moved(OptimiserConfig(name="sgd", learning_rate=1e-3, weight_decay=10.0))
+    ones = moved(OptimiserConfig(name="sgd", learning_rate=1e-3, weight_decay=10.0, layer_decay=(1, 1, 1)))
+    for a, b in zip(plain, ones):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_layer_decay_must_have_one_scale_per_weight_array():
+    _, problem = _small_problem()
+    with pytest.raises(ValueError, match=r"layer_decay has 2 values \(1.0, 0.1\), but the model .* has 3 weight arrays"):
+        fit(problem, ModelConfig(hidden=(8, 8)), OptimiserConfig(layer_decay=(1, 0.1)), TrainConfig(iterations=2), progress=False)
+    with pytest.raises(ValueError, match=r"layer_decay\[1\] must lie in \[0, inf\], got -1"):
+        OptimiserConfig(layer_decay=(1, -1))
+    with pytest.raises(ValueError, match="layer_decay must be a sequence"):
+        OptimiserConfig(layer_decay=0.1)
+    assert OptimiserConfig(layer_decay=[1, 0.5]).layer_decay == (1.0, 0.5)
+
+
 def test_an_option_added_later_leaves_records_of_configs_without_it_unchanged():
     from deepirl.validation import config_record
 
     assert "input_penalty" not in config_record(OptimiserConfig())
     assert config_record(OptimiserConfig(input_penalty=0.1))["input_penalty"] == 0.1
     assert set(config_record(OptimiserConfig())) == {"name", "learning_rate", "weight_decay"}
+    assert config_record(OptimiserConfig(layer_decay=(1, 1, 0.1)))["layer_decay"] == (1.0, 1.0, 0.1)
     with pytest.raises(ValueError, match="input_penalty must be >= 0"):
         OptimiserConfig(input_penalty=-1.0)
 

@@ -268,6 +268,7 @@ def _deepirl_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[
         learning_rate=_given(given, "lr", optimiser.learning_rate),
         weight_decay=_given(given, "weight_decay", optimiser.weight_decay),
         input_penalty=_given(given, "input_penalty", optimiser.input_penalty),
+        layer_decay=tuple(_given(given, "layer_decay", optimiser.layer_decay)),
     )
     train = dataclasses.replace(
         train,
@@ -310,6 +311,10 @@ def _deepirl_option_list() -> tuple[Option, ...]:
         Option("input_penalty", "--input-penalty",
                "group lasso rho on the first layer's weights per input feature (switches off unsupported features)",
                {"type": float}, field("optimiser", "input_penalty")),
+        Option("layer_decay", "--layer-decay",
+               "multipliers of --weight-decay per weight array, first layer to output (e.g. 1 1 0.1 for an MLP of 2 hidden layers)",
+               {"type": float, "nargs": "+", "metavar": "SCALE"},
+               field("optimiser", "layer_decay", lambda value: " ".join(f"{v:g}" for v in value) if value else "1 for every layer")),
         Option("optimiser", "--optimiser", "an optax optimiser name", {}, field("optimiser", "name")),
         Option("restarts", "--restarts", "random initialisations", {"type": positive_int_text}, field("train", "restarts")),
         Option("max_iter", "--max-iter", "sweep cap of every soft value iteration and visitation solve",

@@ -51,6 +51,7 @@ __all__ = [
     "StandardisedReward",
     "RewardModel",
     "weight_decay_penalty",
+    "weight_layer_count",
     "input_relevance_penalty",
     "INPUT_PENALTY_SMOOTHING",
     "trainable_filter",
@@ -558,15 +559,32 @@ RewardModel = LinearReward | MLPReward | ConvReward | StandardisedReward
 # --- training helpers ----------------------------------------------------------------------------
 
 
-def weight_decay_penalty(model: RewardModel) -> jax.Array:
-    """``½ Σ w²`` over weight matrices and kernels — the paper's ``L_θ`` prior up to its coefficient.
+def weight_decay_penalty(model: RewardModel, layer_scales: Any = None) -> jax.Array:
+    """``½ Σ_l s_l Σ w²`` over weight matrices and kernels — the paper's ``L_θ`` prior up to its coefficient.
 
     Biases and scaler statistics are left out: a bias only shifts the reward, and the statistics are
     not parameters. A trainer maximising ``L_D − λ·penalty`` applies weight decay ``λ``. A custom
     model names its weights with a ``weight_arrays()`` method; without one, every trainable array of
     two or more dimensions counts as a weight (matrices and kernels; vectors are taken for biases).
+    ``layer_scales`` — one number per weight array, first layer to output (:func:`weight_layer_count`
+    of them; an array, so it may be traced) — scales each layer's share: per-layer decay. ``None``
+    scales every layer by 1.
     """
-    return 0.5 * sum(jnp.sum(jnp.square(w)) for w in _weights_of(model))
+    weights = _weights_of(model)
+    if layer_scales is None:
+        return 0.5 * sum(jnp.sum(jnp.square(w)) for w in weights)
+    scales = jnp.asarray(layer_scales)
+    if scales.shape != (len(weights),):
+        raise InputError(
+            f"layer_scales has shape {scales.shape}, but {type(model).__name__} has {len(weights)} weight arrays "
+            "(one scale each, first layer to output)"
+        )
+    return 0.5 * sum(scales[i] * jnp.sum(jnp.square(w)) for i, w in enumerate(weights))
+
+
+def weight_layer_count(model: RewardModel) -> int:
+    """How many weight arrays :func:`weight_decay_penalty` decays: one per layer (2 hidden layers → 3)."""
+    return len(_weights_of(model))
 
 
 INPUT_PENALTY_SMOOTHING = 1e-6

@@ -13,6 +13,7 @@ import dataclasses
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import optax
 
@@ -28,6 +29,7 @@ from ..rewards import (
     MLPReward,
     RewardModel,
     StandardisedReward,
+    weight_layer_count,
 )
 from ..validation import RECORDED_WHEN_SET, check_bool, check_int, check_real
 
@@ -112,12 +114,18 @@ class OptimiserConfig:
     * ``input_penalty``: ρ of the input-relevance prior ``−ρ Σ_j ‖W₁[j]‖``, a group lasso over the
       first layer's weights per input feature (:func:`deepirl.rewards.input_relevance_penalty`);
       0 (off). Added to ``L_θ``; for many features of which few matter (distractors).
+    * ``layer_decay``: per-layer multipliers of ``weight_decay``, one per weight array from the
+      first layer to the output (an MLP with two hidden layers has 3); ``()`` (the default) is 1
+      for every layer. ``(1, 1, 0.1)`` decays the output layer ten times less, which lets the
+      reward's amplitude grow without sharpening its shape. The count is checked against the model
+      when a fit starts.
     """
 
     name: str = "adagrad"
     learning_rate: float = 0.1
     weight_decay: float = 1e-2
     input_penalty: float = dataclasses.field(default=0.0, metadata=RECORDED_WHEN_SET)
+    layer_decay: tuple[float, ...] = dataclasses.field(default=(), metadata=RECORDED_WHEN_SET)
 
     def __post_init__(self):
         factory = getattr(optax, self.name, None)
@@ -129,6 +137,23 @@ class OptimiserConfig:
             raise InputError(f"weight_decay must be >= 0, got {self.weight_decay}")
         if not self.input_penalty >= 0:
             raise InputError(f"input_penalty must be >= 0, got {self.input_penalty}")
+        if isinstance(self.layer_decay, (str, bytes)) or not hasattr(self.layer_decay, "__iter__"):
+            raise InputError(f"layer_decay must be a sequence of numbers (one per layer), got {self.layer_decay!r}")
+        scales = tuple(check_real(f"layer_decay[{i}]", value, 0.0, np.inf) for i, value in enumerate(self.layer_decay))
+        object.__setattr__(self, "layer_decay", scales)
+
+    def layer_scales(self, model: RewardModel) -> jax.Array | None:
+        """``layer_decay`` as the ``[L]`` array :func:`deepirl.rewards.weight_decay_penalty` takes, checked
+        against ``model``'s weight arrays; ``None`` when every layer is decayed alike."""
+        if not self.layer_decay:
+            return None
+        count = weight_layer_count(model)
+        if len(self.layer_decay) != count:
+            raise InputError(
+                f"layer_decay has {len(self.layer_decay)} values {self.layer_decay}, but the model "
+                f"{type(model).__name__} has {count} weight arrays (one value each, first layer to output)"
+            )
+        return jnp.asarray(self.layer_decay)
 
     def build(self) -> optax.GradientTransformation:
         return build_optimiser(self.name, self.learning_rate)

@@ -72,6 +72,7 @@ class StepData(eqx.Module):
     learning_rate: jax.Array
     weight_decay: jax.Array
     input_penalty: jax.Array
+    layer_decay: jax.Array | None  # [L] multipliers of weight_decay per weight array; None: 1 each
 
 
 class StepSettings(NamedTuple):
@@ -125,7 +126,7 @@ def train_step(state: TrainState, data: StepData, settings: StepSettings) -> tup
 
     def prior(params):  # L_θ = −(λ ½ Σ w² + ρ Σ_j ‖W₁[j]‖), returned negated
         model = eqx.combine(params, data.frozen)
-        return data.weight_decay * weight_decay_penalty(model) + data.input_penalty * input_relevance_penalty(model)
+        return data.weight_decay * weight_decay_penalty(model, data.layer_decay) + data.input_penalty * input_relevance_penalty(model)
 
     reward, pullback = jax.vjp(rewards, state.params)
     solved = _solve(data, reward, state, settings)
@@ -201,8 +202,11 @@ def statistics(problem: Problem, cfg: TrainConfig) -> MaxEntStatistics | MCEStat
     return mce_statistics(problem.mdp, problem.demos, cfg.horizon, discount=cfg.horizon_discount, start=cfg.horizon_start)
 
 
-def step_data(problem: Problem, frozen: Any, stats: MaxEntStatistics | MCEStatistics, optimiser: OptimiserConfig, cfg: TrainConfig) -> StepData:
-    """The fixed arrays of a run of ``problem``."""
+def step_data(
+    problem: Problem, frozen: Any, stats: MaxEntStatistics | MCEStatistics, optimiser: OptimiserConfig, cfg: TrainConfig,
+    layer_scales: jax.Array | None = None,
+) -> StepData:
+    """The fixed arrays of a run of ``problem``; ``layer_scales`` from :meth:`OptimiserConfig.layer_scales`."""
     dtype = _state_vector(stats).dtype
     num_pairs = jnp.maximum(_demonstrated_pairs(stats), 1.0)
     scale = 1.0 / num_pairs if cfg.objective == "mean" else jnp.ones((), dtype)
@@ -215,6 +219,7 @@ def step_data(problem: Problem, frozen: Any, stats: MaxEntStatistics | MCEStatis
         jnp.asarray(optimiser.learning_rate, dtype),
         jnp.asarray(optimiser.weight_decay, dtype),
         jnp.asarray(optimiser.input_penalty, dtype),
+        None if layer_scales is None else jnp.asarray(layer_scales, dtype),
     )
 
 
@@ -273,4 +278,4 @@ def start_run(
     _, frozen = eqx.partition(template, trainable_filter(template))
     models = eqx.filter_vmap(lambda k: build(problem.features, key=k))(keys) if batched else template
     state = initial_state(models, transform, problem, stats, batched)
-    return state, step_data(problem, frozen, stats, optimiser, config)
+    return state, step_data(problem, frozen, stats, optimiser, config, optimiser.layer_scales(template))
