@@ -4,7 +4,9 @@ For one benchmark setting (world, feature kind, N) and each protocol run (world 
 expert demonstrations, SPEC §2.6) this fits every candidate on all the demonstrations and scores it
 by EVD on the training world and its 4 transfer worlds — for reporting: what each setting would give —
 and runs :func:`deepirl.select_configs` (k folds over the trajectories, demonstrations only) to see
-which candidate a user without the true reward would pick, and what that pick scores. Results go to
+which candidate a user without the true reward would pick, and what that pick scores. Each candidate's
+held-out gain over the first one (list the current setting first) is paired over the runs, with its
+standard error: docs/deepirl.md adopts a change when the gain exceeds it. Results go to
 bench/results/deepirl_select_<name>.json after every run, so an interrupted sweep resumes.
 
 Usage: ``taskset -c 1 python bench/deepirl_select.py NAME --features continuous --demos 128
@@ -90,12 +92,18 @@ def _summary(runs: list[dict], candidates: list[dict]) -> dict:
         se = statistics.stdev(values) / len(values) ** 0.5 if len(values) > 1 else float("nan")
         return [statistics.mean(values), se]
 
+    def held_out(r, i):
+        return r["selection"]["table"][i]["mean"]
+
     rows = []
     for i, overrides in enumerate(candidates):
         rows.append({"overrides": overrides,
                      "training": mean_se(r["candidates"][i]["training_evd"] for r in runs),
                      "transfer": mean_se(r["candidates"][i]["transfer_mean"] for r in runs),
-                     "held_out_ll": mean_se(r["selection"]["table"][i]["mean"] for r in runs),
+                     "held_out_ll": mean_se(held_out(r, i) for r in runs),
+                     # Paired over runs against the first candidate (list the current setting first):
+                     # the adoption rule of docs/deepirl.md compares the gain with its standard error.
+                     "held_out_gain": mean_se(held_out(r, i) - held_out(r, 0) for r in runs),
                      "chosen_in": sum(r["chosen"] == i for r in runs)})
     selected = {"training": mean_se(r["chosen_scores"]["training_evd"] for r in runs),
                 "transfer": mean_se(r["chosen_scores"]["transfer_mean"] for r in runs)}
@@ -142,7 +150,8 @@ def main() -> None:
     if summary:
         for row in summary["candidates"]:
             print(f"{row['overrides']}: {row['training'][0]:.3f} ± {row['training'][1]:.3f} / "
-                  f"{row['transfer'][0]:.3f} ± {row['transfer'][1]:.3f}, held-out LL {row['held_out_ll'][0]:.4f}, "
+                  f"{row['transfer'][0]:.3f} ± {row['transfer'][1]:.3f}, held-out LL {row['held_out_ll'][0]:.4f} "
+                  f"(gain over the first {row['held_out_gain'][0]:+.4f} ± {row['held_out_gain'][1]:.4f}), "
                   f"chosen {row['chosen_in']}x")
         s = summary["selected"]
         print(f"selected: {s['training'][0]:.3f} ± {s['training'][1]:.3f} / {s['transfer'][0]:.3f} ± {s['transfer'][1]:.3f}")

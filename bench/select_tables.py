@@ -3,13 +3,15 @@
 Run: ``python bench/select_tables.py [NAME ...]`` (default: every bench/results/deepirl_select_*.json).
 Columns: the candidate's overrides, training and transfer EVD (mean ± s.e. over the runs; transfer
 per run is the mean over its 4 transfer worlds), the mean held-out log-likelihood per pair over the
-folds and runs (what selection sees), and in how many runs selection chose it; the last row is what
+folds and runs (what selection sees), its gain over the first candidate paired over the runs (mean ±
+s.e.: docs/deepirl.md's adoption rule), and in how many runs selection chose it; the last row is what
 per-run selection scored. Not part of the test suite.
 """
 
 from __future__ import annotations
 
 import json
+import statistics
 import sys
 from pathlib import Path
 
@@ -18,6 +20,13 @@ RESULTS = Path(__file__).parent / "results"
 
 def _overrides(overrides: dict) -> str:
     return ", ".join(f"{k} {v}" for k, v in overrides.items()) or "recommended configs"
+
+
+def paired_gain(runs: list[dict], i: int) -> tuple[float, float]:
+    """Candidate ``i``'s held-out log-likelihood minus the first candidate's, mean ± s.e. over the runs."""
+    gains = [r["selection"]["table"][i]["mean"] - r["selection"]["table"][0]["mean"] for r in runs]
+    se = statistics.stdev(gains) / len(gains) ** 0.5 if len(gains) > 1 else float("nan")
+    return statistics.mean(gains), se
 
 
 def table(path: Path) -> str:
@@ -31,15 +40,17 @@ def table(path: Path) -> str:
             + (f", {', '.join(out['world'])}" if out.get("world") else "")
             + (f", every candidate {_overrides(out['set'])}" if out.get("set") else "")
             + f"; {summary['runs']} runs, {out['folds']} folds\n\n")
-    rows = ["| candidate | training EVD | transfer EVD | held-out log-lik. per pair | chosen |", "|---|---|---|---|---|"]
+    rows = ["| candidate | training EVD | transfer EVD | held-out log-lik. per pair | gain over the first | chosen |",
+            "|---|---|---|---|---|---|"]
     best = max(summary["candidates"], key=lambda r: r["held_out_ll"][0])
-    for r in summary["candidates"]:
+    for i, r in enumerate(summary["candidates"]):
         mark = "**" if r is best else ""
+        gain = "" if i == 0 else "{:+.4f} ± {:.4f}".format(*paired_gain(out["runs"], i))
         rows.append(f"| {mark}{_overrides(r['overrides'])}{mark} | {r['training'][0]:.2f} ± {r['training'][1]:.2f} | "
-                    f"{r['transfer'][0]:.2f} ± {r['transfer'][1]:.2f} | {r['held_out_ll'][0]:.4f} | {r['chosen_in']} |")
+                    f"{r['transfer'][0]:.2f} ± {r['transfer'][1]:.2f} | {r['held_out_ll'][0]:.4f} | {gain} | {r['chosen_in']} |")
     s = summary["selected"]
     rows.append(f"| selected per run | {s['training'][0]:.2f} ± {s['training'][1]:.2f} | "
-                f"{s['transfer'][0]:.2f} ± {s['transfer'][1]:.2f} | | |")
+                f"{s['transfer'][0]:.2f} ± {s['transfer'][1]:.2f} | | | |")
     return head + "\n".join(rows) + "\n"
 
 
