@@ -1,6 +1,7 @@
 """Markdown tables of bench/deepirl_select.py's results: one per results file, one row per candidate.
 
-Run: ``python bench/select_tables.py [NAME ...]`` (default: every bench/results/deepirl_select_*.json).
+Run: ``python bench/select_tables.py [NAME ...]`` (default: every bench/results/deepirl_select_*.json), or
+``python bench/select_tables.py --merge NAME NAME ...`` for one table over files of the same setting.
 Columns: the candidate's overrides, training and transfer EVD (mean ± s.e. over the runs; transfer
 per run is the mean over its 4 transfer worlds), the mean held-out log-likelihood per pair over the
 folds and runs (what selection sees), its gain over the first candidate paired over the runs (mean ±
@@ -54,8 +55,47 @@ def table(path: Path) -> str:
     return head + "\n".join(rows) + "\n"
 
 
+def merged_table(names: list[str]) -> str:
+    """One table over several results files of one setting (same runs and folds, so same seeds): each
+    file's candidates with its ``--set`` folded in, the gain paired over the runs two rows share."""
+    rows: dict[str, dict[int, tuple[float, float, float]]] = {}
+    head = None
+    for name in names:
+        out = json.loads((RESULTS / f"deepirl_select_{name}.json").read_text())
+        head = head or (f"**{' + '.join(names)}** — {out['env']} {out['features']}, N = {out['demos']}"
+                        + (f", {', '.join(out['world'])}" if out.get("world") else "") + f", {out['folds']} folds\n\n")
+        for i, overrides in enumerate(out["candidates"]):
+            label = _overrides({**out.get("set", {}), **overrides})
+            for r in out["runs"]:
+                c = r["candidates"][i]
+                rows.setdefault(label, {})[r["run"]] = (r["selection"]["table"][i]["mean"], c["training_evd"], c["transfer_mean"])
+    labels = list(rows)
+    best = max(labels, key=lambda k: statistics.mean(v[0] for v in rows[k].values()))
+    lines = ["| candidate | runs | training EVD | transfer EVD | held-out log-lik. per pair | gain over the first |",
+             "|---|---|---|---|---|---|"]
+    for label in labels:
+        runs = sorted(rows[label])
+        shared = sorted(set(runs) & set(rows[labels[0]]))
+        gains = [rows[label][r][0] - rows[labels[0]][r][0] for r in shared]
+        gain = "" if label == labels[0] else (f"{statistics.mean(gains):+.4f} ± {statistics.stdev(gains) / len(gains) ** 0.5:.4f}"
+                                              if len(gains) > 1 else "")
+
+        def mean_se(j):
+            values = [rows[label][r][j] for r in runs]
+            se = statistics.stdev(values) / len(values) ** 0.5 if len(values) > 1 else float("nan")
+            return f"{statistics.mean(values):.2f} ± {se:.2f}"
+
+        mark = "**" if label == best else ""
+        lines.append(f"| {mark}{label}{mark} | {len(runs)} | {mean_se(1)} | {mean_se(2)} | "
+                     f"{statistics.mean(rows[label][r][0] for r in runs):.4f} | {gain} |")
+    return head + "\n".join(lines) + "\n"
+
+
 def main() -> None:
     names = sys.argv[1:]
+    if names[:1] == ["--merge"]:
+        print(merged_table(names[1:]))
+        return
     paths = [RESULTS / f"deepirl_select_{n}.json" for n in names] if names else sorted(RESULTS.glob("deepirl_select_*.json"))
     print("\n".join(table(p) for p in paths))
 
