@@ -109,6 +109,15 @@ def test_train_layer_decay(tmp_path, capsys):
     assert status != 0 and "layer_decay has 2 values" in err and "has 3 weight arrays" in err, err
 
 
+def test_train_input_warp(tmp_path, capsys):
+    base = ["train", *SMALL, "--features", "continuous", "--demos", "4", "--iterations", "3", "--hidden", "4", "4"]
+    status, _, err = run([*base, "--input-warp", "2", "--out", tmp_path / "ok"], capsys)
+    assert status == 0, err
+    assert json.loads((tmp_path / "ok" / "metrics.json").read_text())["config"]["model"]["input_warp"] == 2
+    status, _, err = run([*base, "--model", "conv", "--input-warp", "2", "--out", tmp_path / "bad"], capsys)
+    assert status != 0 and "input_warp applies to standardised features of kind 'mlp' or 'linear'" in err, err
+
+
 def test_train_maxent(tmp_path, capsys):
     status, out, err = run(["train", *SMALL, "--features", "continuous", "--algo", "maxent", "--demos", "8",
                             "--iterations", "20", "--out", tmp_path], capsys)

@@ -262,7 +262,8 @@ def test_recommended_configs_follow_the_measurements():
 
     model, opt, train = recommended_configs("discrete", 128)
     assert not model.standardise and opt.learning_rate == 0.03 and opt.weight_decay == 1e-3
-    assert recommended_configs("discrete", 64)[1].learning_rate == 0.01
+    assert recommended_configs("discrete", 64)[1].learning_rate == 0.02
+    assert recommended_configs("discrete", 32)[1].learning_rate == 0.01
     assert recommended_configs("continuous", 128)[1].learning_rate == 0.6
     assert train.iterations == 2000
     assert recommended_configs("discrete", 64)[1].weight_decay == 1e-2

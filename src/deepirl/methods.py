@@ -260,6 +260,7 @@ def _deepirl_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[
         hidden=tuple(_given(given, "hidden", model.hidden)),
         standardise=standardise,
         feature_transform=_given(given, "feature_transform", transform),
+        input_warp=_given(given, "input_warp", _default_warp(model, given, standardise)),
         **_conv_fields(model, given),
     )
     optimiser = dataclasses.replace(
@@ -280,6 +281,12 @@ def _deepirl_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[
         horizon_discount=_given(given, "horizon_discount", train.horizon_discount),
     )
     return {"model": model, "optimiser": optimiser, "train": train}
+
+
+def _default_warp(model: Any, given: Mapping[str, Any], standardise: bool) -> int:
+    """The defaults' input warp, unless the options chose a network or raw features it cannot go with."""
+    kind = _given(given, "model", model.kind)
+    return model.input_warp if standardise and kind in ("mlp", "linear") else 0
 
 
 def _conv_fields(model: Any, given: Mapping[str, Any]) -> dict[str, Any]:
@@ -333,6 +340,9 @@ def _deepirl_option_list() -> tuple[Option, ...]:
                field("model", "standardise", lambda value: "standardised" if value else "raw")),
         Option("feature_transform", "--feature-transform", "applied before standardising (log1p for distances)",
                {"choices": FEATURE_TRANSFORMS}, field("model", "feature_transform")),
+        Option("input_warp", "--input-warp",
+               "learned soft steps per input feature before the network (0: none; for rewards that jump with a feature)",
+               {"type": int}, field("model", "input_warp")),
         Option("spatial_layers", "--spatial-layers", "--model conv: how many layers, from the first, are 3x3 (the rest 1x1)",
                {"type": int}, field("model", "spatial_layers")),
         Option("border", "--border",
@@ -436,11 +446,12 @@ def _register_builtins() -> None:
     from .baselines.linear_maxent import LinearMaxEntResult
     from .baselines.npbfirl import NPBFIRLResult
     from .rewards import ConvReward, LinearReward, MLPReward, StandardisedReward
+    from .warp import InputWarp
     from .train import ModelConfig, OptimiserConfig, TrainConfig
 
     register(MethodEntry(
         "deepirl", "DeepIRL", (ModelConfig, OptimiserConfig, TrainConfig), _deepirl_configs, _deepirl_fit,
-        (LinearReward, MLPReward, ConvReward, StandardisedReward), ("train", "iterations"),
+        (LinearReward, MLPReward, ConvReward, StandardisedReward, InputWarp), ("train", "iterations"),
         description="deepirl", options=_deepirl_option_list(),
         apply_options=_deepirl_options, convergence_note=_deepirl_note, single_thread_training=True,
         network=_deepirl_network,

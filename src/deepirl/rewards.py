@@ -596,7 +596,9 @@ def input_relevance_penalty(model: RewardModel, smoothing: float = INPUT_PENALTY
 
     ``W₁[j]`` is every weight that reads input feature (channel) ``j``: row ``j`` of the first
     matrix ``[D, H₁]``, the slice ``[:, :, j, :]`` of a first ``k×k`` kernel, or the single weight
-    ``θ_j`` of :class:`LinearReward`. Unlike ``½ Σ w²``, whose pull on a weight vanishes as it
+    ``θ_j`` of :class:`LinearReward`; behind a :class:`deepirl.warp.InputWarp` each warped input (a
+    feature, or one of its steps) is a group of its own, so steps the data do not need are pruned one
+    by one. Unlike ``½ Σ w²``, whose pull on a weight vanishes as it
     shrinks, the norm pulls a whole row with constant force, so features the demonstrations do not
     support are switched off together — what automatic relevance determination does for GPIRL's
     kernel. Each norm is smoothed as ``√(‖w‖² + ε²) − ε`` so that the gradient exists at zero

@@ -32,6 +32,7 @@ from ..rewards import (
     weight_layer_count,
 )
 from ..validation import RECORDED_WHEN_SET, check_bool, check_int, check_real
+from ..warp import InputWarp
 
 
 __all__ = ["ModelConfig", "OptimiserConfig", "TrainConfig", "recommended_configs", "build_optimiser"]
@@ -57,6 +58,9 @@ class ModelConfig:
       standardising; :class:`deepirl.rewards.ConvReward`).
     * ``symmetric`` (conv only): average the network over the map's 8 rotations and reflections, so
       the reward is invariant to them (:class:`deepirl.rewards.ConvReward`).
+    * ``input_warp`` (mlp and linear, standardised): ``K`` learned soft steps per input feature
+      before the network (:class:`deepirl.warp.InputWarp`, GPIRL's warp for a network); 0 (off).
+      For rewards that jump with a feature, such as Objectworld's distances.
     """
 
     kind: str = "mlp"
@@ -66,6 +70,7 @@ class ModelConfig:
     spatial_layers: int = dataclasses.field(default=2, metadata=RECORDED_WHEN_SET)
     border: str = dataclasses.field(default="zeros", metadata=RECORDED_WHEN_SET)
     symmetric: bool = dataclasses.field(default=False, metadata=RECORDED_WHEN_SET)
+    input_warp: int = dataclasses.field(default=0, metadata=RECORDED_WHEN_SET)
 
     def __post_init__(self):
         if self.kind not in ("mlp", "linear", "conv"):
@@ -83,19 +88,28 @@ class ModelConfig:
         object.__setattr__(self, "symmetric", check_bool("symmetric", self.symmetric))
         if self.kind != "conv" and (self.spatial_layers != 2 or self.border != "zeros" or self.symmetric):
             raise InputError(f"spatial_layers, border and symmetric apply to kind 'conv' only, not {self.kind!r}")
+        object.__setattr__(self, "input_warp", check_int("input_warp", self.input_warp, 0))
+        if self.input_warp and (self.kind == "conv" or not self.standardise):
+            raise InputError(
+                f"input_warp applies to standardised features of kind 'mlp' or 'linear', not kind {self.kind!r}"
+                + ("" if self.standardise else " with standardise=False")
+            )
         if self.kind == "conv" and self.spatial_layers > len(self.hidden) + 1:
             raise InputError(f"spatial_layers {self.spatial_layers} exceeds the {len(self.hidden) + 1} layers of hidden {self.hidden}")
 
     def build(self, features: jax.Array, *, key: jax.Array) -> RewardModel:
         """A freshly initialised model for ``features`` (its depth, and its statistics if standardised)."""
         depth = features.shape[-1]
+        inputs = depth * (self.input_warp + 1)  # a warp feeds each feature and its steps
         if self.kind == "mlp":
-            model = MLPReward(depth, self.hidden, key=key)
+            model = MLPReward(inputs, self.hidden, key=key)
         elif self.kind == "linear":
-            model = LinearReward(depth, key=key)
+            model = LinearReward(inputs, key=key)
         else:
             model = ConvReward(depth, self.hidden, spatial_layers=self.spatial_layers, border=self.border,
                                symmetric=self.symmetric, key=key)
+        if self.input_warp:
+            model = InputWarp(depth, self.input_warp, model)
         if self.standardise:
             model = StandardisedReward(FeatureScaler.fit(features, transform=self.feature_transform), model)
         return model
@@ -226,8 +240,9 @@ CONTINUOUS_INPUT_PENALTY = ((128, 0.03), (64, 0.03), (1, 0.1))
 #: 0.6 over 0.3 at N = 128.
 CONTINUOUS_LEARNING_RATE = ((128, 0.6), (1, 0.3))
 #: AdaGrad's learning rate on discrete Objectworld features (raw indicators), chosen the same way:
-#: 0.03 over 0.02 and 0.01 at N = 128; below, the earlier 0.01 (not measured again).
-DISCRETE_LEARNING_RATE = ((128, 0.03), (1, 0.01))
+#: 0.03 over 0.02 and 0.01 at N = 128, 0.02 over 0.01 and 0.03 at N = 64; 0.01 kept at N = 32
+#: (it beat 0.02 and 0.03) and below (not measured again).
+DISCRETE_LEARNING_RATE = ((128, 0.03), (64, 0.02), (1, 0.01))
 #: The network for raw per-cell inputs: the paper's five layers (widths ours), 3×3 in the first two,
 #: the outside read as empty cells, kernels tied to the grid's symmetries.
 RAW_MODEL = dict(kind="conv", hidden=(32, 32, 32, 32), border="outside", symmetric=True)
@@ -246,7 +261,7 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
     of the protocol's demonstrations (:mod:`deepirl.selection`), EVD only reported.
 
     * Binary threshold indicators (Objectworld ``discrete``): raw (not standardised) features,
-      AdaGrad lr 0.01, from N = 128 on 0.03 (:data:`DISCRETE_LEARNING_RATE`, chosen by held-out
+      AdaGrad lr 0.01, 0.02 at N = 64 to 127, from N = 128 on 0.03 (:data:`DISCRETE_LEARNING_RATE`, chosen by held-out
       likelihood; at >= 0.1 the reward spikes, then collapses to a constant) for 2000 iterations; weight decay 1e-3 from N = 128 on (measured 0.55 / 1.09 EVD at N = 128), 1e-2 below;
       from N = 128 on the input-relevance prior ρ = 0.03 (not measured below).
     * Distances (Objectworld ``continuous``): ``log1p`` then standardised, AdaGrad lr 0.3, from
