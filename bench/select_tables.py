@@ -1,7 +1,8 @@
 """Markdown tables of bench/deepirl_select.py's results: one per results file, one row per candidate.
 
 Run: ``python bench/select_tables.py [NAME ...]`` (default: every bench/results/deepirl_select_*.json), or
-``python bench/select_tables.py --merge NAME NAME ...`` for one table over files of the same setting.
+``python bench/select_tables.py --merge [--base LABEL] NAME NAME ...`` for one table over files of the
+same setting, the gains over the candidate labelled ``LABEL`` (default: the first file's first).
 Columns: the candidate's overrides, training and transfer EVD (mean ± s.e. over the runs; transfer
 per run is the mean over its 4 transfer worlds), the mean held-out log-likelihood per pair over the
 folds and runs (what selection sees), its gain over the first candidate paired over the runs (mean ±
@@ -55,13 +56,18 @@ def table(path: Path) -> str:
     return head + "\n".join(rows) + "\n"
 
 
-def merged_table(names: list[str]) -> str:
+def merged_table(names: list[str], base: str | None = None) -> str:
     """One table over several results files of one setting (same runs and folds, so same seeds): each
     file's candidates with its ``--set`` folded in, the gain paired over the runs two rows share."""
     rows: dict[str, dict[int, tuple[float, float, float]]] = {}
     head = None
+    setting = None
     for name in names:
         out = json.loads((RESULTS / f"deepirl_select_{name}.json").read_text())
+        this = {key: out.get(key) for key in ("env", "world", "features", "demos", "folds")}
+        if setting is not None and this != setting:
+            raise SystemExit(f"{name} is of another setting than {names[0]}: {this} against {setting}")
+        setting = this
         head = head or (f"**{' + '.join(names)}** — {out['env']} {out['features']}, N = {out['demos']}"
                         + (f", {', '.join(out['world'])}" if out.get("world") else "") + f", {out['folds']} folds\n\n")
         for i, overrides in enumerate(out["candidates"]):
@@ -70,6 +76,10 @@ def merged_table(names: list[str]) -> str:
                 c = r["candidates"][i]
                 rows.setdefault(label, {})[r["run"]] = (r["selection"]["table"][i]["mean"], c["training_evd"], c["transfer_mean"])
     labels = list(rows)
+    if base is not None:  # the current setting first: the gains are over it
+        if base not in rows:
+            raise SystemExit(f"--base {base!r} is none of the candidates: {', '.join(labels)}")
+        labels = [base] + [label for label in labels if label != base]
     best = max(labels, key=lambda k: statistics.mean(v[0] for v in rows[k].values()))
     lines = ["| candidate | runs | training EVD | transfer EVD | held-out log-lik. per pair | gain over the first |",
              "|---|---|---|---|---|---|"]
@@ -94,7 +104,10 @@ def merged_table(names: list[str]) -> str:
 def main() -> None:
     names = sys.argv[1:]
     if names[:1] == ["--merge"]:
-        print(merged_table(names[1:]))
+        base = None
+        if names[1:2] == ["--base"]:
+            base, names = names[2], names[:1] + names[3:]
+        print(merged_table(names[1:], base))
         return
     paths = [RESULTS / f"deepirl_select_{n}.json" for n in names] if names else sorted(RESULTS.glob("deepirl_select_*.json"))
     print("\n".join(table(p) for p in paths))
