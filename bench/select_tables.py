@@ -71,7 +71,8 @@ def merged_table(names: list[str], base: str | None = None) -> str:
         head = head or (f"**{' + '.join(names)}** — {out['env']} {out['features']}, N = {out['demos']}"
                         + (f", {', '.join(out['world'])}" if out.get("world") else "") + f", {out['folds']} folds\n\n")
         for i, overrides in enumerate(out["candidates"]):
-            label = _overrides({**out.get("set", {}), **overrides})
+            merged = {**out.get("set", {}), **overrides}
+            label = _overrides(dict(sorted(merged.items())))  # one label per candidate, whichever file
             for r in out["runs"]:
                 c = r["candidates"][i]
                 rows.setdefault(label, {})[r["run"]] = (r["selection"]["table"][i]["mean"], c["training_evd"], c["transfer_mean"])
