@@ -97,6 +97,11 @@ def test_full_profile_is_the_papers_protocol():
     assert all(c.world == () and c.options == () for c in cells)
     distractors = get_preset("distractors").cells(FULL)
     assert {c.world_config().colours for c in distractors} == {2, 4, 6, 8, 10, 12} and {c.demos for c in distractors} == {32}
+    # DeepIRL's continuous cells take the colour sweep's input warp from C = 4; C = 2 is the N sweep's cell.
+    for c in distractors:
+        warped = c.method == "deepirl" and c.features == "continuous" and c.world_config().colours > 2
+        assert c.options == ((("model", "input_warp", 1),) if warped else ()), c.id
+    assert {c for c in distractors if c.world_config().colours == 2} <= set(cells)
     # The reconstructions are cells of the demonstration sweeps: computed once in a shared directory.
     every = set(preset_cells(list(PRESETS), FULL))
     demos = set(preset_cells(["objectworld-demos", "binaryworld-demos"], FULL))

@@ -269,8 +269,10 @@ def test_recommended_configs_follow_the_measurements():
     assert recommended_configs("discrete", 64)[1].weight_decay == 1e-2
     assert opt.input_penalty == 0.03 and recommended_configs("discrete", 64)[1].input_penalty == 0.0
     model, opt, train = recommended_configs("continuous", 64)
-    assert model == ModelConfig(feature_transform="log1p") and opt.weight_decay == 3e-3 and train.iterations == 3000
-    assert opt.learning_rate == 0.3
+    assert model == ModelConfig(feature_transform="log1p", input_warp=8) and opt.weight_decay == 3e-3 and train.iterations == 3000
+    assert opt.learning_rate == 0.6 and recommended_configs("continuous", 32)[1].learning_rate == 0.3
+    assert recommended_configs("continuous", 16)[0].input_warp == 8 and recommended_configs("continuous", 8)[0].input_warp == 0
+    assert opt.layer_decay == ()
     assert opt.input_penalty == 0.03 and recommended_configs("continuous", 32)[1].input_penalty == 0.1
     assert recommended_configs("continuous", 128)[1].weight_decay == 1e-3
     model = recommended_configs("raw", 128)[0]

@@ -236,9 +236,13 @@ class TrainConfig:
 #: input-relevance strength ρ of continuous Objectworld features, by the smallest N it applies from.
 CONTINUOUS_INPUT_PENALTY = ((128, 0.03), (64, 0.03), (1, 0.1))
 #: AdaGrad's learning rate on continuous Objectworld features, chosen the same way, by the smallest N
-#: it applies from: 0.3 over 0.1 at N = 8–128 and with 12 colours at N = 32 (1 and 3 lost at N = 64),
-#: 0.6 over 0.3 at N = 128.
-CONTINUOUS_LEARNING_RATE = ((128, 0.6), (1, 0.3))
+#: it applies from: 0.3 over 0.1 at N = 8–128 and with 12 colours at N = 32 (1 and 3 lost at N = 64);
+#: with the input warp, 0.6 over 0.3 at N = 64 (and level at N = 128), 0.3 over 0.6 at N = 16 and 32.
+CONTINUOUS_LEARNING_RATE = ((64, 0.6), (1, 0.3))
+#: Learned soft steps per continuous Objectworld feature (ModelConfig.input_warp), chosen the same
+#: way: 8 over none at N = 16–128 (and over 4 and 16 at N = 32); none at N = 8 and 4, where the
+#: demonstrations prefer the plain network.
+CONTINUOUS_INPUT_WARP = ((16, 8), (1, 0))
 #: AdaGrad's learning rate on discrete Objectworld features (raw indicators), chosen the same way:
 #: 0.03 over 0.02 and 0.01 at N = 128, 0.02 over 0.01 and 0.03 at N = 64; 0.01 kept at N = 32
 #: (it beat 0.02 and 0.03) and below (not measured again).
@@ -264,9 +268,9 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
       AdaGrad lr 0.01, 0.02 at N = 64 to 127, from N = 128 on 0.03 (:data:`DISCRETE_LEARNING_RATE`, chosen by held-out
       likelihood; at >= 0.1 the reward spikes, then collapses to a constant) for 2000 iterations; weight decay 1e-3 from N = 128 on (measured 0.55 / 1.09 EVD at N = 128), 1e-2 below;
       from N = 128 on the input-relevance prior ρ = 0.03 (not measured below).
-    * Distances (Objectworld ``continuous``): ``log1p`` then standardised, AdaGrad lr 0.3, from
-      N = 128 on 0.6 (:data:`CONTINUOUS_LEARNING_RATE`, chosen by held-out likelihood), 3000
-      iterations; weight decay 3e-3 below N = 128 and 1e-3 from there; input-relevance prior
+    * Distances (Objectworld ``continuous``): ``log1p`` then standardised, from N = 16 on with 8
+      learned soft steps per feature (:data:`CONTINUOUS_INPUT_WARP`), AdaGrad lr 0.3, from N = 64 on
+      0.6 (:data:`CONTINUOUS_LEARNING_RATE`, both chosen by held-out likelihood), 3000 iterations; weight decay 3e-3 below N = 128 and 1e-3 from there; input-relevance prior
       ρ = 0.1 below N = 64, 0.03 from there (:data:`CONTINUOUS_INPUT_PENALTY`; measured at N = 32,
       64 and 128, and taken for N < 32 from N = 32).
     * Raw per-cell inputs (``raw``): :data:`RAW_MODEL`, a symmetric convolutional network with the
@@ -292,7 +296,7 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
         decay = 1e-3 if num_demonstrations >= 128 else 3e-3
         penalty = _by_demonstrations(CONTINUOUS_INPUT_PENALTY, num_demonstrations)
         return (
-            ModelConfig(feature_transform="log1p"),
+            ModelConfig(feature_transform="log1p", input_warp=_by_demonstrations(CONTINUOUS_INPUT_WARP, num_demonstrations)),
             OptimiserConfig(
                 learning_rate=_by_demonstrations(CONTINUOUS_LEARNING_RATE, num_demonstrations),
                 weight_decay=decay,
