@@ -30,10 +30,14 @@ DATA_RUN_FILES = ("run.json", "metrics.json")
 DATA_RUN_DIRECTORIES = ("model", "pictures", "checkpoint")
 #: Held-out maps drawn in RUN/pictures.
 PICTURED_MAPS = 3
-#: The benchmark options that make no sense with --data, by dest.
+#: The benchmark options that make no sense with --data, by dest: the cost network of --data has
+#: none of these settings, so they are refused rather than ignored.
 _BENCHMARK_ONLY = {"env": "--env", "features": "--features", "demos": "--demos", "expert": "--expert",
                    "iterations": "--iterations", "restarts": "--restarts", "standardise": "--no-standardise",
-                   "feature_transform": "--feature-transform"}
+                   "feature_transform": "--feature-transform", "input_penalty": "--input-penalty",
+                   "layer_decay": "--layer-decay", "input_warp": "--input-warp", "spatial_layers": "--spatial-layers",
+                   "border": "--border", "symmetric": "--symmetric", "horizon": "--horizon",
+                   "horizon_start": "--horizon-start", "horizon_discount": "--horizon-discount"}
 
 
 def add_data_arguments(parser: argparse.ArgumentParser) -> None:
