@@ -285,8 +285,10 @@ def _deepirl_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[
 
 def _default_warp(model: Any, given: Mapping[str, Any], standardise: bool) -> int:
     """The defaults' input warp, unless the options chose a network or raw features it cannot go with."""
+    from .train.configs import WARP_KINDS
+
     kind = _given(given, "model", model.kind)
-    return model.input_warp if standardise and kind in ("mlp", "linear") else 0
+    return model.input_warp if standardise and kind in WARP_KINDS else 0
 
 
 def _conv_fields(model: Any, given: Mapping[str, Any]) -> dict[str, Any]:

@@ -28,6 +28,7 @@ from jax.scipy.special import ndtri
 
 from .errors import InputError
 from .mdp import float_dtype
+from .rewards import prepare_features
 
 __all__ = ["InputWarp", "INITIAL_STEP_WIDTH", "MIN_STEP_WIDTH"]
 
@@ -81,11 +82,9 @@ class InputWarp(eqx.Module):
         return self.centres.shape[1]
 
     def warped(self, features: jax.Array) -> jax.Array:
-        """``[..., D] → [..., D·(K + 1)]``, feature-major: ``z_j`` then its ``K`` steps."""
-        features = jnp.asarray(features)
-        if features.ndim < 1 or features.shape[-1] != self.in_features:
-            raise InputError(f"InputWarp expects feature depth D = {self.in_features}, got features of shape {features.shape}")
-        z = features.astype(self.centres.dtype)[..., :, None]  # [..., D, 1]
+        """``[S, D] → [S, D·(K + 1)]`` or ``[H, W, D] → [H, W, D·(K + 1)]``, feature-major: ``z_j`` then its ``K`` steps."""
+        features = prepare_features(features, self.in_features, (2, 3), "InputWarp", self.centres.dtype)
+        z = features[..., :, None]  # [..., D, 1]
         width = MIN_STEP_WIDTH + jnp.exp(self.log_widths)
         steps = jax.nn.sigmoid((z - self.centres) / width)  # [..., D, K]
         return jnp.concatenate([z, steps], axis=-1).reshape(features.shape[:-1] + (-1,))

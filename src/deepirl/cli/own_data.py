@@ -30,14 +30,15 @@ DATA_RUN_FILES = ("run.json", "metrics.json")
 DATA_RUN_DIRECTORIES = ("model", "pictures", "checkpoint")
 #: Held-out maps drawn in RUN/pictures.
 PICTURED_MAPS = 3
-#: The benchmark options that make no sense with --data, by dest: the cost network of --data has
-#: none of these settings, so they are refused rather than ignored.
+#: The options ``deepirl train --data`` reads, by dest, and the NavigationConfig field each sets.
+_DATA_FIELDS = {"model": "model", "hidden": "hidden", "lr": "learning_rate", "weight_decay": "weight_decay",
+                "optimiser": "optimiser", "max_iter": "max_iter", "discount": "discount"}
+#: The benchmark options that make no sense with --data, by dest. DeepIRL's own options that --data
+#: does not read (its cost network has none of those settings) are refused too: see
+#: :func:`_check_no_benchmark_options`, which takes them from the method registry, so a new option is
+#: refused rather than ignored.
 _BENCHMARK_ONLY = {"env": "--env", "features": "--features", "demos": "--demos", "expert": "--expert",
-                   "iterations": "--iterations", "restarts": "--restarts", "standardise": "--no-standardise",
-                   "feature_transform": "--feature-transform", "input_penalty": "--input-penalty",
-                   "layer_decay": "--layer-decay", "input_warp": "--input-warp", "spatial_layers": "--spatial-layers",
-                   "border": "--border", "symmetric": "--symmetric", "horizon": "--horizon",
-                   "horizon_start": "--horizon-start", "horizon_discount": "--horizon-discount"}
+                   "iterations": "--iterations"}
 
 
 def add_data_arguments(parser: argparse.ArgumentParser) -> None:
@@ -78,20 +79,19 @@ def _navigation_config(args: argparse.Namespace) -> Any:
 
     fields = {"connectivity": args.connectivity, "epochs": args.epochs, "batch": args.batch,
               "patience": args.patience, "bucket": args.bucket, "seed": 0 if args.seed is None else args.seed}
-    for field, dest in (("model", "model"), ("hidden", "hidden"), ("learning_rate", "lr"),
-                        ("weight_decay", "weight_decay"), ("optimiser", "optimiser"), ("max_iter", "max_iter"),
-                        ("discount", "discount")):
+    for dest, field in _DATA_FIELDS.items():
         if getattr(args, dest, None) is not None:
             fields[field] = tuple(getattr(args, dest)) if field == "hidden" else getattr(args, dest)
     return NavigationConfig(**fields)
 
 
 def _check_no_benchmark_options(args: argparse.Namespace) -> None:
-    from .arguments import UsageError
+    from ..methods import get_method
+    from .arguments import UsageError, world_option_flags
 
-    from .arguments import world_option_flags
-
-    benchmark_only = {**_BENCHMARK_ONLY, **{dest: flag for dest, flag in world_option_flags().items() if dest != "discount"}}
+    unread = {option.dest: option.flag for option in get_method("deepirl").options if option.dest not in _DATA_FIELDS}
+    world = {dest: flag for dest, flag in world_option_flags().items() if dest not in _DATA_FIELDS}
+    benchmark_only = {**_BENCHMARK_ONLY, **unread, **world}
     given = [flag for dest, flag in benchmark_only.items() if getattr(args, dest, None) not in (None, "soft")]
     if args.algo != "deepirl":
         given.insert(0, "--algo")

@@ -38,6 +38,10 @@ from ..warp import InputWarp
 __all__ = ["ModelConfig", "OptimiserConfig", "TrainConfig", "recommended_configs", "build_optimiser"]
 
 
+#: The network kinds an input warp can go in front of (per-state networks on standardised features).
+WARP_KINDS = ("mlp", "linear")
+
+
 @dataclasses.dataclass(frozen=True)
 class ModelConfig:
     """Which reward network to train.
@@ -89,7 +93,7 @@ class ModelConfig:
         if self.kind != "conv" and (self.spatial_layers != 2 or self.border != "zeros" or self.symmetric):
             raise InputError(f"spatial_layers, border and symmetric apply to kind 'conv' only, not {self.kind!r}")
         object.__setattr__(self, "input_warp", check_int("input_warp", self.input_warp, 0))
-        if self.input_warp and (self.kind == "conv" or not self.standardise):
+        if self.input_warp and (self.kind not in WARP_KINDS or not self.standardise):
             raise InputError(
                 f"input_warp applies to standardised features of kind 'mlp' or 'linear', not kind {self.kind!r}"
                 + ("" if self.standardise else " with standardise=False")
