@@ -17,11 +17,9 @@ from deepirl.rewards import (
     LinearReward,
     MLPReward,
     StandardisedReward,
-    input_relevance_penalty,
     trainable_filter,
-    weight_decay_penalty,
-    weight_layer_count,
 )
+from deepirl.priors import input_relevance_penalty, weight_decay_penalty, weight_layer_count
 
 DEPTH = 3
 HEIGHT, WIDTH = 7, 9  # not square, so a swapped H/W would show

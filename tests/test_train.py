@@ -13,6 +13,7 @@ import pytest
 import deepirl
 from deepirl.maxent import maxent_statistics
 from deepirl.metrics import expected_value_difference
+from deepirl.priors import input_relevance_penalty
 from deepirl.rewards import trainable_filter
 from deepirl.protocol import sample_expert_demonstrations
 from deepirl.sampling import demonstration_key
@@ -86,7 +87,7 @@ def test_input_penalty_enters_the_step_and_the_objective():
     w = np.asarray(model.weights[0])
     unit_rows = w / np.linalg.norm(w, axis=1, keepdims=True)
     np.testing.assert_allclose(moves[1] - moves[0], -1e-3 * 2.0 * unit_rows, rtol=1e-3, atol=1e-7)
-    penalty = float(deepirl.rewards.input_relevance_penalty(model))
+    penalty = float(input_relevance_penalty(model))
     np.testing.assert_allclose(objectives[0] - objectives[1], 2.0 * penalty, rtol=1e-4)
 
 

@@ -10,16 +10,9 @@ import pytest
 from scipy.stats import norm
 
 import deepirl
+from deepirl.priors import input_relevance_penalty, weight_decay_penalty, weight_layer_count
 from deepirl.protocol import sample_expert_demonstrations
-from deepirl.rewards import (
-    LinearReward,
-    MLPReward,
-    StandardisedReward,
-    input_relevance_penalty,
-    trainable_filter,
-    weight_decay_penalty,
-    weight_layer_count,
-)
+from deepirl.rewards import LinearReward, MLPReward, StandardisedReward, trainable_filter
 from deepirl.sampling import demonstration_key
 from deepirl.saved import load_model, predict, save_model
 from deepirl.train import ModelConfig, OptimiserConfig, Problem, TrainConfig, fit

@@ -20,6 +20,7 @@ import optax
 from ..errors import InputError
 from ..mce import MCE_STARTS
 from ..planning import DEFAULT_MAX_ITER, VALUE_TOL, VISITATION_TOL
+from ..priors import weight_layer_count
 from ..rewards import (
     CONV_BORDERS,
     FEATURE_TRANSFORMS,
@@ -29,7 +30,6 @@ from ..rewards import (
     MLPReward,
     RewardModel,
     StandardisedReward,
-    weight_layer_count,
 )
 from ..validation import RECORDED_WHEN_SET, check_bool, check_int, check_real
 from ..warp import InputWarp
@@ -130,7 +130,7 @@ class OptimiserConfig:
     * ``weight_decay``: λ of the prior ``L_θ = −λ ½ Σ w²`` over weights (not biases); 1e-2
       (calibration, N ≤ 64).
     * ``input_penalty``: ρ of the input-relevance prior ``−ρ Σ_j ‖W₁[j]‖``, a group lasso over the
-      first layer's weights per input feature (:func:`deepirl.rewards.input_relevance_penalty`);
+      first layer's weights per input feature (:func:`deepirl.priors.input_relevance_penalty`);
       0 (off). Added to ``L_θ``; for many features of which few matter (distractors).
     * ``layer_decay``: per-layer multipliers of ``weight_decay``, one per weight array from the
       first layer to the output (an MLP with two hidden layers has 3); ``()`` (the default) is 1
@@ -161,7 +161,7 @@ class OptimiserConfig:
         object.__setattr__(self, "layer_decay", scales)
 
     def layer_scales(self, model: RewardModel) -> jax.Array | None:
-        """``layer_decay`` as the ``[L]`` array :func:`deepirl.rewards.weight_decay_penalty` takes, checked
+        """``layer_decay`` as the ``[L]`` array :func:`deepirl.priors.weight_decay_penalty` takes, checked
         against ``model``'s weight arrays; ``None`` when every layer is decayed alike."""
         if not self.layer_decay:
             return None
