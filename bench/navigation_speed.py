@@ -257,7 +257,7 @@ def run_single(side: int, paths: int, epochs: int, yardstick_paths: int, goal_so
     import jax
 
     from deepirl import runtime
-    from deepirl.navigation.data import load_dataset
+    from deepirl.navigation.datadir import load_dataset
 
     threads = runtime.available_cores()
     if threads > 1:  # the same rule as deepirl train --cpu-threads auto for maps up to 256×256
@@ -327,7 +327,7 @@ def run_single(side: int, paths: int, epochs: int, yardstick_paths: int, goal_so
 
 def run_generate(side: int, paths: int, directory: str) -> dict:
     """Generate the towns of a configuration and write them to ``directory`` (a child process of run_single)."""
-    from deepirl.navigation.data import write_dataset
+    from deepirl.navigation.datadir import write_dataset
     from deepirl.navigation.example import town_dataset
     from deepirl.navigation.town import TownConfig
 

@@ -198,7 +198,7 @@ def test_geotiff_maps_with_world_coordinates_train_and_predict(tmp_path, capsys)
     (data / "paths.csv").write_text("\n".join(lines) + "\n")
     run = tmp_path / "run"
     assert main(["train", "--data", str(data), "--out", str(run), "--val-fraction", "0.5", *QUICK]) == 0
-    from deepirl.navigation.data import load_dataset
+    from deepirl.navigation.datadir import load_dataset
 
     first = load_dataset(data).paths[0]  # the points landed on the cells they are centred on
     assert first.map == "north" and first.cells.tolist() == [[0, c] for c in range(2, 9)]

@@ -13,9 +13,8 @@ from deepirl.navigation.data import (
     DemoPath,
     dataset_from_arrays,
     fill_line,
-    load_dataset,
-    write_dataset,
 )
+from deepirl.navigation.datadir import load_dataset, write_dataset
 from deepirl.navigation.maps import load_map, map_transform, xy_to_cell
 from deepirl.navigation.moves import are_neighbours
 

@@ -1,6 +1,6 @@
 """Users' own maps and paths on the command line: ``deepirl train --data``, ``predict --map``, ``evaluate --data``.
 
-``deepirl train --data DIR --out RUN`` loads DIR (the own-data format, :mod:`deepirl.navigation.data`),
+``deepirl train --data DIR --out RUN`` loads DIR (the own-data format, :mod:`deepirl.navigation.datadir`),
 holds out whole maps (``--val-fraction``, or ``--val DIR2``), fits the goal-conditioned cost model
 (:func:`deepirl.navigation.train.fit_navigation`; held-out NLL drives early stopping) and writes
 ``RUN/run.json`` (first), ``RUN/model/`` (the cost network and what it was trained with),
@@ -100,7 +100,7 @@ def _check_no_benchmark_options(args: argparse.Namespace) -> None:
 
 
 def _load(args: argparse.Namespace, directory: Path) -> Any:
-    from ..navigation.data import load_dataset
+    from ..navigation.datadir import load_dataset
 
     return load_dataset(directory, connectivity=args.connectivity, fill_gaps=args.fill_gaps, drop_repeats=args.drop_repeats)
 
@@ -321,7 +321,7 @@ def predict_map(args: argparse.Namespace) -> int:
 
 def evaluate_data(args: argparse.Namespace) -> int:
     """``deepirl evaluate --model RUN/model --data DIR2 [--out M.json]``."""
-    from ..navigation.data import load_dataset
+    from ..navigation.datadir import load_dataset
     from ..navigation.evaluate import evaluate_dataset
     from .files import replaced_note
 

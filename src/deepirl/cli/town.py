@@ -42,7 +42,7 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..navigation.data import write_dataset
+    from ..navigation.datadir import write_dataset
     from ..navigation.example import town_dataset
     from ..navigation.town import TownConfig
     from ..saved import atomic_write, json_ready, write_json

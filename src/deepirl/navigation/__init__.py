@@ -3,10 +3,11 @@
 The modules, from the bottom: :mod:`.moves` (8 or 4 neighbours, no staying), :mod:`.planner` (goal-
 conditioned soft value iteration, the policy, expected visitation, the paths' likelihood and its
 gradient), :mod:`.paths` (count maps; most likely and sampled paths; the modified Hausdorff
-distance), :mod:`.maps` (map files) and :mod:`.data` (the Dataset, paths.csv, channels.txt, the DATA/
-directory; building the same from Python), :mod:`.network` (cost networks c >= 0), :mod:`.batches`
-(buckets and batches), :mod:`.train` (the fit), :mod:`.checkpoints`, :mod:`.evaluate` (the scores),
-:mod:`.figures`, :mod:`.town` and :mod:`.example` (the synthetic towns that ship).
+distance), :mod:`.maps` (map files), :mod:`.data` (the Dataset and its checks; building one from
+Python) and :mod:`.datadir` (the DATA/ directory: maps/, paths.csv, channels.txt), :mod:`.network`
+(cost networks c >= 0), :mod:`.batches` (buckets and batches), :mod:`.train` (the fit),
+:mod:`.checkpoints`, :mod:`.evaluate` (the scores), :mod:`.figures`, :mod:`.town` and :mod:`.example`
+(the synthetic towns that ship).
 
 The names a user needs are here::
 
@@ -17,7 +18,8 @@ The names a user needs are here::
     cost = result.network(data.maps["street"])              # [H, W], >= 0; the reward is -cost
 """
 
-from .data import Dataset, DemoPath, dataset_from_arrays, load_dataset, write_dataset
+from .data import Dataset, DemoPath, dataset_from_arrays
+from .datadir import load_dataset, write_dataset
 from .maps import load_map
 from .evaluate import evaluate_dataset, path_scores
 from .example import town_dataset
