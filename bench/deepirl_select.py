@@ -72,7 +72,8 @@ def one_run(run: int, args, base: dict, candidates: list[dict]) -> dict:
     world = world_of_seed(world_config, seed)
     demos = run_demonstrations(world, seed, args.demos)
     problem = deepirl.Problem(world.mdp, world.features(args.features), demos)
-    configs = apply_overrides(default_configs("deepirl", args.features, args.demos, seed=seed), base)
+    depth = int(problem.features.shape[-1])
+    configs = apply_overrides(default_configs("deepirl", args.features, args.demos, seed=seed, num_features=depth), base)
     per_candidate = []
     for overrides in candidates:
         t0 = time.perf_counter()
@@ -82,7 +83,7 @@ def one_run(run: int, args, base: dict, candidates: list[dict]) -> dict:
     t0 = time.perf_counter()
     selection = select_configs("deepirl", problem, configs, candidates, folds=args.folds, seed=seed)
     chosen = candidates.index(selection.best)
-    return {"run": run, "seed": seed, "candidates": per_candidate, "selection": selection.as_dict(),
+    return {"run": run, "seed": seed, "num_features": depth, "candidates": per_candidate, "selection": selection.as_dict(),
             "selection_s": time.perf_counter() - t0, "chosen": chosen, "chosen_scores": per_candidate[chosen]}
 
 
@@ -138,7 +139,7 @@ def main() -> None:
         record = one_run(run, args, base, candidates)
         runs.append(record)
         out["configs_of_run_1"] = {k: config_record(v) for k, v in
-                                   apply_overrides(default_configs("deepirl", args.features, args.demos), base).items()}
+                                   apply_overrides(default_configs("deepirl", args.features, args.demos, num_features=record["num_features"]), base).items()}
         out["summary"] = _summary(sorted(runs, key=lambda r: r["run"]), candidates)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(out, indent=1, default=str))

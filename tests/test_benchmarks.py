@@ -283,6 +283,19 @@ def test_objectworld_more_colours_only_add_distractors():
     assert int(four.num_objects) > int(two.num_objects)
 
 
+@pytest.mark.parametrize("env, overrides", [("objectworld", {}), ("objectworld", {"colours": 5, "inner_colours": 3}),
+                                             ("binaryworld", {})])
+def test_feature_depth_is_the_built_worlds(env, overrides):
+    from deepirl.benchmarks import feature_depth, world_config
+
+    config = world_config(env, **overrides)
+    world = make(env, seed=1, **overrides)
+    for kind in world.feature_kinds:
+        assert feature_depth(config, kind) == world.features(kind).shape[-1]
+    with pytest.raises(ValueError, match="no feature kind 'nope'"):
+        feature_depth(config, "nope")
+
+
 def test_objectworld_reward_scale():
     assert set(np.unique(np.asarray(make("objectworld", seed=0, reward_scale=1.0).reward_map))) == {-2.0, 0.0, 1.0}
 

@@ -56,7 +56,7 @@ class ToyReward(eqx.Module):
         return cls(jnp.zeros(int(spec["in_features"]), dtype))
 
 
-def toy_configs(feature_kind: str, num_demos: int, *, seed: int = 0) -> dict[str, Any]:
+def toy_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None) -> dict[str, Any]:
     return {"toy": ToyConfig(seed=seed)}
 
 

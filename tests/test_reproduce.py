@@ -97,10 +97,8 @@ def test_full_profile_is_the_papers_protocol():
     assert all(c.world == () and c.options == () for c in cells)
     distractors = get_preset("distractors").cells(FULL)
     assert {c.world_config().colours for c in distractors} == {2, 4, 6, 8, 10, 12} and {c.demos for c in distractors} == {32}
-    # DeepIRL's continuous cells take the colour sweep's input warp from C = 4; C = 2 is the N sweep's cell.
-    for c in distractors:
-        warped = c.method == "deepirl" and c.features == "continuous" and c.world_config().colours > 2
-        assert c.options == ((("model", "input_warp", 1),) if warped else ()), c.id
+    # No cell carries options: DeepIRL's warp follows the features' depth (the next test).
+    assert all(c.options == () for c in distractors)
     assert {c for c in distractors if c.world_config().colours == 2} <= set(cells)
     # The reconstructions are cells of the demonstration sweeps: computed once in a shared directory.
     every = set(preset_cells(list(PRESETS), FULL))
@@ -108,6 +106,17 @@ def test_full_profile_is_the_papers_protocol():
     assert set(get_preset("reconstructions").cells(FULL)) <= demos <= every
     spatial = get_preset("spatial").cells(FULL)
     assert {c.model_kind for c in spatial} == {"mlp", "conv"} and {c.features for c in spatial if c.model_kind == "conv"} == {"raw"}
+
+
+def test_colour_sweep_warps_each_feature_once_by_the_features_depth():
+    from deepirl.reproduce.cells import cell_configs
+
+    cells = [c for c in preset_cells(["distractors"], FULL) if c.method == "deepirl" and c.run == 1]
+    warps = {(c.features, dict(c.world).get("colours", 2)): cell_configs(c)["model"].input_warp for c in cells}
+    assert {k: v for k, v in warps.items() if k[0] == "continuous"} == {
+        ("continuous", 2): 8, ("continuous", 4): 1, ("continuous", 6): 1, ("continuous", 8): 1,
+        ("continuous", 10): 1, ("continuous", 12): 1}
+    assert all(v == 0 for k, v in warps.items() if k[0] == "discrete")
 
 
 def test_quick_profile_lists_what_it_changes():

@@ -281,3 +281,24 @@ def test_recommended_configs_follow_the_measurements():
     assert recommended_configs("neighbourhood", 64) == (ModelConfig(), OptimiserConfig(), TrainConfig())
     with pytest.raises(ValueError, match="num_demonstrations must be positive"):
         recommended_configs("continuous", 0)
+
+
+def test_recommended_warp_is_one_step_per_feature_from_eight_features():
+    from deepirl.train import recommended_configs
+    from deepirl.train.configs import CONTINUOUS_ONE_STEP_FROM_FEATURES
+
+    assert CONTINUOUS_ONE_STEP_FROM_FEATURES == 8
+    for n in (16, 32, 128):
+        assert recommended_configs("continuous", n, 4)[0].input_warp == 8
+        assert recommended_configs("continuous", n, None)[0].input_warp == 8  # unknown: the benchmark's 4
+        assert recommended_configs("continuous", n, 7)[0].input_warp == 8
+        assert recommended_configs("continuous", n, 8)[0].input_warp == 1
+        assert recommended_configs("continuous", n, 24)[0].input_warp == 1
+    # Where the plain network was chosen, many features change nothing; nor do they for other kinds.
+    assert recommended_configs("continuous", 8, 24)[0].input_warp == 0
+    assert recommended_configs("discrete", 32, 744) == recommended_configs("discrete", 32)
+    # Everything but the warp is the same as with few features.
+    few, many = recommended_configs("continuous", 32, 4), recommended_configs("continuous", 32, 24)
+    assert dataclasses.replace(many[0], input_warp=8) == few[0] and many[1:] == few[1:]
+    with pytest.raises(ValueError, match="num_features must be positive, got 0"):
+        recommended_configs("continuous", 32, 0)

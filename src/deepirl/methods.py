@@ -1,7 +1,7 @@
 """The method registry: every IRL method behind one interface, in the image of the benchmark registry.
 
 A method is a :class:`MethodEntry`: its name and label, its config types, ``default_configs(feature_kind,
-N, *, seed)``, the features it needs, ``fit`` (world → reward model and a summary), the model classes
+N, *, seed, num_features)``, the features it needs, ``fit`` (world → reward model and a summary), the model classes
 it saves (each with ``spec()`` / ``from_spec()``, read by :mod:`deepirl.saved`), and what the command
 line and the sweeps need to know of it (``--iterations``'s field and unit, its options, its
 convergence note, whether it trains on one thread). ``deepirl train``, ``deepirl predict`` and
@@ -9,7 +9,9 @@ convergence note, whether it trains on one thread). ``deepirl train``, ``deepirl
 
 * :func:`default_configs` — the configs a method uses for a feature kind and a number of
   demonstrations (DeepIRL: :func:`deepirl.train.recommended_configs`; the baselines: their config
-  classes with the pairings of the IRL toolkit), with the method's RNG seeded by ``seed``.
+  classes with the pairings of the IRL toolkit), with the method's RNG seeded by ``seed``; the
+  features' depth ``num_features`` where the caller knows it (DeepIRL's warp of continuous features
+  depends on it).
 * :func:`fit_method` — fits those configs on a :class:`deepirl.Problem` and returns the learned
   reward model (anything :func:`deepirl.saved.predict` and :func:`deepirl.saved.save_model` accept)
   with a :class:`FitSummary` of how the fit ended, the same fields for every method.
@@ -98,7 +100,8 @@ class MethodEntry:
     * ``name`` — what ``--algo``, ``--methods`` and a sweep cell call it; ``label`` — its name in
       figures and tables; ``description`` — its entry in ``deepirl train --algo``'s help.
     * ``config_types`` — the frozen dataclasses of its configs; ``default_configs(feature_kind, N, *,
-      seed)`` returns ``{name: config}`` (and raises :class:`InputError` for a feature kind it refuses).
+      seed, num_features)`` returns ``{name: config}`` (``num_features``: the features' depth D, or None
+      where unknown) (and raises :class:`InputError` for a feature kind it refuses).
     * ``fit(problem, configs, *, checkpoint_dir, progress)`` — ``(reward model, FitSummary)`` for a
       :class:`deepirl.Problem`; the model is callable on features and one of ``model_types``, whose classes have
       ``spec()`` and ``from_spec(spec, dtype)`` for :mod:`deepirl.saved`.
@@ -192,13 +195,19 @@ def model_classes() -> dict[str, type]:
     return {cls.__name__: cls for entry in _REGISTRY.values() for cls in entry.model_types}
 
 
-def default_configs(method: str, feature_kind: str, num_demos: int, *, seed: int = 0) -> dict[str, Any]:
+def default_configs(
+    method: str, feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None,
+) -> dict[str, Any]:
     """The named configs of ``method`` for this setting, as ``{name: frozen dataclass}``.
+
+    ``num_features`` is the depth D of the features the method will train on, where known (a
+    benchmark world's :func:`deepirl.benchmarks.feature_depth`): DeepIRL warps each of 4 continuous
+    features with 8 steps but each of 8 or more with one (:func:`deepirl.train.configs.continuous_input_warp`).
 
     DeepIRL's three configs are called ``model``, ``optimiser`` and ``train``; each baseline has one,
     called by the method's name. Replace fields with :func:`dataclasses.replace` before fitting.
     """
-    return get_method(method).default_configs(feature_kind, num_demos, seed=seed)
+    return get_method(method).default_configs(feature_kind, num_demos, seed=seed, num_features=num_features)
 
 
 def fit_method(
@@ -271,20 +280,20 @@ def _npbfirl_note(summary: FitSummary, model: Any) -> str | None:
     return "policy-iteration solves of the MCMC chain did not converge (check --discount)"
 
 
-def _maxent_configs(feature_kind: str, num_demos: int, *, seed: int = 0) -> dict[str, Any]:
+def _maxent_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None) -> dict[str, Any]:
     from .baselines import LinearMaxEntConfig
 
     return {"maxent": LinearMaxEntConfig(seed=seed)}
 
 
-def _gpirl_configs(feature_kind: str, num_demos: int, *, seed: int = 0) -> dict[str, Any]:
+def _gpirl_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None) -> dict[str, Any]:
     from .baselines import GPIRLConfig
 
     # The toolkit pairs continuous features with the warped kernel, discrete with plain ARD (SPEC §2.3).
     return {"gpirl": GPIRLConfig(warp=feature_kind == "continuous", seed=seed)}
 
 
-def _npbfirl_configs(feature_kind: str, num_demos: int, *, seed: int = 0) -> dict[str, Any]:
+def _npbfirl_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None) -> dict[str, Any]:
     from .baselines import NPBFIRLConfig
 
     # Conjunctions of atomic binary features (SPEC §8.1): the toolkit runs FIRL on discrete features only.

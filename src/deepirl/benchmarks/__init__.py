@@ -16,6 +16,7 @@ from .objectworld import ObjectworldConfig as ObjectworldConfig
 from .objectworld import make_objectworld as make_objectworld
 from .registry import BenchmarkEntry as BenchmarkEntry
 from .registry import build_world as build_world
+from .registry import feature_depth as feature_depth
 from .registry import get_benchmark as get_benchmark
 from .registry import make as make
 from .registry import register as register

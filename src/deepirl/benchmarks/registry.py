@@ -8,14 +8,17 @@ with :func:`deepirl.benchmarks.contract.check_benchmark`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import jax
+
 from .world import GridWorld, as_key
 from ..errors import InputError
 
-__all__ = ["BenchmarkEntry", "register", "registered", "get_benchmark", "world_config", "build_world", "make"]
+__all__ = ["BenchmarkEntry", "register", "registered", "get_benchmark", "world_config", "build_world", "make", "feature_depth"]
 
 
 @dataclass(frozen=True)
@@ -95,3 +98,16 @@ def make(name: str, *, key: Any = None, seed: int | None = None, **overrides: An
     """
     entry = get_benchmark(name)
     return entry.build(entry.config(**overrides), key=as_key(key=key, seed=seed))
+
+
+def feature_depth(config: Any, kind: str) -> int:
+    """D, the depth of the ``kind`` features of ``config``'s worlds (every world of a config has the
+    same): found by tracing a world's construction (``jax.eval_shape``), which computes nothing, and
+    remembered per builder, config and kind (a sweep asks once per cell)."""
+    return _feature_depth(_entry_for_config(config).build, config, kind)
+
+
+@functools.lru_cache(maxsize=256)
+def _feature_depth(build: Callable[..., GridWorld], config: Any, kind: str) -> int:
+    shape = jax.eval_shape(lambda key: build(config, key=key).features(kind), jax.random.key(0)).shape
+    return int(shape[-1])

@@ -251,13 +251,13 @@ def _candidates(args: argparse.Namespace, configs: dict[str, Any]) -> list[dict[
     return candidates
 
 
-def _algorithm_configs(args: argparse.Namespace) -> dict[str, Any]:
+def _algorithm_configs(args: argparse.Namespace, num_features: int | None = None) -> dict[str, Any]:
     """The configs of the chosen algorithm, built (and so checked) before any work is done: the
-    method's defaults for the feature kind (:func:`deepirl.methods.default_configs`), with the
-    options given on the command line replacing their fields."""
+    method's defaults for the feature kind and its depth (:func:`deepirl.methods.default_configs`),
+    with the options given on the command line replacing their fields."""
     from ..methods import default_configs
 
-    configs = default_configs(args.algo, args.features, args.demos, seed=args.seed)
+    configs = default_configs(args.algo, args.features, args.demos, seed=args.seed, num_features=num_features)
     entry = get_method(args.algo)
     for dest, (option, takers) in method_options().items():
         if args.algo not in takers and getattr(args, dest, None) is not None:
@@ -363,8 +363,8 @@ def run(args: argparse.Namespace) -> int:
     require_world_arguments(args, "demos")
     started = time.perf_counter()
     config, world = build_world(args)
-    world.features(args.features)  # an unknown kind fails here, before any work
-    configs = _algorithm_configs(args)
+    features = world.features(args.features)  # an unknown kind fails here, before any work
+    configs = _algorithm_configs(args, num_features=int(features.shape[-1]))
     candidates = _candidates(args, configs)
     run_config = _run_config(args, config, configs)
     if candidates is not None:

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..benchmarks import feature_depth
 from ..methods import default_configs
 from ..protocol import TRANSFER_WORLDS, run_protocol, world_of_seed
 from ..saved import json_ready
@@ -33,8 +34,10 @@ EXPERT = "soft"
 
 
 def cell_configs(cell: Cell) -> dict[str, Any]:
-    """The method's default configs for the cell's setting with the cell's options applied."""
-    configs = default_configs(cell.method, cell.features, cell.demos, seed=cell.seed)
+    """The method's default configs for the cell's setting (its world's feature depth included) with the
+    cell's options applied."""
+    depth = feature_depth(cell.world_config(), cell.features)
+    configs = default_configs(cell.method, cell.features, cell.demos, seed=cell.seed, num_features=depth)
     for name, field, value in cell.options:
         if name not in configs:
             raise InputError(f"cell {cell.id}: {cell.method} has no config {name!r}; configs: {', '.join(configs)}")

@@ -313,25 +313,10 @@ def _spatial(profile: Profile) -> list[Cell]:
 DISTRACTOR_DEMOS = 32
 
 
-#: Learned soft steps per feature (``ModelConfig.input_warp``) of DeepIRL's continuous-feature cells
-#: in the colour sweep, by C, chosen by the held-out log-likelihood of each C's demonstrations
-#: (docs/deepirl.md): with 2C features, 8 steps each (recommended_configs' choice, measured at C = 2)
-#: overfit from C = 4 on, and one step per feature beat none at C = 4–12. C = 2 is the N sweep's cell.
-DISTRACTOR_INPUT_WARP = {4: 1, 6: 1, 8: 1, 10: 1, 12: 1}
-
-
-def distractor_options(method: str, kind: str, colours: int) -> tuple[ConfigOption, ...]:
-    """The options of a colour-sweep cell: the input warp of :data:`DISTRACTOR_INPUT_WARP` for DeepIRL's
-    continuous features, nothing otherwise."""
-    if method == "deepirl" and kind == "continuous" and colours in DISTRACTOR_INPUT_WARP:
-        return (("model", "input_warp", DISTRACTOR_INPUT_WARP[colours]),)
-    return ()
-
-
 def _distractors(profile: Profile) -> list[Cell]:
     return [
-        _cell(profile, method, "objectworld", kind, DISTRACTOR_DEMOS, run, world=(("colours", c),),
-              options=distractor_options(method, kind, c))
+        # DeepIRL's warp follows the 2C features' depth by itself (recommended_configs).
+        _cell(profile, method, "objectworld", kind, DISTRACTOR_DEMOS, run, world=(("colours", c),))
         for kind in OBJECTWORLD_KINDS
         for method in compared()
         if applicable(method, "objectworld", kind)

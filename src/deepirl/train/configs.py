@@ -247,6 +247,11 @@ CONTINUOUS_LEARNING_RATE = ((64, 0.6), (1, 0.3))
 #: way: 8 over none at N = 16–128 (and over 4 and 16 at N = 32); none at N = 8 and 4, where the
 #: demonstrations prefer the plain network.
 CONTINUOUS_INPUT_WARP = ((16, 8), (1, 0))
+#: :data:`CONTINUOUS_INPUT_WARP` was chosen on Objectworld's 4 distance features (2 colours). With
+#: more features 8 steps each overfit, and one step per feature beat 8 and none (held-out
+#: likelihood at N = 32 with 4 to 12 colours, 8 to 24 features): from this many features on a
+#: warp is one step per feature.
+CONTINUOUS_ONE_STEP_FROM_FEATURES = 8
 #: AdaGrad's learning rate on discrete Objectworld features (raw indicators), chosen the same way:
 #: 0.03 over 0.02 and 0.01 at N = 128, 0.02 over 0.01 and 0.03 at N = 64; 0.01 kept at N = 32
 #: (it beat 0.02 and 0.03) and below (not measured again).
@@ -260,8 +265,20 @@ def _by_demonstrations(table: tuple[tuple[int, Any], ...], num_demonstrations: i
     return next(value for smallest, value in table if num_demonstrations >= smallest)
 
 
-def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[ModelConfig, OptimiserConfig, TrainConfig]:
-    """The measured best settings for a benchmark feature kind (docs/deepirl.md has the tables).
+def continuous_input_warp(num_demonstrations: int, num_features: int | None = None) -> int:
+    """Learned steps per continuous Objectworld feature: :data:`CONTINUOUS_INPUT_WARP` by N, at most one
+    from :data:`CONTINUOUS_ONE_STEP_FROM_FEATURES` features on (``None``: the benchmark's 4)."""
+    steps = _by_demonstrations(CONTINUOUS_INPUT_WARP, num_demonstrations)
+    if num_features is not None and num_features >= CONTINUOUS_ONE_STEP_FROM_FEATURES:
+        return min(steps, 1)
+    return steps
+
+
+def recommended_configs(
+    feature_kind: str, num_demonstrations: int, num_features: int | None = None,
+) -> tuple[ModelConfig, OptimiserConfig, TrainConfig]:
+    """The measured best settings for a benchmark feature kind (docs/deepirl.md has the tables);
+    ``num_features``, the features' depth D where known, matters for continuous features only.
 
     Weight decay, iterations and learning rates were measured by EVD on the protocol's worlds
     (issues 4 and 10); the settings added in issue 17 — the input-relevance strength and the raw
@@ -273,7 +290,7 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
       likelihood; at >= 0.1 the reward spikes, then collapses to a constant) for 2000 iterations; weight decay 1e-3 from N = 128 on (measured 0.55 / 1.09 EVD at N = 128), 1e-2 below;
       from N = 128 on the input-relevance prior ρ = 0.03 (not measured below).
     * Distances (Objectworld ``continuous``): ``log1p`` then standardised, from N = 16 on with 8
-      learned soft steps per feature (:data:`CONTINUOUS_INPUT_WARP`), AdaGrad lr 0.3, from N = 64 on
+      learned soft steps per feature, one from 8 features on (:func:`continuous_input_warp`), AdaGrad lr 0.3, from N = 64 on
       0.6 (:data:`CONTINUOUS_LEARNING_RATE`, both chosen by held-out likelihood), 3000 iterations; weight decay 3e-3 below N = 128 and 1e-3 from there; input-relevance prior
       ρ = 0.1 below N = 64, 0.03 from there (:data:`CONTINUOUS_INPUT_PENALTY`; measured at N = 32,
       64 and 128, and taken for N < 32 from N = 32).
@@ -284,6 +301,8 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
     """
     if int(num_demonstrations) < 1:
         raise InputError(f"num_demonstrations must be positive, got {num_demonstrations}")
+    if num_features is not None and int(num_features) < 1:
+        raise InputError(f"num_features must be positive, got {num_features}")
     if feature_kind == "discrete":
         decay = 1e-3 if num_demonstrations >= 128 else 1e-2
         penalty = 0.03 if num_demonstrations >= 128 else 0.0
@@ -300,7 +319,7 @@ def recommended_configs(feature_kind: str, num_demonstrations: int) -> tuple[Mod
         decay = 1e-3 if num_demonstrations >= 128 else 3e-3
         penalty = _by_demonstrations(CONTINUOUS_INPUT_PENALTY, num_demonstrations)
         return (
-            ModelConfig(feature_transform="log1p", input_warp=_by_demonstrations(CONTINUOUS_INPUT_WARP, num_demonstrations)),
+            ModelConfig(feature_transform="log1p", input_warp=continuous_input_warp(num_demonstrations, num_features)),
             OptimiserConfig(
                 learning_rate=_by_demonstrations(CONTINUOUS_LEARNING_RATE, num_demonstrations),
                 weight_decay=decay,

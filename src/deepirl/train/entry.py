@@ -41,8 +41,8 @@ def deepirl_entry() -> MethodEntry:
     )
 
 
-def _default_configs(feature_kind: str, num_demos: int, *, seed: int = 0) -> dict[str, Any]:
-    model, optimiser, train = recommended_configs(feature_kind, num_demos)
+def _default_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None) -> dict[str, Any]:
+    model, optimiser, train = recommended_configs(feature_kind, num_demos, num_features)
     return {"model": model, "optimiser": optimiser, "train": dataclasses.replace(train, seed=seed)}
 
 
