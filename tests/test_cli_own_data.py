@@ -151,7 +151,8 @@ def test_options_of_the_other_mode_are_refused(town_run, tmp_path, capsys):
     assert "--env applies to benchmark runs (--env), not to --data" in capsys.readouterr().err
     assert main(["train", "--data", str(data), "--size", "8", "--out", str(tmp_path / "x")]) == 2
     assert "--size applies to benchmark runs" in capsys.readouterr().err
-    for option in (["--input-warp", "2"], ["--layer-decay", "1", "0.1"], ["--input-penalty", "0.1"], ["--horizon", "5"]):
+    for option in (["--input-warp", "2"], ["--layer-decay", "1", "0.1"], ["--input-penalty", "0.1"], ["--horizon", "5"],
+                   ["--input-penalty-warmup", "100"]):
         assert main(["train", "--data", str(data), *option, "--out", str(tmp_path / "x")]) == 2, option
         assert f"{option[0]} applies to benchmark runs (--env), not to --data" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "x"), "--env", "objectworld"]) == 2

@@ -109,6 +109,17 @@ def test_train_layer_decay(tmp_path, capsys):
     assert status != 0 and "layer_decay has 2 values" in err and "has 3 weight arrays" in err, err
 
 
+def test_train_input_penalty_warmup(tmp_path, capsys):
+    base = ["train", *SMALL, "--features", "continuous", "--demos", "4", "--iterations", "3", "--hidden", "4", "4"]
+    status, _, err = run([*base, "--input-penalty-warmup", "100", "--out", tmp_path / "ok"], capsys)
+    assert status == 0, err
+    assert "input_penalty_warmup=100" in err
+    optimiser = json.loads((tmp_path / "ok" / "metrics.json").read_text())["config"]["optimiser"]
+    assert optimiser["input_penalty_warmup"] == 100
+    status, _, err = run([*base, "--input-penalty-warmup", "-5", "--out", tmp_path / "bad"], capsys)
+    assert status != 0 and "input_penalty_warmup must be at least 0, got -5" in err, err
+
+
 def test_train_input_warp(tmp_path, capsys):
     base = ["train", *SMALL, "--features", "continuous", "--demos", "4", "--iterations", "3", "--hidden", "4", "4"]
     status, _, err = run([*base, "--input-warp", "2", "--out", tmp_path / "ok"], capsys)

@@ -91,6 +91,48 @@ def test_input_penalty_enters_the_step_and_the_objective():
     np.testing.assert_allclose(objectives[0] - objectives[1], 2.0 * penalty, rtol=1e-4)
 
 
+def test_input_penalty_ramp_goes_linearly_from_zero_to_one():
+    from deepirl.train.step import input_penalty_ramp
+
+    ramp = [float(input_penalty_ramp(t, jnp.asarray(4.0))) for t in range(7)]
+    assert ramp == [0.0, 0.25, 0.5, 0.75, 1.0, 1.0, 1.0]
+    assert float(input_penalty_ramp(0, jnp.asarray(0.0))) == 1.0  # no warmup: the full penalty at once
+
+
+def test_input_penalty_warmup_ramps_the_step_but_not_the_objective():
+    _, problem = _small_problem()
+    model = deepirl.rewards.MLPReward(problem.feature_depth, (8, 8), key=jax.random.key(0))
+    stats = maxent_statistics(problem.mdp, problem.demos)
+    _, static = eqx.partition(model, trainable_filter(model))
+
+    def step(opt, iteration):
+        state = initial_state(model, opt.build(), problem, stats, batched=False)
+        data, settings = step_data(problem, static, stats, opt, TrainConfig()), step_settings(opt, TrainConfig())
+        new_state, record = train_step(state, data, settings, jnp.asarray(iteration))
+        return np.asarray(new_state.params.weights[0] - state.params.weights[0]), float(record.objective)
+
+    sgd = dict(name="sgd", learning_rate=1e-3, weight_decay=0.0)
+    free_move, _ = step(OptimiserConfig(**sgd), 0)
+    full_move, full_objective = step(OptimiserConfig(**sgd, input_penalty=2.0), 0)
+    for iteration, share in ((0, 0.0), (5, 0.5), (10, 1.0), (40, 1.0)):
+        move, objective = step(OptimiserConfig(**sgd, input_penalty=2.0, input_penalty_warmup=10), iteration)
+        np.testing.assert_allclose(move - free_move, share * (full_move - free_move), rtol=1e-3, atol=1e-8)
+        np.testing.assert_allclose(objective, full_objective, rtol=1e-6)  # always the full prior's
+
+
+def test_input_penalty_warmup_counts_iterations_across_chunks():
+    _, problem = _small_problem(n=16)
+    model = ModelConfig(hidden=(8, 8))
+    warm = OptimiserConfig(learning_rate=0.1, input_penalty=0.3, input_penalty_warmup=20)
+    fits = [fit(problem, model, warm, TrainConfig(iterations=30, chunk=chunk, patience=0)) for chunk in (6, 30)]
+    for a, b in zip(jax.tree.leaves(fits[0].model), jax.tree.leaves(fits[1].model)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    plain = fit(problem, model, dataclasses.replace(warm, input_penalty_warmup=0), TrainConfig(iterations=30, chunk=6, patience=0))
+    assert not np.allclose(np.asarray(plain.model.model.weights[0]), np.asarray(fits[0].model.model.weights[0]))
+    with pytest.raises(ValueError, match="input_penalty_warmup must be at least 0, got -1"):
+        OptimiserConfig(input_penalty_warmup=-1)
+
+
 def test_layer_decay_scales_each_layers_pull_in_the_step():
     _, problem = _small_problem()
     model = deepirl.rewards.MLPReward(problem.feature_depth, (8, 8), key=jax.random.key(0))

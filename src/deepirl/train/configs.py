@@ -132,6 +132,12 @@ class OptimiserConfig:
     * ``input_penalty``: ρ of the input-relevance prior ``−ρ Σ_j ‖W₁[j]‖``, a group lasso over the
       first layer's weights per input feature (:func:`deepirl.priors.input_relevance_penalty`);
       0 (off). Added to ``L_θ``; for many features of which few matter (distractors).
+    * ``input_penalty_warmup``: iterations over which ``input_penalty`` ramps linearly from 0 to ρ
+      (iteration ``t`` of a run uses ``ρ·min(1, t / K)``); 0 (off: ρ from the first step). Early in
+      a fit the full group lasso shrinks every first-layer weight at once, and most hidden units die
+      before the data have shaped them; ramped, the units form first and the prior then prunes the
+      inputs. The objective a run keeps its best parameters and stops early by is always the full
+      ρ's. It ramps only the input penalty (0 leaves nothing to ramp).
     * ``layer_decay``: per-layer multipliers of ``weight_decay``, one per weight array from the
       first layer to the output (an MLP with two hidden layers has 3); ``()`` (the default) is 1
       for every layer. ``(1, 1, 0.1)`` decays the output layer ten times less, which lets the
@@ -144,6 +150,7 @@ class OptimiserConfig:
     weight_decay: float = 1e-2
     input_penalty: float = dataclasses.field(default=0.0, metadata=RECORDED_WHEN_SET)
     layer_decay: tuple[float, ...] = dataclasses.field(default=(), metadata=RECORDED_WHEN_SET)
+    input_penalty_warmup: int = dataclasses.field(default=0, metadata=RECORDED_WHEN_SET)
 
     def __post_init__(self):
         factory = getattr(optax, self.name, None)
@@ -159,6 +166,7 @@ class OptimiserConfig:
             raise InputError(f"layer_decay must be a sequence of numbers (one per layer), got {self.layer_decay!r}")
         scales = tuple(check_real(f"layer_decay[{i}]", value, 0.0, np.inf) for i, value in enumerate(self.layer_decay))
         object.__setattr__(self, "layer_decay", scales)
+        object.__setattr__(self, "input_penalty_warmup", check_int("input_penalty_warmup", self.input_penalty_warmup, 0))
 
     def layer_scales(self, model: RewardModel) -> jax.Array | None:
         """``layer_decay`` as the ``[L]`` array :func:`deepirl.priors.weight_decay_penalty` takes, checked

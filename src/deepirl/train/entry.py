@@ -88,6 +88,7 @@ def _apply_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[st
         weight_decay=_given(given, "weight_decay", optimiser.weight_decay),
         input_penalty=_given(given, "input_penalty", optimiser.input_penalty),
         layer_decay=tuple(_given(given, "layer_decay", optimiser.layer_decay)),
+        input_penalty_warmup=_given(given, "input_penalty_warmup", optimiser.input_penalty_warmup),
     )
     train = dataclasses.replace(
         train,
@@ -134,6 +135,9 @@ def _option_list() -> tuple[Option, ...]:
         Option("input_penalty", "--input-penalty",
                "group lasso rho on the first layer's weights per input feature (switches off unsupported features)",
                {"type": float}, field("optimiser", "input_penalty")),
+        Option("input_penalty_warmup", "--input-penalty-warmup",
+               "iterations over which --input-penalty ramps up from 0 (0: the full penalty from the first step)",
+               {"type": int, "metavar": "K"}, field("optimiser", "input_penalty_warmup")),
         Option("layer_decay", "--layer-decay",
                "multipliers of --weight-decay per weight array, first layer to output (e.g. 1 1 0.1 for an MLP of 2 hidden layers)",
                {"type": float, "nargs": "+", "metavar": "SCALE"},

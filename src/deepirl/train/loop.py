@@ -195,7 +195,12 @@ def _train(
     since_checkpoint = 0
     while active.any():
         mask = jnp.asarray(active) if worlds else None
-        state, records = run_steps(state, data, mask, settings, chunk, batched, worlds)
+        # Active problems have all run every chunk so far (a checkpoint resumes one problem), so they
+        # share the iteration count the chunk starts at.
+        lengths = {len(histories[w]["objective"]) for w in np.flatnonzero(active)}
+        assert len(lengths) == 1, "the active problems of one loop have run the same iterations"
+        first = lengths.pop()
+        state, records = run_steps(state, data, mask, settings, chunk, batched, worlds, jnp.asarray(first, jnp.int32))
         host = {name: np.asarray(getattr(records, name)) for name in RECORDED}  # [chunk, (W), (R)]
         for w in np.flatnonzero(active):
             history = histories[w]

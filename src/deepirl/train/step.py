@@ -16,7 +16,6 @@ stack of problems of one shape; :func:`start_run` builds a run's first state and
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -74,6 +73,7 @@ class StepData(eqx.Module):
     weight_decay: jax.Array
     input_penalty: jax.Array
     layer_decay: jax.Array | None  # [L] multipliers of weight_decay per weight array; None: 1 each
+    input_penalty_warmup: jax.Array  # iterations over which input_penalty ramps up from 0; 0: none
 
 
 class StepSettings(NamedTuple):
@@ -119,20 +119,37 @@ RECORDED = ("objective", "log_likelihood", "sweeps", "converged", "value_scale",
 """The :class:`StepRecord` fields a run keeps per iteration (its history; a checkpoint holds them)."""
 
 
-def train_step(state: TrainState, data: StepData, settings: StepSettings) -> tuple[TrainState, StepRecord]:
-    """One iteration of Algorithm 1 for one restart on one world (pure; jit and vmap it)."""
+def input_penalty_ramp(iteration: jax.Array, warmup: jax.Array) -> jax.Array:
+    """The share ``min(1, t / K)`` of ρ that iteration ``t`` (0-based) trains with; 1 without a warmup (``K = 0``)."""
+    warmup = jnp.asarray(warmup)
+    ramp = jnp.asarray(iteration, warmup.dtype) / jnp.maximum(warmup, 1)
+    return jnp.where(warmup > 0, jnp.minimum(ramp, 1), jnp.ones_like(ramp))
+
+
+def train_step(
+    state: TrainState, data: StepData, settings: StepSettings, iteration: jax.Array | int = 0,
+) -> tuple[TrainState, StepRecord]:
+    """One iteration of Algorithm 1 for one restart on one world (pure; jit and vmap it).
+
+    ``iteration`` (0-based, of the whole run) sets the input penalty's share during its warmup
+    (:func:`input_penalty_ramp`); the objective recorded is the full prior's either way.
+    """
 
     def rewards(params):
         return eqx.combine(params, data.frozen)(data.features).reshape(-1)
 
-    def prior(params):  # L_θ = −(λ ½ Σ w² + ρ Σ_j ‖W₁[j]‖), returned negated
+    def prior(params, input_share):  # L_θ = −(λ ½ Σ w² + ρ Σ_j ‖W₁[j]‖), returned negated
         model = eqx.combine(params, data.frozen)
-        return data.weight_decay * weight_decay_penalty(model, data.layer_decay) + data.input_penalty * input_relevance_penalty(model)
+        decay = data.weight_decay * weight_decay_penalty(model, data.layer_decay)
+        return decay + input_share * data.input_penalty * input_relevance_penalty(model)
 
     reward, pullback = jax.vjp(rewards, state.params)
     solved = _solve(data, reward, state, settings)
     (data_grad,) = pullback((solved.grad * data.scale).astype(reward.dtype))
-    penalty, penalty_grad = jax.value_and_grad(prior)(state.params)
+    share = input_penalty_ramp(iteration, data.input_penalty_warmup).astype(data.input_penalty.dtype)
+    penalty_grad = jax.grad(prior)(state.params, share)
+    # Best parameters and early stopping compare the full prior's objective at every iteration.
+    penalty = prior(state.params, jnp.ones_like(share))
     objective = solved.log_likelihood * data.scale - penalty
     # Optax minimises: hand it the negative of the ascent direction of L_D + L_θ.
     descent = jax.tree.map(lambda g, p: -(g - p), data_grad, penalty_grad)
@@ -168,19 +185,25 @@ def run_steps(
     length: int,
     restarts: bool,
     worlds: bool,
+    first: jax.Array | None = None,
 ) -> tuple[TrainState, StepRecord]:
-    """``length`` steps in one compiled call: (state, records ``[length, (W), (R)]``).
+    """``length`` steps in one compiled call: (state, records ``[length, (W), (R)]``); the first is the
+    run's iteration ``first`` (0-based; the input penalty's warmup reads it).
 
     ``restarts``: the state has a leading restart axis (the data is shared); ``worlds``: state and
     data have a leading world axis outside it, and ``active [W]`` keeps the state of the worlds that
     have stopped (they are computed with the others, then their old state is put back).
     """
-    step = functools.partial(train_step, settings=settings)
+    def step(state, data, iteration):
+        return train_step(state, data, settings, iteration)
+
     if restarts:
-        step = jax.vmap(step, in_axes=(0, None))
+        step = jax.vmap(step, in_axes=(0, None, None))
     if worlds:
-        step = jax.vmap(step, in_axes=(0, 0))
-    new_state, records = jax.lax.scan(lambda s, _: step(s, data), state, None, length=length)
+        step = jax.vmap(step, in_axes=(0, 0, None))
+    # ``first`` is an array, so every chunk of a run shares one compiled program.
+    iterations = jnp.asarray(0 if first is None else first, jnp.int32) + jnp.arange(length, dtype=jnp.int32)
+    new_state, records = jax.lax.scan(lambda s, t: step(s, data, t), state, iterations)
     if worlds:
         keep = lambda new, old: jnp.where(active.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)  # noqa: E731
         new_state = jax.tree.map(keep, new_state, state)
@@ -221,6 +244,7 @@ def step_data(
         jnp.asarray(optimiser.weight_decay, dtype),
         jnp.asarray(optimiser.input_penalty, dtype),
         None if layer_scales is None else jnp.asarray(layer_scales, dtype),
+        jnp.asarray(optimiser.input_penalty_warmup, dtype),
     )
 
 
