@@ -79,7 +79,8 @@ def one_run(run: int, args, base: dict, candidates: list[dict]) -> dict:
         t0 = time.perf_counter()
         model, summary = fit_method("deepirl", problem, apply_overrides(configs, overrides), progress=False)
         per_candidate.append({"overrides": overrides, "fit_s": time.perf_counter() - t0,
-                              "iterations": summary.iterations, **_scores(model, world, args.features, run)})
+                              "iterations": summary.iterations, "objective": summary.objective,
+                              **_scores(model, world, args.features, run)})
     t0 = time.perf_counter()
     selection = select_configs("deepirl", problem, configs, candidates, folds=args.folds, seed=seed)
     chosen = candidates.index(selection.best)
@@ -105,6 +106,12 @@ def _summary(runs: list[dict], candidates: list[dict]) -> dict:
                      # Paired over runs against the first candidate (list the current setting first):
                      # the adoption rule of docs/deepirl.md compares the gain with its standard error.
                      "held_out_gain": mean_se(held_out(r, i) - held_out(r, 0) for r in runs),
+                     # The fit's own objective on all the demonstrations (mean log-likelihood per pair
+                     # with the prior, of the candidate's own prior), paired the same way: where two
+                     # candidates share the objective and differ in how they optimise it, it says
+                     # which reaches the higher optimum.
+                     "objective_gain": mean_se(r["candidates"][i].get("objective", float("nan"))
+                                               - r["candidates"][0].get("objective", float("nan")) for r in runs),
                      "chosen_in": sum(r["chosen"] == i for r in runs)})
     selected = {"training": mean_se(r["chosen_scores"]["training_evd"] for r in runs),
                 "transfer": mean_se(r["chosen_scores"]["transfer_mean"] for r in runs)}
@@ -152,7 +159,8 @@ def main() -> None:
         for row in summary["candidates"]:
             print(f"{row['overrides']}: {row['training'][0]:.3f} ± {row['training'][1]:.3f} / "
                   f"{row['transfer'][0]:.3f} ± {row['transfer'][1]:.3f}, held-out LL {row['held_out_ll'][0]:.4f} "
-                  f"(gain over the first {row['held_out_gain'][0]:+.4f} ± {row['held_out_gain'][1]:.4f}), "
+                  f"(gain over the first {row['held_out_gain'][0]:+.4f} ± {row['held_out_gain'][1]:.4f}; "
+                  f"training objective {row['objective_gain'][0]:+.4f} ± {row['objective_gain'][1]:.4f}), "
                   f"chosen {row['chosen_in']}x")
         s = summary["selected"]
         print(f"selected: {s['training'][0]:.3f} ± {s['training'][1]:.3f} / {s['transfer'][0]:.3f} ± {s['transfer'][1]:.3f}")
