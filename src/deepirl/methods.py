@@ -43,9 +43,11 @@ METHODS = ("deepirl", "maxent", "gpirl", "npbfirl")
 class FitSummary:
     """How a fit ended, in the same fields for every method (``metrics.json``'s and a sweep record's ``fit``).
 
-    * ``objective`` — the method's final objective (DeepIRL and linear MaxEnt: the negative MaxEnt
-      log-likelihood with its penalty; GPIRL: the negative log posterior; NPB-FIRL: the negative log
-      posterior of its estimate). Comparable within a method, not across methods.
+    * ``objective`` — the method's final objective (DeepIRL: the best MaxEnt log-likelihood with its
+      prior, ``L_D + L_θ``, which it maximises — mean per pair by default; linear MaxEnt: the negative
+      MaxEnt log-likelihood with its penalty, which L-BFGS minimises; GPIRL: the negative log
+      posterior; NPB-FIRL: the negative log posterior of its estimate). Comparable within a method,
+      not across methods.
     * ``iterations`` — iterations run, in the unit of the entry's ``iterations_unit`` (training
       iterations, L-BFGS iterations, MCMC sweeps).
     * ``converged`` — every solve and the optimiser met their tolerances (DeepIRL: every soft value
