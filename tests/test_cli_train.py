@@ -120,6 +120,15 @@ def test_train_input_penalty_warmup(tmp_path, capsys):
     assert status != 0 and "input_penalty_warmup must be at least 0, got -5" in err, err
 
 
+@pytest.mark.parametrize("colours, steps", [(2, 8), (4, 1)])
+def test_train_warps_by_the_worlds_feature_depth(tmp_path, capsys, colours, steps):
+    # Objectworld's continuous features are 2C distances: 4 take 8 steps each, 8 or more one.
+    status, _, err = run(["train", *SMALL, "--colours", colours, "--features", "continuous", "--demos", "16",
+                          "--iterations", "2", "--hidden", "4", "4", "--out", tmp_path], capsys)
+    assert status == 0, err
+    assert json.loads((tmp_path / "metrics.json").read_text())["config"]["model"]["input_warp"] == steps
+
+
 def test_train_input_warp(tmp_path, capsys):
     base = ["train", *SMALL, "--features", "continuous", "--demos", "4", "--iterations", "3", "--hidden", "4", "4"]
     status, _, err = run([*base, "--input-warp", "2", "--out", tmp_path / "ok"], capsys)
