@@ -117,6 +117,9 @@ def test_colour_sweep_warps_each_feature_once_by_the_features_depth():
         ("continuous", 2): 8, ("continuous", 4): 1, ("continuous", 6): 1, ("continuous", 8): 1,
         ("continuous", 10): 1, ("continuous", 12): 1}
     assert all(v == 0 for k, v in warps.items() if k[0] == "discrete")
+    # Discrete indicators: 62C features, the stronger input penalty from 496 (C = 8).
+    penalties = {dict(c.world).get("colours", 2): cell_configs(c)["optimiser"].input_penalty for c in cells if c.features == "discrete"}
+    assert penalties == {2: 0.03, 4: 0.03, 6: 0.03, 8: 0.1, 10: 0.1, 12: 0.1}
 
 
 def test_quick_profile_lists_what_it_changes():

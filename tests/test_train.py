@@ -310,7 +310,9 @@ def test_recommended_configs_follow_the_measurements():
     assert recommended_configs("continuous", 128)[1].learning_rate == 0.6
     assert train.iterations == 2000
     assert recommended_configs("discrete", 64)[1].weight_decay == 1e-2
-    assert opt.input_penalty == 0.03 and recommended_configs("discrete", 64)[1].input_penalty == 0.0
+    assert opt.input_penalty == 0.03 and recommended_configs("discrete", 64)[1].input_penalty == 0.03
+    assert recommended_configs("discrete", 32)[1].input_penalty == 0.03
+    assert recommended_configs("discrete", 16)[1].input_penalty == 0.1 and recommended_configs("discrete", 4)[1].input_penalty == 0.1
     model, opt, train = recommended_configs("continuous", 64)
     assert model == ModelConfig(feature_transform="log1p", input_warp=8) and opt.weight_decay == 3e-3 and train.iterations == 3000
     assert opt.learning_rate == 0.6 and recommended_configs("continuous", 32)[1].learning_rate == 0.3
@@ -323,6 +325,22 @@ def test_recommended_configs_follow_the_measurements():
     assert recommended_configs("neighbourhood", 64) == (ModelConfig(), OptimiserConfig(), TrainConfig())
     with pytest.raises(ValueError, match="num_demonstrations must be positive"):
         recommended_configs("continuous", 0)
+
+
+def test_recommended_discrete_input_penalty_is_stronger_from_496_features():
+    from deepirl.train import recommended_configs
+
+    for n, few in ((16, 0.1), (32, 0.03), (64, 0.03), (128, 0.03)):
+        assert recommended_configs("discrete", n, 124)[1].input_penalty == few
+        assert recommended_configs("discrete", n, None)[1].input_penalty == few  # unknown: the benchmark's 124
+        assert recommended_configs("discrete", n, 248)[1].input_penalty == few
+        assert recommended_configs("discrete", n, 495)[1].input_penalty == few
+        assert recommended_configs("discrete", n, 496)[1].input_penalty == 0.1
+        assert recommended_configs("discrete", n, 744)[1].input_penalty == 0.1
+    # Everything else is the same as with few features.
+    few, many = recommended_configs("discrete", 32, 124), recommended_configs("discrete", 32, 744)
+    assert many[0] == few[0] and many[2] == few[2]
+    assert many[1] == dataclasses.replace(few[1], input_penalty=0.1)
 
 
 def test_recommended_warp_is_one_step_per_feature_from_eight_features():
@@ -338,7 +356,7 @@ def test_recommended_warp_is_one_step_per_feature_from_eight_features():
         assert recommended_configs("continuous", n, 24)[0].input_warp == 1
     # Where the plain network was chosen, many features change nothing; nor do they for other kinds.
     assert recommended_configs("continuous", 8, 24)[0].input_warp == 0
-    assert recommended_configs("discrete", 32, 744) == recommended_configs("discrete", 32)
+    assert recommended_configs("discrete", 32, 744)[0] == recommended_configs("discrete", 32)[0]
     # Everything but the warp is the same as with few features.
     few, many = recommended_configs("continuous", 32, 4), recommended_configs("continuous", 32, 24)
     assert dataclasses.replace(many[0], input_warp=8) == few[0] and many[1:] == few[1:]

@@ -260,6 +260,15 @@ CONTINUOUS_INPUT_WARP = ((16, 8), (1, 0))
 #: likelihood at N = 32 with 4 to 12 colours, 8 to 24 features): from this many features on a
 #: warp is one step per feature.
 CONTINUOUS_ONE_STEP_FROM_FEATURES = 8
+#: The input-relevance strength ρ on discrete Objectworld features (raw indicators), chosen the same
+#: way, by the smallest N it applies from: 0.03 over none and 0.1 at N = 32 and 64 (at N = 128 as
+#: before), 0.1 over 0.03 and none at N = 16 (and taken below from there).
+DISCRETE_INPUT_PENALTY = ((32, 0.03), (1, 0.1))
+#: With many indicators a stronger ρ: from this many discrete features on, ρ is at least
+#: :data:`DISCRETE_MANY_FEATURES_PENALTY` (held-out likelihood at N = 32: 0.1 over 0.03 with 8 and 12
+#: colours, 496 and 744 features; 0.03 kept with 4 colours, 248).
+DISCRETE_MANY_FEATURES = 496
+DISCRETE_MANY_FEATURES_PENALTY = 0.1
 #: AdaGrad's learning rate on discrete Objectworld features (raw indicators), chosen the same way:
 #: 0.03 over 0.02 and 0.01 at N = 128, 0.02 over 0.01 and 0.03 at N = 64; 0.01 kept at N = 32
 #: (it beat 0.02 and 0.03) and below (not measured again).
@@ -282,6 +291,16 @@ def continuous_input_warp(num_demonstrations: int, num_features: int | None = No
     return steps
 
 
+def discrete_input_penalty(num_demonstrations: int, num_features: int | None = None) -> float:
+    """ρ on discrete Objectworld features: :data:`DISCRETE_INPUT_PENALTY` by N, at least
+    :data:`DISCRETE_MANY_FEATURES_PENALTY` from :data:`DISCRETE_MANY_FEATURES` features on (``None``:
+    the benchmark's 124)."""
+    penalty = _by_demonstrations(DISCRETE_INPUT_PENALTY, num_demonstrations)
+    if num_features is not None and num_features >= DISCRETE_MANY_FEATURES:
+        return max(penalty, DISCRETE_MANY_FEATURES_PENALTY)
+    return penalty
+
+
 def recommended_configs(
     feature_kind: str, num_demonstrations: int, num_features: int | None = None,
 ) -> tuple[ModelConfig, OptimiserConfig, TrainConfig]:
@@ -296,7 +315,8 @@ def recommended_configs(
     * Binary threshold indicators (Objectworld ``discrete``): raw (not standardised) features,
       AdaGrad lr 0.01, 0.02 at N = 64 to 127, from N = 128 on 0.03 (:data:`DISCRETE_LEARNING_RATE`, chosen by held-out
       likelihood; at >= 0.1 the reward spikes, then collapses to a constant) for 2000 iterations; weight decay 1e-3 from N = 128 on (measured 0.55 / 1.09 EVD at N = 128), 1e-2 below;
-      from N = 128 on the input-relevance prior ρ = 0.03 (not measured below).
+      the input-relevance prior ρ = 0.1 below N = 32 and 0.03 from there, at least 0.1 from 496
+      features on (:func:`discrete_input_penalty`).
     * Distances (Objectworld ``continuous``): ``log1p`` then standardised, from N = 16 on with 8
       learned soft steps per feature, one from 8 features on (:func:`continuous_input_warp`), AdaGrad lr 0.3, from N = 64 on
       0.6 (:data:`CONTINUOUS_LEARNING_RATE`, both chosen by held-out likelihood), 3000 iterations; weight decay 3e-3 below N = 128 and 1e-3 from there; input-relevance prior
@@ -313,7 +333,7 @@ def recommended_configs(
         raise InputError(f"num_features must be positive, got {num_features}")
     if feature_kind == "discrete":
         decay = 1e-3 if num_demonstrations >= 128 else 1e-2
-        penalty = 0.03 if num_demonstrations >= 128 else 0.0
+        penalty = discrete_input_penalty(num_demonstrations, num_features)
         return (
             ModelConfig(standardise=False),
             OptimiserConfig(
