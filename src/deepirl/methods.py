@@ -11,7 +11,7 @@ convergence note, whether it trains on one thread). ``deepirl train``, ``deepirl
   demonstrations (DeepIRL: :func:`deepirl.train.recommended_configs`; the baselines: their config
   classes with the pairings of the IRL toolkit), with the method's RNG seeded by ``seed``; the
   features' depth ``num_features`` where the caller knows it (DeepIRL's warp of continuous features
-  depends on it).
+  and input penalty of discrete ones depend on it).
 * :func:`fit_method` — fits those configs on a :class:`deepirl.Problem` and returns the learned
   reward model (anything :func:`deepirl.saved.predict` and :func:`deepirl.saved.save_model` accept)
   with a :class:`FitSummary` of how the fit ended, the same fields for every method.
@@ -204,7 +204,9 @@ def default_configs(
 
     ``num_features`` is the depth D of the features the method will train on, where known (a
     benchmark world's :func:`deepirl.benchmarks.feature_depth`): DeepIRL warps each of 4 continuous
-    features with 8 steps but each of 8 or more with one (:func:`deepirl.train.configs.continuous_input_warp`).
+    features with 8 steps but each of 8 or more with one (:func:`deepirl.train.configs.continuous_input_warp`),
+    and gives 496 or more discrete features a stronger input penalty
+    (:func:`deepirl.train.configs.discrete_input_penalty`).
 
     DeepIRL's three configs are called ``model``, ``optimiser`` and ``train``; each baseline has one,
     called by the method's name. Replace fields with :func:`dataclasses.replace` before fitting.

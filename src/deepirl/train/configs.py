@@ -305,7 +305,8 @@ def recommended_configs(
     feature_kind: str, num_demonstrations: int, num_features: int | None = None,
 ) -> tuple[ModelConfig, OptimiserConfig, TrainConfig]:
     """The measured best settings for a benchmark feature kind (docs/deepirl.md has the tables);
-    ``num_features``, the features' depth D where known, matters for continuous features only.
+    ``num_features``, the features' depth D where known, sets the warp of continuous features and the
+    input penalty's floor of discrete ones (``None``: the benchmark's default depth).
 
     Weight decay, iterations and learning rates were measured by EVD on the protocol's worlds
     (issues 4 and 10); the settings added in issue 17 — the input-relevance strength and the raw
