@@ -265,8 +265,8 @@ CONTINUOUS_ONE_STEP_FROM_FEATURES = 8
 #: before), 0.1 over 0.03 and none at N = 16 (and taken below from there).
 DISCRETE_INPUT_PENALTY = ((32, 0.03), (1, 0.1))
 #: With many indicators a stronger ρ: from this many discrete features on, ρ is at least
-#: :data:`DISCRETE_MANY_FEATURES_PENALTY` (held-out likelihood at N = 32: 0.1 over 0.03 with 8 and 12
-#: colours, 496 and 744 features; 0.03 kept with 4 colours, 248).
+#: :data:`DISCRETE_MANY_FEATURES_PENALTY` (held-out likelihood at N = 32: 0.1 over 0.03 with 8, 10
+#: and 12 colours, 496–744 features; 0.03 kept with 4 and 6 colours, 248 and 372).
 DISCRETE_MANY_FEATURES = 496
 DISCRETE_MANY_FEATURES_PENALTY = 0.1
 #: AdaGrad's learning rate on discrete Objectworld features (raw indicators), chosen the same way:
