@@ -141,15 +141,16 @@ def train_step(
     def prior(params, input_share):  # L_θ = −(λ ½ Σ w² + ρ Σ_j ‖W₁[j]‖), returned negated
         model = eqx.combine(params, data.frozen)
         decay = data.weight_decay * weight_decay_penalty(model, data.layer_decay)
-        return decay + input_share * data.input_penalty * input_relevance_penalty(model)
+        relevance = data.input_penalty * input_relevance_penalty(model)
+        # Trained with the warmup's share of ρ; the full prior is the objective's (returned as aux).
+        return decay + input_share * relevance, decay + relevance
 
     reward, pullback = jax.vjp(rewards, state.params)
     solved = _solve(data, reward, state, settings)
     (data_grad,) = pullback((solved.grad * data.scale).astype(reward.dtype))
     share = input_penalty_ramp(iteration, data.input_penalty_warmup).astype(data.input_penalty.dtype)
-    penalty_grad = jax.grad(prior)(state.params, share)
     # Best parameters and early stopping compare the full prior's objective at every iteration.
-    penalty = prior(state.params, jnp.ones_like(share))
+    penalty_grad, penalty = jax.grad(prior, has_aux=True)(state.params, share)
     objective = solved.log_likelihood * data.scale - penalty
     # Optax minimises: hand it the negative of the ascent direction of L_D + L_θ.
     descent = jax.tree.map(lambda g, p: -(g - p), data_grad, penalty_grad)
