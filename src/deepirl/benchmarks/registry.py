@@ -104,10 +104,17 @@ def feature_depth(config: Any, kind: str) -> int:
     """D, the depth of the ``kind`` features of ``config``'s worlds (every world of a config has the
     same): found by tracing a world's construction (``jax.eval_shape``), which computes nothing, and
     remembered per builder, config and kind (a sweep asks once per cell)."""
-    return _feature_depth(_entry_for_config(config).build, config, kind)
+    build = _entry_for_config(config).build
+    try:
+        hash(config)
+    except TypeError:  # a user's config with a list field: traced every time
+        return _traced_depth(build, config, kind)
+    return _cached_depth(build, config, kind)
 
 
-@functools.lru_cache(maxsize=256)
-def _feature_depth(build: Callable[..., GridWorld], config: Any, kind: str) -> int:
+def _traced_depth(build: Callable[..., GridWorld], config: Any, kind: str) -> int:
     shape = jax.eval_shape(lambda key: build(config, key=key).features(kind), jax.random.key(0)).shape
     return int(shape[-1])
+
+
+_cached_depth = functools.lru_cache(maxsize=256)(_traced_depth)
