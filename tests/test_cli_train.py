@@ -118,6 +118,11 @@ def test_train_input_penalty_warmup(tmp_path, capsys):
     assert optimiser["input_penalty_warmup"] == 100
     status, _, err = run([*base, "--input-penalty-warmup", "-5", "--out", tmp_path / "bad"], capsys)
     assert status != 0 and "input_penalty_warmup must be at least 0, got -5" in err, err
+    status, _, err = run([*base, "--input-penalty-warmup", "0", "100", "--out", tmp_path / "both"], capsys)
+    assert status == 0, err
+    assert "input_penalty_warmup=0,100" in err
+    optimiser = json.loads((tmp_path / "both" / "metrics.json").read_text())["config"]["optimiser"]
+    assert optimiser["input_penalty_warmup"] == [0, 100]
 
 
 @pytest.mark.parametrize("colours, steps", [(2, 8), (4, 1)])

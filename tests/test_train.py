@@ -133,6 +133,55 @@ def test_input_penalty_warmup_counts_iterations_across_chunks():
         OptimiserConfig(input_penalty_warmup=-1)
 
 
+def test_several_warmups_train_side_by_side_and_keep_the_best_objective():
+    _, problem = _small_problem(n=16)
+    model = ModelConfig(hidden=(8, 8))
+    cfg = TrainConfig(iterations=40, chunk=10, patience=0)
+    warm = OptimiserConfig(learning_rate=0.1, input_penalty=0.3)
+    alone = [fit(problem, model, dataclasses.replace(warm, input_penalty_warmup=k), cfg, progress=False) for k in (0, 20)]
+    both = fit(problem, model, dataclasses.replace(warm, input_penalty_warmup=(0, 20)), cfg, progress=False)
+    # Each member is the fit of its warmup alone, from the same initialisation.
+    np.testing.assert_allclose(both.all_objectives, [a.objective for a in alone], rtol=1e-4)
+    winner = int(np.argmax([a.objective for a in alone]))
+    assert both.objective == max(both.all_objectives)
+    for a, b in zip(jax.tree.leaves(alone[winner].model), jax.tree.leaves(both.model)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-5)
+    # With restarts, restart r's initialisation is trained with every warmup (member r·W + w).
+    grid = fit(problem, model, dataclasses.replace(warm, input_penalty_warmup=(0, 20)), dataclasses.replace(cfg, restarts=2),
+               progress=False)
+    restarted = fit(problem, model, warm, dataclasses.replace(cfg, restarts=2), progress=False)
+    assert len(grid.all_objectives) == 4
+    np.testing.assert_allclose(grid.all_objectives[:2], both.all_objectives, rtol=1e-4)
+    np.testing.assert_allclose(grid.all_objectives[::2], restarted.all_objectives, rtol=1e-4)
+
+
+def test_several_warmups_fit_many_matches_fit():
+    problems = [_small_problem(seed, n=16)[1] for seed in (0, 1)]
+    model, cfg = ModelConfig(hidden=(8, 8)), TrainConfig(iterations=30, chunk=10, patience=0)
+    optimiser = OptimiserConfig(learning_rate=0.1, input_penalty=0.3, input_penalty_warmup=(0, 15))
+    batch = fit_many(problems, model, optimiser, cfg, progress=False)
+    for problem, result in zip(problems, batch):
+        np.testing.assert_allclose(result.all_objectives, fit(problem, model, optimiser, cfg, progress=False).all_objectives,
+                                   rtol=1e-4)
+
+
+@pytest.mark.parametrize("value, message", [
+    ((), "input_penalty_warmup is empty"),
+    ((0, 300, 0), r"input_penalty_warmup \(0, 300, 0\) names a warmup twice"),
+    ((0, -3), r"input_penalty_warmup\[1\] must be at least 0, got -3"),
+    ("300", "input_penalty_warmup must be an integer"),
+])
+def test_warmups_are_checked(value, message):
+    with pytest.raises(ValueError, match=message):
+        OptimiserConfig(input_penalty_warmup=value)
+
+
+def test_one_warmup_in_a_list_is_that_warmup():
+    assert OptimiserConfig(input_penalty_warmup=[300]) == OptimiserConfig(input_penalty_warmup=300)
+    assert OptimiserConfig(input_penalty_warmup=[0, 300]).warmups == (0, 300)
+    assert OptimiserConfig(input_penalty_warmup=300).warmups == (300,)
+
+
 def test_layer_decay_scales_each_layers_pull_in_the_step():
     _, problem = _small_problem()
     model = deepirl.rewards.MLPReward(problem.feature_depth, (8, 8), key=jax.random.key(0))

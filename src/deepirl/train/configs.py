@@ -137,7 +137,10 @@ class OptimiserConfig:
       a fit the full group lasso shrinks every first-layer weight at once, and most hidden units die
       before the data have shaped them; ramped, the units form first and the prior then prunes the
       inputs. The objective a run keeps its best parameters and stops early by is always the full
-      ρ's. It ramps only the input penalty (0 leaves nothing to ramp).
+      ρ's. It ramps only the input penalty (0 leaves nothing to ramp). Several values, such as
+      ``(0, 300)``, train each restart once per warmup, side by side from the same initialisation,
+      and the highest objective wins as among restarts: the warmup changes the route of the
+      optimiser, not the objective, so the objective reached is a fair judge of it.
     * ``layer_decay``: per-layer multipliers of ``weight_decay``, one per weight array from the
       first layer to the output (an MLP with two hidden layers has 3); ``()`` (the default) is 1
       for every layer. ``(1, 1, 0.1)`` decays the output layer ten times less, which lets the
@@ -150,7 +153,7 @@ class OptimiserConfig:
     weight_decay: float = 1e-2
     input_penalty: float = dataclasses.field(default=0.0, metadata=RECORDED_WHEN_SET)
     layer_decay: tuple[float, ...] = dataclasses.field(default=(), metadata=RECORDED_WHEN_SET)
-    input_penalty_warmup: int = dataclasses.field(default=0, metadata=RECORDED_WHEN_SET)
+    input_penalty_warmup: int | tuple[int, ...] = dataclasses.field(default=0, metadata=RECORDED_WHEN_SET)
 
     def __post_init__(self):
         factory = getattr(optax, self.name, None)
@@ -166,7 +169,13 @@ class OptimiserConfig:
             raise InputError(f"layer_decay must be a sequence of numbers (one per layer), got {self.layer_decay!r}")
         scales = tuple(check_real(f"layer_decay[{i}]", value, 0.0, np.inf) for i, value in enumerate(self.layer_decay))
         object.__setattr__(self, "layer_decay", scales)
-        object.__setattr__(self, "input_penalty_warmup", check_int("input_penalty_warmup", self.input_penalty_warmup, 0))
+        object.__setattr__(self, "input_penalty_warmup", _checked_warmups(self.input_penalty_warmup))
+
+    @property
+    def warmups(self) -> tuple[int, ...]:
+        """``input_penalty_warmup`` as a tuple: the warmups each restart is trained with, side by side."""
+        warmup = self.input_penalty_warmup
+        return warmup if isinstance(warmup, tuple) else (warmup,)
 
     def layer_scales(self, model: RewardModel) -> jax.Array | None:
         """``layer_decay`` as the ``[L]`` array :func:`deepirl.priors.weight_decay_penalty` takes, checked
@@ -185,6 +194,18 @@ class OptimiserConfig:
         return build_optimiser(self.name, self.learning_rate)
 
 
+def _checked_warmups(value: Any) -> int | tuple[int, ...]:
+    """An input penalty warmup ``K``, or several distinct ones as a tuple (one alone becomes ``K``)."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        return check_int("input_penalty_warmup", value, 0)
+    warmups = tuple(check_int(f"input_penalty_warmup[{i}]", v, 0) for i, v in enumerate(value))
+    if not warmups:
+        raise InputError("input_penalty_warmup is empty: give K, or several values to train side by side")
+    if len(set(warmups)) != len(warmups):
+        raise InputError(f"input_penalty_warmup {warmups} names a warmup twice")
+    return warmups[0] if len(warmups) == 1 else warmups
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """How long and how carefully to train.
@@ -194,7 +215,8 @@ class TrainConfig:
       depend on N (the calibration prototype); ``"sum"`` — the paper's ``L_D``.
     * ``patience`` / ``min_improvement``: early stop when the objective has not risen by more than
       ``min_improvement`` (absolute, in objective units) for ``patience`` iterations; 0 disables.
-    * ``restarts``: random initialisations trained side by side (vmap); the best final objective wins.
+    * ``restarts``: random initialisations trained side by side (vmap); the best final objective wins
+      (each is trained once per :attr:`OptimiserConfig.warmups`).
     * ``tol``: soft value iteration's tolerance, absolute in nats (SPEC §4.1: 1e-4);
       ``visitation_tol``: the visitation's, relative to its total mass (1e-5; docs/conventions.md,
       "Stopping rules"); ``max_iter``: the sweep cap of both.

@@ -88,7 +88,7 @@ def _apply_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[st
         weight_decay=_given(given, "weight_decay", optimiser.weight_decay),
         input_penalty=_given(given, "input_penalty", optimiser.input_penalty),
         layer_decay=tuple(_given(given, "layer_decay", optimiser.layer_decay)),
-        input_penalty_warmup=_given(given, "input_penalty_warmup", optimiser.input_penalty_warmup),
+        input_penalty_warmup=_warmup_value(_given(given, "input_penalty_warmup", optimiser.input_penalty_warmup)),
     )
     train = dataclasses.replace(
         train,
@@ -100,6 +100,13 @@ def _apply_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[st
         horizon_discount=_given(given, "horizon_discount", train.horizon_discount),
     )
     return {"model": model, "optimiser": optimiser, "train": train}
+
+
+def _warmup_value(value: Any) -> Any:
+    """``--input-penalty-warmup`` gives a list; the config takes one K or a tuple of several."""
+    if not isinstance(value, list):
+        return value
+    return value[0] if len(value) == 1 else tuple(value)
 
 
 def _default_warp(model: Any, given: Mapping[str, Any], standardise: bool) -> int:
@@ -136,8 +143,10 @@ def _option_list() -> tuple[Option, ...]:
                "group lasso rho on the first layer's weights per input feature (switches off unsupported features)",
                {"type": float}, field("optimiser", "input_penalty")),
         Option("input_penalty_warmup", "--input-penalty-warmup",
-               "iterations over which --input-penalty ramps up from 0 (0: the full penalty from the first step)",
-               {"type": int, "metavar": "K"}, field("optimiser", "input_penalty_warmup")),
+               "iterations over which --input-penalty ramps up from 0 (0: the full penalty from the first step); "
+               "several (e.g. 0 300) train side by side and keep the highest objective",
+               {"type": int, "nargs": "+", "metavar": "K"},
+               field("optimiser", "input_penalty_warmup", lambda value: " ".join(map(str, value)) if isinstance(value, tuple) else value)),
         Option("layer_decay", "--layer-decay",
                "multipliers of --weight-decay per weight array, first layer to output (e.g. 1 1 0.1 for an MLP of 2 hidden layers)",
                {"type": float, "nargs": "+", "metavar": "SCALE"},

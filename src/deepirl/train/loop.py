@@ -3,7 +3,8 @@
 Iterations run in jitted chunks (:func:`~deepirl.train.step.run_steps`); between chunks one host
 loop, the same for both, records the history, stops a run that diverged, reports progress, checks
 early stopping and (``fit``) writes checkpoints. Several random initialisations train side by side
-under ``jax.vmap`` and the best (highest final objective) is kept.
+under ``jax.vmap``, each once per input penalty warmup (:func:`~deepirl.train.step.members`), and the
+best (highest final objective) is kept.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from ..progress import FitProgress
 from ..rewards import RewardModel
 from .checkpoints import model_fingerprint, read_checkpoint, run_fingerprint, write_checkpoint
 from .configs import ModelConfig, OptimiserConfig, TrainConfig
-from .step import RECORDED, StepData, StepSettings, TrainState, initial_keys, run_steps, start_run, step_settings
+from .step import RECORDED, StepData, StepSettings, TrainState, initial_keys, members, run_steps, start_run, step_settings
 
 __all__ = ["FitResult", "fit", "fit_many"]
 
@@ -39,8 +40,9 @@ __all__ = ["FitResult", "fit", "fit_many"]
 class FitResult:
     """A trained model and how it got there.
 
-    ``model`` holds the best parameters seen (highest objective) of the best restart; ``history``
-    has per-iteration ``objective`` and ``log_likelihood`` of that restart; ``stopped_early`` says
+    ``model`` holds the best parameters seen (highest objective) of the best member (a restart
+    with one of the warmups); ``history`` has per-iteration ``objective`` and ``log_likelihood`` of
+    that member; ``stopped_early`` says
     whether early stopping ended the run before ``iterations``.
     """
 
@@ -51,7 +53,7 @@ class FitResult:
     stopped_early: bool
     seconds: float
     history: dict[str, list[float]]
-    all_objectives: tuple[float, ...]  # best objective of every restart
+    all_objectives: tuple[float, ...]  # best objective of every member (restart r, warmup w at r·W + w)
     solver_converged: bool  # every soft VI / visitation solve met its tolerance
     unconverged_iterations: int = 0  # iterations whose solves stopped at max_iter
     resumed_from: int = 0  # iterations restored from a checkpoint (0: a fresh run)
@@ -82,6 +84,7 @@ def fit(
     """
     build = model.build if isinstance(model, ModelConfig) else model
     state, data = start_run(problem, build, optimiser, config, config.seed)
+    batched = members(optimiser, config) > 1
 
     directory = None if checkpoint_dir is None else Path(checkpoint_dir)
     history: dict[str, list] = {name: [] for name in RECORDED}
@@ -99,9 +102,9 @@ def fit(
     # of one world rounds differently and runs slower, so fit keeps its own program.
     state, stopped_early, seconds = _train(
         state, data, step_settings(optimiser, config), config, [history], [_DivergenceLimits.of(problem.mdp, config)],
-        worlds=False, progress=progress, checkpoint=checkpoint,
+        worlds=False, batched=batched, progress=progress, checkpoint=checkpoint,
     )
-    result = _result(data.frozen, state, history, config.restarts > 1, bool(stopped_early[0]), seconds)
+    result = _result(data.frozen, state, history, batched, bool(stopped_early[0]), seconds)
     result = dataclasses.replace(result, resumed_from=resumed_from)
     _warn_unconverged(result, config, "fit")
     return result
@@ -139,13 +142,13 @@ def fit_many(
     count = len(problems)
     histories = [{name: [] for name in RECORDED} for _ in range(count)]
     limits = [_DivergenceLimits.of(problem.mdp, config) for problem in problems]
+    batched = members(optimiser, config) > 1
     state, stopped_early, seconds = _train(
         state, data, step_settings(optimiser, config), config, histories, limits,
-        worlds=True, progress=progress, where=lambda w: f"fit_many, problem {w}",
+        worlds=True, batched=batched, progress=progress, where=lambda w: f"fit_many, problem {w}",
     )
     seconds /= count
     pick = lambda tree, w: jax.tree.map(lambda x: x[w], tree)  # noqa: E731
-    batched = config.restarts > 1
     results = [
         _result(pick(data.frozen, w), pick(state, w), histories[w], batched, bool(stopped_early[w]), seconds)
         for w in range(count)
@@ -167,6 +170,7 @@ def _train(
     limits: list[_DivergenceLimits],
     *,
     worlds: bool,
+    batched: bool,
     progress: bool | None,
     checkpoint: Callable[[TrainState, dict[str, list]], None] | None = None,
     where: Callable[[int], str] | None = None,
@@ -176,7 +180,8 @@ def _train(
     Returns the final state, ``stopped_early [W]`` and the seconds it took.
 
     ``worlds``: state and data have a leading axis of ``len(histories)`` problems (fit_many); else one
-    problem without it (fit). Each problem's history grows by the iterations it ran, up to
+    problem without it (fit); ``batched``: the state has a members axis inside (restarts and warmups).
+    Each problem's history grows by the iterations it ran, up to
     ``config.iterations`` (a history restored from a checkpoint counts); a problem that stopped keeps
     its state while the others go on. A solve that ran away raises :class:`DivergedError`, prefixed
     with ``where(problem)`` when given. ``checkpoint(state, history)`` (one problem only) is called
@@ -185,7 +190,6 @@ def _train(
     count = len(histories)
     assert worlds or count == 1, "without a world axis the loop runs one problem"
     assert checkpoint is None or count == 1, "checkpoints are written for one problem"
-    batched = config.restarts > 1
     chunk = min(config.chunk, config.iterations)
     active = np.asarray([len(h["objective"]) < config.iterations for h in histories])
     stopped_early = np.zeros(count, bool)
@@ -234,7 +238,7 @@ def _train(
 
 
 def _stalled(objectives: list, patience: int, min_improvement: float) -> bool:
-    """True when no restart's objective rose by more than ``min_improvement`` over ``patience`` steps."""
+    """True when no member's objective rose by more than ``min_improvement`` over ``patience`` steps."""
     if len(objectives) <= patience:
         return False
     values = np.asarray(objectives, dtype=np.float64)

@@ -16,6 +16,7 @@ stack of problems of one shape; :func:`start_run` builds a run's first state and
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -44,6 +45,7 @@ __all__ = [
     "step_data",
     "step_settings",
     "initial_keys",
+    "members",
     "initial_state",
     "check_model",
     "start_run",
@@ -51,7 +53,7 @@ __all__ = [
 
 
 class TrainState(eqx.Module):
-    """Everything a run carries from one iteration to the next (one restart; vmapped for several)."""
+    """Everything a run carries from one iteration to the next (one member; vmapped for several)."""
 
     params: Any
     opt_state: Any
@@ -73,7 +75,7 @@ class StepData(eqx.Module):
     weight_decay: jax.Array
     input_penalty: jax.Array
     layer_decay: jax.Array | None  # [L] multipliers of weight_decay per weight array; None: 1 each
-    input_penalty_warmup: jax.Array  # iterations over which input_penalty ramps up from 0; 0: none
+    input_penalty_warmup: jax.Array  # iterations over which input_penalty ramps up from 0; 0: none; [M] per member
 
 
 class StepSettings(NamedTuple):
@@ -129,7 +131,7 @@ def input_penalty_ramp(iteration: jax.Array, warmup: jax.Array) -> jax.Array:
 def train_step(
     state: TrainState, data: StepData, settings: StepSettings, iteration: jax.Array | int = 0,
 ) -> tuple[TrainState, StepRecord]:
-    """One iteration of Algorithm 1 for one restart on one world (pure; jit and vmap it).
+    """One iteration of Algorithm 1 for one member on one world (pure; jit and vmap it).
 
     ``iteration`` (0-based, of the whole run) sets the input penalty's share during its warmup
     (:func:`input_penalty_ramp`); the objective recorded is the full prior's either way.
@@ -191,15 +193,15 @@ def run_steps(
     """``length`` steps in one compiled call: (state, records ``[length, (W), (R)]``); the first is the
     run's iteration ``first`` (0-based; the input penalty's warmup reads it).
 
-    ``restarts``: the state has a leading restart axis (the data is shared); ``worlds``: state and
-    data have a leading world axis outside it, and ``active [W]`` keeps the state of the worlds that
+    ``restarts``: the state has a leading axis of members (:func:`members`; the data is shared but
+    for each member's warmup); ``worlds``: state and data have a leading world axis outside it, and ``active [W]`` keeps the state of the worlds that
     have stopped (they are computed with the others, then their old state is put back).
     """
     def step(state, data, iteration):
         return train_step(state, data, settings, iteration)
 
     if restarts:
-        step = jax.vmap(step, in_axes=(0, None, None))
+        step = jax.vmap(step, in_axes=(0, _member_axes(), None))
     if worlds:
         step = jax.vmap(step, in_axes=(0, 0, None))
     # ``first`` is an array, so every chunk of a run shares one compiled program.
@@ -209,6 +211,12 @@ def run_steps(
         keep = lambda new, old: jnp.where(active.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)  # noqa: E731
         new_state = jax.tree.map(keep, new_state, state)
     return new_state, records
+
+
+def _member_axes() -> StepData:
+    """``vmap``'s axes of the data over members: shared, but for each member's warmup."""
+    shared = {field.name: None for field in dataclasses.fields(StepData)}
+    return StepData(**{**shared, "input_penalty_warmup": 0})
 
 
 def _demonstrated_pairs(stats: MaxEntStatistics | MCEStatistics) -> jax.Array:
@@ -233,6 +241,9 @@ def step_data(
 ) -> StepData:
     """The fixed arrays of a run of ``problem``; ``layer_scales`` from :meth:`OptimiserConfig.layer_scales`."""
     dtype = _state_vector(stats).dtype
+    warmup = jnp.asarray(optimiser.input_penalty_warmup, dtype)
+    if members(optimiser, cfg) > 1:  # member r·W + w: restart r, warmup w
+        warmup = jnp.tile(jnp.asarray(optimiser.warmups, dtype), cfg.restarts)
     num_pairs = jnp.maximum(_demonstrated_pairs(stats), 1.0)
     scale = 1.0 / num_pairs if cfg.objective == "mean" else jnp.ones((), dtype)
     return StepData(
@@ -245,7 +256,7 @@ def step_data(
         jnp.asarray(optimiser.weight_decay, dtype),
         jnp.asarray(optimiser.input_penalty, dtype),
         None if layer_scales is None else jnp.asarray(layer_scales, dtype),
-        jnp.asarray(optimiser.input_penalty_warmup, dtype),
+        warmup,
     )
 
 
@@ -259,6 +270,15 @@ def step_settings(optimiser: OptimiserConfig, cfg: TrainConfig) -> StepSettings:
 def initial_keys(seed: int, restarts: int) -> jax.Array:
     """One initialisation key per restart; the first builds the template model."""
     return jax.random.split(jax.random.key(seed), restarts)
+
+
+def members(optimiser: OptimiserConfig, config: TrainConfig) -> int:
+    """How many fits a run trains side by side: each restart once per warmup (``restarts · W``).
+
+    Member ``r·W + w`` is restart ``r`` (its initialisation) trained with warmup ``w`` of
+    :attr:`OptimiserConfig.warmups`; the highest objective among them wins.
+    """
+    return config.restarts * len(optimiser.warmups)
 
 
 def initial_state(
@@ -296,12 +316,14 @@ def start_run(
     """The initial state and the fixed data of one run of ``problem`` from ``seed``."""
     stats = statistics(problem, config)
     transform = optimiser.build()
-    batched = config.restarts > 1
+    batched = members(optimiser, config) > 1
     keys = initial_keys(seed, config.restarts)
-    # The step is written for one model; restarts differ only in their parameters.
+    # The step is written for one model; members differ only in their parameters (and warmups).
     template = build(problem.features, key=keys[0])
     check_model(template, problem)
     _, frozen = eqx.partition(template, trainable_filter(template))
-    models = eqx.filter_vmap(lambda k: build(problem.features, key=k))(keys) if batched else template
+    # Each restart's initialisation once per warmup, in member order (restart-major).
+    member_keys = keys[jnp.repeat(jnp.arange(config.restarts), len(optimiser.warmups))]
+    models = eqx.filter_vmap(lambda k: build(problem.features, key=k))(member_keys) if batched else template
     state = initial_state(models, transform, problem, stats, batched)
     return state, step_data(problem, frozen, stats, optimiser, config, optimiser.layer_scales(template))
