@@ -214,7 +214,7 @@ def test_atomic_write_uses_a_temporary_name_of_its_own_and_names_the_file_on_err
 def test_unsupported_model_and_metadata_write_nothing(tmp_path):
     with pytest.raises(ValueError, match="cannot save a Linear"):
         save_model(eqx.nn.Linear(3, 1, key=KEY), tmp_path / "a")
-    with pytest.raises(TypeError):
+    with pytest.raises(InputError, match="metadata is not JSON-serialisable"):
         save_model(LinearReward(DEPTH, key=KEY), tmp_path / "b", metadata={"bad": object()})
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
     (tmp_path / "file").write_text("x")

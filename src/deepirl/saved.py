@@ -11,7 +11,8 @@ A saved model is a directory holding two files:
 :func:`load_model` builds the skeleton from ``model.json`` (shapes only, nothing is initialised) and
 deserialises ``weights.eqx`` into it, so the loaded model computes exactly what the saved one did.
 Both files are written to temporary names and moved into place with ``os.replace``: an interrupted
-save leaves the previous pair (or nothing), never a half-written file under the final name.
+save leaves the previous pair (or nothing), never a half-written file under the final name
+(:mod:`deepirl.storage`, which cost networks share).
 
 The description is the model's ``spec()``, and ``from_spec(spec, dtype)`` on the class it names
 rebuilds the skeleton: the saveable classes are the model types of the registered methods
@@ -23,15 +24,10 @@ rebuilds the skeleton: the saveable classes are the model types of the registere
 
 from __future__ import annotations
 
-import hashlib
-import io
-import json
 import os
-import uuid
 import warnings
-from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import equinox as eqx
 import jax
@@ -43,6 +39,19 @@ from .baselines.linear_maxent import LinearMaxEntResult
 from .baselines.npbfirl import NPBFIRLResult
 from .errors import DeepIRLWarning, InputError
 from .rewards import ConvReward, FeatureScaler, LinearReward, MLPReward, StandardisedReward
+# Re-exported: these were this module's before deepirl.storage held them.
+from .storage import (  # noqa: F401
+    TEMPORARY_SUFFIX,
+    WEIGHTS_FILE,
+    ModuleFormat,
+    atomic_write,
+    json_ready,
+    load_module,
+    read_description,
+    save_module,
+    write_json,
+    written_name,
+)
 
 __all__ = [
     "FORMAT",
@@ -64,75 +73,8 @@ FORMAT = "deepirl-model"
 #: Bumped whenever a saved directory written by an older version could not be read back exactly.
 FORMAT_VERSION = 1
 MODEL_FILE = "model.json"
-WEIGHTS_FILE = "weights.eqx"
 
 SavedModel = LinearReward | MLPReward | ConvReward | StandardisedReward | LinearMaxEntResult | GPIRLResult | NPBFIRLResult
-
-
-# --- atomic writes ---------------------------------------------------------------------------------
-
-
-#: The suffix of :func:`atomic_write`'s temporary siblings, ``NAME.PID.HEX.tmp``.
-TEMPORARY_SUFFIX = ".tmp"
-
-
-def written_name(name: str) -> str | None:
-    """The file a temporary sibling of :func:`atomic_write` (an old ``NAME.tmp`` too) was for, else None."""
-    if not name.endswith(TEMPORARY_SUFFIX):
-        return None
-    base = name[: -len(TEMPORARY_SUFFIX)]
-    parts = base.rsplit(".", 2)
-    if len(parts) == 3 and parts[1].isdigit() and len(parts[2]) == 8:
-        return parts[0]
-    return base
-
-
-def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any]) -> Path:
-    """Write ``path`` via ``write(file)`` on a temporary sibling, then ``os.replace`` it into place.
-
-    Readers see the old file or the complete new one, never a partial write. The temporary name is
-    this process's own, so two processes writing one file cannot interleave their bytes in a shared
-    temporary file and rename the mixture into place (the last complete write wins), and the data
-    is fsynced before the rename, so a power cut cannot leave the new name over an empty or partial
-    file (delayed allocation). A file system error is an :class:`InputError` naming the file.
-    """
-    path = Path(path)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}{TEMPORARY_SUFFIX}")
-    try:
-        with open(tmp, "xb") as file:
-            write(file)
-            file.flush()
-            os.fsync(file.fileno())
-        os.replace(tmp, path)
-    except OSError as error:
-        raise InputError(f"cannot write {path}: {error.strerror or error}") from None
-    finally:
-        try:
-            tmp.unlink(missing_ok=True)
-        except OSError:  # the directory itself is gone or unusable: the error above says so
-            pass
-    return path
-
-
-def json_ready(value: Any) -> Any:
-    """Tuples as lists and non-finite floats as None, so records stay strict JSON and compare after a round trip."""
-    if isinstance(value, dict):
-        return {str(k): json_ready(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_ready(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        return float(value) if np.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
-
-
-def write_json(path: str | os.PathLike, record: Any) -> Path:
-    """Write ``record`` as indented JSON, atomically."""
-    text = json.dumps(record, indent=2) + "\n"
-    return atomic_write(path, lambda file: file.write(text.encode()))
 
 
 # --- describing a model and rebuilding its skeleton ------------------------------------------------
@@ -181,82 +123,26 @@ def _model_dtype(model: Any) -> str:
 # --- save and load -------------------------------------------------------------------------------
 
 
+#: The saved model's files (:mod:`deepirl.storage`): ``model.json`` holds the description.
+MODEL = ModuleFormat(FORMAT, FORMAT_VERSION, MODEL_FILE, "model", "model", "deepirl model description")
+
+
 def save_model(model: SavedModel, directory: str | os.PathLike, *, metadata: dict[str, Any] | None = None) -> Path:
     """Save ``model`` to ``directory`` (created if missing): ``model.json`` and ``weights.eqx``.
 
     ``metadata`` must be JSON-serialisable; it is stored as is and returned by :func:`read_model_info`.
     """
-    directory = Path(directory)
-    spec = _describe(model)
-    record = {
-        "format": FORMAT,
-        "version": FORMAT_VERSION,
-        "model": spec,
-        "dtype": _model_dtype(model),
-        "metadata": {} if metadata is None else metadata,
-    }
-    json.dumps(record)  # fail on unserialisable metadata before anything is written
-    if directory.exists() and not directory.is_dir():
-        raise InputError(f"cannot save a model to {directory}: it exists and is not a directory")
-    directory.mkdir(parents=True, exist_ok=True)
-    buffer = io.BytesIO()
-    eqx.tree_serialise_leaves(buffer, model)
-    weights = buffer.getvalue()
-    # The description records the digest of its weights, so a save interrupted between the two
-    # replacements (new weights, old description) is detected on loading instead of mixing models.
-    record["weights_sha256"] = hashlib.sha256(weights).hexdigest()
-    atomic_write(directory / WEIGHTS_FILE, lambda file: file.write(weights))
-    write_json(directory / MODEL_FILE, record)
-    return directory
+    return save_module(model, directory, MODEL, structure=_describe(model), dtype=_model_dtype(model), metadata=metadata)
 
 
 def read_model_info(directory: str | os.PathLike) -> dict[str, Any]:
     """The checked contents of a saved model's ``model.json`` (format, model description, metadata)."""
-    directory = Path(directory)
-    if not directory.is_dir():
-        raise InputError(f"no saved model at {directory}: not a directory")
-    path = directory / MODEL_FILE
-    if not path.is_file():
-        raise InputError(f"no saved model at {directory}: {path} is missing")
-    try:
-        record = json.loads(path.read_bytes().decode("utf-8"))
-    except UnicodeDecodeError as error:  # a binary file under the JSON name
-        raise InputError(f"{path} is not a text file ({error.reason} at byte {error.start})") from None
-    except json.JSONDecodeError as error:
-        raise InputError(f"{path} is not valid JSON ({error})") from None
-    if not isinstance(record, dict) or record.get("format") != FORMAT:
-        raise InputError(f"{path} is not a deepirl model description (no \"format\": \"{FORMAT}\")")
-    if record.get("version") != FORMAT_VERSION:
-        raise InputError(
-            f"{path} has format version {record.get('version')!r}; this deepirl reads version {FORMAT_VERSION}"
-        )
-    return record
+    return read_description(directory, MODEL)
 
 
 def load_model(directory: str | os.PathLike) -> SavedModel:
     """The model saved in ``directory`` by :func:`save_model`, with bit-identical parameters."""
-    directory = Path(directory)
-    record = read_model_info(directory)
-    weights = directory / WEIGHTS_FILE
-    if not weights.is_file():
-        raise InputError(f"no saved model at {directory}: {weights} is missing")
-    data = weights.read_bytes()
-    if "weights_sha256" not in record:
-        raise InputError(f"{directory / MODEL_FILE} has no \"weights_sha256\": cannot check {weights} against it")
-    if hashlib.sha256(data).hexdigest() != record["weights_sha256"]:
-        raise InputError(
-            f"{weights} does not match {directory / MODEL_FILE} (truncated, changed, or from an interrupted or mixed save)"
-        )
-    try:
-        skeleton = _skeleton(record["model"], jnp.dtype(record["dtype"]))
-    except (KeyError, TypeError, ValueError) as error:  # ValueError: InputError from a builder too
-        detail = str(error) if isinstance(error, InputError) else repr(error)
-        raise InputError(f"{directory / MODEL_FILE} has an invalid model description ({detail})") from None
-    try:
-        # Equinox refuses a stored array whose shape differs from the skeleton's.
-        return eqx.tree_deserialise_leaves(io.BytesIO(data), skeleton)
-    except (RuntimeError, EOFError, OSError, ValueError) as error:
-        raise InputError(f"{weights} does not fit {directory / MODEL_FILE}: {error.__cause__ or error}") from None
+    return load_module(directory, MODEL, _skeleton)
 
 
 # --- prediction ------------------------------------------------------------------------------------

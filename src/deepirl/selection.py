@@ -33,7 +33,7 @@ import numpy as np
 from .demos import Demonstrations
 from .errors import InputError
 from .problem import Problem
-from .saved import json_ready, write_json
+from .storage import json_ready, write_json
 from .validation import check_int, config_record
 
 __all__ = ["SelectionResult", "candidate_grid", "apply_overrides", "trajectory_folds", "select_configs"]

@@ -92,7 +92,7 @@ def load_array(text: str) -> np.ndarray:
 
 def save_array(path: Path, array: np.ndarray) -> bool:
     """Write ``path`` as .npy under exactly that name (np.save would append .npy); True if it replaced a file."""
-    from ..saved import atomic_write
+    from ..storage import atomic_write
 
     existed = path.exists()
     atomic_write(path, lambda file: np.save(file, array))
@@ -106,14 +106,14 @@ def replaced_note(existed: bool) -> str:
 
 def write_record(path: Path, record: dict[str, Any]) -> None:
     """A JSON record (metrics.json, evaluate's scores), NumPy values and all."""
-    from ..saved import json_ready, write_json
+    from ..storage import json_ready, write_json
 
     write_json(path, json_ready(record))
 
 
 def save_world_arrays(world: Any, path: Path) -> None:
     """``world.npz``: ``true_reward [H, W]`` and ``features_<kind> [H, W, D]`` for every feature kind."""
-    from ..saved import atomic_write
+    from ..storage import atomic_write
 
     arrays = {"true_reward": np.asarray(world.reward_map)}
     arrays.update({f"features_{kind}": np.asarray(maps) for kind, maps in world.all_features().items()})

@@ -193,7 +193,7 @@ def train_on_data(args: argparse.Namespace) -> int:
     """``deepirl train --data DIR --out RUN``."""
     from ..navigation.network import save_cost_network
     from ..navigation.train import fit_navigation
-    from ..saved import json_ready, write_json
+    from ..storage import json_ready, write_json
     from .reporting import reported_warnings
 
     started = time.perf_counter()

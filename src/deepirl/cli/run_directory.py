@@ -29,7 +29,7 @@ _COMPLETE_RUN = ("model/model.json", "model/weights.eqx", "world.npz", "demos.np
 
 
 def _written_by_train(name: str, names: Sequence[str]) -> bool:
-    from ..saved import written_name
+    from ..storage import written_name
 
     # An atomic write's temporary sibling, left by an interrupted run, is the run's too.
     return name in names or written_name(name) in names
@@ -114,7 +114,7 @@ def prepare_run_directory(out: Path, config: dict[str, Any], *, overwrite: bool)
     """What ``out`` holds for a run of ``config``: ``"new"`` (nothing of a run: missing, empty, or
     just emptied by ``overwrite``), ``"unfinished"`` (this run, interrupted) or ``"complete"``.
     Another run, other files or a damaged record are refused with an InputError."""
-    from ..saved import json_ready
+    from ..storage import json_ready
 
     if not out.is_dir():
         return "new"
@@ -156,7 +156,7 @@ def prepare_run_directory(out: Path, config: dict[str, Any], *, overwrite: bool)
 
 def write_manifest(out: Path, config: dict[str, Any]) -> None:
     """``run.json``: the run's configuration, written before any work."""
-    from ..saved import json_ready, write_json
+    from ..storage import json_ready, write_json
 
     write_json(out / RUN_MANIFEST, {"format": MANIFEST_FORMAT, "version": 1, "config": json_ready(config)})
 

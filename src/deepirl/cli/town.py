@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from ..navigation.datadir import write_dataset
     from ..navigation.example import town_dataset
     from ..navigation.town import TownConfig
-    from ..saved import atomic_write, json_ready, write_json
+    from ..storage import atomic_write, json_ready, write_json
 
     if len(args.size) not in (1, 2):
         raise InputError(f"--size takes a side or a height and a width, got {len(args.size)} numbers")

@@ -356,7 +356,8 @@ def _report_complete(out: Path) -> int:
 def run(args: argparse.Namespace) -> int:
     from ..figures import save_figure
     from ..protocol import run_protocol
-    from ..saved import atomic_write, save_model
+    from ..saved import save_model
+    from ..storage import atomic_write
 
     if args.data is not None:
         return train_on_data(args)

@@ -71,7 +71,7 @@ def _world_differences(out: Path, world: dict[str, Any]) -> str | None:
         return None
     if not (out / "world.json").is_file():
         return f"{', '.join(present)} without world.json (not written by deepirl world)"
-    from ..saved import json_ready
+    from ..storage import json_ready
 
     earlier = read_json(out / "world.json", what="world description", hint="; pass --overwrite to replace it")
     earlier = {key: earlier.get(key) for key in world} if isinstance(earlier, dict) else {}
@@ -81,7 +81,7 @@ def _world_differences(out: Path, world: dict[str, Any]) -> str | None:
 
 def run(args: argparse.Namespace) -> int:
     from ..figures import save_figure, world_figure
-    from ..saved import json_ready, write_json
+    from ..storage import json_ready, write_json
 
     config, world = build_world(args)
     identity = {"env": args.env, "seed": args.seed, "config": dataclasses.asdict(config)}

@@ -20,7 +20,7 @@ import equinox as eqx
 import numpy as np
 
 from ..errors import InputError
-from ..saved import atomic_write, json_ready, write_json
+from ..storage import atomic_write, json_ready, write_json
 
 __all__ = ["fit_fingerprint", "write_fit_checkpoint", "read_fit_checkpoint", "CHECKPOINT_STATE", "CHECKPOINT_RECORD"]
 

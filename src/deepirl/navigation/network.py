@@ -49,9 +49,6 @@ Saving. :meth:`spec` describes a network's structure as JSON (kind, hidden, chan
 
 from __future__ import annotations
 
-import hashlib
-import io
-import json
 import math
 import numbers
 import os
@@ -67,6 +64,7 @@ import numpy as np
 from ..errors import InputError
 from ..mdp import float_dtype, is_concrete
 from ..rewards import DEFAULT_MIN_STD, matmul_last_axis
+from ..storage import WEIGHTS_FILE, ModuleFormat, load_module, read_description, save_module
 
 __all__ = [
     "KINDS",
@@ -93,7 +91,6 @@ KINDS = ("conv", "mlp", "linear")
 KERNEL_SIZE = 3
 
 SPEC_FILE = "spec.json"
-WEIGHTS_FILE = "weights.eqx"
 FORMAT = "deepirl-navigation-cost"
 FORMAT_VERSION = 1
 
@@ -502,60 +499,25 @@ def trainable(module: CostNetwork) -> Any:
 # --- saving and loading --------------------------------------------------------------------------
 
 
+#: A saved cost network's files (:mod:`deepirl.storage`): ``spec.json`` holds the description.
+COST_NETWORK = ModuleFormat(FORMAT, FORMAT_VERSION, SPEC_FILE, "network", "cost network", "cost network description")
+
+
 def save_cost_network(module: CostNetwork, directory: str | os.PathLike, metadata: dict[str, Any] | None = None) -> Path:
     """Save ``module`` to ``directory`` (created if missing) as ``spec.json`` and ``weights.eqx``.
 
-    Both files are written atomically (:func:`deepirl.saved.atomic_write`); ``spec.json`` holds the
-    description, the dtype, ``metadata`` (JSON-serialisable; :func:`read_cost_network_info` returns it)
-    and the SHA-256 of the weights, so a save interrupted between the two files is detected on loading.
+    Both files are written atomically; ``spec.json`` holds the description, the dtype, ``metadata``
+    (JSON-serialisable; :func:`read_cost_network_info` returns it) and the SHA-256 of the weights, so
+    a save interrupted between the two files is detected on loading (:mod:`deepirl.storage`).
     """
-    from ..saved import atomic_write, write_json
-
     if not isinstance(module, (ConvCost, MLPCost, LinearCost)):
         raise InputError(f"cannot save a {type(module).__name__} as a cost network")
-    directory = Path(directory)
-    record = {
-        "format": FORMAT,
-        "version": FORMAT_VERSION,
-        "network": module.spec(),
-        "dtype": str(module.dtype),
-        "metadata": {} if metadata is None else metadata,
-    }
-    try:
-        json.dumps(record)
-    except (TypeError, ValueError) as error:
-        raise InputError(f"metadata is not JSON-serialisable: {error}") from None
-    if directory.exists() and not directory.is_dir():
-        raise InputError(f"cannot save a cost network to {directory}: it exists and is not a directory")
-    directory.mkdir(parents=True, exist_ok=True)
-    buffer = io.BytesIO()
-    eqx.tree_serialise_leaves(buffer, module)
-    weights = buffer.getvalue()
-    record["weights_sha256"] = hashlib.sha256(weights).hexdigest()
-    atomic_write(directory / WEIGHTS_FILE, lambda file: file.write(weights))
-    write_json(directory / SPEC_FILE, record)
-    return directory
+    return save_module(module, directory, COST_NETWORK, structure=module.spec(), dtype=str(module.dtype), metadata=metadata)
 
 
 def read_cost_network_info(directory: str | os.PathLike) -> dict[str, Any]:
     """The checked contents of a saved cost network's ``spec.json`` (description, dtype, metadata)."""
-    path = Path(directory) / SPEC_FILE
-    if not path.is_file():
-        raise InputError(f"no saved cost network at {directory}: {path} is missing")
-    try:
-        record = json.loads(path.read_bytes().decode("utf-8"))
-    except UnicodeDecodeError as error:
-        raise InputError(f"{path} is not a text file ({error.reason} at byte {error.start})") from None
-    except json.JSONDecodeError as error:
-        raise InputError(f"{path} is not valid JSON ({error})") from None
-    if not isinstance(record, dict) or record.get("format") != FORMAT:
-        raise InputError(f"{path} is not a cost network description (no \"format\": \"{FORMAT}\")")
-    if record.get("version") != FORMAT_VERSION:
-        raise InputError(f"{path} has format version {record.get('version')!r}; this deepirl reads {FORMAT_VERSION}")
-    for name in ("network", "dtype", "weights_sha256"):
-        if name not in record:
-            raise InputError(f"{path} lacks {name!r}")
-    return record
+    return read_description(directory, COST_NETWORK)
 
 
 def load_cost_network(directory: str | os.PathLike) -> CostNetwork:
@@ -563,20 +525,4 @@ def load_cost_network(directory: str | os.PathLike) -> CostNetwork:
 
     A missing, corrupted or mismatched file is an :class:`~deepirl.InputError` naming it.
     """
-    directory = Path(directory)
-    record = read_cost_network_info(directory)
-    spec_path, weights_path = directory / SPEC_FILE, directory / WEIGHTS_FILE
-    if not weights_path.is_file():
-        raise InputError(f"no saved cost network at {directory}: {weights_path} is missing")
-    data = weights_path.read_bytes()
-    if hashlib.sha256(data).hexdigest() != record["weights_sha256"]:
-        raise InputError(f"{weights_path} does not match {spec_path} (truncated, changed, or from an interrupted save)")
-    try:
-        skeleton = cost_network_from_spec(record["network"], jnp.dtype(record["dtype"]))
-    except (KeyError, TypeError, ValueError) as error:  # InputError is a ValueError
-        raise InputError(f"{spec_path} has an invalid network description ({error})") from None
-    try:
-        module = eqx.tree_deserialise_leaves(io.BytesIO(data), skeleton)
-    except (RuntimeError, EOFError, OSError, ValueError) as error:
-        raise InputError(f"{weights_path} does not fit {spec_path}: {error.__cause__ or error}") from None
-    return module
+    return load_module(directory, COST_NETWORK, cost_network_from_spec)

@@ -20,7 +20,7 @@ from ..errors import InputError
 from ..benchmarks import feature_depth
 from ..methods import default_configs
 from ..protocol import TRANSFER_WORLDS, run_protocol, world_of_seed
-from ..saved import json_ready
+from ..storage import json_ready
 from ..validation import config_record
 from ..sampling import DEFAULT_LENGTH
 from .presets import Cell, digest

@@ -30,7 +30,7 @@ from ..benchmarks import build_world
 from ..figures import reward_maps_figure, save_figure
 from ..methods import get_method, registered
 from ..metrics import protocol_summary
-from ..saved import atomic_write
+from ..storage import atomic_write
 from .cells import SCORE_NAMES
 from .presets import COMPARED, DISTRACTOR_DEMOS, Cell, Profile, get_preset
 from .store import ResultStore

@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..protocol import transfer_seeds
-from ..saved import atomic_write
+from ..storage import atomic_write
 from .cells import SCORE_NAMES, cell_fingerprint
 from .presets import PRESETS, Cell, Profile
 
