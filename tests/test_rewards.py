@@ -109,7 +109,7 @@ def test_conv_receptive_field_is_the_5x5_square(x64):
 @pytest.mark.parametrize("size, shape", [(1, (5, 7, 3)), (3, (6, 4, 3)), (3, (1, 2, 3)), (5, (7, 6, 2))])
 def test_shifted_matmul_convolution_equals_lax_conv(x64, size, shape):
     """The CPU convolution (k² shifted matmuls) is XLA's same-padded convolution, values and gradients."""
-    from deepirl.rewards import _conv_same_by_shifts
+    from deepirl.rewards.layers import _conv_same_by_shifts
 
     h = jax.random.normal(jax.random.key(size), shape, jnp.float64)
     kernel = jax.random.normal(jax.random.key(size + 1), (size, size, shape[-1], 4), jnp.float64)
@@ -194,7 +194,7 @@ def test_mlp_parameter_gradient_matches_central_differences(x64):
 @pytest.mark.parametrize("shape", [(2500, DEPTH), (50, 41, DEPTH), (3, 1000, DEPTH)])
 def test_mlp_in_blocks_equals_the_whole_map_in_value_and_gradient(x64, monkeypatch, shape):
     """Large maps run through the MLP in checkpointed blocks of states; padding must not leak."""
-    import deepirl.rewards as rewards
+    import deepirl.rewards.layers as rewards
 
     model = MLPReward(DEPTH, hidden=(6, 5), key=jax.random.key(7))
     model = eqx.tree_at(lambda m: m.biases, model, tuple(0.1 * jnp.ones_like(b) for b in model.biases))
