@@ -392,6 +392,22 @@ def test_recommended_discrete_input_penalty_is_stronger_from_496_features():
     assert many[1] == dataclasses.replace(few[1], input_penalty=0.1)
 
 
+def test_recommended_warmups_side_by_side_from_many_continuous_features():
+    from deepirl.train import recommended_configs
+    from deepirl.train.configs import CONTINUOUS_WARMUPS, CONTINUOUS_WARMUPS_FROM_FEATURES
+
+    assert CONTINUOUS_WARMUPS == (0, 300) and CONTINUOUS_WARMUPS_FROM_FEATURES == 16
+    for n in (4, 32, 128):
+        assert recommended_configs("continuous", n, None)[1].input_penalty_warmup == 0  # the benchmark's 4
+        assert recommended_configs("continuous", n, 15)[1].input_penalty_warmup == 0
+        assert recommended_configs("continuous", n, 16)[1].warmups == (0, 300)
+        assert recommended_configs("continuous", n, 24)[1].warmups == (0, 300)
+    few, many = recommended_configs("continuous", 32, 15), recommended_configs("continuous", 32, 16)
+    assert many[0] == few[0] and many[2] == few[2]
+    assert many[1] == dataclasses.replace(few[1], input_penalty_warmup=(0, 300))
+    assert recommended_configs("discrete", 32, 744)[1].input_penalty_warmup == 0
+
+
 def test_recommended_warp_is_one_step_per_feature_from_eight_features():
     from deepirl.train import recommended_configs
     from deepirl.train.configs import CONTINUOUS_ONE_STEP_FROM_FEATURES
@@ -406,8 +422,8 @@ def test_recommended_warp_is_one_step_per_feature_from_eight_features():
     # Where the plain network was chosen, many features change nothing; nor do they for other kinds.
     assert recommended_configs("continuous", 8, 24)[0].input_warp == 0
     assert recommended_configs("discrete", 32, 744)[0] == recommended_configs("discrete", 32)[0]
-    # Everything but the warp is the same as with few features.
-    few, many = recommended_configs("continuous", 32, 4), recommended_configs("continuous", 32, 24)
+    # Everything but the warp (and the warmups, below) is the same as with few features.
+    few, many = recommended_configs("continuous", 32, 4), recommended_configs("continuous", 32, 8)
     assert dataclasses.replace(many[0], input_warp=8) == few[0] and many[1:] == few[1:]
     with pytest.raises(ValueError, match="num_features must be positive, got 0"):
         recommended_configs("continuous", 32, 0)

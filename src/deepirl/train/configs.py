@@ -282,6 +282,13 @@ CONTINUOUS_INPUT_WARP = ((16, 8), (1, 0))
 #: likelihood at N = 32 with 4 to 12 colours, 8 to 24 features): from this many features on a
 #: warp is one step per feature.
 CONTINUOUS_ONE_STEP_FROM_FEATURES = 8
+#: With many continuous features, both warmups of the input penalty side by side
+#: (OptimiserConfig.input_penalty_warmup), the higher objective kept: from this many features on.
+#: Chosen per colour count at N = 32 by the objective reached and the held-out likelihood (a pair
+#: of fits from one initialisation; docs/deepirl.md, fifth pass): taken at every measured depth
+#: from here on; at 12 features the held-out likelihood lost.
+CONTINUOUS_WARMUPS_FROM_FEATURES = 16
+CONTINUOUS_WARMUPS = (0, 300)
 #: The input-relevance strength ρ on discrete Objectworld features (raw indicators), chosen the same
 #: way, by the smallest N it applies from: 0.03 over none and 0.1 at N = 32 and 64 (at N = 128 as
 #: before), 0.1 over 0.03 and none at N = 16 (and taken below from there).
@@ -313,6 +320,15 @@ def continuous_input_warp(num_demonstrations: int, num_features: int | None = No
     return steps
 
 
+def continuous_input_penalty_warmup(num_features: int | None = None) -> int | tuple[int, ...]:
+    """The input penalty's warmup(s) on continuous Objectworld features: :data:`CONTINUOUS_WARMUPS`
+    side by side from :data:`CONTINUOUS_WARMUPS_FROM_FEATURES` features on, else none (``None``: the
+    benchmark's 4)."""
+    if num_features is not None and num_features >= CONTINUOUS_WARMUPS_FROM_FEATURES:
+        return CONTINUOUS_WARMUPS
+    return 0
+
+
 def discrete_input_penalty(num_demonstrations: int, num_features: int | None = None) -> float:
     """ρ on discrete Objectworld features: :data:`DISCRETE_INPUT_PENALTY` by N, at least
     :data:`DISCRETE_MANY_FEATURES_PENALTY` from :data:`DISCRETE_MANY_FEATURES` features on (``None``:
@@ -327,8 +343,8 @@ def recommended_configs(
     feature_kind: str, num_demonstrations: int, num_features: int | None = None,
 ) -> tuple[ModelConfig, OptimiserConfig, TrainConfig]:
     """The measured best settings for a benchmark feature kind (docs/deepirl.md has the tables);
-    ``num_features``, the features' depth D where known, sets the warp of continuous features and the
-    input penalty's floor of discrete ones (``None``: the benchmark's default depth).
+    ``num_features``, the features' depth D where known, sets the warp and the input penalty's
+    warmups of continuous features and the input penalty's floor of discrete ones (``None``: the benchmark's default depth).
 
     Weight decay, iterations and learning rates were measured by EVD on the protocol's worlds
     (issues 4 and 10); the settings added in issue 17 — the input-relevance strength and the raw
@@ -344,7 +360,9 @@ def recommended_configs(
       learned soft steps per feature, one from 8 features on (:func:`continuous_input_warp`), AdaGrad lr 0.3, from N = 64 on
       0.6 (:data:`CONTINUOUS_LEARNING_RATE`, both chosen by held-out likelihood), 3000 iterations; weight decay 3e-3 below N = 128 and 1e-3 from there; input-relevance prior
       ρ = 0.1 below N = 64, 0.03 from there (:data:`CONTINUOUS_INPUT_PENALTY`; measured at N = 32,
-      64 and 128, and taken for N < 32 from N = 32).
+      64 and 128, and taken for N < 32 from N = 32); from 16 features on, the prior without and
+      with a warmup of 300 iterations side by side, the higher objective kept
+      (:func:`continuous_input_penalty_warmup`).
     * Raw per-cell inputs (``raw``): :data:`RAW_MODEL`, a symmetric convolutional network with the
       outside read as empty cells, standardised, AdaGrad lr 0.1, weight decay 1e-2, 1000 iterations.
     * Everything else (Binaryworld ``neighbourhood``): the class defaults — standardised features,
@@ -375,6 +393,7 @@ def recommended_configs(
                 learning_rate=_by_demonstrations(CONTINUOUS_LEARNING_RATE, num_demonstrations),
                 weight_decay=decay,
                 input_penalty=penalty,
+                input_penalty_warmup=continuous_input_penalty_warmup(num_features),
             ),
             TrainConfig(iterations=3000),
         )
