@@ -1,8 +1,9 @@
 """The shared pieces of the reward networks: input checks, initialisation, the ReLU layer stack.
 
-Convolutions are written as sums of shifted matmuls (as the grid solvers are: elementwise over
-shifted arrays under ``jit``); 1×1 layers are plain matmuls over the last axis. Used by
-:mod:`deepirl.rewards.networks` and the navigation cost networks.
+On the CPU a ``k×k`` convolution is a sum of ``k²`` shifted matmuls (faster there than XLA's
+convolution, and without an im2col copy); elsewhere it is ``lax.conv_general_dilated``. 1×1 layers
+are plain matmuls over the last axis. Used by :mod:`deepirl.rewards.networks`;
+:func:`matmul_last_axis` by the navigation cost networks too.
 """
 
 from __future__ import annotations
