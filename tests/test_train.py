@@ -394,7 +394,7 @@ def test_recommended_discrete_input_penalty_is_stronger_from_496_features():
 
 def test_recommended_warmups_side_by_side_from_many_continuous_features():
     from deepirl.train import recommended_configs
-    from deepirl.train.configs import CONTINUOUS_WARMUPS, CONTINUOUS_WARMUPS_FROM_FEATURES
+    from deepirl.train.recommended import CONTINUOUS_WARMUPS, CONTINUOUS_WARMUPS_FROM_FEATURES
 
     assert CONTINUOUS_WARMUPS == (0, 300) and CONTINUOUS_WARMUPS_FROM_FEATURES == 16
     for n in (4, 32, 128):
@@ -410,7 +410,7 @@ def test_recommended_warmups_side_by_side_from_many_continuous_features():
 
 def test_recommended_warp_is_one_step_per_feature_from_eight_features():
     from deepirl.train import recommended_configs
-    from deepirl.train.configs import CONTINUOUS_ONE_STEP_FROM_FEATURES
+    from deepirl.train.recommended import CONTINUOUS_ONE_STEP_FROM_FEATURES
 
     assert CONTINUOUS_ONE_STEP_FROM_FEATURES == 8
     for n in (16, 32, 128):

@@ -204,11 +204,11 @@ def default_configs(
 
     ``num_features`` is the depth D of the features the method will train on, where known (a
     benchmark world's :func:`deepirl.benchmarks.feature_depth`): DeepIRL warps each of 4 continuous
-    features with 8 steps but each of 8 or more with one (:func:`deepirl.train.configs.continuous_input_warp`),
+    features with 8 steps but each of 8 or more with one (:func:`deepirl.train.recommended.continuous_input_warp`),
     trains 16 or more continuous features with and without the input penalty's warmup side by side
-    (:func:`deepirl.train.configs.continuous_input_penalty_warmup`), and gives 496 or more discrete
+    (:func:`deepirl.train.recommended.continuous_input_penalty_warmup`), and gives 496 or more discrete
     features a stronger input penalty
-    (:func:`deepirl.train.configs.discrete_input_penalty`).
+    (:func:`deepirl.train.recommended.discrete_input_penalty`).
 
     DeepIRL's three configs are called ``model``, ``optimiser`` and ``train``; each baseline has one,
     called by the method's name. Replace fields with :func:`dataclasses.replace` before fitting.

@@ -27,7 +27,7 @@ from ..problem import Problem as Problem
 from .configs import ModelConfig as ModelConfig
 from .configs import OptimiserConfig as OptimiserConfig
 from .configs import TrainConfig as TrainConfig
-from .configs import recommended_configs as recommended_configs
+from .recommended import recommended_configs as recommended_configs
 from .loop import FitResult as FitResult
 from .loop import fit as fit
 from .loop import fit_many as fit_many

@@ -17,7 +17,8 @@ from ..mce import MCE_STARTS
 from ..rewards import CONV_BORDERS, FEATURE_TRANSFORMS, ConvReward, LinearReward, MLPReward, StandardisedReward
 from ..validation import positive_int_text, yes_no_text
 from ..warp import InputWarp
-from .configs import WARP_KINDS, ModelConfig, OptimiserConfig, TrainConfig, recommended_configs
+from .configs import WARP_KINDS, ModelConfig, OptimiserConfig, TrainConfig
+from .recommended import recommended_configs
 from .loop import fit
 
 if TYPE_CHECKING:
