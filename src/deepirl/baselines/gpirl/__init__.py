@@ -17,12 +17,13 @@ and :func:`fit_gpirl` minimises its negative ``J`` by L-BFGS with the toolkit's 
 
 * :mod:`.kernel` — the reward model: the ARD and warped kernels, the inversion of ``K_uu`` (Cholesky
   with an eigendecomposition fallback), ``r`` and the GP and hyperprior terms; its choices.
-* :mod:`.fit` — the settings, the objective and its gradient, the inducing points, the runs and
+* :mod:`.config` — the settings (:class:`GPIRLConfig`).
+* :mod:`.fit` — the objective and its gradient, the inducing points, the runs and
   restarts, the fitted result; its choices. The L-BFGS loop is :mod:`deepirl.baselines.lbfgs`.
 """
 
-from .fit import INDUCING_CHOICES as INDUCING_CHOICES
-from .fit import GPIRLConfig as GPIRLConfig
+from .config import INDUCING_CHOICES as INDUCING_CHOICES
+from .config import GPIRLConfig as GPIRLConfig
 from .fit import GPIRLObjective as GPIRLObjective
 from .fit import GPIRLResult as GPIRLResult
 from .fit import fit_gpirl as fit_gpirl
