@@ -39,19 +39,9 @@ from .baselines.linear_maxent import LinearMaxEntResult
 from .baselines.npbfirl import NPBFIRLResult
 from .errors import DeepIRLWarning, InputError
 from .rewards import ConvReward, FeatureScaler, LinearReward, MLPReward, StandardisedReward
+from .storage import ModuleFormat, load_module, read_description, save_module
 # Re-exported: these were this module's before deepirl.storage held them.
-from .storage import (  # noqa: F401
-    TEMPORARY_SUFFIX,
-    WEIGHTS_FILE,
-    ModuleFormat,
-    atomic_write,
-    json_ready,
-    load_module,
-    read_description,
-    save_module,
-    write_json,
-    written_name,
-)
+from .storage import TEMPORARY_SUFFIX, WEIGHTS_FILE, atomic_write, json_ready, write_json, written_name  # noqa: F401
 
 __all__ = [
     "FORMAT",

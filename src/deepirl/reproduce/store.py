@@ -74,7 +74,7 @@ def _read_json(path: Path) -> Any:
 
 
 def _write_bytes(path: Path, data: bytes) -> Path:
-    """``data`` to ``path`` atomically and on disk before the rename (:func:`deepirl.saved.atomic_write`).
+    """``data`` to ``path`` atomically and on disk before the rename (:func:`deepirl.storage.atomic_write`).
 
     A lost rename needs no fsync of the directory: the cell then has no file and is computed again.
     """

@@ -92,6 +92,7 @@ class MLPReward(eqx.Module):
     def __call__(self, features: jax.Array) -> jax.Array:
         """``[S, D] → [S]`` or ``[H, W, D] → [H, W]``."""
         features = prepare_features(features, self.in_features, (2, 3), "MLPReward", self.weights[0].dtype)
+        # The block size is read from its module at each call, so it can be set there (tests do).
         return _apply_per_state(lambda f: _apply_layers(f, self.weights, self.biases), features, layers.CPU_STATE_BLOCK)
 
     def spec(self) -> dict[str, Any]:

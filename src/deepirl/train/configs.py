@@ -194,12 +194,15 @@ class OptimiserConfig:
 
 
 def _checked_warmups(value: Any) -> int | tuple[int, ...]:
-    """An input penalty warmup ``K``, or several distinct ones as a tuple (one alone becomes ``K``)."""
+    """An input penalty warmup ``K``, or several distinct ones as a tuple (one alone is that ``K``)."""
     if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
         return check_int("input_penalty_warmup", value, 0)
-    warmups = tuple(check_int(f"input_penalty_warmup[{i}]", v, 0) for i, v in enumerate(value))
-    if not warmups:
+    values = list(value)
+    if not values:
         raise InputError("input_penalty_warmup is empty: give K, or several values to train side by side")
+    if len(values) == 1:  # e.g. ``--input-penalty-warmup K``, which arrives as a list
+        return check_int("input_penalty_warmup", values[0], 0)
+    warmups = tuple(check_int(f"input_penalty_warmup[{i}]", v, 0) for i, v in enumerate(values))
     if len(set(warmups)) != len(warmups):
         raise InputError(f"input_penalty_warmup {warmups} names a warmup twice")
     return warmups[0] if len(warmups) == 1 else warmups

@@ -89,7 +89,7 @@ def _apply_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[st
         weight_decay=_given(given, "weight_decay", optimiser.weight_decay),
         input_penalty=_given(given, "input_penalty", optimiser.input_penalty),
         layer_decay=tuple(_given(given, "layer_decay", optimiser.layer_decay)),
-        input_penalty_warmup=_warmup_value(_given(given, "input_penalty_warmup", optimiser.input_penalty_warmup)),
+        input_penalty_warmup=_given(given, "input_penalty_warmup", optimiser.input_penalty_warmup),
     )
     train = dataclasses.replace(
         train,
@@ -101,13 +101,6 @@ def _apply_options(configs: dict[str, Any], given: Mapping[str, Any]) -> dict[st
         horizon_discount=_given(given, "horizon_discount", train.horizon_discount),
     )
     return {"model": model, "optimiser": optimiser, "train": train}
-
-
-def _warmup_value(value: Any) -> Any:
-    """``--input-penalty-warmup`` gives a list; the config takes one K or a tuple of several."""
-    if not isinstance(value, list):
-        return value
-    return value[0] if len(value) == 1 else tuple(value)
 
 
 def _default_warp(model: Any, given: Mapping[str, Any], standardise: bool) -> int:

@@ -186,21 +186,21 @@ def run_steps(
     active: jax.Array | None,
     settings: StepSettings,
     length: int,
-    restarts: bool,
+    batched: bool,
     worlds: bool,
     first: jax.Array | None = None,
 ) -> tuple[TrainState, StepRecord]:
     """``length`` steps in one compiled call: (state, records ``[length, (W), (R)]``); the first is the
     run's iteration ``first`` (0-based; the input penalty's warmup reads it).
 
-    ``restarts``: the state has a leading axis of members (:func:`members`; the data is shared but
+    ``batched``: the state has a leading axis of members (:func:`members`; the data is shared but
     for each member's warmup); ``worlds``: state and data have a leading world axis outside it, and ``active [W]`` keeps the state of the worlds that
     have stopped (they are computed with the others, then their old state is put back).
     """
     def step(state, data, iteration):
         return train_step(state, data, settings, iteration)
 
-    if restarts:
+    if batched:
         step = jax.vmap(step, in_axes=(0, _member_axes(), None))
     if worlds:
         step = jax.vmap(step, in_axes=(0, 0, None))
@@ -241,9 +241,10 @@ def step_data(
 ) -> StepData:
     """The fixed arrays of a run of ``problem``; ``layer_scales`` from :meth:`OptimiserConfig.layer_scales`."""
     dtype = _state_vector(stats).dtype
-    warmup = jnp.asarray(optimiser.input_penalty_warmup, dtype)
     if members(optimiser, cfg) > 1:  # member r·W + w: restart r, warmup w
         warmup = jnp.tile(jnp.asarray(optimiser.warmups, dtype), cfg.restarts)
+    else:
+        warmup = jnp.asarray(optimiser.input_penalty_warmup, dtype)
     num_pairs = jnp.maximum(_demonstrated_pairs(stats), 1.0)
     scale = 1.0 / num_pairs if cfg.objective == "mean" else jnp.ones((), dtype)
     return StepData(
@@ -285,7 +286,7 @@ def initial_state(
     models: Any, optimiser: optax.GradientTransformation, problem: Problem, stats: MaxEntStatistics | MCEStatistics,
     batched: bool,
 ) -> TrainState:
-    """The first state of a run of ``models`` (one, or a restart axis of several when ``batched``)."""
+    """The first state of a run of ``models`` (one, or a member axis of several when ``batched``)."""
     params, _ = eqx.partition(models, trainable_filter(models))
     opt_state = (jax.vmap(optimiser.init) if batched else optimiser.init)(params)
     shape = (len(jax.tree.leaves(params)[0]),) if batched else ()
