@@ -5,7 +5,8 @@ epoch's parameters, serialised by Equinox) and then ``checkpoint.json`` (the fin
 the history, the best epoch and score, the batch order's generator state). Both are written
 atomically, the JSON last, so a checkpoint is whole or absent. A checkpoint resumes only the fit that
 wrote it: the fingerprint digests the config and every map and path of the training and validation
-data; another fit's checkpoint is an error, never silently overwritten.
+data (:func:`dataset_digest`, which ``deepirl train --data`` also records in ``run.json``); another
+fit's checkpoint is an error, never silently overwritten.
 """
 
 from __future__ import annotations
@@ -22,23 +23,38 @@ import numpy as np
 from ..errors import InputError
 from ..storage import atomic_write, json_ready, write_json
 
-__all__ = ["fit_fingerprint", "write_fit_checkpoint", "read_fit_checkpoint", "CHECKPOINT_STATE", "CHECKPOINT_RECORD"]
+__all__ = ["fit_fingerprint", "dataset_digest", "write_fit_checkpoint", "read_fit_checkpoint", "CHECKPOINT_STATE",
+           "CHECKPOINT_RECORD"]
 
 CHECKPOINT_STATE = "checkpoint.eqx"
 CHECKPOINT_RECORD = "checkpoint.json"
 _FORMAT = "deepirl-navigation-checkpoint"
 
 
-def _digest_dataset(digest: Any, dataset: Any) -> None:
-    for name in sorted(dataset.maps):
-        features = np.ascontiguousarray(dataset.maps[name])
-        digest.update(f"map {name} {features.dtype} {features.shape}".encode())
-        digest.update(features.tobytes())
-    for path in dataset.paths:
-        cells = np.ascontiguousarray(path.cells, np.int64)
-        digest.update(f"path {path.name} {path.map} {cells.shape}".encode())
-        digest.update(cells.tobytes())
-    digest.update(f"channels {list(dataset.channels)} connectivity {dataset.connectivity}".encode())
+#: What :func:`dataset_digest` digests: the maps, the paths, or both.
+DIGEST_PARTS = ("maps", "paths", "data")
+
+
+def dataset_digest(dataset: Any, part: str = "data") -> str:
+    """The sha256 (hex) of a dataset's ``"maps"`` (each map's name, dtype, shape and bytes, in name
+    order, and the channel names), its ``"paths"`` (each path's name, map and cells, in order, and the
+    connectivity they were checked under) or both (``"data"``, the default)."""
+    if part not in DIGEST_PARTS:
+        raise InputError(f"part must be one of {', '.join(DIGEST_PARTS)}, got {part!r}")
+    digest = hashlib.sha256()
+    if part in ("maps", "data"):
+        for name in sorted(dataset.maps):
+            features = np.ascontiguousarray(dataset.maps[name])
+            digest.update(f"map {name} {features.dtype} {features.shape}".encode())
+            digest.update(features.tobytes())
+        digest.update(f"channels {list(dataset.channels)}".encode())
+    if part in ("paths", "data"):
+        for path in dataset.paths:
+            cells = np.ascontiguousarray(path.cells, np.int64)
+            digest.update(f"path {path.name} {path.map} {cells.shape}".encode())
+            digest.update(cells.tobytes())
+        digest.update(f"connectivity {dataset.connectivity}".encode())
+    return digest.hexdigest()
 
 
 def fit_fingerprint(train: Any, validation: Any, config: Any) -> str:
@@ -46,10 +62,9 @@ def fit_fingerprint(train: Any, validation: Any, config: Any) -> str:
     digest = hashlib.sha256()
     settings = {k: v for k, v in asdict(config).items() if k != "epochs"}
     digest.update(json.dumps(json_ready(settings), sort_keys=True).encode())
-    _digest_dataset(digest, train)
+    digest.update(f"train {dataset_digest(train)}".encode())
     if validation is not None:
-        digest.update(b"validation")
-        _digest_dataset(digest, validation)
+        digest.update(f"validation {dataset_digest(validation)}".encode())
     return digest.hexdigest()
 
 
