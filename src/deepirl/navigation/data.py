@@ -386,9 +386,19 @@ class Dataset:
         val = [n for i, n in enumerate(names) if i in held]
         return self.select_maps(train), self.select_maps(val)
 
+    def maps_without_paths(self) -> tuple[str, ...]:
+        """The names of the maps no path is demonstrated on, in map order (training does not use them)."""
+        used = {p.map for p in self.paths}
+        return tuple(name for name in self.maps if name not in used)
+
     def summary(self) -> str:
-        """One line, e.g. ``"12 maps (20x30 to 64x64, 3 channels), 40 paths, 812 moves"``."""
-        shapes = [a.shape[:2] for a in self.maps.values()]
+        """One line, e.g. ``"12 maps (20x30 to 64x64, 3 channels), 40 paths, 812 moves"``.
+
+        The maps counted and sized are those with paths; maps without paths are added as e.g.
+        ``"10 maps with paths (20x30 to 64x64, 3 channels) and 2 without, 40 paths, 812 moves"``.
+        """
+        without = set(self.maps_without_paths())
+        shapes = [a.shape[:2] for name, a in self.maps.items() if name not in without]
         inside = []
         if shapes:
             small = min(shapes, key=lambda s: (s[0] * s[1], s))
@@ -399,10 +409,12 @@ class Dataset:
             inside.append(size)
         inside.append(_plural(self.num_channels, "channel"))
         moves_total = sum(p.num_moves for p in self.paths)
-        return (
-            f"{_plural(len(self.maps), 'map')} ({', '.join(inside)}), "
-            f"{_plural(len(self.paths), 'path')}, {_plural(moves_total, 'move')}"
-        )
+        counted = _plural(len(self.maps) - len(without), "map")
+        if without:
+            counted += f" with paths ({', '.join(inside)}) and {len(without)} without"
+        else:
+            counted += f" ({', '.join(inside)})"
+        return f"{counted}, {_plural(len(self.paths), 'path')}, {_plural(moves_total, 'move')}"
 
     def __repr__(self) -> str:
         return f"Dataset({self.summary()}, connectivity={self.connectivity})"
