@@ -167,6 +167,89 @@ def test_rgb_base_is_shown_as_is(scene, figures):
     assert (start.get_xdata()[0], start.get_ydata()[0]) == (scene["likely"][0, 1], scene["likely"][0, 0])
 
 
+def _marker(ax, label):
+    line = _line(ax, label)
+    return int(line.get_ydata()[0]), int(line.get_xdata()[0])
+
+
+def test_goal_star_stays_at_the_goal_when_the_most_likely_path_falls_short(scene, figures):
+    demo = scene["demonstrated"]
+    short = np.array([demo[0], demo[0] + [1, 1], demo[0] + [2, 1]])  # starts right, ends short of the goal
+    assert tuple(short[-1]) != tuple(demo[-1])
+    figure = path_figure(scene["cost"], demonstrated=demo, likely=short, forecast=scene["forecast"])
+    figures.append(figure)
+    images, _ = _panels(figure)
+    for ax in images:  # cost and forecast panels
+        assert _marker(ax, "goal") == tuple(demo[-1]) and _line(ax, "goal").get_marker() == "*"
+        assert _marker(ax, "start") == tuple(demo[0])
+        end = _line(ax, "most likely path ends")
+        assert _marker(ax, "most likely path ends") == tuple(short[-1]) and end.get_marker() not in ("*", "o")
+    assert "most likely path ends" in [text.get_text() for text in images[0].get_legend().get_texts()]
+
+    # a forecast: no demonstrated path, the goal given
+    goal = (H - 1, W - 1)
+    figure = path_figure(scene["cost"], likely=short, forecast=scene["forecast"], start=tuple(short[0]), goal=goal)
+    figures.append(figure)
+    images, _ = _panels(figure)
+    assert _marker(images[0], "goal") == goal and _marker(images[0], "most likely path ends") == tuple(short[-1])
+    # a most likely path that reaches the goal has no end marker of its own
+    reached = np.array([[H - 3, W - 3], [H - 2, W - 2], [H - 1, W - 1]])
+    figure = path_figure(scene["cost"], likely=reached, start=(H - 3, W - 3), goal=goal)
+    figures.append(figure)
+    ax = _panels(figure)[0][0]
+    assert _marker(ax, "goal") == goal
+    assert "most likely path ends" not in [line.get_label() for line in ax.get_lines()]
+    # with no goal known, the most likely path's end is not called the goal
+    figure = path_figure(scene["cost"], likely=short)
+    figures.append(figure)
+    ax = _panels(figure)[0][0]
+    assert "goal" not in [line.get_label() for line in ax.get_lines()]
+    assert _marker(ax, "most likely path ends") == tuple(short[-1])
+
+
+def test_start_and_goal_must_agree_with_the_demonstrated_path(scene):
+    demo = scene["demonstrated"]
+    with pytest.raises(InputError, match=r"goal \(0, 0\) is not the demonstrated path's last cell"):
+        path_figure(scene["cost"], demonstrated=demo, goal=(0, 0))
+    with pytest.raises(InputError, match="start"):
+        path_figure(scene["cost"], likely=scene["likely"], start=(H, 0))
+    with pytest.raises(InputError, match="goal must be one"):
+        path_figure(scene["cost"], likely=scene["likely"], goal=(1, 2, 3))
+
+
+def _map_panel_image(figure):
+    images, _ = _panels(figure)
+    assert images[0].get_title() == "map"
+    return np.asarray(images[0].images[0].get_array())
+
+
+def test_rgb_maps_are_drawn_in_colour(scene, figures):
+    rng = np.random.default_rng(3)
+    image = rng.random((H, W, 3))
+    # an image file's channels (default names, values in [0, 1]): RGB, and RGBA drawn over white
+    figure = path_figure(scene["cost"], base=image, channel_names=["channel 0", "channel 1", "channel 2"])
+    figures.append(figure)
+    np.testing.assert_allclose(_map_panel_image(figure), image)
+    alpha = rng.random((H, W, 1))
+    figure = path_figure(scene["cost"], base=np.concatenate([image, alpha], axis=2))
+    figures.append(figure)
+    shown = _map_panel_image(figure)
+    assert shown.shape == (H, W, 3)
+    np.testing.assert_allclose(shown, image * alpha + 1 - alpha)
+    # channels named red, green, blue among others, in 0..255: those three, scaled
+    features = np.concatenate([np.zeros((H, W, 1)), 255 * image[..., ::-1]], axis=2)
+    figure = path_figure(scene["cost"], base=features, channel_names=["obstacle", "Blue", "Green", "Red"])
+    figures.append(figure)
+    np.testing.assert_allclose(_map_panel_image(figure), image)
+    assert len(_panels(figure)[1]) == 1  # no colour bar for a colour image
+    # features that are no image stay channel 0 in grey
+    for base, names in ((3 * image, None), (image, ["slope", "height", "wetness"])):
+        figure = path_figure(scene["cost"], base=base, channel_names=names)
+        figures.append(figure)
+        images, _ = _panels(figure)
+        assert np.asarray(images[0].images[0].get_array()).shape == (H, W)
+
+
 @pytest.mark.parametrize(
     "kwargs, name",
     [

@@ -30,6 +30,7 @@ __all__ = [
     "path_figure",
     "cost_maps_figure",
     "terrain_image",
+    "rgb_image",
     "nll_curve_figure",
     "draw_paths",
     "save_figure",
@@ -45,8 +46,12 @@ _COST_CMAP = "viridis"
 _FORECAST_CMAP = "cividis"
 _DEMONSTRATED = "white"
 _LIKELY = "#ff2d8a"  # magenta-pink: stands out on viridis and cividis
+_LIKELY_END = "most likely path ends"
 _SAMPLED = "#3df2ff"  # cyan
 _TRAIN, _HELD_OUT = "#1f5fd6", "#d62728"
+#: Channel names (compared without regard to case) that make a map's channels an image's colours.
+RGB_NAMES = ("red", "green", "blue")
+ALPHA_NAME = "alpha"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -90,8 +95,62 @@ def _cells(value: Any, shape: tuple[int, int], name: str) -> np.ndarray:
     return cells
 
 
+def _default_names(names: Sequence[str] | None, count: int) -> bool:
+    """Whether ``names`` are no names or deepirl's defaults ``"channel 0"``, ... (what a map without
+    ``channels.txt`` gets)."""
+    return names is None or list(names) == [f"channel {k}" for k in range(count)]
+
+
+def _unit(values: np.ndarray) -> np.ndarray:
+    """``values`` in ``[0, 1]``: as they are when there, divided by 255 when in ``[0, 255]``, else
+    stretched from their minimum to their maximum (0 when all equal)."""
+    low, high = float(values.min()), float(values.max())
+    if low >= 0.0 and high <= 1.0:
+        return values
+    if low >= 0.0 and high <= 255.0:
+        return values / 255.0
+    return (values - low) / (high - low) if high > low else np.zeros_like(values)
+
+
+def rgb_image(features: Any, channel_names: Sequence[str] | None = None) -> np.ndarray | None:
+    """The colour image ``float [H, W, 3]`` in ``[0, 1]`` that a map's features are, or None.
+
+    The rule, in order:
+
+    1. **Named colours**: channels named ``red``, ``green`` and ``blue`` (any case, anywhere among
+       the channels, beside any others such as ``obstacle``) are the image; their values are taken as
+       they are when in ``[0, 1]``, divided by 255 when in ``[0, 255]``, else stretched together from
+       their minimum to their maximum. A channel named ``alpha`` is its opacity.
+    2. **An image file's channels**: otherwise, 3 or 4 channels without names (or with deepirl's
+       defaults ``"channel 0"``, ..., which a map without ``channels.txt`` gets) whose values all lie
+       in ``[0, 1]`` are RGB or RGBA — what a PNG map reads as (its bands scaled to ``[0, 1]``).
+
+    An opacity is drawn over white, as an image viewer shows it. Any other map is not an image (None):
+    a figure shows its channel 0 in grey.
+    """
+    array = np.asarray(features, dtype=np.float64)
+    if array.ndim == 2:
+        array = array[..., None]
+    count = array.shape[2]
+    names = None if channel_names is None else [str(name).lower() for name in channel_names]
+    alpha = None
+    if names is not None and all(colour in names for colour in RGB_NAMES):
+        rgb = _unit(array[..., [names.index(colour) for colour in RGB_NAMES]])
+        if ALPHA_NAME in names:
+            alpha = _unit(array[..., names.index(ALPHA_NAME)])
+    elif count in (3, 4) and _default_names(channel_names, count) and array.min() >= 0.0 and array.max() <= 1.0:
+        rgb = array[..., :3]
+        alpha = array[..., 3] if count == 4 else None
+    else:
+        return None
+    if alpha is not None:
+        rgb = rgb * alpha[..., None] + (1.0 - alpha[..., None])
+    return rgb
+
+
 def _base_image(base: Any, shape: tuple[int, int], channel_names: Sequence[str] | None) -> tuple[np.ndarray, str, bool]:
-    """``(image, title, is_rgb)`` for the map panel: an RGB image, or channel 0 of features in grey."""
+    """``(image, title, is_rgb)`` for the map panel: a colour image (:func:`rgb_image`), or channel 0 of
+    features in grey."""
     try:
         array = np.asarray(base, dtype=np.float64)
     except (TypeError, ValueError) as error:
@@ -104,15 +163,12 @@ def _base_image(base: Any, shape: tuple[int, int], channel_names: Sequence[str] 
         raise InputError(f"base must cover the cost map's {tuple(shape)} cells, got shape {array.shape}")
     if not np.all(np.isfinite(array)):
         raise InputError("base holds non-finite values")
-    if array.shape[2] == 3 and channel_names is None and array.min() >= 0.0 and array.max() <= 1.0:
-        return array, "map", True
-    if channel_names is not None:
-        names = list(channel_names)
-        if len(names) != array.shape[2]:
-            raise InputError(f"channel_names must name all {array.shape[2]} channels of base, got {len(names)}")
-        title = str(names[0])
-    else:
-        title = "channel 0"
+    if channel_names is not None and len(list(channel_names)) != array.shape[2]:
+        raise InputError(f"channel_names must name all {array.shape[2]} channels of base, got {len(list(channel_names))}")
+    rgb = rgb_image(array, channel_names)
+    if rgb is not None:
+        return rgb, "map", True
+    title = "channel 0" if channel_names is None else str(list(channel_names)[0])
     return array[..., 0], title, False
 
 
@@ -139,14 +195,19 @@ def draw_paths(
     demonstrated: np.ndarray | None = None,
     likely: np.ndarray | None = None,
     samples: Sequence[np.ndarray] = (),
+    start: Sequence[int] | None = None,
+    goal: Sequence[int] | None = None,
 ) -> list[Line2D]:
     """Checked ``(row, col)`` paths on ``ax`` as lines through cell centres (``x = col``, ``y = row``).
 
     Sampled paths thin and translucent (underneath, one legend entry "sampled"), the demonstrated path
     solid white with a black outline, the most likely path dashed on top (so it shows where the two
-    coincide); the start (circle) and goal (star) of the demonstrated path — or of the most likely
-    one when none was demonstrated. Returns the lines, labelled "sampled" (first) / "_sampled" (the
-    rest), "demonstrated", "most likely", "start", "goal".
+    coincide). The start (circle) is ``start``, else the demonstrated path's first cell, else the most
+    likely path's; the goal (star) is ``goal``, else the demonstrated path's last cell — never the end
+    of the most likely path, which gets a marker of its own ("most likely path ends", a cross in its
+    colour) wherever it is not the goal: short of the goal, or with no goal known. Returns the lines,
+    labelled "sampled" (first) / "_sampled" (the rest), "demonstrated", "most likely", "start",
+    "goal", "most likely path ends".
     """
     lines: list[Line2D] = []
     for i, path in enumerate(samples):
@@ -161,13 +222,22 @@ def draw_paths(
         (line,) = ax.plot(likely[:, 1], likely[:, 0], color=_LIKELY, linewidth=2.0, linestyle="--",
                           label="most likely", zorder=4)
         lines.append(line)
-    ends = demonstrated if demonstrated is not None else likely
-    if ends is not None:
-        for cell, marker, size, label in ((ends[0], "o", 9, "start"), (ends[-1], "*", 15, "goal")):
+    if start is None:
+        start = demonstrated[0] if demonstrated is not None else None if likely is None else likely[0]
+    if goal is None and demonstrated is not None:
+        goal = demonstrated[-1]
+    for cell, marker, size, label in ((start, "o", 9, "start"), (goal, "*", 15, "goal")):
+        if cell is not None:
             (line,) = ax.plot([cell[1]], [cell[0]], linestyle="none", marker=marker, markersize=size,
                               markerfacecolor="white", markeredgecolor="black", markeredgewidth=1.2,
                               label=label, zorder=5)
             lines.append(line)
+    if likely is not None and (goal is None or tuple(likely[-1]) != tuple(goal)):
+        end = likely[-1]
+        (line,) = ax.plot([end[1]], [end[0]], linestyle="none", marker="X", markersize=10,
+                          markerfacecolor=_LIKELY, markeredgecolor="black", markeredgewidth=1.0,
+                          label=_LIKELY_END, zorder=6)
+        lines.append(line)
     return lines
 
 
@@ -185,28 +255,44 @@ def path_figure(
     title: str = "",
     base: Any = None,
     channel_names: Sequence[str] | None = None,
+    start: Any = None,
+    goal: Any = None,
 ) -> Figure:
     """A cost map ``[H, W]`` with paths on it, and optionally the map and the forecast beside it.
 
     Panels, left to right:
 
-    * **map** (only with ``base``): ``base`` as an RGB image ``[H, W, 3]`` in ``[0, 1]`` (e.g. from
-      :func:`terrain_image`), or features ``[H, W, C]`` of which channel 0 is shown in grey, titled
-      ``channel_names[0]`` ("channel 0" without names; with names, a 3-channel base counts as features);
-    * **cost**: the cost map with a colour bar "cost", and the paths — ``demonstrated`` (solid white;
-      start circle, goal star), ``likely`` (the most likely path, dashed) and ``samples`` (thin,
-      translucent) — with a legend;
+    * **map** (only with ``base``): in colour when :func:`rgb_image` finds an image in ``base`` (an RGB
+      image ``[H, W, 3]`` in ``[0, 1]`` such as :func:`terrain_image` gives; channels named red, green,
+      blue; an image file's 3 or 4 channels), titled "map"; else channel 0 of the features ``[H, W, C]``
+      in grey, titled ``channel_names[0]`` ("channel 0" without names);
+    * **cost**: the cost map with a colour bar "cost", and the paths — ``demonstrated`` (solid white),
+      ``likely`` (the most likely path, dashed) and ``samples`` (thin, translucent) — with the start
+      (circle) and the goal (star; ``goal``, else the demonstrated path's last cell) and, where the most
+      likely path ends elsewhere, its end (cross, "most likely path ends"), and a legend;
     * **forecast** (only with ``forecast``, expected visits ``[H, W]`` ≥ 0 as from
       :func:`~deepirl.navigation.planner.expected_visitation`): ``log10(visits / max)``, floored at
       ``log10(FORECAST_FLOOR)``, with colour bar "visits (log10, relative)" and the same paths.
 
-    Paths are int ``[n, 2]`` ``(row, col)`` cells on the map. ``title`` is the figure's title.
+    Paths are int ``[n, 2]`` ``(row, col)`` cells on the map; ``start`` and ``goal`` are ``(row, col)``
+    cells (a forecast's, when no path was demonstrated; with one, they must be its first and last
+    cells). ``title`` is the figure's title.
     """
     cost = _map2d(cost, "cost")
     shape = cost.shape
     demonstrated = None if demonstrated is None else _cells(demonstrated, shape, "demonstrated")
     likely = None if likely is None else _cells(likely, shape, "likely")
     samples = [_cells(s, shape, f"samples[{i}]") for i, s in enumerate(samples)]
+    ends = {}
+    for name, cell, index in (("start", start, 0), ("goal", goal, -1)):
+        if cell is None:
+            continue
+        if np.ndim(cell) != 1 or np.size(cell) != 2:
+            raise InputError(f"{name} must be one (row, col) cell, got {cell!r}")
+        ends[name] = tuple(_cells(np.reshape(cell, (1, 2)), shape, name)[0].tolist())
+        if demonstrated is not None and ends[name] != tuple(demonstrated[index].tolist()):
+            raise InputError(f"{name} {ends[name]} is not the demonstrated path's {'first' if index == 0 else 'last'} "
+                             f"cell {tuple(demonstrated[index].tolist())}")
     if base is not None:
         base_image, base_title, base_rgb = _base_image(base, shape, channel_names)
     elif channel_names is not None:
@@ -219,7 +305,7 @@ def path_figure(
     panels = 1 + (base is not None) + (forecast is not None)
     figure = _new_figure(panels)
     axes = list(figure.subplots(1, panels, squeeze=False)[0])
-    paths = {"demonstrated": demonstrated, "likely": likely, "samples": samples}
+    paths = {"demonstrated": demonstrated, "likely": likely, "samples": samples, **ends}
 
     if base is not None:
         ax = axes.pop(0)
