@@ -47,7 +47,7 @@ def towns():
 @pytest.fixture(scope="module")
 def fitted(towns):
     train, val = towns.dataset.split(0.25, seed=0)
-    config = NavigationConfig(epochs=20, batch=4)
+    config = NavigationConfig(epochs=20)
     return train, val, config, fit_navigation(train, val, config, progress=False)
 
 
@@ -75,7 +75,7 @@ def test_the_learned_cost_recovers_the_towns_cost(towns, fitted):
 @pytest.mark.slow
 def test_training_is_reproducible_and_stops_early(towns):
     train, val = towns.dataset.select_maps(list(towns.dataset.maps)[:6]).split(0.34, seed=1)
-    config = NavigationConfig(epochs=3, batch=2, seed=3)
+    config = NavigationConfig(epochs=3, seed=3)
     first, again = (fit_navigation(train, val, config, progress=False) for _ in range(2))
     assert [r["val_nll"] for r in first.history] == [r["val_nll"] for r in again.history]
     side_by_side = fit_navigation(train, val, dataclasses.replace(config, goal_solves="vmap"), progress=False)
@@ -85,7 +85,7 @@ def test_training_is_reproducible_and_stops_early(towns):
     other = fit_navigation(train, val, dataclasses.replace(config, seed=4), progress=False)
     assert other.history[0]["train_nll"] != first.history[0]["train_nll"]
     # A learning rate so large that the held-out NLL gets worse: patience stops the run.
-    wild = fit_navigation(train, val, NavigationConfig(epochs=12, batch=2, learning_rate=3.0, patience=2), progress=False)
+    wild = fit_navigation(train, val, NavigationConfig(epochs=12, learning_rate=3.0, patience=2), progress=False)
     assert wild.stopped_early and len(wild.history) < 12
     assert len(wild.history) - wild.best_epoch == 2
 
@@ -151,7 +151,7 @@ def test_bad_settings_and_data_are_refused():
 
 def test_an_interrupted_fit_resumes_to_the_same_result(towns, tmp_path):
     train, val = towns.dataset.select_maps(list(towns.dataset.maps)[:5]).split(0.4, seed=2)
-    config = NavigationConfig(epochs=4, batch=2)
+    config = NavigationConfig(epochs=4, batch=4)
     whole = fit_navigation(train, val, config, progress=False)
     directory = tmp_path / "checkpoint"
     fit_navigation(train, val, dataclasses.replace(config, epochs=2), progress=False, checkpoint_dir=directory)

@@ -17,6 +17,7 @@ from .errors import DeepIRLWarning as DeepIRLWarning
 from .errors import DivergedError as DivergedError
 from .errors import InputError as InputError
 from .errors import NotConvergedWarning as NotConvergedWarning
+from .errors import NotBetterThanConstantWarning as NotBetterThanConstantWarning
 from .maxent import maxent_gradient as maxent_gradient
 from .maxent import maxent_log_likelihood as maxent_log_likelihood
 from .mdp import TabularMDP as TabularMDP
@@ -41,7 +42,7 @@ __all__ = [
     "soft_value_iteration", "value_iteration", "state_visitation", "maxent_log_likelihood", "maxent_gradient",
     "ModelConfig", "OptimiserConfig", "TrainConfig", "fit", "select_configs", "fit_linear_maxent", "fit_gpirl", "fit_npbfirl",
     "expected_value_difference", "save_model", "load_model", "predict",
-    "InputError", "DivergedError", "DeepIRLWarning", "NotConvergedWarning",
+    "InputError", "DivergedError", "DeepIRLWarning", "NotConvergedWarning", "NotBetterThanConstantWarning",
 ]
 
 __version__ = "0.1.0"

@@ -9,11 +9,14 @@
 * :class:`DeepIRLWarning` — the category of every warning deepirl issues; filter it, or turn it into
   an error, with ``warnings.simplefilter("error", deepirl.DeepIRLWarning)``.
   :class:`NotConvergedWarning` — a solve stopped at its sweep cap before meeting its tolerance.
+  :class:`NotBetterThanConstantWarning` — a learned cost map is not better than the best constant
+  cost on the paths it is judged on: the user would do better without it.
 """
 
 from __future__ import annotations
 
-__all__ = ["DeepIRLError", "InputError", "DivergedError", "DeepIRLWarning", "NotConvergedWarning"]
+__all__ = ["DeepIRLError", "InputError", "DivergedError", "DeepIRLWarning", "NotConvergedWarning",
+           "NotBetterThanConstantWarning"]
 
 
 class DeepIRLError(Exception):
@@ -34,3 +37,7 @@ class DeepIRLWarning(UserWarning):
 
 class NotConvergedWarning(DeepIRLWarning, RuntimeWarning):
     """A fixed-point iteration or a fit's solves stopped at ``max_iter`` before reaching the tolerance."""
+
+
+class NotBetterThanConstantWarning(DeepIRLWarning):
+    """A learned cost map's NLL is not below the best constant cost's on the paths it is judged on."""

@@ -3,9 +3,12 @@
 Each map is padded (edge replication, :func:`deepirl.navigation.network.pad_map`) to its *bucket*,
 both sides rounded up to a multiple of ``bucket``, with a validity mask; its paths are grouped by
 goal, and each goal's paths summed into one pair of sparse count maps (:class:`GoalCounts`), since a
-goal's likelihood reads its paths only through them. A batch (:func:`batch_arrays`) holds maps of
-one bucket, padded to ``batch`` maps by repeating maps whose goals are left out and to a power-of-two
-number of goals (goals of weight 0): so one compiled step serves every batch of a bucket shape.
+goal's likelihood reads its paths only through them. A step takes a batch of *goals*, drawn across
+the maps of one bucket shape (:func:`goal_batches`): an epoch is one pass over every goal, so one map
+with 300 paths gets as many steps as 300 maps with one path each. A batch's arrays
+(:func:`goal_batch_arrays`) hold its goals, padded to a fixed count by inactive goals, and the
+distinct maps they lie on, padded to a power of two: so one compiled step serves every batch of a
+bucket shape and map count.
 """
 
 from __future__ import annotations
@@ -21,7 +24,8 @@ from .data import Dataset
 from .network import pad_map
 from .paths import path_counts
 
-__all__ = ["GoalCounts", "PreparedMap", "bucket_shape", "prepare_maps", "batch_indices", "batch_arrays"]
+__all__ = ["GoalCounts", "PreparedMap", "bucket_shape", "prepare_maps", "goal_batches", "goal_batch_arrays",
+           "count_goals", "count_paths"]
 
 
 @dataclass(frozen=True)
@@ -103,40 +107,75 @@ def prepare_maps(dataset: Dataset, bucket: int, *, with_paths_only: bool = True)
     return prepared
 
 
-def batch_indices(prepared: Sequence[PreparedMap], batch: int, rng: np.random.Generator | None) -> list[list[int]]:
-    """Indices of ``prepared`` in batches of at most ``batch`` maps of one bucket shape; shuffled with ``rng``."""
-    by_shape: dict[tuple[int, ...], list[int]] = {}
-    for index, item in enumerate(prepared):
-        by_shape.setdefault(item.valid.shape, []).append(index)
-    batches = []
-    for indices in by_shape.values():
+def goal_batches(prepared: Sequence[PreparedMap], goals_per_step: int,
+                 rng: np.random.Generator | None) -> list[list[tuple[int, int]]]:
+    """Every goal of ``prepared`` once, as ``(map index, goal index)``, in batches of at most
+    ``goals_per_step`` goals of one bucket shape, drawn across maps.
+
+    A bucket shape's goals are cut into ``ceil(n / goals_per_step)`` batches whose sizes differ by at
+    most one (so little padding is solved); with ``rng`` the goals are shuffled first and the batches'
+    order is shuffled too; without it they come in map order (evaluation).
+    """
+    by_shape: dict[tuple[int, ...], list[tuple[int, int]]] = {}
+    for m, item in enumerate(prepared):
+        by_shape.setdefault(item.valid.shape, []).extend((m, g) for g in range(len(item.goals)))
+    batches: list[list[tuple[int, int]]] = []
+    for refs in by_shape.values():
         if rng is not None:
-            indices = list(rng.permutation(indices))
-        batches += [indices[i:i + batch] for i in range(0, len(indices), batch)]
+            refs = [refs[i] for i in rng.permutation(len(refs))]
+        count = -(-len(refs) // goals_per_step)
+        bounds = np.linspace(0, len(refs), count + 1).round().astype(int)
+        batches += [refs[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
     if rng is not None:
         batches = [batches[i] for i in rng.permutation(len(batches))]
     return batches
 
 
-def batch_arrays(prepared: Sequence[PreparedMap], indices: Sequence[int], batch: int, dtype: Any) -> dict[str, np.ndarray]:
-    """The arrays of one step: ``batch`` maps (repeated to fill) and their goals, padded to a power of two."""
-    chosen = [prepared[i] for i in indices]
-    filled = (chosen * batch)[:batch] if len(chosen) < batch else chosen
-    goals = [(m, goal) for m, item in enumerate(chosen) for goal in item.goals]
-    count = 1 << max(0, math.ceil(math.log2(max(len(goals), 1))))
-    shape = chosen[0].valid.shape
+def _power_of_two(n: int) -> int:
+    return 1 << max(0, math.ceil(math.log2(max(n, 1))))
+
+
+def goal_batch_arrays(prepared: Sequence[PreparedMap], refs: Sequence[tuple[int, int]], goals_per_step: int,
+                      dtype: Any) -> dict[str, np.ndarray]:
+    """The arrays of one step over the goals ``refs`` (:func:`goal_batches`).
+
+    ``features [M, Hb, Wb, C]`` and ``valid [M, Hb, Wb]`` hold the distinct maps of the goals (the
+    network runs once per map, however many goals it has), ``M`` padded to a power of two by repeating
+    the first; ``goal_map [G]``, ``goal_cell [G, 2]``, ``left``/``entered [G, Hb, Wb]`` and ``active
+    [G]`` the goals, padded to ``G = goals_per_step`` by inactive goals (no counts, the first goal's
+    cell): so one compiled step serves every batch of a bucket shape and map count.
+    """
+    maps = list(dict.fromkeys(m for m, _ in refs))
+    slot = {m: k for k, m in enumerate(maps)}
+    slots = _power_of_two(len(maps))
+    filled = (maps * slots)[:slots]
+    shape = prepared[maps[0]].valid.shape
+    count = max(goals_per_step, len(refs))
     goal_map = np.zeros(count, np.int32)
     goal_cell = np.zeros((count, 2), np.int32)
     left = np.zeros((count, *shape), dtype)
     entered = np.zeros((count, *shape), dtype)
-    for g, (m, goal) in enumerate(goals):
-        goal_map[g], goal_cell[g] = m, goal.goal
-        left[g], entered[g] = goal.dense(shape, dtype)
-    first = goals[0][1].goal if goals else (0, 0)
-    goal_cell[len(goals):] = first  # padding goals: weight 0 (no counts), a valid cell of map 0
+    active = np.zeros(count, bool)
+    moves = 0
+    for k, (m, g) in enumerate(refs):
+        goal = prepared[m].goals[g]
+        goal_map[k], goal_cell[k], active[k] = slot[m], goal.goal, True
+        left[k], entered[k] = goal.dense(shape, dtype)
+        moves += goal.moves
+    goal_cell[len(refs):] = goal_cell[0]
     return {
-        "features": np.stack([item.features for item in filled]).astype(dtype),
-        "valid": np.stack([item.valid for item in filled]),
-        "goal_map": goal_map, "goal_cell": goal_cell, "left": left, "entered": entered,
-        "moves": np.asarray(sum(goal.moves for _, goal in goals), dtype),
+        "features": np.stack([prepared[m].features for m in filled]).astype(dtype),
+        "valid": np.stack([prepared[m].valid for m in filled]),
+        "goal_map": goal_map, "goal_cell": goal_cell, "left": left, "entered": entered, "active": active,
+        "moves": np.asarray(moves, dtype),
     }
+
+
+def count_goals(prepared: Sequence[PreparedMap]) -> int:
+    """The number of goals (solves) of one pass over ``prepared``."""
+    return sum(len(item.goals) for item in prepared)
+
+
+def count_paths(prepared: Sequence[PreparedMap]) -> int:
+    """The number of paths of ``prepared``."""
+    return sum(goal.paths for item in prepared for goal in item.goals)

@@ -245,6 +245,20 @@ def _check_name(name: Any, what: str) -> str:
     return name
 
 
+def _check_fraction(val_fraction: Any) -> float:
+    try:
+        fraction = float(val_fraction)
+    except (TypeError, ValueError):
+        raise InputError(f"val_fraction must be a number in [0, 1), got {val_fraction!r}") from None
+    if not (0.0 <= fraction < 1.0):
+        raise InputError(f"val_fraction must be in [0, 1), got {val_fraction!r}")
+    return fraction
+
+
+#: :meth:`Dataset.hold_out` holds out whole maps from this many maps with paths, paths below it.
+HOLD_OUT_MAPS_FROM = 5
+
+
 @dataclass(frozen=True, eq=False, repr=False)
 class Dataset:
     """Maps (features ``[H, W, C]``, the same C for all) and the paths demonstrated on them.
@@ -366,12 +380,7 @@ class Dataset:
         clipped), which needs at least two maps; ``val_fraction == 0`` gives ``(self, empty)``. The
         choice is drawn with ``numpy.random.default_rng(seed)``, so a seed gives the same split.
         """
-        try:
-            fraction = float(val_fraction)
-        except (TypeError, ValueError):
-            raise InputError(f"val_fraction must be a number in [0, 1), got {val_fraction!r}") from None
-        if not (0.0 <= fraction < 1.0):
-            raise InputError(f"val_fraction must be in [0, 1), got {val_fraction!r}")
+        fraction = _check_fraction(val_fraction)
         names = list(self.maps)
         if fraction == 0.0:
             return self, self.select_maps([])
@@ -390,6 +399,45 @@ class Dataset:
         """The names of the maps no path is demonstrated on, in map order (training does not use them)."""
         used = {p.map for p in self.paths}
         return tuple(name for name in self.maps if name not in used)
+
+    def split_paths(self, val_fraction: float, seed: int = 0) -> tuple[Dataset, Dataset]:
+        """``(train, val)``: ``val`` holds out a random ``val_fraction`` of the paths (at least one, and
+        at least one left to train on), each side keeping the maps its paths lie on; drawn with
+        ``numpy.random.default_rng(seed)``. For datasets of too few maps to hold whole maps out
+        (one scene with many walkers): held-out paths then share their maps with training paths."""
+        fraction = _check_fraction(val_fraction)
+        if fraction == 0.0:
+            return self, self.select_maps([])
+        if len(self.paths) < 2:
+            raise InputError(f"holding out paths needs at least 2 paths; this dataset has {len(self.paths)}")
+        num_val = min(max(int(round(fraction * len(self.paths))), 1), len(self.paths) - 1)
+        held = set(np.random.default_rng(seed).permutation(len(self.paths))[:num_val].tolist())
+        return self._with_paths([p for i, p in enumerate(self.paths) if i not in held]), \
+            self._with_paths([p for i, p in enumerate(self.paths) if i in held])
+
+    def _with_paths(self, paths: list[DemoPath]) -> Dataset:
+        names = list(dict.fromkeys(p.map for p in paths))
+        return Dataset(maps={n: self.maps[n] for n in names}, paths=tuple(paths), channels=self.channels,
+                       connectivity=self.connectivity, repairs=dict(self.repairs))
+
+    def hold_out(self, val_fraction: float, seed: int = 0) -> tuple[Dataset, Dataset, str]:
+        """``(train, val, unit)``: whole maps held out (``unit == "maps"``, :meth:`split`) when at least
+        :data:`HOLD_OUT_MAPS_FROM` maps have paths, else paths (``"paths"``, :meth:`split_paths`).
+
+        Why the threshold: a held-out map is one sample of a map's difficulty, so with fewer maps the
+        held-out NLL mostly measures which map was drawn (and a fraction of 0.2 cannot take a fifth
+        of 2-4 maps); held-out paths on the training maps still measure what model selection needs,
+        how well unseen walkers are predicted.
+        """
+        fraction = _check_fraction(val_fraction)
+        if fraction == 0.0:
+            return self, self.select_maps([]), "none"
+        with_paths = [name for name in self.maps if self.paths_on(name)]
+        if len(with_paths) >= HOLD_OUT_MAPS_FROM:
+            train, val = self.select_maps(with_paths).split(fraction, seed)
+            return train, val, "maps"
+        train, val = self.split_paths(fraction, seed)
+        return train, val, "paths"
 
     def summary(self) -> str:
         """One line, e.g. ``"12 maps (20x30 to 64x64, 3 channels), 40 paths, 812 moves"``.

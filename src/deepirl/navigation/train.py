@@ -24,10 +24,10 @@ import math
 import os
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import equinox as eqx
 import jax
@@ -35,17 +35,23 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..errors import DivergedError, InputError, NotConvergedWarning
+from ..errors import DivergedError, InputError, NotBetterThanConstantWarning, NotConvergedWarning
 from ..mdp import float_dtype
-from ..progress import StatusLine, duration, gauge, is_terminal
 from ..validation import check_int, check_real, set_frozen
 from .checkpoints import fit_fingerprint, read_fit_checkpoint, write_fit_checkpoint
 from .data import Dataset
 from .moves import check_connectivity
-from .batches import PreparedMap, batch_arrays, batch_indices, prepare_maps
+from .batches import PreparedMap, count_goals, count_paths, goal_batch_arrays, goal_batches, prepare_maps
 from .network import KINDS, CostNetwork, build_cost_network, channel_statistics, trainable, weight_decay
-from .planner import VALUE_STOPS, check_solution, goal_log_likelihood_and_status
+from .training_progress import TrainingProgress
+from .planner import VALUE_STOPS, LikelihoodStatus, check_solution, goal_log_likelihood_and_status
 
+#: Goals per step when ``NavigationConfig.batch`` is None.
+GOALS_PER_STEP = 16
+#: The default learning-rate warmup: this many epochs' steps, within [MIN_WARMUP_STEPS, MAX_WARMUP_STEPS].
+WARMUP_EPOCHS = 2.0
+MIN_WARMUP_STEPS = 10
+MAX_WARMUP_STEPS = 200
 #: How a batch's goal solves run (:attr:`NavigationConfig.goal_solves`).
 GOAL_SOLVES = ("auto", "vmap", "map")
 
@@ -63,8 +69,12 @@ class NavigationConfig:
       ``linear``; ``hidden`` its hidden widths.
     * ``connectivity`` — 8 or 4 neighbouring cells per move; ``discount`` — gamma of the soft values
       (1 is allowed: divergence is then an error, :class:`~deepirl.DivergedError`).
-    * ``epochs``, ``batch`` (maps per step), ``optimiser`` (an optax name), ``learning_rate``,
-      ``weight_decay`` (lambda of the prior ``lambda/2 |w|^2``, added to the NLL per move).
+    * ``epochs`` (passes over the training paths), ``batch`` (goals per step, drawn across maps; the
+      paths that share a goal share one solve; None: :data:`GOALS_PER_STEP`, or every goal when there
+      are fewer), ``optimiser`` (an optax name), ``learning_rate``, ``warmup`` (steps over which the
+      learning rate rises linearly to ``learning_rate``; None: :data:`WARMUP_EPOCHS` epochs' steps, at
+      least :data:`MIN_WARMUP_STEPS` and at most :data:`MAX_WARMUP_STEPS`), ``weight_decay`` (lambda
+      of the prior ``lambda/2 |w|^2``, added to the NLL per move).
     * ``patience`` — epochs without a better held-out NLL before training stops (0: never stop early).
     * ``bucket`` — map sides are padded up to a multiple of it (fewer compilations; more padding).
     * ``tol``, ``max_iter`` — the soft value iteration's stopping rule (nats) and sweep cap;
@@ -90,9 +100,10 @@ class NavigationConfig:
     connectivity: int = 8
     discount: float = 0.99
     epochs: int = 40
-    batch: int = 8
+    batch: int | None = None
     optimiser: str = "adam"
     learning_rate: float = 0.01
+    warmup: int | None = None
     weight_decay: float = 1e-4
     patience: int = 6
     bucket: int = 16
@@ -110,7 +121,10 @@ class NavigationConfig:
         set_frozen(self, "hidden", tuple(check_int("hidden width", width, 1) for width in self.hidden))
         set_frozen(self, "connectivity", check_connectivity(self.connectivity))
         set_frozen(self, "discount", check_real("discount", self.discount, 0.0, 1.0, open_low=True))
-        for name, minimum in (("epochs", 1), ("batch", 1), ("patience", 0), ("bucket", 1), ("max_iter", 1), ("seed", 0)):
+        for name in ("batch", "warmup"):
+            if getattr(self, name) is not None:
+                set_frozen(self, name, check_int(name, getattr(self, name), 1 if name == "batch" else 0))
+        for name, minimum in (("epochs", 1), ("patience", 0), ("bucket", 1), ("max_iter", 1), ("seed", 0)):
             set_frozen(self, name, check_int(name, getattr(self, name), minimum))
         set_frozen(self, "learning_rate", check_real("learning_rate", self.learning_rate, 0.0, math.inf, open_low=True))
         set_frozen(self, "weight_decay", check_real("weight_decay", self.weight_decay, 0.0, math.inf))
@@ -124,6 +138,16 @@ class NavigationConfig:
             raise InputError(f"goal_solves must be one of {', '.join(GOAL_SOLVES)}, got {self.goal_solves!r}")
         if not callable(getattr(optax, self.optimiser, None)):
             raise InputError(f"optimiser must name an optax optimiser (adam, adagrad, sgd, ...), got {self.optimiser!r}")
+
+    def goals_per_step(self, goals: int) -> int:
+        """The goals of one step for a pass over ``goals`` goals: ``batch``, or the default."""
+        return self.batch if self.batch is not None else max(1, min(GOALS_PER_STEP, goals))
+
+    def warmup_steps(self, steps_per_epoch: int) -> int:
+        """The learning-rate warmup in steps: ``warmup``, or the default for this many steps an epoch."""
+        if self.warmup is not None:
+            return self.warmup
+        return int(min(MAX_WARMUP_STEPS, max(MIN_WARMUP_STEPS, round(WARMUP_EPOCHS * steps_per_epoch))))
 
     def goal_solve_mode(self) -> str:
         """``vmap`` or ``map``: :attr:`goal_solves` with ``auto`` resolved for the default backend."""
@@ -140,17 +164,31 @@ class NavigationConfig:
 # --- the objective ----------------------------------------------------------------------------------------
 
 
+def _skipped_goal(reward: jax.Array) -> tuple[jax.Array, LikelihoodStatus]:
+    """What an inactive (padding) goal contributes: nothing, and a solve that needed no sweep."""
+    return jnp.zeros((), reward.dtype), LikelihoodStatus(jnp.asarray(True), jnp.asarray(False), jnp.asarray(0, jnp.int32))
+
+
 def _batch_log_likelihood(network: CostNetwork, arrays: dict[str, jax.Array], settings: dict[str, Any], mode: str):
-    """Summed log-likelihood of a batch's paths and the solves' status (one solve per goal, side by
-    side under ``vmap`` or one after another under ``lax.map``: :attr:`NavigationConfig.goal_solves`)."""
-    reward = -network(arrays["features"], arrays["valid"])
-    goals = (reward[arrays["goal_map"]], arrays["valid"][arrays["goal_map"]], arrays["goal_cell"],
-             arrays["left"], arrays["entered"])
+    """Summed log-likelihood of a batch's goals and the solves' status: the network runs once per map
+    slot, then one solve per goal, side by side under ``vmap`` or one after another under ``lax.map``
+    (:attr:`NavigationConfig.goal_solves`), where an inactive padding goal costs no solve."""
+    rewards = -network(arrays["features"], arrays["valid"])
+    goals = (arrays["goal_map"], arrays["goal_cell"], arrays["left"], arrays["entered"], arrays["active"])
 
-    def solve(r, v, g, left, entered):
-        return goal_log_likelihood_and_status(r, v, g, left, entered, **settings)
+    def solve(m, g, left, entered, active):
+        reward, valid = rewards[m], arrays["valid"][m]
+        ll, status = goal_log_likelihood_and_status(reward, valid, g, left, entered, **settings)
+        return jnp.where(active, ll, 0.0), status
 
-    ll, status = jax.vmap(solve)(*goals) if mode == "vmap" else jax.lax.map(lambda args: solve(*args), goals)
+    if mode == "vmap":
+        ll, status = jax.vmap(solve)(*goals)
+    else:
+        def one(args):
+            active = args[-1]
+            return jax.lax.cond(active, lambda: solve(*args), lambda: _skipped_goal(rewards))
+
+        ll, status = jax.lax.map(one, goals)
     return jnp.sum(ll), status
 
 
@@ -163,9 +201,9 @@ def _objective(params, static, arrays, settings, mode, decay):
 
 @eqx.filter_jit
 def train_step(params, static, opt_state, arrays, optimiser, settings, mode, decay):
-    """One optimiser step on a batch (:func:`batch_arrays`): ``(params, opt_state, NLL per move, the
-    solves' status)``. ``mode`` is :meth:`NavigationConfig.goal_solve_mode`, ``decay`` the weight decay;
-    one compiled program per bucket shape and goal count."""
+    """One optimiser step on a batch of goals (:func:`goal_batch_arrays`): ``(params, opt_state, NLL
+    per move, the solves' status)``. ``mode`` is :meth:`NavigationConfig.goal_solve_mode`, ``decay``
+    the weight decay; one compiled program per bucket shape, goal count and map count."""
     (_, (nll, status)), grads = jax.value_and_grad(_objective, has_aux=True)(params, static, arrays, settings, mode, decay)
     updates, opt_state = optimiser.update(grads, opt_state, params)
     return eqx.apply_updates(params, updates), opt_state, nll, status
@@ -176,21 +214,38 @@ def _evaluate_batch(network, arrays, settings, mode):
     return _batch_log_likelihood(network, arrays, settings, mode)
 
 
+class SolveTally(NamedTuple):
+    """How a pass's solves ended: ``solves`` run, ``capped`` at ``max_iter`` before their tolerance."""
+
+    solves: int
+    capped: int
+
+
+def _tally(status: LikelihoodStatus, active: np.ndarray, where: str) -> SolveTally:
+    check_solution(np.asarray(status.converged)[active], np.asarray(status.diverged)[active], where)
+    return SolveTally(int(active.sum()), int((~np.asarray(status.converged)[active]).sum()))
+
+
 def negative_log_likelihood(
     network: Any, prepared: Sequence[PreparedMap], config: NavigationConfig, *, batch: int | None = None,
-) -> tuple[float, int, bool]:
+    tally: bool = False,
+) -> tuple[float, int, bool] | tuple[float, int, SolveTally]:
     """``(NLL per move, moves, converged)`` of the paths of ``prepared`` under ``network`` (a cost
-    network or :class:`ConstantCost`)."""
+    network or :class:`ConstantCost`); with ``tally=True`` the last is the :class:`SolveTally`.
+    Solves that diverge raise :class:`~deepirl.DivergedError`."""
     settings = config.solver_settings()
     dtype = float_dtype()
-    total, moves, converged = 0.0, 0, True
-    for indices in batch_indices(prepared, batch or config.batch, None):
-        arrays = batch_arrays(prepared, indices, batch or config.batch, dtype)
+    size = batch or config.goals_per_step(count_goals(prepared))
+    total, moves, solves, capped = 0.0, 0, 0, 0
+    for refs in goal_batches(prepared, size, None):
+        arrays = goal_batch_arrays(prepared, refs, size, dtype)
         ll, status = _evaluate_batch(network, arrays, settings, config.goal_solve_mode())
-        converged &= check_solution(status.converged, status.diverged)
+        counted = _tally(status, arrays["active"], "a held-out solve")
+        solves, capped = solves + counted.solves, capped + counted.capped
         total += float(ll)
         moves += int(arrays["moves"])
-    return (-total / max(moves, 1), moves, converged)
+    nll = -total / max(moves, 1)
+    return (nll, moves, SolveTally(solves, capped)) if tally else (nll, moves, capped == 0)
 
 
 class ConstantCost(eqx.Module):
@@ -216,20 +271,30 @@ def _search_sample(prepared: Sequence[PreparedMap], max_paths: int, seed: int) -
 
 
 def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig, *, low: float = 0.05,
-                       high: float = 100.0, evaluations: int = 16, max_paths: int = 128) -> tuple[float, float]:
+                       high: float = 100.0, evaluations: int = 16, max_paths: int = 128,
+                       on_evaluation: Callable[[int, int, float | None], None] | None = None) -> tuple[float, float]:
     """``(c, NLL per move)``: the constant cost of least NLL on ``prepared``'s paths, and its NLL on all
     of them. Golden-section search over ``log c`` in ``[low, high]`` (the NLL of a constant cost is
     smooth in ``c``; 16 evaluations locate it to about 2 % of ``c``), on whole maps holding at least
     ``max_paths`` paths (drawn by ``config.seed``) — one constant is well determined by a hundred
-    paths, and the search then costs a fraction of an epoch on large datasets."""
+    paths, and the search then costs a fraction of an epoch on large datasets. ``on_evaluation(k, n,
+    best cost so far)`` is called after each evaluation (the progress line)."""
     sample = _search_sample(prepared, max_paths, config.seed)
+    total = evaluations + (0 if len(sample) == len(prepared) else 1)
+    done = {"count": 0, "best": (math.inf, None)}
 
     def nll(log_cost: float, maps: Sequence[PreparedMap] = sample) -> float:
         cost = ConstantCost(jnp.asarray(math.exp(log_cost), float_dtype()))
         try:
-            return negative_log_likelihood(cost, maps, config)[0]
+            value = negative_log_likelihood(cost, maps, config)[0]
         except DivergedError:  # discount 1 and a cost below the moves' entropy: no finite likelihood
-            return math.inf
+            value = math.inf
+        done["count"] += 1
+        if value < done["best"][0]:
+            done["best"] = (value, math.exp(log_cost))
+        if on_evaluation is not None:
+            on_evaluation(done["count"], total, done["best"][1])
+        return value
 
     ratio = (math.sqrt(5) - 1) / 2
     a, b = math.log(low), math.log(high)
@@ -253,11 +318,17 @@ def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig
 
 @dataclass(frozen=True)
 class NavigationResult:
-    """What :func:`fit_navigation` returns: the network of the best held-out epoch and its record."""
+    """What :func:`fit_navigation` returns: the network of the best held-out epoch and its record.
+
+    ``returned_nll`` is the returned network's NLL per move on the held-out paths (on the training
+    paths when there are none), ``constant_nll`` the best constant cost's on the same paths, and
+    ``beats_constant`` whether the first is below the second: a fit that is not is flagged
+    (:class:`~deepirl.NotBetterThanConstantWarning`), since a user would do better with no learning.
+    """
 
     network: CostNetwork
     config: NavigationConfig
-    history: list[dict[str, float]]  #: per epoch: train_nll, val_nll (per move), seconds
+    history: list[dict[str, float]]  #: per epoch: train_nll, val_nll (per move), seconds, solves, capped
     best_epoch: int  #: 1-based; the returned network's epoch
     stopped_early: bool
     converged: bool  #: every value and adjoint solve met its tolerance
@@ -267,33 +338,14 @@ class NavigationResult:
     train_moves: int
     val_moves: int
     seconds: float
-
-
-class _EpochProgress:
-    """The fit's bar: redrawn in place on a terminal; forced on (``enabled=True``) off a terminal, one
-    flushed line per epoch; None shows it on a terminal only, as :class:`deepirl.progress.FitProgress`."""
-
-    def __init__(self, total: int, enabled: bool | None):
-        self.total, self.line, self.start = total, StatusLine(), time.perf_counter()
-        self.enabled = is_terminal(self.line.stream) if enabled is None else enabled
-        self.terminal = is_terminal(self.line.stream)
-
-    def update(self, epoch: int, step: int, steps: int, train_nll: float, val_nll: float | None, *,
-               final: bool = False) -> None:
-        if not self.enabled:
-            return
-        seconds = time.perf_counter() - self.start
-        held_out = "" if val_nll is None else f"  val NLL {val_nll:.4f}"
-        text = (f"{gauge(epoch, self.total)} epoch {epoch}/{self.total} step {step}/{steps}  "
-                f"train NLL {train_nll:.4f}{held_out}  {duration(seconds)}")
-        if self.terminal:
-            self.line.redraw(text)
-        elif final:  # a log gets one line per epoch, with its held-out NLL
-            self.line.print(text)
-
-    def close(self) -> None:
-        if self.enabled and self.terminal:
-            self.line.end()
+    goals_per_step: int = 0
+    steps_per_epoch: int = 0
+    warmup_steps: int = 0
+    returned_nll: float = math.nan
+    constant_nll: float = math.nan
+    judged_on: str = "held-out"  #: which paths returned_nll and constant_nll are measured on
+    beats_constant: bool = True
+    problems: tuple[str, ...] = ()  #: what went wrong, each with what to change (also warned)
 
 
 def initial_network(train: list[PreparedMap], config: NavigationConfig, num_channels: int, cost: float) -> CostNetwork:
@@ -306,6 +358,52 @@ def initial_network(train: list[PreparedMap], config: NavigationConfig, num_chan
     return eqx.tree_at(lambda net: net.biases[-1], network, jnp.full_like(network.biases[-1], bias))
 
 
+def make_optimiser(config: NavigationConfig, warmup_steps: int) -> optax.GradientTransformation:
+    """``config.optimiser`` at ``config.learning_rate``, reached linearly over the first ``warmup_steps``
+    steps (step k of the warmup uses ``lr (k + 1) / warmup_steps``).
+
+    Why a warmup: Adam's first steps move every weight by about the learning rate whatever the
+    gradient's scale, and from the best constant cost (where the fit starts) that first move alone
+    sent a one-map dataset's training NLL from 1.13 to 4.6 nats per move.
+    """
+    rate = config.learning_rate
+    schedule = rate if warmup_steps <= 1 else (lambda step: rate * jnp.minimum(1.0, (step + 1) / warmup_steps))
+    return getattr(optax, config.optimiser)(schedule)
+
+
+def _step_shape(arrays: dict[str, np.ndarray]) -> tuple[int, ...]:
+    """What the compiled step depends on: map slots, goals and the bucket's sides."""
+    return (*arrays["features"].shape[:3], arrays["left"].shape[0])
+
+
+def _capped_problem(history: Sequence[dict[str, Any]], config: NavigationConfig) -> str | None:
+    capped = sum(record.get("capped", 0) + record.get("val_capped", 0) for record in history)
+    if not capped:
+        return None
+    solves = sum(record.get("solves", 0) + record.get("val_solves", 0) for record in history)
+    epochs = [record["epoch"] for record in history if record.get("capped", 0) + record.get("val_capped", 0)]
+    where = f"epoch {epochs[0]}" if len(epochs) == 1 else f"{len(epochs)} epochs ({epochs[0]} to {epochs[-1]})"
+    return (f"{capped} of {solves} goal-conditioned solves in {where} stopped at max_iter = {config.max_iter} sweeps "
+            f"before meeting their tolerance, so their likelihoods and gradients are inexact: raise --max-iter "
+            f"(max_iter), or lower --discount (discount = {config.discount}: far cells converge at rate discount)")
+
+
+def _worse_problem(returned: float, constant: float, judged_on: str, history: Sequence[dict[str, Any]],
+                   constant_train: float, capped: bool) -> str:
+    causes = []
+    peak = max(record["train_nll"] for record in history)
+    if peak > constant_train + max(0.25, 0.25 * constant_train):
+        causes.append(f"the training NLL rose to {peak:.3f} against the constant's {constant_train:.3f}: lower --lr "
+                      "(learning_rate) or lengthen --warmup")
+    if capped:
+        causes.append("solves stopped at max_iter (above)")
+    if not causes:
+        causes.append("too few paths for this network, or features that do not explain the paths: try --model "
+                      "linear or a larger --weight-decay, more epochs or --patience, or --select")
+    return (f"the returned cost network is not better than the best constant cost on the {judged_on} paths "
+            f"(NLL per move {returned:.4f} against {constant:.4f}); " + "; ".join(causes))
+
+
 def fit_navigation(
     train: Dataset,
     validation: Dataset | None = None,
@@ -314,11 +412,14 @@ def fit_navigation(
     progress: bool | None = None,
     checkpoint_dir: str | os.PathLike | None = None,
 ) -> NavigationResult:
-    """Learn a cost network from ``train``'s paths; ``validation``'s (whole maps held out) drive early
+    """Learn a cost network from ``train``'s paths; ``validation``'s (held-out maps or paths) drive early
     stopping and the choice of the returned epoch. Without ``validation`` the last epoch is returned.
 
-    Reproducible from ``config.seed``. Solves that hit ``max_iter`` issue one
-    :class:`~deepirl.NotConvergedWarning`; diverging solves raise :class:`~deepirl.DivergedError`.
+    A step takes :meth:`NavigationConfig.goals_per_step` goals drawn across the training maps, and an
+    epoch is one pass over every goal (so over every path). Reproducible from ``config.seed``. Solves
+    that hit ``max_iter`` issue one :class:`~deepirl.NotConvergedWarning` naming how many and what to
+    change; diverging solves raise :class:`~deepirl.DivergedError`; a returned network that is not
+    better than the best constant cost issues :class:`~deepirl.NotBetterThanConstantWarning`.
     With ``checkpoint_dir`` the fit saves its state after every epoch and, started again on the same
     data and settings, resumes from there (:mod:`deepirl.navigation.checkpoints`); the result is the
     one an uninterrupted fit gives.
@@ -338,17 +439,21 @@ def fit_navigation(
     if validation is not None and not val_maps:
         raise InputError("the validation data has no paths")
 
-    constant, constant_train = best_constant_cost(train_maps, config)
+    bar = TrainingProgress(config.epochs, progress)
+    constant, constant_train = best_constant_cost(train_maps, config, on_evaluation=bar.constant_search)
     initial = constant if config.initial_cost is None else config.initial_cost
     network = initial_network(train_maps, config, train.num_channels, initial)
     params, static = eqx.partition(network, trainable(network))
-    optimiser = getattr(optax, config.optimiser)(config.learning_rate)
+    goals_per_step = config.goals_per_step(count_goals(train_maps))
+    steps_per_epoch = len(goal_batches(train_maps, goals_per_step, None))
+    warmup = config.warmup_steps(steps_per_epoch)
+    optimiser = make_optimiser(config, warmup)
     opt_state = optimiser.init(params)
     settings = config.solver_settings()
     dtype = float_dtype()
     rng = np.random.default_rng(config.seed)
 
-    history: list[dict[str, float]] = []
+    history: list[dict[str, Any]] = []
     best = (math.inf, 0, params)
     converged, stopped_early, first_epoch = True, False, 1
     directory = None if checkpoint_dir is None else Path(checkpoint_dir)
@@ -361,52 +466,76 @@ def fit_navigation(
             best = (math.inf if record["best_score"] is None else record["best_score"], record["best_epoch"], best_params)
             rng.bit_generator.state = record["rng"]
             first_epoch = len(history) + 1
-    bar = _EpochProgress(config.epochs, progress)
+    compiled: set[tuple[int, ...]] = set()
     for epoch in range(first_epoch, config.epochs + 1):
         if stopped_early:
             break
         epoch_started = time.perf_counter()
-        batches = batch_indices(train_maps, config.batch, rng)
-        total, moves = 0.0, 0
-        for step, indices in enumerate(batches, start=1):
-            arrays = batch_arrays(train_maps, indices, config.batch, dtype)
+        batches = goal_batches(train_maps, goals_per_step, rng)
+        total, moves, solves, capped = 0.0, 0, 0, 0
+        for step, refs in enumerate(batches, start=1):
+            arrays = goal_batch_arrays(train_maps, refs, goals_per_step, dtype)
+            shape = _step_shape(arrays)
+            if shape not in compiled:
+                compiled.add(shape)
+                bar.compiling(epoch, f"the training step for {shape[1]}x{shape[2]} maps ({shape[0]} maps, {shape[3]} goals)")
             params, opt_state, nll, status = train_step(params, static, opt_state, arrays, optimiser, settings,
                                                          config.goal_solve_mode(), config.weight_decay)
-            converged &= check_solution(status.converged, status.diverged, f"epoch {epoch}'s value solve")
+            counted = _tally(status, arrays["active"], f"epoch {epoch}'s value solve")
+            solves, capped = solves + counted.solves, capped + counted.capped
             total += float(nll) * float(arrays["moves"])
             moves += int(arrays["moves"])
-            bar.update(epoch, step, len(batches), total / max(moves, 1), history[-1]["val_nll"] if history and val_maps else None)
+            bar.step(epoch, step, len(batches), total / max(moves, 1), history[-1].get("val_nll") if history else None,
+                     epoch_started)
+        converged &= capped == 0
         current = eqx.combine(params, static)
-        record = {"epoch": epoch, "train_nll": total / max(moves, 1)}
+        record: dict[str, Any] = {"epoch": epoch, "train_nll": total / max(moves, 1), "solves": solves, "capped": capped}
         if val_maps:
-            val_nll, _, val_converged = negative_log_likelihood(current, val_maps, config)
-            converged &= val_converged
-            record["val_nll"] = val_nll
+            if epoch == first_epoch:
+                bar.compiling(epoch, "the held-out evaluation")
+            val_nll, _, val_tally = negative_log_likelihood(current, val_maps, config, tally=True)
+            converged &= val_tally.capped == 0
+            record.update(val_nll=val_nll, val_solves=val_tally.solves, val_capped=val_tally.capped)
         record["seconds"] = time.perf_counter() - epoch_started
         history.append(record)
-        bar.update(epoch, len(batches), len(batches), record["train_nll"], record.get("val_nll"), final=True)
         score = record.get("val_nll", record["train_nll"]) if val_maps else -epoch  # no held-out data: the last epoch
         if score < best[0]:
             best = (score, epoch, params)
         elif config.patience and val_maps and epoch - best[1] >= config.patience:
             stopped_early = True
+        bar.epoch(epoch, record["train_nll"], record.get("val_nll"), record["seconds"], best[1])
         if directory is not None:
             write_fit_checkpoint(directory, (params, opt_state, best[2]), {
                 "fingerprint": fingerprint, "history": history, "converged": converged, "stopped_early": stopped_early,
                 "best_score": best[0], "best_epoch": best[1], "rng": rng.bit_generator.state,
             })
-    bar.close()
 
-    constant_val = (negative_log_likelihood(ConstantCost(jnp.asarray(constant, dtype)), val_maps, config)[0]
-                    if val_maps else None)
+    returned = eqx.combine(best[2], static)
+    constant_model = ConstantCost(jnp.asarray(constant, dtype))
+    constant_val = negative_log_likelihood(constant_model, val_maps, config)[0] if val_maps else None
+    if val_maps:
+        judged_on, returned_nll, constant_nll = "held-out", history[best[1] - 1]["val_nll"], constant_val
+    else:  # the running mean of an epoch mixes parameters; the returned network is measured once, exactly
+        judged_on, constant_nll = "training", constant_train
+        returned_nll = negative_log_likelihood(returned, train_maps, config)[0]
+    beats = returned_nll < constant_nll
+    problems = [p for p in (_capped_problem(history, config),) if p]
+    if not beats:
+        problems.append(_worse_problem(returned_nll, constant_nll, judged_on, history, constant_train, not converged))
+    stop = (f"stopped after epoch {len(history)}: no better held-out NLL for {config.patience} epochs; "
+            if stopped_early else "")
+    bar.close(f"{stop}returning epoch {best[1]}: {judged_on} NLL/move {returned_nll:.4f} "
+              f"(best constant cost {constant:.3g}: {constant_nll:.4f})")
     if not converged:
-        warnings.warn(
-            f"some goal-conditioned solves stopped at max_iter = {config.max_iter} sweeps before meeting their "
-            "tolerance; raise --max-iter or lower --discount", NotConvergedWarning, stacklevel=2)
+        warnings.warn(problems[0], NotConvergedWarning, stacklevel=2)
+    if not beats:
+        warnings.warn(problems[-1], NotBetterThanConstantWarning, stacklevel=2)
     return NavigationResult(
-        network=eqx.combine(best[2], static), config=config, history=history, best_epoch=best[1],
+        network=returned, config=config, history=history, best_epoch=best[1],
         stopped_early=stopped_early, converged=converged, constant_cost=constant,
         constant_train_nll=constant_train, constant_val_nll=constant_val,
         train_moves=sum(item.moves for item in train_maps), val_moves=sum(item.moves for item in val_maps),
-        seconds=time.perf_counter() - started,
+        seconds=time.perf_counter() - started, goals_per_step=goals_per_step, steps_per_epoch=steps_per_epoch,
+        warmup_steps=warmup, returned_nll=returned_nll, constant_nll=constant_nll, judged_on=judged_on,
+        beats_constant=beats, problems=tuple(problems),
     )
