@@ -36,6 +36,7 @@ def add_parser(subparsers: Any) -> None:
                      "sampled paths, beside the best constant cost")
     own.add_argument("--fill-gaps", action="store_true", help="as deepirl train --fill-gaps")
     own.add_argument("--drop-repeats", action="store_true", help="as deepirl train --drop-repeats")
+    own.add_argument("--cell", type=int, default=None, metavar="PIXELS", help="as deepirl train --cell")
     parser.set_defaults(run=run)
 
 

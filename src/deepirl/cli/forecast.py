@@ -32,6 +32,9 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--goal", required=True, type=int, nargs=2, metavar=("ROW", "COL"), help="goal cell")
     parser.add_argument("--out", required=True, type=Path, help="the picture to write (e.g. F.png)")
     parser.add_argument("--npy", type=Path, default=None, help="also write the forecast distribution [H, W] here")
+    parser.add_argument("--cell", type=int, default=None, metavar="PIXELS",
+                        help="pool the map's pixels into cells of PIXELS x PIXELS, as deepirl train --cell (default: the map's "
+                        "NAME.transform.json cell, else 1); --start and --goal are cells of that grid")
     parser.set_defaults(run=run)
 
 
@@ -56,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     if not is_navigation_model(args.model):
         raise InputError(f"{args.model} is not a cost model of deepirl train --data")
     network, metadata, config = load_navigation_model(args.model)
-    features = load_map(args.map)
+    features = load_map(args.map, args.cell)
     cost = np.asarray(network(features))
     start = _check_cell(args.start, cost.shape, "start")
     goal = _check_cell(args.goal, cost.shape, "goal")

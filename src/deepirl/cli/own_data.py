@@ -72,6 +72,9 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--fill-gaps", action="store_true",
                        help="fill a jump between non-neighbouring cells of a path with the straight line between them")
     group.add_argument("--drop-repeats", action="store_true", help="drop repeated cells of a path (no move) instead of refusing them")
+    group.add_argument("--cell", type=int, default=None, metavar="PIXELS",
+                       help="pool each map's pixels into grid cells of PIXELS x PIXELS pixels, the mean per band (default: "
+                       "a map's maps/NAME.transform.json cell, else 1); paths.csv's points are pixels of the map files")
 
 
 def _navigation_config(args: argparse.Namespace) -> Any:
@@ -102,7 +105,8 @@ def _check_no_benchmark_options(args: argparse.Namespace) -> None:
 def _load(args: argparse.Namespace, directory: Path) -> Any:
     from ..navigation.datadir import load_dataset
 
-    return load_dataset(directory, connectivity=args.connectivity, fill_gaps=args.fill_gaps, drop_repeats=args.drop_repeats)
+    return load_dataset(directory, connectivity=args.connectivity, fill_gaps=args.fill_gaps, drop_repeats=args.drop_repeats,
+                        cell=args.cell)
 
 
 def _repairs_note(dataset: Any, where: Path) -> str | None:
@@ -214,6 +218,7 @@ def train_on_data(args: argparse.Namespace) -> int:
     run_config = {
         "format": "deepirl-run", "data": str(args.data), "val": None if args.val is None else str(args.val), "val_fraction": args.val_fraction,
         "fill_gaps": args.fill_gaps, "drop_repeats": args.drop_repeats, "navigation": dataclasses.asdict(config),
+        "cell": args.cell,
     }
     run_config = json_ready(run_config)
     state = _prepare_out(args.out, run_config, args.overwrite)
@@ -307,7 +312,7 @@ def predict_map(args: argparse.Namespace) -> int:
     if not is_navigation_model(args.model):
         raise InputError(f"--map needs a cost model of deepirl train --data; {args.model} is a benchmark model (use --features)")
     network, metadata, _ = load_navigation_model(args.model)
-    features = load_map(args.map)
+    features = load_map(args.map, args.cell)
     reward = -np.asarray(network(features), np.float64)
     replaced = save_array(args.out, reward)
     print(f"reward (= -cost) {tuple(reward.shape)} in [{reward.min():.4g}, {reward.max():.4g}] -> {args.out}{replaced_note(replaced)}")
@@ -328,7 +333,8 @@ def evaluate_data(args: argparse.Namespace) -> int:
     if not is_navigation_model(args.model):
         raise InputError(f"--data needs a cost model of deepirl train --data; {args.model} is a benchmark model (use --env)")
     network, metadata, config = load_navigation_model(args.model)
-    dataset = load_dataset(args.data, connectivity=config.connectivity, fill_gaps=args.fill_gaps, drop_repeats=args.drop_repeats)
+    dataset = load_dataset(args.data, connectivity=config.connectivity, fill_gaps=args.fill_gaps, drop_repeats=args.drop_repeats,
+                           cell=args.cell)
     if dataset.num_channels != network.channels:
         raise InputError(f"{args.data} maps have {dataset.num_channels} channels; the model takes {network.channels}")
     scores = evaluate_dataset(network, float(metadata.get("constant_cost", 1.0)), dataset, config, seed=args.seed or 0)

@@ -38,10 +38,13 @@ def add_parser(subparsers: Any) -> None:
     )
     source.add_argument(
         "--map", type=Path, metavar="FILE",
-        help="a map file of the own-data format (.npy, .npz, .png, .tif) for a cost model of deepirl train --data",
+        help="a map file of the own-data format (.npy, .npz, .png, .jpg, .tif) for a cost model of deepirl train --data",
     )
     parser.add_argument("--out", required=True, type=Path, help="the .npy file to write (exactly this name)")
     parser.add_argument("--png", type=Path, default=None, help="with --map: also draw the cost map to this picture")
+    parser.add_argument("--cell", type=int, default=None, metavar="PIXELS",
+                        help="with --map: pool its pixels into cells of PIXELS x PIXELS, as deepirl train --cell (default: "
+                        "the map's NAME.transform.json cell, else 1)")
     parser.set_defaults(run=run)
 
 
@@ -53,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
         return predict_map(args)
     if args.png is not None:
         raise UsageError("deepirl predict: --png applies to --map")
+    if args.cell is not None:
+        raise UsageError("deepirl predict: --cell applies to --map")
     if is_navigation_model(args.model):
         raise InputError(f"{args.model} is a cost model of deepirl train --data: pass --map FILE")
     model = load_model(args.model)
