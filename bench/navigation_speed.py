@@ -12,11 +12,11 @@ sampled path misses its goal is dropped by ``town_dataset``, so a run holds a fe
 asked; the tables give the paths actually trained on.
 
 The measured quantity is the seconds of one training epoch with the default ``NavigationConfig``
-(conv network (32, 32), batch 8, bucket 16, adam). The epoch is the loop of
+(conv network (32, 32), 16 goals per step, bucket 16, adam with its warmup). The epoch is the loop of
 :func:`deepirl.navigation.train.fit_navigation`, run here with the same functions in the same order:
 ``prepare_maps`` once, ``best_constant_cost`` once (the fit's starting cost; timed on its own as
 ``constant_cost_s`` and excluded from the epochs), ``initial_network`` with that cost, then per
-epoch ``batch_indices`` shuffled by the config's seed and per batch ``batch_arrays``, ``train_step``,
+epoch ``goal_batches`` shuffled by the config's seed and per batch ``goal_batch_arrays``, ``train_step``,
 ``check_solution`` and the host read of the NLL. It is written out rather than read from
 ``fit_navigation(train, None, NavigationConfig(epochs=k)).history`` so that it can also record each
 step's solver sweeps (and how many of the sweeps the vmapped solve runs are needed by a real goal:
@@ -91,16 +91,17 @@ def _epoch(prepared, params, static, opt_state, optimiser, settings, config, rng
     import numpy as np
 
     from deepirl.navigation.planner import check_solution
-    from deepirl.navigation.batches import batch_arrays, batch_indices
+    from deepirl.navigation.batches import count_goals, goal_batch_arrays, goal_batches
     from deepirl.navigation.train import train_step
 
     started, cpu_started = time.perf_counter(), time.process_time()
     host = 0.0
     total, moves, converged = 0.0, 0, True
     sweeps_mean, sweeps_max, goals, slots, useful, run = [], [], 0, 0, 0, 0
-    for indices in batch_indices(prepared, config.batch, rng):
+    size = config.goals_per_step(count_goals(prepared))
+    for refs in goal_batches(prepared, size, rng):
         t0 = time.perf_counter()
-        arrays = batch_arrays(prepared, indices, config.batch, dtype)
+        arrays = goal_batch_arrays(prepared, refs, size, dtype)
         host += time.perf_counter() - t0
         params, opt_state, nll, status = train_step(params, static, opt_state, arrays, optimiser, settings,
                                                      *_mode_args(config), config.weight_decay)
@@ -108,7 +109,7 @@ def _epoch(prepared, params, static, opt_state, optimiser, settings, config, rng
         total += float(nll) * float(arrays["moves"])
         moves += int(arrays["moves"])
         sweeps = np.asarray(status.sweeps)
-        real = int(sum(len(prepared[i].goals) for i in indices))
+        real = len(refs)
         goals += real
         slots += int(sweeps.shape[0])
         useful += int(sweeps[:real].sum())  # sweeps the real goals needed
@@ -136,12 +137,12 @@ def _train_epochs(dataset, epochs: int, goal_solves: str | None = None, value_st
     """Per-epoch records of the default NavigationConfig's training loop on ``dataset``."""
     import equinox as eqx
     import numpy as np
-    import optax
 
     from deepirl.mdp import float_dtype
     from deepirl.navigation.network import trainable
     from deepirl.navigation.batches import prepare_maps
-    from deepirl.navigation.train import NavigationConfig, initial_network, best_constant_cost
+    from deepirl.navigation.batches import count_goals, goal_batches
+    from deepirl.navigation.train import NavigationConfig, best_constant_cost, initial_network, make_optimiser
 
     chosen = {"goal_solves": goal_solves, "value_stop": value_stop, "discount": discount}
     config = NavigationConfig(epochs=epochs, **{k: v for k, v in chosen.items() if v is not None})
@@ -154,7 +155,8 @@ def _train_epochs(dataset, epochs: int, goal_solves: str | None = None, value_st
     initial = constant if config.initial_cost is None else config.initial_cost
     network = initial_network(prepared, config, dataset.num_channels, initial)
     params, static = eqx.partition(network, trainable(network))
-    optimiser = getattr(optax, config.optimiser)(config.learning_rate)
+    steps = len(goal_batches(prepared, config.goals_per_step(count_goals(prepared)), None))
+    optimiser = make_optimiser(config, config.warmup_steps(steps))
     opt_state = optimiser.init(params)
     settings = config.solver_settings()
     dtype = float_dtype()
@@ -441,7 +443,7 @@ def main() -> None:
                    f"affinity {sorted(os.sched_getaffinity(0)) if hasattr(os, 'sched_getaffinity') else '?'}",
         "python": platform.python_version(),
         "uptime_before": load_before,
-        "config": "NavigationConfig() defaults: conv (32, 32), batch 8, bucket 16, adam 0.01, discount 0.99, tol 1e-4",
+        "config": "NavigationConfig() defaults: conv (32, 32), 16 goals per step, bucket 16, adam 0.01 with warmup, discount 0.99, tol 1e-4",
         "paths_per_map": PATHS_PER_MAP,
         "epochs_per_run": args.epochs,
         "goals": {"headline_epoch_s": GOAL_SECONDS, "peak_mib": GOAL_PEAK_MIB},

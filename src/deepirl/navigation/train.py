@@ -440,14 +440,24 @@ def fit_navigation(
         raise InputError("the validation data has no paths")
 
     bar = TrainingProgress(config.epochs, progress)
-    constant, constant_train = best_constant_cost(train_maps, config, on_evaluation=bar.constant_search)
-    initial = constant if config.initial_cost is None else config.initial_cost
-    network = initial_network(train_maps, config, train.num_channels, initial)
-    params, static = eqx.partition(network, trainable(network))
     goals_per_step = config.goals_per_step(count_goals(train_maps))
     steps_per_epoch = len(goal_batches(train_maps, goals_per_step, None))
     warmup = config.warmup_steps(steps_per_epoch)
     optimiser = make_optimiser(config, warmup)
+    directory = None if checkpoint_dir is None else Path(checkpoint_dir)
+    fingerprint = fit_fingerprint(train, validation, config)
+    restored = None
+    if directory is not None:  # the state's shapes do not depend on the starting cost: any serves as the template
+        untrained = initial_network(train_maps, config, train.num_channels, 1.0)
+        template = eqx.partition(untrained, trainable(untrained))[0]
+        restored = read_fit_checkpoint(directory, (template, optimiser.init(template), template), fingerprint)
+    if restored is not None and "constant_cost" in restored[1]:  # a resumed fit does not search again
+        constant, constant_train = restored[1]["constant_cost"], restored[1]["constant_train_nll"]
+    else:
+        constant, constant_train = best_constant_cost(train_maps, config, on_evaluation=bar.constant_search)
+    initial = constant if config.initial_cost is None else config.initial_cost
+    network = initial_network(train_maps, config, train.num_channels, initial)
+    params, static = eqx.partition(network, trainable(network))
     opt_state = optimiser.init(params)
     settings = config.solver_settings()
     dtype = float_dtype()
@@ -456,16 +466,12 @@ def fit_navigation(
     history: list[dict[str, Any]] = []
     best = (math.inf, 0, params)
     converged, stopped_early, first_epoch = True, False, 1
-    directory = None if checkpoint_dir is None else Path(checkpoint_dir)
-    fingerprint = fit_fingerprint(train, validation, config)
-    if directory is not None:
-        restored = read_fit_checkpoint(directory, (params, opt_state, params), fingerprint)
-        if restored is not None:
-            (params, opt_state, best_params), record = restored
-            history, converged, stopped_early = record["history"], record["converged"], record["stopped_early"]
-            best = (math.inf if record["best_score"] is None else record["best_score"], record["best_epoch"], best_params)
-            rng.bit_generator.state = record["rng"]
-            first_epoch = len(history) + 1
+    if restored is not None:
+        (params, opt_state, best_params), record = restored
+        history, converged, stopped_early = record["history"], record["converged"], record["stopped_early"]
+        best = (math.inf if record["best_score"] is None else record["best_score"], record["best_epoch"], best_params)
+        rng.bit_generator.state = record["rng"]
+        first_epoch = len(history) + 1
     compiled: set[tuple[int, ...]] = set()
     for epoch in range(first_epoch, config.epochs + 1):
         if stopped_early:
@@ -508,6 +514,7 @@ def fit_navigation(
             write_fit_checkpoint(directory, (params, opt_state, best[2]), {
                 "fingerprint": fingerprint, "history": history, "converged": converged, "stopped_early": stopped_early,
                 "best_score": best[0], "best_epoch": best[1], "rng": rng.bit_generator.state,
+                "constant_cost": constant, "constant_train_nll": constant_train,
             })
 
     returned = eqx.combine(best[2], static)
