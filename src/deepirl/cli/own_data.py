@@ -3,9 +3,10 @@
 ``deepirl train --data DIR --out RUN`` loads DIR (the own-data format, :mod:`deepirl.navigation.datadir`),
 holds out whole maps (``--val-fraction``, or ``--val DIR2``), fits the goal-conditioned cost model
 (:func:`deepirl.navigation.train.fit_navigation`; held-out NLL drives early stopping) and writes
-``RUN/run.json`` (first), ``RUN/model/`` (the cost network and what it was trained with),
-``RUN/pictures/`` (the NLL curve; cost map, demonstrated path, most likely path and forecast
-distribution of a few held-out maps) and ``RUN/metrics.json`` (last). The model is what ``deepirl
+``RUN/run.json`` (first: the settings, and sha256 digests of the maps and of the paths read, so a
+rerun on edited data is refused rather than reported as done), ``RUN/model/`` (the cost network and
+what it was trained with), ``RUN/pictures/`` (the NLL curve; cost map, demonstrated path, most likely
+path and forecast distribution of a few held-out maps) and ``RUN/metrics.json`` (last). The model is what ``deepirl
 predict --map``, ``deepirl evaluate --data`` and ``deepirl forecast`` read.
 """
 
@@ -116,8 +117,47 @@ def _repairs_note(dataset: Any, where: Path) -> str | None:
     return f"deepirl train: {where}: " + ", ".join(f"{name.replace('_', ' ')} {count}" for name, count in repairs.items())
 
 
+def _unused_maps_note(dataset: Any, where: str, use: str) -> str | None:
+    """``deepirl train: 2 maps have no paths and are not used for training: 'a', 'b'``, or None."""
+    from ..validation import listed
+
+    unused = dataset.maps_without_paths()
+    if not unused:
+        return None
+    count = "1 map has no paths and is" if len(unused) == 1 else f"{len(unused)} maps have no paths and are"
+    return f"deepirl train: {where}{count} not used {use}: {listed(unused, limit=10)}"
+
+
+def data_digests(dataset: Any) -> dict[str, str]:
+    """The sha256 digests of a dataset's maps and of its paths (as read, after repairs), which ``run.json``
+    records: a run is its data, not only the directory it was read from."""
+    from ..navigation.checkpoints import dataset_digest
+
+    return {part: dataset_digest(dataset, part) for part in ("maps", "paths")}
+
+
+def _data_changes(out: Path, earlier: dict[str, Any], run_config: dict[str, Any]) -> str | None:
+    """The refusal when the data that RUN was trained on differs from the data read now, else None."""
+    now = run_config["digests"]
+    before = earlier.get("digests")
+    if not isinstance(before, dict):
+        return (f"--out {out} holds a run recorded without the digests of its data (an older deepirl), so it is not known "
+                "to be this data's; pass --overwrite to train again, or choose another --out")
+    for key, flag in (("data", "--data"), ("val", "--val")):
+        old, new = before.get(key), now.get(key)
+        if not isinstance(old, dict) or new is None or earlier.get(key) != run_config.get(key):
+            continue  # another directory (or none): config_differences names it
+        changed = [part for part in ("maps", "paths") if old.get(part) != new[part]]
+        if changed:
+            digests = ", ".join(f"{part} digest {str(old.get(part))[:12]}… → {new[part][:12]}…" for part in changed)
+            return (f"{flag} {run_config[key]}'s {' and '.join(changed)} changed since {out} was trained ({digests}); "
+                    f"pass --overwrite to train again on them, or choose another --out")
+    return None
+
+
 def _prepare_out(out: Path, run_config: dict[str, Any], overwrite: bool) -> str:
-    """``"new"`` or ``"complete"`` (the same run, finished); another run or other files are refused."""
+    """``"new"`` or ``"complete"`` (the same run, finished); another run, a run on other data (its
+    digests differ) or other files are refused."""
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} exists and is not a directory")
     if not out.exists() or not any(out.iterdir()):
@@ -133,7 +173,11 @@ def _prepare_out(out: Path, run_config: dict[str, Any], overwrite: bool) -> str:
     manifest = out / "run.json"
     if manifest.exists():
         earlier = read_json(manifest, what="deepirl run record", hint="; pass --overwrite to replace the earlier run")
-        differences = config_differences(earlier, run_config)
+        changed = _data_changes(out, earlier, run_config)
+        if changed:
+            raise InputError(changed)
+        differences = config_differences({k: v for k, v in earlier.items() if k != "digests"},
+                                         {k: v for k, v in run_config.items() if k != "digests"})
         if differences:
             raise InputError(f"--out {out} holds another run ({differences}); pass --overwrite to replace it, or choose another --out")
         if (out / "metrics.json").exists():
@@ -149,7 +193,9 @@ def _picture_maps(validation: Any, train: Any) -> tuple[Any, str]:
 
 
 def map_picture(features: Any, channels: Any) -> Any:
-    """What a figure shows as the map: the terrain colours when the channels are the town's, else the features."""
+    """What a figure shows as the map: the terrain colours when the channels are the town's, else the features
+    (which :func:`~deepirl.navigation.figures.path_figure` draws in colour when they are an image's:
+    :func:`~deepirl.navigation.figures.rgb_image`)."""
     from ..navigation.figures import terrain_image
     from ..navigation.town import TERRAIN_COLOURS, TERRAINS
 
@@ -187,7 +233,8 @@ def _draw_pictures(result: Any, train: Any, validation: Any, pictures: Path) -> 
         forecast, _ = expected_visitation(-jnp.asarray(cost), valid, path.start, path.goal, **settings)
         figure = figures.path_figure(
             cost, demonstrated=path.cells, likely=likely, forecast=np.asarray(forecast),
-            **base_arguments(features, train.channels), title=f"{split} map {name}, path {path.name}",
+            start=path.start, goal=path.goal, **base_arguments(features, train.channels),
+            title=f"{split} map {name}, path {path.name}",
         )
         written.append(str(save_figure(figure, pictures / f"{name}.png")))
     return written
@@ -204,10 +251,13 @@ def train_on_data(args: argparse.Namespace) -> int:
     _check_no_benchmark_options(args)
     config = _navigation_config(args)
     dataset = _load(args, args.data)
-    for note in filter(None, [_repairs_note(dataset, args.data)]):
+    for note in filter(None, [_repairs_note(dataset, args.data), _unused_maps_note(dataset, "", "for training")]):
         print(note, file=sys.stderr)
     if args.val is not None:
         train, validation = dataset, _load(args, args.val)
+        notes = [_repairs_note(validation, args.val), _unused_maps_note(validation, f"--val {args.val}: ", "for the held-out NLL")]
+        for note in filter(None, notes):
+            print(note, file=sys.stderr)
         if validation.num_channels != train.num_channels:
             raise InputError(f"--val {args.val} maps have {validation.num_channels} channels, --data {args.data} maps "
                              f"{train.num_channels}")
@@ -219,6 +269,7 @@ def train_on_data(args: argparse.Namespace) -> int:
         "format": "deepirl-run", "data": str(args.data), "val": None if args.val is None else str(args.val), "val_fraction": args.val_fraction,
         "fill_gaps": args.fill_gaps, "drop_repeats": args.drop_repeats, "navigation": dataclasses.asdict(config),
         "cell": args.cell,
+        "digests": {"data": data_digests(dataset), "val": None if args.val is None else data_digests(validation)},
     }
     run_config = json_ready(run_config)
     state = _prepare_out(args.out, run_config, args.overwrite)
