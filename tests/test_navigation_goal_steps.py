@@ -140,3 +140,16 @@ def test_the_cli_says_warning_when_worse_than_the_constant(one_town, tmp_path, c
     assert main(["evaluate", "--model", str(run / "model"), "--data", str(val), "--out", str(tmp_path / "s.json")]) == 0
     assert "WARNING: the learned cost is not better than the best constant cost" in capsys.readouterr().out
     assert json.loads((tmp_path / "s.json").read_text())["beats_constant"] is False
+
+
+def test_capped_solves_are_counted_and_named_with_what_to_change():
+    from deepirl.errors import NotConvergedWarning
+
+    rng = np.random.default_rng(4)
+    maps = {"a": rng.random((12, 12, 2)).astype(np.float32)}
+    paths = {f"p{k}": ("a", [(k, 0), (k, 1), (k, 2), (k, 3)]) for k in range(6)}
+    data = dataset_from_arrays(maps, paths)
+    with pytest.warns(NotConvergedWarning, match=r"of \d+ goal-conditioned solves in .* stopped at max_iter = 3 .*raise --max-iter"):
+        result = fit_navigation(data, None, NavigationConfig(epochs=1, max_iter=3, model="linear"), progress=False)
+    assert not result.converged and result.history[0]["capped"] == result.history[0]["solves"] == 6
+    assert "max_iter = 3" in result.problems[0]
