@@ -160,13 +160,16 @@ def add_parser(subparsers: Any) -> None:
 
     parser = subparsers.add_parser(
         "train",
-        help="learn a reward from expert demonstrations on a benchmark world and score it",
+        help="learn a cost map from your own maps and paths (--data), or a reward on a benchmark world (--env)",
         description=(
-            "Build a world, sample N expert demonstrations, learn a reward (deep MaxEnt IRL or a baseline), "
+            "With --data DATA: learn a cost map from your own maps and demonstrated paths (docs/own-data.md), maps "
+            "or paths held out for early stopping; write run.json (the settings and digests of the maps and paths read, "
+            "first), model/, pictures/ and metrics.json in --out. With --env: build a benchmark world, "
+            "sample N expert demonstrations, learn a reward (deep MaxEnt IRL or a baseline), "
             "score it on the world and on its 4 transfer worlds (SPEC 2.6); write DIR/run.json (the effective "
             "configuration, first), DIR/metrics.json, DIR/model/, DIR/world.npz, DIR/demos.npz and DIR/reward.png. "
-            "Rerun with the same settings, an interrupted run resumes from its checkpoint and a complete one is "
-            "reported without training again; a directory holding another run or other files is refused "
+            "Rerun with the same settings (and data), an interrupted run resumes from its checkpoint and a complete "
+            "one is reported without training again; a directory holding another run or other files is refused "
             "unless --overwrite."
         ),
     )
