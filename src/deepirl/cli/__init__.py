@@ -70,7 +70,10 @@ COMMANDS: dict[str, Callable[[Any], None]] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = Parser(prog="deepirl", description="Maximum Entropy Deep Inverse Reinforcement Learning in JAX.")
+    parser = Parser(prog="deepirl", description=(
+        "Maximum Entropy Deep Inverse Reinforcement Learning in JAX: learn a cost map from your own maps and "
+        "demonstrated paths (town writes an example; train --data, evaluate --data, predict --map, forecast), or a "
+        "reward on the paper's benchmark worlds (world, train --env, evaluate, predict, reproduce)."))
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in COMMANDS.values():
         add(subparsers)

@@ -23,8 +23,13 @@ from .files import replaced_note, write_record
 def add_parser(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "evaluate",
-        help="score a saved model on a benchmark world",
-        description="Score a saved model on one benchmark world: EVD (standard and soft), misprediction, correlation.",
+        help="score a cost model on your own maps and paths (--data), or a saved model on a benchmark world",
+        description=(
+            "With --data DIR: score a cost model of train --data on your own maps and paths — NLL per move, "
+            "modified Hausdorff distance of the most likely and of sampled paths, how often the most likely path "
+            "reaches the goal — beside the best constant cost. Else score a saved model on one benchmark world: "
+            "EVD (standard and soft), misprediction, correlation."
+        ),
     )
     parser.add_argument("--model", required=True, type=Path, help="a saved model directory (DIR/model of train)")
     add_world_arguments(parser, feature_help="feature kind (default: the one the model was trained on)", features_required=False,

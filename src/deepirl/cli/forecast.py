@@ -2,8 +2,9 @@
 
 ``deepirl forecast --model RUN/model --map FILE --start R C --goal R C --out F.png`` draws the
 forecast distribution (the expected visits of the goal-conditioned soft policy from the start, the
-goal absorbing; Algorithm 3) and the most likely path over the model's cost map; ``--npy`` also
-writes the distribution ``[H, W]``.
+goal absorbing; Algorithm 3) and the most likely path over the model's cost map, the start and goal
+marked (and the most likely path's end apart, when it stops short of the goal); ``--npy`` also writes
+the distribution ``[H, W]``.
 """
 
 from __future__ import annotations
@@ -22,8 +23,9 @@ def add_parser(subparsers: Any) -> None:
         "forecast",
         help="draw where a walker from START to GOAL goes under a cost model of deepirl train --data",
         description=(
-            "Draw the forecast distribution (expected visits from START, GOAL absorbing) and the most likely "
-            "path over the cost map a model of deepirl train --data predicts for a map file."
+            "For your own maps: draw the forecast distribution (expected visits from START, GOAL absorbing) and the "
+            "most likely path over the cost map a model of deepirl train --data predicts for a map file, START and "
+            "GOAL marked. Own-data cost models only; benchmark models have no map to forecast on."
         ),
     )
     parser.add_argument("--model", required=True, type=Path, help="a cost model directory (RUN/model of train --data)")
@@ -70,8 +72,8 @@ def run(args: argparse.Namespace) -> int:
     visits, status = expected_visitation(reward, valid, start, goal, **settings)
     converged = check_solution(status.converged, status.diverged, "the forecast's solve")
     likely, reached = most_likely_path(reward, valid, start, goal, **settings)
-    figure = path_figure(cost, likely=likely, forecast=np.asarray(visits), **base_arguments(features, metadata.get("channels")),
-                         title=f"{args.map.name}: {start} -> {goal}")
+    figure = path_figure(cost, likely=likely, forecast=np.asarray(visits), start=start, goal=goal,
+                         **base_arguments(features, metadata.get("channels")), title=f"{args.map.name}: {start} -> {goal}")
     save_figure(figure, args.out)
     if args.npy is not None:
         save_array(args.npy, np.asarray(visits, np.float64))

@@ -21,9 +21,12 @@ from .files import load_array, replaced_note, save_array
 def add_parser(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "predict",
-        help="apply a saved model to a feature file",
+        help="apply a cost model to your own map file (--map), or a saved model to a feature file",
         description=(
-            "Apply a saved model to features ([H, W, D] or [S, D]) from F.npy, the only array of F.npz, or "
+            "With --map FILE: apply a cost model of train --data to your own map (.npy, .npz, .png, .jpg, .tif); "
+            "write its reward R.npy [H, W] (= -cost) and, with --png, a picture of the map and its cost. With "
+            "--features: apply a saved model of a benchmark run to features ([H, W, D] or [S, D]) from F.npy, the "
+            "only array of F.npz, or "
             "array KEY of F.npz:KEY; write the reward R.npy ([H, W] or [S]). Features must be finite real "
             "numbers of the model's depth D; integer or boolean features are converted to the model's float "
             "dtype, with a note on stderr."

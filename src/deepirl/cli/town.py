@@ -24,7 +24,9 @@ def add_parser(subparsers: Any) -> None:
         "town",
         help="write the example dataset: synthetic towns and paths sampled from their known cost",
         description=(
-            "Write DIR in the own-data format (maps/NAME.npy, paths.csv, channels.txt) from synthetic towns "
+            "Write an example dataset in the format of your own maps and paths, to try train --data on "
+            "(benchmark worlds come from deepirl world): DIR in the own-data format (maps/NAME.npy, paths.csv, "
+            "channels.txt) from synthetic towns "
             "whose paths are sampled from the goal-conditioned model of a known cost (pavement cheapest, then "
             "grass, road, rough ground, buildings; plus slope); true_cost/NAME.npy and town.json beside it."
         ),

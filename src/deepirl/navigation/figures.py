@@ -123,7 +123,7 @@ def rgb_image(features: Any, channel_names: Sequence[str] | None = None) -> np.n
        their minimum to their maximum. A channel named ``alpha`` is its opacity.
     2. **An image file's channels**: otherwise, 3 or 4 channels without names (or with deepirl's
        defaults ``"channel 0"``, ..., which a map without ``channels.txt`` gets) whose values all lie
-       in ``[0, 1]`` are RGB or RGBA — what a PNG map reads as (its bands scaled to ``[0, 1]``).
+       in ``[0, 1]`` are RGB or RGBA — what a PNG or JPEG map reads as (its bands scaled to ``[0, 1]``).
 
     An opacity is drawn over white, as an image viewer shows it. Any other map is not an image (None):
     a figure shows its channel 0 in grey.
