@@ -208,3 +208,157 @@ def test_geotiff_maps_with_world_coordinates_train_and_predict(tmp_path, capsys)
     out = tmp_path / "reward.npy"
     assert main(["predict", "--model", str(run / "model"), "--map", str(data / "maps" / "north.tif"), "--out", str(out)]) == 0
     assert np.load(out).shape == (12, 16)
+
+
+# --- the run record, maps without paths, pictures in colour, the help ------------------------------------
+
+
+def write_image_data(directory: Path) -> Path:
+    """PNG maps (RGB, 12 x 12): a and b with two paths each, and "empty" with none."""
+    from PIL import Image
+
+    (directory / "maps").mkdir(parents=True)
+    rng = np.random.default_rng(11)
+    for name in ("a", "b", "empty"):
+        Image.fromarray(rng.integers(0, 256, (12, 12, 3), dtype=np.uint8)).save(directory / "maps" / f"{name}.png")
+    def bent(path: str, map_name: str, start: tuple[int, int], across: int, diagonal: int) -> list[tuple]:
+        across_rows = [(path, map_name, start[0], start[1] + i) for i in range(across)]
+        return across_rows + diagonal_rows(path, map_name, (start[0], start[1] + across), diagonal)
+
+    rows = [*bent("a0", "a", (0, 0), 3, 8), *bent("a1", "a", (3, 1), 2, 6),
+            *bent("b0", "b", (1, 0), 1, 9), *bent("b1", "b", (0, 2), 2, 7)]
+    with open(directory / "paths.csv", "w", newline="") as file:
+        csv.writer(file).writerows([("path", "map", "row", "col"), *rows])
+    return directory
+
+
+@pytest.fixture(scope="module")
+def image_run(tmp_path_factory):
+    """A run on the PNG maps, trained in ROOT with the relative paths ``data`` and ``run`` (so a copy of
+    ROOT holds the same run record)."""
+    import contextlib
+    import io
+    import os
+
+    root = tmp_path_factory.mktemp("images")
+    write_image_data(root / "data")
+    err, here = io.StringIO(), Path.cwd()
+    os.chdir(root)
+    try:
+        with contextlib.redirect_stderr(err):
+            assert main(_train_command()) == 0
+    finally:
+        os.chdir(here)
+    return root / "data", root / "run", err.getvalue()
+
+
+def _train_command(*more: str) -> list[str]:
+    return ["train", "--data", "data", "--out", "run", "--val-fraction", "0", *QUICK, *more]
+
+
+def test_maps_without_paths_are_named_and_not_counted(image_run):
+    _, run, err = image_run
+    assert "deepirl train: 1 map has no paths and is not used for training: 'empty'" in err
+    assert "training on 2 maps with paths (12x12, 3 channels) and 1 without, 4 paths, 38 moves" in err
+    assert json.loads((run / "metrics.json").read_text())["train"].startswith("2 maps with paths (12x12, 3 channels)")
+
+
+def test_a_run_is_its_data_edited_paths_or_maps_are_refused(image_run, tmp_path, capsys, monkeypatch):
+    import shutil
+
+    from PIL import Image
+
+    from deepirl.navigation import figures
+
+    shutil.copytree(image_run[0].parent, tmp_path / "root")
+    monkeypatch.chdir(tmp_path / "root")
+    data = Path("data")
+    digests = json.loads(Path("run/run.json").read_text())["digests"]
+    assert digests["val"] is None and {len(digest) for digest in digests["data"].values()} == {64}
+    assert json.loads(Path("run/metrics.json").read_text())["config"]["digests"] == digests
+    assert main(_train_command()) == 0  # the copy holds the same run
+    assert "already holds this run, complete" in capsys.readouterr().err
+    paths_csv = (data / "paths.csv").read_text()
+    (data / "paths.csv").write_text(paths_csv.replace("b1,b,7,11\n", ""))  # one cell fewer on path b1
+    assert main(_train_command()) == 1
+    err = capsys.readouterr().err
+    old = digests["data"]["paths"][:12]
+    assert ("--data data's paths changed since run was trained (paths digest " + old + "… → " in err
+            and "pass --overwrite" in err and "maps" not in err), err
+    # a map edited too (even one without paths: the digest is of everything read)
+    pixels = np.asarray(Image.open(data / "maps" / "empty.png")).copy()
+    pixels[0, 0] = 255 - pixels[0, 0]
+    Image.fromarray(pixels).save(data / "maps" / "empty.png")
+    assert main(_train_command()) == 1
+    assert "--data data's maps and paths changed since run was trained (maps digest " in capsys.readouterr().err
+    (data / "paths.csv").write_text(paths_csv)
+    assert main(_train_command()) == 1
+    assert "--data data's maps changed since run was trained (maps digest " in capsys.readouterr().err
+
+    # --overwrite trains again on the new data; its pictures show the PNG maps in colour, the goal at the goal
+    drawn = []
+    real = figures.path_figure
+
+    def recording(*args, **kwargs):
+        drawn.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(figures, "path_figure", recording)
+    assert main(_train_command("--overwrite")) == 0
+    err = capsys.readouterr().err
+    assert "already holds this run" not in err and "training on" in err
+    now = json.loads(Path("run/run.json").read_text())["digests"]["data"]
+    assert now["maps"] != digests["data"]["maps"] and now["paths"] == digests["data"]["paths"]
+    assert main(_train_command()) == 0
+    assert "already holds this run, complete" in capsys.readouterr().err
+    assert len(drawn) == 2 and all(np.asarray(kwargs["base"]).shape == (12, 12, 3) for kwargs in drawn)
+    assert all(kwargs["goal"] == tuple(kwargs["demonstrated"][-1]) for kwargs in drawn)
+
+
+def test_predict_and_forecast_draw_image_maps_in_colour_and_the_true_goal(image_run, tmp_path, monkeypatch, capsys):
+    import matplotlib.image
+
+    from deepirl.navigation import figures
+
+    data, run, _ = image_run
+    shown = []
+    real_imshow = matplotlib.axes.Axes.imshow
+
+    def recording_imshow(self, image, *args, **kwargs):
+        shown.append(np.asarray(image))
+        return real_imshow(self, image, *args, **kwargs)
+
+    drawn = []
+    real = figures.path_figure
+
+    def recording(*args, **kwargs):
+        drawn.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, "imshow", recording_imshow)
+    monkeypatch.setattr(figures, "path_figure", recording)
+    image = np.asarray(matplotlib.image.imread(data / "maps" / "a.png"))[..., :3]
+    assert main(["predict", "--model", str(run / "model"), "--map", str(data / "maps" / "a.png"),
+                 "--out", str(tmp_path / "r.npy"), "--png", str(tmp_path / "cost.png")]) == 0
+    assert shown[0].shape == (12, 12, 3)  # the map panel: the PNG's colours, not channel 0 in grey
+    np.testing.assert_allclose(shown[0], image, atol=1e-6)
+    shown.clear()
+    assert main(["forecast", "--model", str(run / "model"), "--map", str(data / "maps" / "b.png"),
+                 "--start", "0", "0", "--goal", "11", "11", "--out", str(tmp_path / "f.png")]) == 0
+    assert shown[0].shape == (12, 12, 3)
+    assert drawn[-1]["start"] == (0, 0) and drawn[-1]["goal"] == (11, 11)
+
+
+@pytest.mark.parametrize("command", ["train", "evaluate", "predict", "forecast", "town"])
+def test_help_says_what_each_command_does_for_own_data(command, capsys):
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    description = text.split(" options:")[0]
+    assert "your own map" in description, description
+    if command in ("train", "evaluate", "predict"):
+        assert "benchmark" in description, description
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    top = " ".join(capsys.readouterr().out.split())
+    assert "your own maps and demonstrated paths" in top and "benchmark worlds" in top
