@@ -27,7 +27,7 @@ from .files import read_json, write_record
 from .run_directory import config_differences
 
 #: Files and directories ``deepirl train --data`` writes in RUN (``--overwrite`` deletes these only).
-DATA_RUN_FILES = ("run.json", "metrics.json")
+DATA_RUN_FILES = ("run.json", "metrics.json", "selection.json")
 DATA_RUN_DIRECTORIES = ("model", "pictures", "checkpoint")
 #: Held-out maps drawn in RUN/pictures.
 PICTURED_MAPS = 3
@@ -245,11 +245,13 @@ def train_on_data(args: argparse.Namespace) -> int:
     from ..navigation.network import save_cost_network
     from ..navigation.train import fit_navigation
     from ..storage import json_ready, write_json
+    from .own_data_select import choose_settings, selection_settings
     from .reporting import reported_warnings
 
     started = time.perf_counter()
     _check_no_benchmark_options(args)
     config = _navigation_config(args)
+    selecting = selection_settings(args, config)  # --select / --folds, checked before the data is read
     dataset = _load(args, args.data)
     for note in filter(None, [_repairs_note(dataset, args.data), _unused_maps_note(dataset, "", "for training")]):
         print(note, file=sys.stderr)
@@ -271,6 +273,8 @@ def train_on_data(args: argparse.Namespace) -> int:
         "cell": args.cell,
         "digests": {"data": data_digests(dataset), "val": None if args.val is None else data_digests(validation)},
     }
+    if selecting is not None:
+        run_config["select"] = selecting
     run_config = json_ready(run_config)
     state = _prepare_out(args.out, run_config, args.overwrite)
     if state == "complete":
@@ -286,6 +290,7 @@ def train_on_data(args: argparse.Namespace) -> int:
         print(f"deepirl train: {args.out} holds this run, unfinished: resuming after epoch {done}", file=sys.stderr)
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / "run.json", run_config)
+    config, selection = choose_settings(args, train, config, selecting)  # RUN/selection.json; config unchanged without --select
     held_out = "no held-out maps" if validation is None else f"held out: {validation.summary()}"
     print(f"deepirl train: training on {train.summary()}; {held_out}", file=sys.stderr)
     fields = " ".join(f"{k}={v}" for k, v in dataclasses.asdict(config).items())
@@ -311,6 +316,8 @@ def train_on_data(args: argparse.Namespace) -> int:
         "seconds": result.seconds, "seconds_total": time.perf_counter() - started,
         "history": result.history, "pictures": pictures, "config": run_config,
     }
+    if selection is not None:
+        metrics["selection"] = selection
     write_record(args.out / "metrics.json", json_ready(metrics))
     print(_summary_line(metrics, args.out))
     return 0

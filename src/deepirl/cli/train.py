@@ -209,9 +209,11 @@ def add_parser(subparsers: Any) -> None:
         "--select", action="append", default=None, metavar="FIELD=V1,V2,...", type=select_text,
         help="candidate values of a config field, e.g. weight_decay=1e-3,1e-2 or hidden=64:64,32:32 "
         "(repeatable: every combination is a candidate; fields as in deepirl.ModelConfig, OptimiserConfig, "
-        "TrainConfig or the baseline's config)",
+        "TrainConfig or the baseline's config; with --data: NavigationConfig fields, e.g. lr=0.003,0.01 "
+        "(lr is learning_rate), weight_decay, hidden=32:32,64, model, discount, epochs, patience)",
     )
-    selection.add_argument("--folds", type=positive_int_text, default=4, help="folds of --select (default 4)")
+    selection.add_argument("--folds", type=positive_int_text, default=None,
+                           help="folds of --select (default 4; with --data whole maps per fold when there are enough)")
     add_data_arguments(parser)
     parser.set_defaults(run=run)
 
@@ -365,6 +367,7 @@ def run(args: argparse.Namespace) -> int:
     if args.data is not None:
         return train_on_data(args)
     require_world_arguments(args, "demos")
+    args.folds = 4 if args.folds is None else args.folds  # None: not given (--data refuses --folds without --select)
     started = time.perf_counter()
     config, world = build_world(args)
     features = world.features(args.features)  # an unknown kind fails here, before any work
