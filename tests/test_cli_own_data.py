@@ -60,9 +60,10 @@ def test_train_writes_a_run_and_reports_it(town_run, capsys):
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["epochs_run"] == 2 and 1 <= metrics["best_epoch"] <= 2
     assert metrics["val_nll"] is not None and metrics["constant_val_nll"] is not None
-    assert metrics["validation"].startswith("1 map ") and metrics["train"].startswith("3 maps")
+    # 4 maps are too few to hold whole maps out: a quarter of the 12 paths is held out instead, on those maps.
+    assert metrics["held_out"] == "paths" and ", 3 paths," in metrics["validation"] and ", 9 paths," in metrics["train"]
     assert json.loads((run / "run.json").read_text())["navigation"]["epochs"] == 2
-    assert {Path(p).name for p in metrics["pictures"]} >= {"nll.png"} and len(metrics["pictures"]) == 2
+    assert {Path(p).name for p in metrics["pictures"]} >= {"nll.png"} and len(metrics["pictures"]) == 1 + 3  # the 3 maps with held-out paths
     assert all(Path(p).stat().st_size > 0 for p in metrics["pictures"])
     # The same command again reports the finished run; a different one is refused without --overwrite.
     assert main(["train", "--data", str(data), "--out", str(run), "--val-fraction", "0.25", *QUICK]) == 0

@@ -46,7 +46,8 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``deepirl train --data`` (``--model``, ``--hidden``, ``--lr``, ``--weight-decay``,
     ``--optimiser``, ``--max-iter`` and ``--discount`` — the gamma of the goal-conditioned soft values,
     default 0.99 — are shared with the benchmark runs)."""
-    from ..navigation.train import NavigationConfig
+    from ..navigation.data import HOLD_OUT_MAPS_FROM
+    from ..navigation.train import GOALS_PER_STEP, MAX_WARMUP_STEPS, MIN_WARMUP_STEPS, WARMUP_EPOCHS, NavigationConfig
 
     default = NavigationConfig()
     group = parser.add_argument_group(
@@ -59,13 +60,20 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
                        f"(default {default.weight_decay}), --optimiser (default {default.optimiser}) and --max-iter "
                        f"(default {default.max_iter}) set the network and its solves")
     group.add_argument("--val", type=Path, default=None, metavar="DIR",
-                       help="held-out maps and paths for early stopping (default: --val-fraction of DIR's maps)")
+                       help="held-out maps and paths for early stopping (default: --val-fraction of DIR's maps or paths)")
     group.add_argument("--val-fraction", type=float, default=0.2, metavar="F",
-                       help="fraction of DIR's maps held out, whole maps (default 0.2; 0: none, train to --epochs)")
+                       help="fraction of DIR held out for early stopping: whole maps when at least "
+                       f"{HOLD_OUT_MAPS_FROM} maps have paths, else paths drawn by --seed (default 0.2; 0: none, "
+                       "train to --epochs)")
     group.add_argument("--connectivity", type=int, choices=(4, 8), default=default.connectivity,
                        help=f"neighbouring cells a move reaches (default {default.connectivity})")
-    group.add_argument("--epochs", type=int, default=default.epochs, help=f"passes over the training maps (default {default.epochs})")
-    group.add_argument("--batch", type=int, default=default.batch, help=f"maps per step (default {default.batch})")
+    group.add_argument("--epochs", type=int, default=default.epochs, help=f"passes over the training paths (default {default.epochs})")
+    group.add_argument("--batch", type=int, default=None, metavar="GOALS",
+                       help=f"goals per step, drawn across maps; paths that share a goal share one solve (default "
+                       f"{GOALS_PER_STEP}, or all goals when fewer)")
+    group.add_argument("--warmup", type=int, default=None, metavar="STEPS",
+                       help=f"steps over which the learning rate rises to --lr (default {WARMUP_EPOCHS:g} epochs' steps, "
+                       f"{MIN_WARMUP_STEPS} to {MAX_WARMUP_STEPS})")
     group.add_argument("--patience", type=int, default=default.patience,
                        help=f"epochs without a better held-out NLL before stopping; 0: never (default {default.patience})")
     group.add_argument("--bucket", type=int, default=default.bucket,
@@ -81,7 +89,7 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
 def _navigation_config(args: argparse.Namespace) -> Any:
     from ..navigation.train import NavigationConfig
 
-    fields = {"connectivity": args.connectivity, "epochs": args.epochs, "batch": args.batch,
+    fields = {"connectivity": args.connectivity, "epochs": args.epochs, "batch": args.batch, "warmup": args.warmup,
               "patience": args.patience, "bucket": args.bucket, "seed": 0 if args.seed is None else args.seed}
     for dest, field in _DATA_FIELDS.items():
         if getattr(args, dest, None) is not None:
@@ -263,10 +271,11 @@ def train_on_data(args: argparse.Namespace) -> int:
         if validation.num_channels != train.num_channels:
             raise InputError(f"--val {args.val} maps have {validation.num_channels} channels, --data {args.data} maps "
                              f"{train.num_channels}")
+        held_out_unit = "--val"
     elif args.val_fraction > 0:
-        train, validation = dataset.split(args.val_fraction, seed=config.seed)
+        train, validation, held_out_unit = dataset.hold_out(args.val_fraction, seed=config.seed)
     else:
-        train, validation = dataset, None
+        train, validation, held_out_unit = dataset, None, "none"
     run_config = {
         "format": "deepirl-run", "data": str(args.data), "val": None if args.val is None else str(args.val), "val_fraction": args.val_fraction,
         "fill_gaps": args.fill_gaps, "drop_repeats": args.drop_repeats, "navigation": dataclasses.asdict(config),
@@ -291,7 +300,11 @@ def train_on_data(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     write_json(args.out / "run.json", run_config)
     config, selection = choose_settings(args, train, config, selecting)  # RUN/selection.json; config unchanged without --select
-    held_out = "no held-out maps" if validation is None else f"held out: {validation.summary()}"
+    held_out = {"none": "nothing held out (--val-fraction 0): the last epoch is returned",
+                "--val": f"held out (--val {args.val}): {validation.summary() if validation else ''}",
+                "maps": f"held out for early stopping: whole maps, {validation.summary() if validation else ''}",
+                "paths": f"held out for early stopping: paths (too few maps to hold whole maps out), "
+                         f"{validation.summary() if validation else ''}"}[held_out_unit]
     print(f"deepirl train: training on {train.summary()}; {held_out}", file=sys.stderr)
     fields = " ".join(f"{k}={v}" for k, v in dataclasses.asdict(config).items())
     print(f"deepirl train: navigation: {fields}", file=sys.stderr)
@@ -310,7 +323,11 @@ def train_on_data(args: argparse.Namespace) -> int:
         "constant_cost": result.constant_cost, "constant_train_nll": result.constant_train_nll,
         "constant_val_nll": result.constant_val_nll,
         "best_epoch": result.best_epoch, "epochs_run": len(result.history), "stopped_early": result.stopped_early,
-        "converged": result.converged, "warnings": warning_lines,
+        "converged": result.converged, "warnings": warning_lines, "held_out": held_out_unit,
+        "returned_nll": result.returned_nll, "constant_nll": result.constant_nll, "judged_on": result.judged_on,
+        "beats_constant": result.beats_constant, "problems": list(result.problems),
+        "goals_per_step": result.goals_per_step, "steps_per_epoch": result.steps_per_epoch,
+        "warmup_steps": result.warmup_steps,
         "train": train.summary(), "validation": None if validation is None else validation.summary(),
         "train_moves": result.train_moves, "val_moves": result.val_moves, "repairs": dict(dataset.repairs),
         "seconds": result.seconds, "seconds_total": time.perf_counter() - started,
@@ -329,7 +346,12 @@ def _summary_line(metrics: dict[str, Any], out: Path) -> str:
 
     held_out = (f"held-out NLL/move {number(metrics['val_nll'])} (constant cost {number(metrics['constant_val_nll'])}), "
                 if metrics.get("val_nll") is not None else "")
-    warning = "" if metrics.get("converged", True) else " — WARNING: some solves did not converge (raise --max-iter)"
+    warnings = []
+    if not metrics.get("beats_constant", True):
+        warnings.append(f"not better than the best constant cost on the {metrics.get('judged_on', 'held-out')} paths")
+    if not metrics.get("converged", True):
+        warnings.append("some solves stopped at --max-iter")
+    warning = f" — WARNING: {'; '.join(warnings)} (see the warnings above and metrics.json 'problems')" if warnings else ""
     return (f"{held_out}train NLL/move {number(metrics['train_nll'])} (constant {number(metrics['constant_train_nll'])}); "
             f"best epoch {metrics['best_epoch']} of {metrics['epochs_run']}; {metrics['seconds']:.1f} s{warning}\n"
             f"-> {out}/metrics.json, {out}/model, pictures in {out}/pictures")
@@ -402,6 +424,10 @@ def evaluate_data(args: argparse.Namespace) -> int:
     for key, label in (("nll_per_move", "NLL per move"), ("hausdorff_most_likely", "MHD most likely (cells)"),
                        ("hausdorff_sampled", f"MHD {scores['samples']} sampled"), ("most_likely_reached_goal", "most likely reaches goal")):
         print(f"  {label:24}{learned[key]:>10.4f}{constant[key]:>10.4f}")
+    scores["beats_constant"] = bool(learned["nll_per_move"] < constant["nll_per_move"])
+    if not scores["beats_constant"]:
+        print(f"WARNING: the learned cost is not better than the best constant cost ({constant['cost']:.4g}) on these "
+              f"paths: NLL per move {learned['nll_per_move']:.4f} against {constant['nll_per_move']:.4f}")
     if args.out is not None:
         existed = args.out.exists()
         write_record(args.out, {"data": str(args.data), "model": str(args.model), **scores})

@@ -20,6 +20,7 @@ number fitted on the training paths) is the yardstick every report stands beside
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
@@ -366,9 +367,15 @@ def make_optimiser(config: NavigationConfig, warmup_steps: int) -> optax.Gradien
     gradient's scale, and from the best constant cost (where the fit starts) that first move alone
     sent a one-map dataset's training NLL from 1.13 to 4.6 nats per move.
     """
-    rate = config.learning_rate
+    return _optimiser(config.optimiser, config.learning_rate, warmup_steps)
+
+
+@functools.lru_cache(maxsize=64)
+def _optimiser(name: str, rate: float, warmup_steps: int) -> optax.GradientTransformation:
+    # One object per setting: the compiled step takes the optimiser as a static argument, so a new
+    # object (new closures) for every fit would compile the step again for every fit.
     schedule = rate if warmup_steps <= 1 else (lambda step: rate * jnp.minimum(1.0, (step + 1) / warmup_steps))
-    return getattr(optax, config.optimiser)(schedule)
+    return getattr(optax, name)(schedule)
 
 
 def _step_shape(arrays: dict[str, np.ndarray]) -> tuple[int, ...]:
