@@ -317,7 +317,8 @@ def train_on_data(args: argparse.Namespace) -> int:
     }
     save_cost_network(result.network, args.out / "model", metadata=json_ready(metadata))
     pictures = _draw_pictures(result, train, validation, args.out / "pictures")
-    best = result.history[result.best_epoch - 1]
+    best = (result.history[result.best_epoch - 1] if result.best_epoch else  # epoch 0: the untrained network
+            {"train_nll": result.constant_train_nll, "val_nll": result.returned_nll})
     metrics = {
         "train_nll": best["train_nll"], "val_nll": best.get("val_nll"),
         "constant_cost": result.constant_cost, "constant_train_nll": result.constant_train_nll,

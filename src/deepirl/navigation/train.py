@@ -330,7 +330,7 @@ class NavigationResult:
     network: CostNetwork
     config: NavigationConfig
     history: list[dict[str, float]]  #: per epoch: train_nll, val_nll (per move), seconds, solves, capped
-    best_epoch: int  #: 1-based; the returned network's epoch
+    best_epoch: int  #: 1-based; the returned network's epoch (0: no epoch beat the untrained network, returned)
     stopped_early: bool
     converged: bool  #: every value and adjoint solve met its tolerance
     constant_cost: float  #: the best constant cost on the training paths
@@ -350,12 +350,20 @@ class NavigationResult:
 
 
 def initial_network(train: list[PreparedMap], config: NavigationConfig, num_channels: int, cost: float) -> CostNetwork:
-    """The untrained network: standardised with the training maps' statistics, its output bias set so
-    that the cost of a cell of average features is ``cost`` (softplus(b) = c)."""
+    """The untrained network: standardised with the training maps' statistics, the constant ``cost`` on
+    every cell — its output layer's weights zero and its bias ``softplus^-1(cost)``.
+
+    Why zero output weights: a fit then starts exactly at the yardstick it is compared with (the best
+    constant cost), and the held-out NLL of epoch 0 is the constant's; the hidden layers keep their
+    random initialisation, so the output layer's gradient is not zero and they train from the first
+    steps on. Random output weights instead start from a random cost map around the constant, which
+    on one real scene was worse than the constant and never recovered within the early stopping.
+    """
     mean, std = channel_statistics([item.features for item in train], [item.valid for item in train])
     network = build_cost_network(config.model, num_channels, hidden=config.hidden, mean=mean, std=std,
                                  key=jax.random.key(config.seed), dtype=float_dtype())
     bias = math.log(math.expm1(cost))  # the inverse of softplus
+    network = eqx.tree_at(lambda net: net.weights[-1], network, jnp.zeros_like(network.weights[-1]))
     return eqx.tree_at(lambda net: net.biases[-1], network, jnp.full_like(network.biases[-1], bias))
 
 
@@ -396,15 +404,18 @@ def _capped_problem(history: Sequence[dict[str, Any]], config: NavigationConfig)
 
 
 def _worse_problem(returned: float, constant: float, judged_on: str, history: Sequence[dict[str, Any]],
-                   constant_train: float, capped: bool) -> str:
+                   constant_train: float, capped: bool, best_epoch: int) -> str:
     causes = []
+    if best_epoch == 0:
+        causes.append("no trained epoch beat the untrained network on them, so that network — the constant cost "
+                      "itself — is returned")
     peak = max(record["train_nll"] for record in history)
     if peak > constant_train + max(0.25, 0.25 * constant_train):
         causes.append(f"the training NLL rose to {peak:.3f} against the constant's {constant_train:.3f}: lower --lr "
                       "(learning_rate) or lengthen --warmup")
     if capped:
         causes.append("solves stopped at max_iter (above)")
-    if not causes:
+    if len(causes) == int(best_epoch == 0):
         causes.append("too few paths for this network, or features that do not explain the paths: try --model "
                       "linear or a larger --weight-decay, more epochs or --patience, or --select")
     return (f"the returned cost network is not better than the best constant cost on the {judged_on} paths "
@@ -471,14 +482,21 @@ def fit_navigation(
     rng = np.random.default_rng(config.seed)
 
     history: list[dict[str, Any]] = []
-    best = (math.inf, 0, params)
     converged, stopped_early, first_epoch = True, False, 1
     if restored is not None:
         (params, opt_state, best_params), record = restored
         history, converged, stopped_early = record["history"], record["converged"], record["stopped_early"]
         best = (math.inf if record["best_score"] is None else record["best_score"], record["best_epoch"], best_params)
+        initial_val = record.get("initial_val_nll")
         rng.bit_generator.state = record["rng"]
         first_epoch = len(history) + 1
+    elif val_maps:  # epoch 0, the untrained network (the constant cost): what every epoch must beat to be returned
+        bar.compiling(0, "the held-out evaluation")
+        initial_val, _, initial_tally = negative_log_likelihood(eqx.combine(params, static), val_maps, config, tally=True)
+        converged &= initial_tally.capped == 0
+        best = (initial_val, 0, params)
+    else:
+        initial_val, best = None, (math.inf, 0, params)
     compiled: set[tuple[int, ...]] = set()
     for epoch in range(first_epoch, config.epochs + 1):
         if stopped_early:
@@ -504,8 +522,6 @@ def fit_navigation(
         current = eqx.combine(params, static)
         record: dict[str, Any] = {"epoch": epoch, "train_nll": total / max(moves, 1), "solves": solves, "capped": capped}
         if val_maps:
-            if epoch == first_epoch:
-                bar.compiling(epoch, "the held-out evaluation")
             val_nll, _, val_tally = negative_log_likelihood(current, val_maps, config, tally=True)
             converged &= val_tally.capped == 0
             record.update(val_nll=val_nll, val_solves=val_tally.solves, val_capped=val_tally.capped)
@@ -521,21 +537,22 @@ def fit_navigation(
             write_fit_checkpoint(directory, (params, opt_state, best[2]), {
                 "fingerprint": fingerprint, "history": history, "converged": converged, "stopped_early": stopped_early,
                 "best_score": best[0], "best_epoch": best[1], "rng": rng.bit_generator.state,
-                "constant_cost": constant, "constant_train_nll": constant_train,
+                "constant_cost": constant, "constant_train_nll": constant_train, "initial_val_nll": initial_val,
             })
 
     returned = eqx.combine(best[2], static)
     constant_model = ConstantCost(jnp.asarray(constant, dtype))
     constant_val = negative_log_likelihood(constant_model, val_maps, config)[0] if val_maps else None
     if val_maps:
-        judged_on, returned_nll, constant_nll = "held-out", history[best[1] - 1]["val_nll"], constant_val
+        judged_on, constant_nll = "held-out", constant_val
+        returned_nll = history[best[1] - 1]["val_nll"] if best[1] else initial_val
     else:  # the running mean of an epoch mixes parameters; the returned network is measured once, exactly
         judged_on, constant_nll = "training", constant_train
         returned_nll = negative_log_likelihood(returned, train_maps, config)[0]
     beats = returned_nll < constant_nll
     problems = [p for p in (_capped_problem(history, config),) if p]
     if not beats:
-        problems.append(_worse_problem(returned_nll, constant_nll, judged_on, history, constant_train, not converged))
+        problems.append(_worse_problem(returned_nll, constant_nll, judged_on, history, constant_train, not converged, best[1]))
     stop = (f"stopped after epoch {len(history)}: no better held-out NLL for {config.patience} epochs; "
             if stopped_early else "")
     bar.close(f"{stop}returning epoch {best[1]}: {judged_on} NLL/move {returned_nll:.4f} "
