@@ -85,7 +85,9 @@ def datasets(shape: str, seed: int):
 
 def run(shape: str, setting: str, seed: int) -> dict:
     from deepirl.navigation.batches import prepare_maps
-    from deepirl.navigation.train import ConstantCost, NavigationConfig, fit_navigation, negative_log_likelihood
+    from deepirl.navigation.config import NavigationConfig
+    from deepirl.navigation.likelihood import ConstantCost, negative_log_likelihood
+    from deepirl.navigation.train import fit_navigation
 
     data, test = datasets(shape, seed)
     train, val, unit = data.hold_out(0.2, seed=seed)

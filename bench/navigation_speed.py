@@ -92,7 +92,7 @@ def _epoch(prepared, params, static, opt_state, optimiser, settings, config, rng
 
     from deepirl.navigation.planner import check_solution
     from deepirl.navigation.batches import count_goals, goal_batch_arrays, goal_batches
-    from deepirl.navigation.train import train_step
+    from deepirl.navigation.likelihood import train_step
 
     started, cpu_started = time.perf_counter(), time.process_time()
     host = 0.0
@@ -142,7 +142,9 @@ def _train_epochs(dataset, epochs: int, goal_solves: str | None = None, value_st
     from deepirl.navigation.network import trainable
     from deepirl.navigation.batches import prepare_maps
     from deepirl.navigation.batches import count_goals, goal_batches
-    from deepirl.navigation.train import NavigationConfig, best_constant_cost, initial_network, make_optimiser
+    from deepirl.navigation.config import NavigationConfig
+    from deepirl.navigation.likelihood import best_constant_cost
+    from deepirl.navigation.train import initial_network, make_optimiser
 
     chosen = {"goal_solves": goal_solves, "value_stop": value_stop, "discount": discount}
     config = NavigationConfig(epochs=epochs, **{k: v for k, v in chosen.items() if v is not None})
@@ -344,7 +346,8 @@ def run_check() -> dict:
     """The loop here against fit_navigation on a small dataset: the same training NLL per epoch."""
     from deepirl.navigation.example import town_dataset
     from deepirl.navigation.town import TownConfig
-    from deepirl.navigation.train import NavigationConfig, fit_navigation
+    from deepirl.navigation.config import NavigationConfig
+    from deepirl.navigation.train import fit_navigation
 
     dataset = town_dataset(12, PATHS_PER_MAP, seed=0, config=TownConfig(height=32, width=32)).dataset
     _, _, _, history, _ = _train_epochs(dataset, 3)
@@ -383,7 +386,7 @@ def _estimate(side: int, paths: int, epochs: int, measured: list[dict]) -> float
 
 def _default_mode() -> str:
     """The goal-solve mode the default NavigationConfig picks here (CPU): without starting JAX's backend."""
-    from deepirl.navigation.train import NavigationConfig
+    from deepirl.navigation.config import NavigationConfig
 
     config = NavigationConfig()
     if not hasattr(config, "goal_solve_mode"):
@@ -455,7 +458,7 @@ def main() -> None:
     configs = [HEADLINE] if args.headline_only else sorted(
         {(s, p) for s in args.sides for p in args.paths} | ({HEADLINE} if 64 in args.sides and 1000 in args.paths else set()),
         key=lambda c: (c[0] ** 3 * c[1], c))
-    from deepirl.navigation.train import NavigationConfig
+    from deepirl.navigation.config import NavigationConfig
 
     value_stop = args.value_stop or NavigationConfig().value_stop
     out["value_stop"] = value_stop

@@ -20,7 +20,9 @@ from deepirl.navigation.data import HOLD_OUT_MAPS_FROM, dataset_from_arrays
 from deepirl.navigation.datadir import write_dataset
 from deepirl.navigation.example import town_dataset
 from deepirl.navigation.town import TownConfig
-from deepirl.navigation.train import ConstantCost, NavigationConfig, fit_navigation, make_optimiser, negative_log_likelihood
+from deepirl.navigation.config import NavigationConfig
+from deepirl.navigation.likelihood import ConstantCost, negative_log_likelihood
+from deepirl.navigation.train import fit_navigation, make_optimiser
 
 
 @pytest.fixture(scope="module")

@@ -23,7 +23,8 @@ from deepirl.navigation import train as train_module
 from deepirl.navigation.data import dataset_from_arrays
 from deepirl.navigation.network import read_cost_network_info
 from deepirl.navigation.selection import navigation_candidates, navigation_folds, select_navigation
-from deepirl.navigation.train import ConstantCost, NavigationConfig
+from deepirl.navigation.config import NavigationConfig
+from deepirl.navigation.likelihood import ConstantCost
 
 SIZE = 12
 QUICK = NavigationConfig(epochs=1, hidden=(4,), patience=0, batch=4)  # 4 goals a step: few compiled shapes

@@ -19,9 +19,9 @@ from deepirl.navigation.data import dataset_from_arrays
 from deepirl.navigation.example import town_dataset
 from deepirl.navigation.town import BUILDING, SLOPE_CHANNEL, SLOPE_COST, TERRAINS, TRUE_COST, TownConfig
 from deepirl.navigation.batches import prepare_maps
-from deepirl.navigation.train import (
-    ConstantCost, NavigationConfig, best_constant_cost, fit_navigation, negative_log_likelihood,
-)
+from deepirl.navigation.config import NavigationConfig
+from deepirl.navigation.likelihood import ConstantCost, best_constant_cost, negative_log_likelihood
+from deepirl.navigation.train import fit_navigation
 
 
 class TrueTownCost(eqx.Module):

@@ -47,7 +47,7 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
     ``--optimiser``, ``--max-iter`` and ``--discount`` — the gamma of the goal-conditioned soft values,
     default 0.99 — are shared with the benchmark runs)."""
     from ..navigation.data import HOLD_OUT_MAPS_FROM
-    from ..navigation.train import GOALS_PER_STEP, MAX_WARMUP_STEPS, MIN_WARMUP_STEPS, WARMUP_EPOCHS, NavigationConfig
+    from ..navigation.config import GOALS_PER_STEP, MAX_WARMUP_STEPS, MIN_WARMUP_STEPS, WARMUP_EPOCHS, NavigationConfig
 
     default = NavigationConfig()
     group = parser.add_argument_group(
@@ -87,7 +87,7 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _navigation_config(args: argparse.Namespace) -> Any:
-    from ..navigation.train import NavigationConfig
+    from ..navigation.config import NavigationConfig
 
     fields = {"connectivity": args.connectivity, "epochs": args.epochs, "batch": args.batch, "warmup": args.warmup,
               "patience": args.patience, "bucket": args.bucket, "seed": 0 if args.seed is None else args.seed}
@@ -370,7 +370,7 @@ def is_navigation_model(directory: Path) -> bool:
 def load_navigation_model(directory: Path) -> tuple[Any, dict[str, Any], Any]:
     """The cost network in ``directory``, its metadata, and the :class:`NavigationConfig` it was trained with."""
     from ..navigation.network import load_cost_network, read_cost_network_info
-    from ..navigation.train import NavigationConfig
+    from ..navigation.config import NavigationConfig
 
     network = load_cost_network(directory)
     metadata = read_cost_network_info(directory).get("metadata") or {}

@@ -26,7 +26,8 @@ from .example import town_dataset
 from .network import load_cost_network, save_cost_network
 from .paths import modified_hausdorff, most_likely_path, sample_paths
 from .planner import expected_visitation, goal_values
-from .train import NavigationConfig, NavigationResult, fit_navigation
+from .config import NavigationConfig
+from .train import NavigationResult, fit_navigation
 
 __all__ = [
     "Dataset", "DemoPath", "dataset_from_arrays", "load_dataset", "load_map", "write_dataset",

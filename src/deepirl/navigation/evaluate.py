@@ -23,7 +23,8 @@ from .data import Dataset
 from .paths import follow_policy, modified_hausdorff, sample_from_policy
 from .planner import goal_policy
 from .batches import prepare_maps
-from .train import ConstantCost, NavigationConfig, negative_log_likelihood
+from .config import NavigationConfig
+from .likelihood import ConstantCost, negative_log_likelihood
 
 __all__ = ["path_scores", "evaluate_dataset"]
 

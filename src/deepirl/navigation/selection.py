@@ -3,7 +3,7 @@
 A user's own data has no true cost, so a setting (learning rate, weight decay, network size,
 discount …) is judged by how likely the demonstrated paths it did not see are under the cost it
 learned. :func:`select_navigation` takes a grid ``{field: [v1, v2, …]}`` of
-:class:`~deepirl.navigation.train.NavigationConfig` fields; every combination is a candidate.
+:class:`~deepirl.navigation.config.NavigationConfig` fields; every combination is a candidate.
 
 **Folds.** The paths are dealt into K folds of whole paths (:func:`navigation_folds`): when at least
 K maps have paths, by *map* — a map's paths all lie in one fold, so a fold's score is that of new
@@ -19,7 +19,7 @@ epoch, by the rule ``deepirl train --data`` holds out its own (:meth:`Dataset.ho
 so the procedure scored is the one that will train the chosen setting. ``val_fraction=0`` fits
 ``epochs`` epochs and keeps the last, as ``deepirl train --data --val-fraction 0`` does. Either way
 the score fold reaches neither the fit nor its early stopping; it is read once, by
-:func:`~deepirl.navigation.train.negative_log_likelihood`, after the fit. Fitting the K - 1 folds without a hold-out and early-stopping on the score fold would
+:func:`~deepirl.navigation.likelihood.negative_log_likelihood`, after the fit. Fitting the K - 1 folds without a hold-out and early-stopping on the score fold would
 choose the epoch by the very paths that score it: an optimistic score, and one that favours
 settings which overfit fast.
 
@@ -120,7 +120,7 @@ def navigation_grid(base_config: Any, grid: Mapping[str, Sequence[Any]]) -> dict
     """``grid`` by NavigationConfig field name (``lr`` is ``learning_rate``), each value as the config
     takes it (a list as a tuple, one int for ``hidden`` as one layer) and checked by it: an unknown
     field or a refused value is an :class:`~deepirl.InputError` naming both."""
-    from .train import NavigationConfig
+    from .config import NavigationConfig
 
     if not isinstance(base_config, NavigationConfig):
         raise InputError(f"base_config must be a NavigationConfig, got {type(base_config).__name__}")
@@ -255,7 +255,8 @@ def _fit_cell(train: Dataset, held: Dataset, config: Any, val_fraction: float, s
 
     from ..mdp import float_dtype
     from .batches import prepare_maps
-    from .train import ConstantCost, fit_navigation, negative_log_likelihood
+    from .likelihood import ConstantCost, negative_log_likelihood
+    from .train import fit_navigation
 
     started = time.perf_counter()
     fit, val, held_out_by = _hold_out(train, val_fraction, seed, fold)
@@ -312,7 +313,7 @@ def select_navigation(
     """The candidate of ``grid`` with the least K-fold held-out NLL per move on ``dataset``'s paths
     (module docstring: the folds, the fits' own hold-out for early stopping, the score, resuming).
 
-    ``base_config``: the :class:`~deepirl.navigation.train.NavigationConfig` the candidates change;
+    ``base_config``: the :class:`~deepirl.navigation.config.NavigationConfig` the candidates change;
     ``grid``: ``{field: [values]}`` (:func:`navigation_candidates`); ``progress``: receives one line
     per (candidate, fold) cell; ``record_path``: the JSON record the cells are written to, one by one,
     and resumed from; ``overwrite``: start afresh over another selection's record there. The chosen

@@ -1,21 +1,14 @@
 """Training a cost network on demonstrated paths: the paper's Algorithm 1 on the goal-conditioned model.
 
-Each step takes a batch of maps and every path on them. The network's forward pass runs once per map
-(``[B, H, W, C] -> [B, H, W]`` costs), the reward is ``r = -c``, and the paths of one map that share a
-goal share one goal-conditioned solve: their log-likelihood depends on the paths only through two
-count maps (:func:`deepirl.navigation.planner.goal_log_likelihood`), so a goal's paths are summed into
-one pair of counts. The objective is the negative log-likelihood per move of the batch plus the
-weight-decay prior ``lambda/2 |w|^2``; its gradient with respect to the reward is ``-(left + w)``
-(``mu_D - E[mu]`` for ``gamma = 1``), back-propagated through the network by JAX.
+A step takes a batch of goals drawn across the training maps (:mod:`deepirl.navigation.batches`) and
+minimises their NLL per move plus weight decay (:mod:`deepirl.navigation.likelihood`); an epoch is one
+pass over every goal, so over every training path. Maps of different sizes are padded into buckets,
+so the compiled step is reused for every batch of a bucket shape.
 
-Maps of different sizes are batched without a compilation per size: :mod:`deepirl.navigation.batches`
-pads them into buckets and batches of fixed shapes, so the compiled step is reused for every batch of
-a bucket shape and goal count.
-
-Model selection uses the demonstrations only: whole maps are held out (``val_fraction``, or a
-separate validation dataset) and training stops once their NLL per move has not improved for
-``patience`` epochs; the parameters of the best epoch are returned. The best constant cost (one
-number fitted on the training paths) is the yardstick every report stands beside.
+Model selection uses the demonstrations only: held-out maps or paths (``Dataset.hold_out``, or a
+separate validation dataset) drive early stopping after ``patience`` epochs without a better NLL per
+move, and the parameters of the best epoch are returned. The fit starts at the best constant cost
+(epoch 0) and is returned only where it beats it; a result that does not is flagged.
 """
 
 from __future__ import annotations
@@ -25,10 +18,10 @@ import math
 import os
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import equinox as eqx
 import jax
@@ -36,285 +29,17 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..errors import DivergedError, InputError, NotBetterThanConstantWarning, NotConvergedWarning
+from ..errors import InputError, NotBetterThanConstantWarning, NotConvergedWarning
 from ..mdp import float_dtype
-from ..validation import check_int, check_real, set_frozen
+from .batches import PreparedMap, count_goals, goal_batch_arrays, goal_batches, prepare_maps
 from .checkpoints import fit_fingerprint, read_fit_checkpoint, write_fit_checkpoint
+from .config import NavigationConfig
 from .data import Dataset
-from .moves import check_connectivity
-from .batches import PreparedMap, count_goals, count_paths, goal_batch_arrays, goal_batches, prepare_maps
-from .network import KINDS, CostNetwork, build_cost_network, channel_statistics, trainable, weight_decay
+from .likelihood import ConstantCost, best_constant_cost, negative_log_likelihood, tally_solves, train_step
+from .network import CostNetwork, build_cost_network, channel_statistics, trainable
 from .training_progress import TrainingProgress
-from .planner import VALUE_STOPS, LikelihoodStatus, check_solution, goal_log_likelihood_and_status
 
-#: Goals per step when ``NavigationConfig.batch`` is None.
-GOALS_PER_STEP = 16
-#: The default learning-rate warmup: this many epochs' steps, within [MIN_WARMUP_STEPS, MAX_WARMUP_STEPS].
-WARMUP_EPOCHS = 2.0
-MIN_WARMUP_STEPS = 10
-MAX_WARMUP_STEPS = 200
-#: How a batch's goal solves run (:attr:`NavigationConfig.goal_solves`).
-GOAL_SOLVES = ("auto", "vmap", "map")
-
-__all__ = [
-    "NavigationConfig", "NavigationResult", "fit_navigation", "negative_log_likelihood", "best_constant_cost",
-    "ConstantCost", "train_step", "initial_network",
-]
-
-
-@dataclass(frozen=True)
-class NavigationConfig:
-    """Settings of :func:`fit_navigation` (the ``deepirl train --data`` options).
-
-    * ``model`` — ``conv`` (fully convolutional, 3x3 layers, any map size), ``mlp`` (per cell) or
-      ``linear``; ``hidden`` its hidden widths.
-    * ``connectivity`` — 8 or 4 neighbouring cells per move; ``discount`` — gamma of the soft values
-      (1 is allowed: divergence is then an error, :class:`~deepirl.DivergedError`).
-    * ``epochs`` (passes over the training paths), ``batch`` (goals per step, drawn across maps; the
-      paths that share a goal share one solve; None: :data:`GOALS_PER_STEP`, or every goal when there
-      are fewer), ``optimiser`` (an optax name), ``learning_rate``, ``warmup`` (steps over which the
-      learning rate rises linearly to ``learning_rate``; None: :data:`WARMUP_EPOCHS` epochs' steps, at
-      least :data:`MIN_WARMUP_STEPS` and at most :data:`MAX_WARMUP_STEPS`), ``weight_decay`` (lambda
-      of the prior ``lambda/2 |w|^2``, added to the NLL per move).
-    * ``patience`` — epochs without a better held-out NLL before training stops (0: never stop early).
-    * ``bucket`` — map sides are padded up to a multiple of it (fewer compilations; more padding).
-    * ``tol``, ``max_iter`` — the soft value iteration's stopping rule (nats) and sweep cap;
-      ``visitation_tol`` — the adjoint propagation's (relative mass).
-    * ``initial_cost`` — the cost the untrained network predicts for a cell of average features (its
-      output bias); None: the best constant cost of the training paths, so training starts from the
-      yardstick it is compared with. (Costs below the moves' entropy ``log K`` would make soft values
-      positive: walkers wander instead of heading for the goal and every solve takes ~1/(1 - gamma)
-      sweeps.)
-    * ``goal_solves`` — how a batch's goal solves run: ``vmap`` (side by side: every solve runs until
-      the slowest of the batch has converged; what keeps an accelerator busy), ``map`` (one after
-      another inside the compiled step, each to its own convergence: 1.5x faster on the CPU, where
-      side by side buys nothing) or ``auto`` (``map`` on the CPU, ``vmap`` elsewhere). The results
-      are the same.
-    * ``value_stop`` — ``all`` (default): a value solve stops when every cell has converged;
-      ``paths`` (opt-in, experimental): when the cells the paths visit and their neighbours have
-      (:mod:`deepirl.navigation.planner`, "Stopping on the paths' cells"); fewer sweeps on large maps.
-    * ``seed`` — the network's initialisation and the order of the batches.
-    """
-
-    model: str = "conv"
-    hidden: tuple[int, ...] = (32, 32)
-    connectivity: int = 8
-    discount: float = 0.99
-    epochs: int = 40
-    batch: int | None = None
-    optimiser: str = "adam"
-    learning_rate: float = 0.01
-    warmup: int | None = None
-    weight_decay: float = 1e-4
-    patience: int = 6
-    bucket: int = 16
-    tol: float = 1e-4
-    max_iter: int = 5000
-    visitation_tol: float = 1e-5
-    initial_cost: float | None = None
-    goal_solves: str = "auto"
-    value_stop: str = "all"
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.model not in KINDS:
-            raise InputError(f"model must be one of {', '.join(KINDS)}, got {self.model!r}")
-        set_frozen(self, "hidden", tuple(check_int("hidden width", width, 1) for width in self.hidden))
-        set_frozen(self, "connectivity", check_connectivity(self.connectivity))
-        set_frozen(self, "discount", check_real("discount", self.discount, 0.0, 1.0, open_low=True))
-        for name in ("batch", "warmup"):
-            if getattr(self, name) is not None:
-                set_frozen(self, name, check_int(name, getattr(self, name), 1 if name == "batch" else 0))
-        for name, minimum in (("epochs", 1), ("patience", 0), ("bucket", 1), ("max_iter", 1), ("seed", 0)):
-            set_frozen(self, name, check_int(name, getattr(self, name), minimum))
-        set_frozen(self, "learning_rate", check_real("learning_rate", self.learning_rate, 0.0, math.inf, open_low=True))
-        set_frozen(self, "weight_decay", check_real("weight_decay", self.weight_decay, 0.0, math.inf))
-        for name in ("tol", "visitation_tol"):
-            set_frozen(self, name, check_real(name, getattr(self, name), 0.0, 1.0, open_low=True))
-        if self.initial_cost is not None:
-            set_frozen(self, "initial_cost", check_real("initial_cost", self.initial_cost, 0.0, math.inf, open_low=True))
-        if self.value_stop not in VALUE_STOPS:
-            raise InputError(f"value_stop must be one of {', '.join(VALUE_STOPS)}, got {self.value_stop!r}")
-        if self.goal_solves not in GOAL_SOLVES:
-            raise InputError(f"goal_solves must be one of {', '.join(GOAL_SOLVES)}, got {self.goal_solves!r}")
-        if not callable(getattr(optax, self.optimiser, None)):
-            raise InputError(f"optimiser must name an optax optimiser (adam, adagrad, sgd, ...), got {self.optimiser!r}")
-
-    def goals_per_step(self, goals: int) -> int:
-        """The goals of one step for a pass over ``goals`` goals: ``batch``, or the default."""
-        return self.batch if self.batch is not None else max(1, min(GOALS_PER_STEP, goals))
-
-    def warmup_steps(self, steps_per_epoch: int) -> int:
-        """The learning-rate warmup in steps: ``warmup``, or the default for this many steps an epoch."""
-        if self.warmup is not None:
-            return self.warmup
-        return int(min(MAX_WARMUP_STEPS, max(MIN_WARMUP_STEPS, round(WARMUP_EPOCHS * steps_per_epoch))))
-
-    def goal_solve_mode(self) -> str:
-        """``vmap`` or ``map``: :attr:`goal_solves` with ``auto`` resolved for the default backend."""
-        if self.goal_solves != "auto":
-            return self.goal_solves
-        return "map" if jax.default_backend() == "cpu" else "vmap"
-
-    def solver_settings(self) -> dict[str, Any]:
-        """The keyword settings of :func:`~deepirl.navigation.planner.goal_log_likelihood_and_status`."""
-        return {"connectivity": self.connectivity, "discount": self.discount, "tol": self.tol,
-                "max_iter": self.max_iter, "visitation_tol": self.visitation_tol, "value_stop": self.value_stop}
-
-
-# --- the objective ----------------------------------------------------------------------------------------
-
-
-def _skipped_goal(reward: jax.Array) -> tuple[jax.Array, LikelihoodStatus]:
-    """What an inactive (padding) goal contributes: nothing, and a solve that needed no sweep."""
-    return jnp.zeros((), reward.dtype), LikelihoodStatus(jnp.asarray(True), jnp.asarray(False), jnp.asarray(0, jnp.int32))
-
-
-def _batch_log_likelihood(network: CostNetwork, arrays: dict[str, jax.Array], settings: dict[str, Any], mode: str):
-    """Summed log-likelihood of a batch's goals and the solves' status: the network runs once per map
-    slot, then one solve per goal, side by side under ``vmap`` or one after another under ``lax.map``
-    (:attr:`NavigationConfig.goal_solves`), where an inactive padding goal costs no solve."""
-    rewards = -network(arrays["features"], arrays["valid"])
-    goals = (arrays["goal_map"], arrays["goal_cell"], arrays["left"], arrays["entered"], arrays["active"])
-
-    def solve(m, g, left, entered, active):
-        reward, valid = rewards[m], arrays["valid"][m]
-        ll, status = goal_log_likelihood_and_status(reward, valid, g, left, entered, **settings)
-        return jnp.where(active, ll, 0.0), status
-
-    if mode == "vmap":
-        ll, status = jax.vmap(solve)(*goals)
-    else:
-        def one(args):
-            active = args[-1]
-            return jax.lax.cond(active, lambda: solve(*args), lambda: _skipped_goal(rewards))
-
-        ll, status = jax.lax.map(one, goals)
-    return jnp.sum(ll), status
-
-
-def _objective(params, static, arrays, settings, mode, decay):
-    network = eqx.combine(params, static)
-    ll, status = _batch_log_likelihood(network, arrays, settings, mode)
-    nll = -ll / jnp.maximum(arrays["moves"], 1.0)
-    return nll + decay * weight_decay(network), (nll, status)
-
-
-@eqx.filter_jit
-def train_step(params, static, opt_state, arrays, optimiser, settings, mode, decay):
-    """One optimiser step on a batch of goals (:func:`goal_batch_arrays`): ``(params, opt_state, NLL
-    per move, the solves' status)``. ``mode`` is :meth:`NavigationConfig.goal_solve_mode`, ``decay``
-    the weight decay; one compiled program per bucket shape, goal count and map count."""
-    (_, (nll, status)), grads = jax.value_and_grad(_objective, has_aux=True)(params, static, arrays, settings, mode, decay)
-    updates, opt_state = optimiser.update(grads, opt_state, params)
-    return eqx.apply_updates(params, updates), opt_state, nll, status
-
-
-@eqx.filter_jit
-def _evaluate_batch(network, arrays, settings, mode):
-    return _batch_log_likelihood(network, arrays, settings, mode)
-
-
-class SolveTally(NamedTuple):
-    """How a pass's solves ended: ``solves`` run, ``capped`` at ``max_iter`` before their tolerance."""
-
-    solves: int
-    capped: int
-
-
-def _tally(status: LikelihoodStatus, active: np.ndarray, where: str) -> SolveTally:
-    check_solution(np.asarray(status.converged)[active], np.asarray(status.diverged)[active], where)
-    return SolveTally(int(active.sum()), int((~np.asarray(status.converged)[active]).sum()))
-
-
-def negative_log_likelihood(
-    network: Any, prepared: Sequence[PreparedMap], config: NavigationConfig, *, batch: int | None = None,
-    tally: bool = False,
-) -> tuple[float, int, bool] | tuple[float, int, SolveTally]:
-    """``(NLL per move, moves, converged)`` of the paths of ``prepared`` under ``network`` (a cost
-    network or :class:`ConstantCost`); with ``tally=True`` the last is the :class:`SolveTally`.
-    Solves that diverge raise :class:`~deepirl.DivergedError`."""
-    settings = config.solver_settings()
-    dtype = float_dtype()
-    size = batch or config.goals_per_step(count_goals(prepared))
-    total, moves, solves, capped = 0.0, 0, 0, 0
-    for refs in goal_batches(prepared, size, None):
-        arrays = goal_batch_arrays(prepared, refs, size, dtype)
-        ll, status = _evaluate_batch(network, arrays, settings, config.goal_solve_mode())
-        counted = _tally(status, arrays["active"], "a held-out solve")
-        solves, capped = solves + counted.solves, capped + counted.capped
-        total += float(ll)
-        moves += int(arrays["moves"])
-    nll = -total / max(moves, 1)
-    return (nll, moves, SolveTally(solves, capped)) if tally else (nll, moves, capped == 0)
-
-
-class ConstantCost(eqx.Module):
-    """The same cost on every cell: the yardstick a learned cost map is compared with."""
-
-    cost: jax.Array
-
-    def __call__(self, features: Any, valid: Any = None) -> jax.Array:
-        features = jnp.asarray(features)
-        return jnp.full(features.shape[:-1], self.cost, features.dtype)
-
-
-def _search_sample(prepared: Sequence[PreparedMap], max_paths: int, seed: int) -> list[PreparedMap]:
-    """Whole maps, in an order drawn from ``seed``, until they hold ``max_paths`` paths (all if fewer)."""
-    order = np.random.default_rng(seed).permutation(len(prepared))
-    chosen, paths = [], 0
-    for index in order:
-        if paths >= max_paths:
-            break
-        chosen.append(prepared[index])
-        paths += sum(goal.paths for goal in prepared[index].goals)
-    return chosen
-
-
-def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig, *, low: float = 0.05,
-                       high: float = 100.0, evaluations: int = 16, max_paths: int = 128,
-                       on_evaluation: Callable[[int, int, float | None], None] | None = None) -> tuple[float, float]:
-    """``(c, NLL per move)``: the constant cost of least NLL on ``prepared``'s paths, and its NLL on all
-    of them. Golden-section search over ``log c`` in ``[low, high]`` (the NLL of a constant cost is
-    smooth in ``c``; 16 evaluations locate it to about 2 % of ``c``), on whole maps holding at least
-    ``max_paths`` paths (drawn by ``config.seed``) — one constant is well determined by a hundred
-    paths, and the search then costs a fraction of an epoch on large datasets. ``on_evaluation(k, n,
-    best cost so far)`` is called after each evaluation (the progress line)."""
-    sample = _search_sample(prepared, max_paths, config.seed)
-    total = evaluations + (0 if len(sample) == len(prepared) else 1)
-    done = {"count": 0, "best": (math.inf, None)}
-
-    def nll(log_cost: float, maps: Sequence[PreparedMap] = sample) -> float:
-        cost = ConstantCost(jnp.asarray(math.exp(log_cost), float_dtype()))
-        try:
-            value = negative_log_likelihood(cost, maps, config)[0]
-        except DivergedError:  # discount 1 and a cost below the moves' entropy: no finite likelihood
-            value = math.inf
-        done["count"] += 1
-        if value < done["best"][0]:
-            done["best"] = (value, math.exp(log_cost))
-        if on_evaluation is not None:
-            on_evaluation(done["count"], total, done["best"][1])
-        return value
-
-    ratio = (math.sqrt(5) - 1) / 2
-    a, b = math.log(low), math.log(high)
-    c, d = b - ratio * (b - a), a + ratio * (b - a)
-    fc, fd = nll(c), nll(d)
-    for _ in range(evaluations - 2):
-        if fc <= fd:
-            b, d, fd = d, c, fc
-            c = b - ratio * (b - a)
-            fc = nll(c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + ratio * (b - a)
-            fd = nll(d)
-    best = c if fc <= fd else d
-    return math.exp(best), (min(fc, fd) if len(sample) == len(prepared) else nll(best, prepared))
-
-
-# --- the fit -----------------------------------------------------------------------------------------------
+__all__ = ["NavigationResult", "fit_navigation", "initial_network", "make_optimiser"]
 
 
 @dataclass(frozen=True)
@@ -512,7 +237,7 @@ def fit_navigation(
                 bar.compiling(epoch, f"the training step for {shape[1]}x{shape[2]} maps ({shape[0]} maps, {shape[3]} goals)")
             params, opt_state, nll, status = train_step(params, static, opt_state, arrays, optimiser, settings,
                                                          config.goal_solve_mode(), config.weight_decay)
-            counted = _tally(status, arrays["active"], f"epoch {epoch}'s value solve")
+            counted = tally_solves(status, arrays["active"], f"epoch {epoch}'s value solve")
             solves, capped = solves + counted.solves, capped + counted.capped
             total += float(nll) * float(arrays["moves"])
             moves += int(arrays["moves"])

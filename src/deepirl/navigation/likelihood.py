@@ -1,0 +1,184 @@
+"""The goal-conditioned likelihood of a step's goals, its optimiser step, and the best constant cost.
+
+A step's arrays (:func:`deepirl.navigation.batches.goal_batch_arrays`) hold a batch of goals drawn
+across maps and the distinct maps they lie on. The network's forward pass runs once per map
+(``[M, H, W, C] -> [M, H, W]`` costs), the reward is ``r = -c``, and each goal gets one
+goal-conditioned solve: the log-likelihood of the paths that end there depends on them only through
+two count maps (:func:`deepirl.navigation.planner.goal_log_likelihood`). The objective is the
+negative log-likelihood per move of the step plus the weight-decay prior ``lambda/2 |w|^2``; its
+gradient with respect to the reward is ``-(left + w)`` (``mu_D - E[mu]`` for ``gamma = 1``),
+back-propagated through the network by JAX. The best constant cost (one number fitted on the
+training paths) is the yardstick every report stands beside.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..errors import DivergedError
+from ..mdp import float_dtype
+from .batches import PreparedMap, count_goals, goal_batch_arrays, goal_batches
+from .config import NavigationConfig
+from .network import CostNetwork, weight_decay
+from .planner import LikelihoodStatus, check_solution, goal_log_likelihood_and_status
+
+__all__ = ["train_step", "negative_log_likelihood", "SolveTally", "tally_solves", "ConstantCost", "best_constant_cost"]
+
+
+def _skipped_goal(reward: jax.Array) -> tuple[jax.Array, LikelihoodStatus]:
+    """What an inactive (padding) goal contributes: nothing, and a solve that needed no sweep."""
+    return jnp.zeros((), reward.dtype), LikelihoodStatus(jnp.asarray(True), jnp.asarray(False), jnp.asarray(0, jnp.int32))
+
+
+def _batch_log_likelihood(network: CostNetwork, arrays: dict[str, jax.Array], settings: dict[str, Any], mode: str):
+    """Summed log-likelihood of a batch's goals and the solves' status: the network runs once per map
+    slot, then one solve per goal, side by side under ``vmap`` or one after another under ``lax.map``
+    (:attr:`NavigationConfig.goal_solves`), where an inactive padding goal costs no solve."""
+    rewards = -network(arrays["features"], arrays["valid"])
+    goals = (arrays["goal_map"], arrays["goal_cell"], arrays["left"], arrays["entered"], arrays["active"])
+
+    def solve(m, g, left, entered, active):
+        reward, valid = rewards[m], arrays["valid"][m]
+        ll, status = goal_log_likelihood_and_status(reward, valid, g, left, entered, **settings)
+        return jnp.where(active, ll, 0.0), status
+
+    if mode == "vmap":
+        ll, status = jax.vmap(solve)(*goals)
+    else:
+        def one(args):
+            active = args[-1]
+            return jax.lax.cond(active, lambda: solve(*args), lambda: _skipped_goal(rewards))
+
+        ll, status = jax.lax.map(one, goals)
+    return jnp.sum(ll), status
+
+
+def _objective(params, static, arrays, settings, mode, decay):
+    network = eqx.combine(params, static)
+    ll, status = _batch_log_likelihood(network, arrays, settings, mode)
+    nll = -ll / jnp.maximum(arrays["moves"], 1.0)
+    return nll + decay * weight_decay(network), (nll, status)
+
+
+@eqx.filter_jit
+def train_step(params, static, opt_state, arrays, optimiser, settings, mode, decay):
+    """One optimiser step on a batch of goals (:func:`goal_batch_arrays`): ``(params, opt_state, NLL
+    per move, the solves' status)``. ``mode`` is :meth:`NavigationConfig.goal_solve_mode`, ``decay``
+    the weight decay; one compiled program per bucket shape, goal count and map count."""
+    (_, (nll, status)), grads = jax.value_and_grad(_objective, has_aux=True)(params, static, arrays, settings, mode, decay)
+    updates, opt_state = optimiser.update(grads, opt_state, params)
+    return eqx.apply_updates(params, updates), opt_state, nll, status
+
+
+@eqx.filter_jit
+def _evaluate_batch(network, arrays, settings, mode):
+    return _batch_log_likelihood(network, arrays, settings, mode)
+
+
+class SolveTally(NamedTuple):
+    """How a pass's solves ended: ``solves`` run, ``capped`` at ``max_iter`` before their tolerance."""
+
+    solves: int
+    capped: int
+
+
+def tally_solves(status: LikelihoodStatus, active: np.ndarray, where: str) -> SolveTally:
+    check_solution(np.asarray(status.converged)[active], np.asarray(status.diverged)[active], where)
+    return SolveTally(int(active.sum()), int((~np.asarray(status.converged)[active]).sum()))
+
+
+def negative_log_likelihood(
+    network: Any, prepared: Sequence[PreparedMap], config: NavigationConfig, *, batch: int | None = None,
+    tally: bool = False,
+) -> tuple[float, int, bool] | tuple[float, int, SolveTally]:
+    """``(NLL per move, moves, converged)`` of the paths of ``prepared`` under ``network`` (a cost
+    network or :class:`ConstantCost`); with ``tally=True`` the last is the :class:`SolveTally`.
+    Solves that diverge raise :class:`~deepirl.DivergedError`."""
+    settings = config.solver_settings()
+    dtype = float_dtype()
+    size = batch or config.goals_per_step(count_goals(prepared))
+    total, moves, solves, capped = 0.0, 0, 0, 0
+    for refs in goal_batches(prepared, size, None):
+        arrays = goal_batch_arrays(prepared, refs, size, dtype)
+        ll, status = _evaluate_batch(network, arrays, settings, config.goal_solve_mode())
+        counted = tally_solves(status, arrays["active"], "a held-out solve")
+        solves, capped = solves + counted.solves, capped + counted.capped
+        total += float(ll)
+        moves += int(arrays["moves"])
+    nll = -total / max(moves, 1)
+    return (nll, moves, SolveTally(solves, capped)) if tally else (nll, moves, capped == 0)
+
+
+class ConstantCost(eqx.Module):
+    """The same cost on every cell: the yardstick a learned cost map is compared with."""
+
+    cost: jax.Array
+
+    def __call__(self, features: Any, valid: Any = None) -> jax.Array:
+        features = jnp.asarray(features)
+        return jnp.full(features.shape[:-1], self.cost, features.dtype)
+
+
+def _search_sample(prepared: Sequence[PreparedMap], max_paths: int, seed: int) -> list[PreparedMap]:
+    """Whole maps, in an order drawn from ``seed``, until they hold ``max_paths`` paths (all if fewer)."""
+    order = np.random.default_rng(seed).permutation(len(prepared))
+    chosen, paths = [], 0
+    for index in order:
+        if paths >= max_paths:
+            break
+        chosen.append(prepared[index])
+        paths += sum(goal.paths for goal in prepared[index].goals)
+    return chosen
+
+
+def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig, *, low: float = 0.05,
+                       high: float = 100.0, evaluations: int = 16, max_paths: int = 128,
+                       on_evaluation: Callable[[int, int, float | None], None] | None = None) -> tuple[float, float]:
+    """``(c, NLL per move)``: the constant cost of least NLL on ``prepared``'s paths, and its NLL on all
+    of them. Golden-section search over ``log c`` in ``[low, high]`` (the NLL of a constant cost is
+    smooth in ``c``; 16 evaluations locate it to about 2 % of ``c``), on whole maps holding at least
+    ``max_paths`` paths (drawn by ``config.seed``) — one constant is well determined by a hundred
+    paths, and the search then costs a fraction of an epoch on large datasets. ``on_evaluation(k, n,
+    best cost so far)`` is called after each evaluation (the progress line)."""
+    sample = _search_sample(prepared, max_paths, config.seed)
+    total = evaluations + (0 if len(sample) == len(prepared) else 1)
+    done = {"count": 0, "best": (math.inf, None)}
+
+    def nll(log_cost: float, maps: Sequence[PreparedMap] = sample) -> float:
+        cost = ConstantCost(jnp.asarray(math.exp(log_cost), float_dtype()))
+        try:
+            value = negative_log_likelihood(cost, maps, config)[0]
+        except DivergedError:  # discount 1 and a cost below the moves' entropy: no finite likelihood
+            value = math.inf
+        done["count"] += 1
+        if value < done["best"][0]:
+            done["best"] = (value, math.exp(log_cost))
+        if on_evaluation is not None:
+            on_evaluation(done["count"], total, done["best"][1])
+        return value
+
+    ratio = (math.sqrt(5) - 1) / 2
+    a, b = math.log(low), math.log(high)
+    c, d = b - ratio * (b - a), a + ratio * (b - a)
+    fc, fd = nll(c), nll(d)
+    for _ in range(evaluations - 2):
+        if fc <= fd:
+            b, d, fd = d, c, fc
+            c = b - ratio * (b - a)
+            fc = nll(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + ratio * (b - a)
+            fd = nll(d)
+    best = c if fc <= fd else d
+    return math.exp(best), (min(fc, fd) if len(sample) == len(prepared) else nll(best, prepared))
+
+
+# --- the fit -----------------------------------------------------------------------------------------------
