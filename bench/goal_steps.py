@@ -6,7 +6,8 @@ is known: ``one-map`` (one 64x64 town, 300 paths), ``towns`` (24 towns, 6 paths 
 ``many-maps`` (250 towns, 4 paths each). Every setting is trained with ``deepirl train --data``'s
 held-out rule (``Dataset.hold_out(0.2)``: paths when fewer than 5 maps, else whole maps), and scored
 on a test set the fit never sees: new paths on the same map (``one-map``) or new towns. Reported per
-run: the held-out NLL per move the fit chose its epoch by, the test NLL per move of the learned cost,
+run: the Spearman correlation of learned and true cost on the test towns' passable cells (least and
+mean over the towns), the held-out NLL per move the fit chose its epoch by, the test NLL per move of the learned cost,
 of the best constant cost and of the true cost, the fraction of the gap between constant and true
 closed, the highest training NLL of any epoch (a blow-up shows there), epochs, and seconds.
 
@@ -78,9 +79,11 @@ def datasets(shape: str, seed: int):
         seen = {tuple(map(tuple, p.cells)) for p in data.dataset.paths}
         fresh = [p for p in more.paths if tuple(map(tuple, p.cells)) not in seen][-test_paths:]
         test = dataset_from_arrays(more.maps, {p.name: (p.map, p.cells) for p in fresh}, channels=more.channels)
+        test_towns = data.towns
     else:
-        test = town_dataset(test_maps, test_paths, seed=seed * 10_000 + 5_000).dataset
-    return data.dataset, test
+        made = town_dataset(test_maps, test_paths, seed=seed * 10_000 + 5_000)
+        test, test_towns = made.dataset, made.towns
+    return data.dataset, test, test_towns
 
 
 def run(shape: str, setting: str, seed: int) -> dict:
@@ -89,7 +92,7 @@ def run(shape: str, setting: str, seed: int) -> dict:
     from deepirl.navigation.likelihood import ConstantCost, negative_log_likelihood
     from deepirl.navigation.train import fit_navigation
 
-    data, test = datasets(shape, seed)
+    data, test, towns = datasets(shape, seed)
     train, val, unit = data.hold_out(0.2, seed=seed)
     config = NavigationConfig(seed=seed, **parse_setting(setting))
     started = time.perf_counter()
@@ -101,6 +104,10 @@ def run(shape: str, setting: str, seed: int) -> dict:
     learned = negative_log_likelihood(result.network, test_maps, config)[0]
     constant = negative_log_likelihood(ConstantCost(jnp.asarray(result.constant_cost, jnp.float32)), test_maps, config)[0]
     true = negative_log_likelihood(true_cost_model(), test_maps, config)[0]
+    from scipy.stats import spearmanr
+
+    ranks = [spearmanr(np.asarray(result.network(test.maps[name]))[town.passable], town.cost[town.passable]).correlation
+             for name, town in towns.items() if name in test.maps]
     return {
         "shape": shape, "setting": setting, "seed": seed, "held_out": unit,
         "train_paths": len(train.paths), "goals_per_step": result.goals_per_step,
@@ -108,6 +115,7 @@ def run(shape: str, setting: str, seed: int) -> dict:
         "val_nll": result.returned_nll, "constant_val_nll": result.constant_nll,
         "test_nll": learned, "constant_test_nll": constant, "true_test_nll": true,
         "closed": (constant - learned) / (constant - true),
+        "spearman_min": float(min(ranks)), "spearman_mean": float(np.mean(ranks)),
         "peak_train_nll": max(r["train_nll"] for r in result.history), "constant_train_nll": result.constant_train_nll,
         "first_train_nll": result.history[0]["train_nll"],
         "best_epoch": result.best_epoch, "epochs": len(result.history), "seconds": seconds,
@@ -137,6 +145,7 @@ def main(argv=None) -> int:
                     file.write(json.dumps(record) + "\n")
                 print(f"{shape:10} {setting or 'defaults':28} seed {seed}: closed {record['closed']:.3f}  test "
                       f"{record['test_nll']:.4f} (constant {record['constant_test_nll']:.4f}, true {record['true_test_nll']:.4f})  "
+                      f"Spearman {record['spearman_min']:.3f}-{record['spearman_mean']:.3f}  "
                       f"peak train {record['peak_train_nll']:.3f} (constant {record['constant_train_nll']:.3f})  "
                       f"epoch {record['best_epoch']}/{record['epochs']}  {record['seconds']:.0f} s", flush=True)
     return 0

@@ -363,3 +363,26 @@ def test_predict_map_pools_as_the_sibling_transform_says(tmp_path, capsys):
     (data / "paths.csv").write_text("path,map,row,col\np,y,1,2\np,y,7,7\n")
     assert main(["evaluate", "--model", str(tmp_path / "model"), "--data", str(data), "--cell", "4"]) == 0
     assert "1 map (2x2, 3 channels), 1 path, 1 move" in capsys.readouterr().out
+
+
+def test_the_models_cell_size_pools_maps_without_a_transform(tmp_path):
+    """A model trained with --cell K pools a map that has no transform file by K in predict and forecast."""
+    import jax
+
+    from deepirl.cli import main
+    from deepirl.navigation.network import build_cost_network, save_cost_network
+
+    network = build_cost_network("linear", 2, mean=np.zeros(2), std=np.ones(2), key=jax.random.PRNGKey(0))
+    save_cost_network(network, tmp_path / "model", metadata={"kind": "navigation", "channels": ["a", "b"],
+                                                               "navigation": {}, "cell": 3})
+    np.save(tmp_path / "m.npy", np.random.default_rng(4).random((9, 6, 2)).astype(np.float32))
+    out = tmp_path / "reward.npy"
+    assert main(["predict", "--model", str(tmp_path / "model"), "--map", str(tmp_path / "m.npy"), "--out", str(out)]) == 0
+    assert np.load(out).shape == (3, 2)
+    assert main(["predict", "--model", str(tmp_path / "model"), "--map", str(tmp_path / "m.npy"), "--out", str(out),
+                 "--cell", "1"]) == 0
+    assert np.load(out).shape == (9, 6)
+    visits = tmp_path / "visits.npy"
+    assert main(["forecast", "--model", str(tmp_path / "model"), "--map", str(tmp_path / "m.npy"), "--start", "0", "0",
+                 "--goal", "2", "1", "--out", str(tmp_path / "f.png"), "--npy", str(visits)]) == 0
+    assert np.load(visits).shape == (3, 2)

@@ -56,12 +56,12 @@ def run(args: argparse.Namespace) -> int:
     from ..navigation.paths import most_likely_path
     from ..navigation.planner import check_solution, expected_visitation
     from .files import save_array
-    from .own_data import base_arguments, is_navigation_model, load_navigation_model
+    from .own_data import base_arguments, is_navigation_model, load_navigation_model, model_cell
 
     if not is_navigation_model(args.model):
         raise InputError(f"{args.model} is not a cost model of deepirl train --data")
     network, metadata, config = load_navigation_model(args.model)
-    features = load_map(args.map, args.cell)
+    features = load_map(args.map, model_cell(args.cell, metadata))
     cost = np.asarray(network(features))
     start = _check_cell(args.start, cost.shape, "start")
     goal = _check_cell(args.goal, cost.shape, "goal")

@@ -313,7 +313,7 @@ def train_on_data(args: argparse.Namespace) -> int:
         result = fit_navigation(train, validation, config, progress=True, checkpoint_dir=args.out / "checkpoint")
     metadata = {
         "kind": "navigation", "channels": list(train.channels), "navigation": dataclasses.asdict(config),
-        "constant_cost": result.constant_cost, "data": str(args.data),
+        "constant_cost": result.constant_cost, "data": str(args.data), "cell": args.cell,
     }
     save_cost_network(result.network, args.out / "model", metadata=json_ready(metadata))
     pictures = _draw_pictures(result, train, validation, args.out / "pictures")
@@ -384,6 +384,12 @@ def load_navigation_model(directory: Path) -> tuple[Any, dict[str, Any], Any]:
     return network, metadata, config
 
 
+def model_cell(cell: int | None, metadata: dict[str, Any]) -> int | None:
+    """The cell size a command pools maps with: ``--cell`` when given, else the one the model was
+    trained with (``deepirl train --cell``, saved in its metadata), else None (the maps' own)."""
+    return cell if cell is not None else metadata.get("cell")
+
+
 def predict_map(args: argparse.Namespace) -> int:
     """``deepirl predict --model RUN/model --map FILE --out R.npy [--png R.png]``: reward = -cost."""
     from ..figures import save_figure
@@ -393,7 +399,7 @@ def predict_map(args: argparse.Namespace) -> int:
     if not is_navigation_model(args.model):
         raise InputError(f"--map needs a cost model of deepirl train --data; {args.model} is a benchmark model (use --features)")
     network, metadata, _ = load_navigation_model(args.model)
-    features = load_map(args.map, args.cell)
+    features = load_map(args.map, model_cell(args.cell, metadata))
     reward = -np.asarray(network(features), np.float64)
     replaced = save_array(args.out, reward)
     print(f"reward (= -cost) {tuple(reward.shape)} in [{reward.min():.4g}, {reward.max():.4g}] -> {args.out}{replaced_note(replaced)}")
@@ -415,7 +421,7 @@ def evaluate_data(args: argparse.Namespace) -> int:
         raise InputError(f"--data needs a cost model of deepirl train --data; {args.model} is a benchmark model (use --env)")
     network, metadata, config = load_navigation_model(args.model)
     dataset = load_dataset(args.data, connectivity=config.connectivity, fill_gaps=args.fill_gaps, drop_repeats=args.drop_repeats,
-                           cell=args.cell)
+                           cell=model_cell(args.cell, metadata))
     if dataset.num_channels != network.channels:
         raise InputError(f"{args.data} maps have {dataset.num_channels} channels; the model takes {network.channels}")
     scores = evaluate_dataset(network, float(metadata.get("constant_cost", 1.0)), dataset, config, seed=args.seed or 0)
