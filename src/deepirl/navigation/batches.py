@@ -3,8 +3,8 @@
 Each map is padded (edge replication, :func:`deepirl.navigation.network.pad_map`) to its *bucket*,
 both sides rounded up to a multiple of ``bucket``, with a validity mask; its paths are grouped by
 goal, and each goal's paths summed into one pair of sparse count maps (:class:`GoalCounts`), since a
-goal's likelihood reads its paths only through them. A step takes a batch of *goals*, drawn across
-the maps of one bucket shape (:func:`goal_batches`): an epoch is one pass over every goal, so one map
+goal's likelihood reads its paths only through them. A step takes a batch of *goals* from the maps
+of one bucket shape (:func:`goal_batches`): an epoch is one pass over every goal, so one map
 with 300 paths gets as many steps as 300 maps with one path each. A batch's arrays
 (:func:`goal_batch_arrays`) hold its goals, padded to a fixed count by inactive goals, and the
 distinct maps they lie on, padded to a power of two: so one compiled step serves every batch of a
@@ -110,19 +110,28 @@ def prepare_maps(dataset: Dataset, bucket: int, *, with_paths_only: bool = True)
 def goal_batches(prepared: Sequence[PreparedMap], goals_per_step: int,
                  rng: np.random.Generator | None) -> list[list[tuple[int, int]]]:
     """Every goal of ``prepared`` once, as ``(map index, goal index)``, in batches of at most
-    ``goals_per_step`` goals of one bucket shape, drawn across maps.
+    ``goals_per_step`` goals of one bucket shape.
 
-    A bucket shape's goals are cut into ``ceil(n / goals_per_step)`` batches whose sizes differ by at
-    most one (so little padding is solved); with ``rng`` the goals are shuffled first and the batches'
-    order is shuffled too; without it they come in map order (evaluation).
+    With ``rng`` the maps of a bucket shape are shuffled, and each map's goals, and the goals are laid
+    out map after map before being cut into batches: a step then holds the goals of a few maps (a map
+    with many goals is spread over several steps, several maps with few goals share one), so the
+    network runs on about as many maps per epoch as there are maps, not once per goal — drawing each
+    goal from any map made an epoch of the 24-town example 5x slower, all of it in the network. The
+    batches' order is shuffled too; without ``rng`` everything comes in map order (evaluation). A
+    shape's goals are cut into ``ceil(n / goals_per_step)`` batches whose sizes differ by at most one,
+    so little padding is solved.
     """
-    by_shape: dict[tuple[int, ...], list[tuple[int, int]]] = {}
+    by_shape: dict[tuple[int, ...], list[int]] = {}
     for m, item in enumerate(prepared):
-        by_shape.setdefault(item.valid.shape, []).extend((m, g) for g in range(len(item.goals)))
+        by_shape.setdefault(item.valid.shape, []).append(m)
     batches: list[list[tuple[int, int]]] = []
-    for refs in by_shape.values():
+    for maps in by_shape.values():
         if rng is not None:
-            refs = [refs[i] for i in rng.permutation(len(refs))]
+            maps = [maps[i] for i in rng.permutation(len(maps))]
+        refs = []
+        for m in maps:
+            goals = range(len(prepared[m].goals))
+            refs += [(m, int(g)) for g in (rng.permutation(len(goals)) if rng is not None else goals)]
         count = -(-len(refs) // goals_per_step)
         bounds = np.linspace(0, len(refs), count + 1).round().astype(int)
         batches += [refs[a:b] for a, b in zip(bounds[:-1], bounds[1:])]

@@ -70,7 +70,7 @@ class NavigationConfig:
     optimiser: str = "adam"
     learning_rate: float = 0.01
     warmup: int | None = None
-    weight_decay: float = 1e-4
+    weight_decay: float = 3e-3
     patience: int = 6
     bucket: int = 16
     tol: float = 1e-4
