@@ -199,3 +199,13 @@ def configure_cpu_threads(args: argparse.Namespace) -> None:
         return
     if not runtime.backend_started():
         runtime.set_cpu_threads(threads)
+
+
+def select_grid(pairs: list[tuple[str, list[Any]]]) -> dict[str, list[Any]]:
+    """``--select FIELD=V1,V2`` (repeatable) as ``{field: values}``; a field given twice is a :class:`UsageError`."""
+    grid: dict[str, list[Any]] = {}
+    for field, values in pairs:
+        if field in grid:
+            raise UsageError(f"deepirl train: --select {field} given twice")
+        grid[field] = values
+    return grid

@@ -21,7 +21,7 @@ import sys
 from typing import Any
 
 from ..storage import json_ready
-from .arguments import UsageError
+from .arguments import UsageError, select_grid
 
 #: The selection's record in RUN (``--overwrite`` deletes it with the run's other files).
 SELECTION_FILE = "selection.json"
@@ -38,11 +38,7 @@ def selection_settings(args: argparse.Namespace, config: Any) -> dict[str, Any] 
         if args.folds is not None:
             raise UsageError("deepirl train: --folds applies to --select; give --select FIELD=V1,V2,... too")
         return None
-    grid: dict[str, list[Any]] = {}
-    for field, values in args.select:
-        if field in grid:
-            raise UsageError(f"deepirl train: --select {field} given twice")
-        grid[field] = values
+    grid = select_grid(args.select)
     folds = DEFAULT_FOLDS if args.folds is None else args.folds
     if folds < 2:
         raise UsageError(f"deepirl train: --folds must be at least 2, got {folds}")

@@ -36,6 +36,7 @@ from ..methods import METHODS, FitSummary, Option, get_method, registered
 from ..validation import config_record, positive_int_text
 from .arguments import (
     UsageError, add_world_arguments, build_world, check_out_is_directory, output_directory, require_world_arguments,
+    select_grid,
 )
 from .own_data import add_data_arguments, train_on_data
 from .files import read_json, save_world_arrays, write_record
@@ -245,11 +246,7 @@ def _candidates(args: argparse.Namespace, configs: dict[str, Any]) -> list[dict[
 
     if not args.select:
         return None
-    grid: dict[str, list[Any]] = {}
-    for field, values in args.select:
-        if field in grid:
-            raise UsageError(f"deepirl train: --select {field} given twice")
-        grid[field] = values
+    grid = select_grid(args.select)
     candidates = candidate_grid(grid)
     for candidate in candidates:
         apply_overrides(configs, candidate)
