@@ -58,7 +58,7 @@ def test_town_writes_the_own_data_format(town_run):
 def test_train_writes_a_run_and_reports_it(town_run, capsys):
     data, run = town_run
     metrics = json.loads((run / "metrics.json").read_text())
-    assert metrics["epochs_run"] == 2 and 1 <= metrics["best_epoch"] <= 2
+    assert metrics["epochs_run"] == 2 and 0 <= metrics["best_epoch"] <= 2  # 0: the untrained network (the constant) won
     assert metrics["val_nll"] is not None and metrics["constant_val_nll"] is not None
     # 4 maps are too few to hold whole maps out: a quarter of the 12 paths is held out instead, on those maps.
     assert metrics["held_out"] == "paths" and ", 3 paths," in metrics["validation"] and ", 9 paths," in metrics["train"]

@@ -164,7 +164,7 @@ def test_png_maps_in_a_dataset(tmp_path):
 
 def test_load_map_refuses_unknown_suffix(tmp_path):
     (tmp_path / "m.bmp").write_bytes(b"")
-    with pytest.raises(InputError, match=r"m\.jpg: maps must be one of"):
+    with pytest.raises(InputError, match=r"m\.bmp: maps must be one of"):
         load_map(tmp_path / "m.bmp")
 
 

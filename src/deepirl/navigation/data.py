@@ -409,7 +409,8 @@ class Dataset:
         if fraction == 0.0:
             return self, self.select_maps([])
         if len(self.paths) < 2:
-            raise InputError(f"holding out paths needs at least 2 paths; this dataset has {len(self.paths)}")
+            raise InputError(f"holding out paths needs at least 2 paths; this dataset has {len(self.paths)}: "
+                             "train on all of them with --val-fraction 0 (val_fraction=0), or add paths")
         num_val = min(max(int(round(fraction * len(self.paths))), 1), len(self.paths) - 1)
         held = set(np.random.default_rng(seed).permutation(len(self.paths))[:num_val].tolist())
         return self._with_paths([p for i, p in enumerate(self.paths) if i not in held]), \
