@@ -117,6 +117,7 @@ def _step_shape(arrays: dict[str, np.ndarray]) -> tuple[int, ...]:
 
 
 def _capped_problem(history: Sequence[dict[str, Any]], config: NavigationConfig) -> str | None:
+    """What to say when solves stopped at ``max_iter``; ``history`` may start with epoch 0's record."""
     capped = sum(record.get("capped", 0) + record.get("val_capped", 0) for record in history)
     if not capped:
         return None
@@ -212,7 +213,7 @@ def fit_navigation(
         (params, opt_state, best_params), record = restored
         history, converged, stopped_early = record["history"], record["converged"], record["stopped_early"]
         best = (math.inf if record["best_score"] is None else record["best_score"], record["best_epoch"], best_params)
-        initial_val = record.get("initial_val_nll")
+        initial_val, initial_tally = record.get("initial_val_nll"), record.get("initial_tally", [0, 0])
         rng.bit_generator.state = record["rng"]
         first_epoch = len(history) + 1
     elif val_maps:  # epoch 0, the untrained network (the constant cost): what every epoch must beat to be returned
@@ -221,7 +222,7 @@ def fit_navigation(
         converged &= initial_tally.capped == 0
         best = (initial_val, 0, params)
     else:
-        initial_val, best = None, (math.inf, 0, params)
+        initial_val, initial_tally, best = None, (0, 0), (math.inf, 0, params)
     compiled: set[tuple[int, ...]] = set()
     for epoch in range(first_epoch, config.epochs + 1):
         if stopped_early:
@@ -263,11 +264,15 @@ def fit_navigation(
                 "fingerprint": fingerprint, "history": history, "converged": converged, "stopped_early": stopped_early,
                 "best_score": best[0], "best_epoch": best[1], "rng": rng.bit_generator.state,
                 "constant_cost": constant, "constant_train_nll": constant_train, "initial_val_nll": initial_val,
+                "initial_tally": list(initial_tally),
             })
 
     returned = eqx.combine(best[2], static)
     constant_model = ConstantCost(jnp.asarray(constant, dtype))
-    constant_val = negative_log_likelihood(constant_model, val_maps, config)[0] if val_maps else None
+    if val_maps and config.initial_cost is None and initial_val is not None:
+        constant_val = initial_val  # epoch 0 is the constant cost (zero output weights): no second pass
+    else:
+        constant_val = negative_log_likelihood(constant_model, val_maps, config)[0] if val_maps else None
     if val_maps:
         judged_on, constant_nll = "held-out", constant_val
         returned_nll = history[best[1] - 1]["val_nll"] if best[1] else initial_val
@@ -275,7 +280,8 @@ def fit_navigation(
         judged_on, constant_nll = "training", constant_train
         returned_nll = negative_log_likelihood(returned, train_maps, config)[0]
     beats = returned_nll < constant_nll
-    problems = [p for p in (_capped_problem(history, config),) if p]
+    epoch_zero = {"epoch": 0, "val_solves": initial_tally[0], "val_capped": initial_tally[1]}
+    problems = [p for p in (_capped_problem([epoch_zero, *history], config),) if p]
     if not beats:
         problems.append(_worse_problem(returned_nll, constant_nll, judged_on, history, constant_train, not converged, best[1]))
     stop = (f"stopped after epoch {len(history)}: no better held-out NLL for {config.patience} epochs; "
