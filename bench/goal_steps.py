@@ -3,7 +3,7 @@ many maps with few (docs/own-data.md, "Training settings, measured").
 
 Each *shape* is a synthetic town dataset (``deepirl.navigation.example.town_dataset``) whose true cost
 is known: ``one-map`` (one 64x64 town, 300 paths), ``towns`` (24 towns, 6 paths each: the example),
-``many-maps`` (250 towns, 4 paths each). Every setting is trained with ``deepirl train --data``'s
+``many-maps`` (250 towns, 4 paths each), ``2500-maps`` (2,500 towns of 32x32, 4 paths each). Every setting is trained with ``deepirl train --data``'s
 held-out rule (``Dataset.hold_out(0.2)``: paths when fewer than 5 maps, else whole maps), and scored
 on a test set the fit never sees: new paths on the same map (``one-map``) or new towns. Reported per
 run: the Spearman correlation of learned and true cost on the test towns' passable cells (least and
@@ -33,10 +33,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-SHAPES = {  # name: (maps, paths per map, test maps, test paths per map)
-    "one-map": (1, 300, 1, 100),
-    "towns": (24, 6, 6, 6),
-    "many-maps": (250, 4, 6, 6),
+SHAPES = {  # name: (maps, paths per map, test maps, test paths per map, side)
+    "one-map": (1, 300, 1, 100, 64),
+    "towns": (24, 6, 6, 6, 64),
+    "many-maps": (250, 4, 6, 6, 64),
+    "2500-maps": (2500, 4, 6, 6, 32),
 }
 
 
@@ -70,18 +71,21 @@ def parse_setting(text: str) -> dict:
 def datasets(shape: str, seed: int):
     from deepirl.navigation.example import town_dataset
 
-    maps, paths, test_maps, test_paths = SHAPES[shape]
-    data = town_dataset(maps, paths, seed=seed * 10_000)
+    from deepirl.navigation.town import TownConfig
+
+    maps, paths, test_maps, test_paths, side = SHAPES[shape]
+    towns = TownConfig(height=side, width=side)
+    data = town_dataset(maps, paths, seed=seed * 10_000, config=towns)
     if shape == "one-map":  # new walkers on the same town: its paths drawn again with other endpoints
         from deepirl.navigation.data import dataset_from_arrays
 
-        more = town_dataset(1, paths + test_paths, seed=seed * 10_000).dataset
+        more = town_dataset(1, paths + test_paths, seed=seed * 10_000, config=towns).dataset
         seen = {tuple(map(tuple, p.cells)) for p in data.dataset.paths}
         fresh = [p for p in more.paths if tuple(map(tuple, p.cells)) not in seen][-test_paths:]
         test = dataset_from_arrays(more.maps, {p.name: (p.map, p.cells) for p in fresh}, channels=more.channels)
         test_towns = data.towns
     else:
-        made = town_dataset(test_maps, test_paths, seed=seed * 10_000 + 5_000)
+        made = town_dataset(test_maps, test_paths, seed=seed * 10_000 + 5_000, config=towns)
         test, test_towns = made.dataset, made.towns
     return data.dataset, test, test_towns
 
