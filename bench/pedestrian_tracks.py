@@ -152,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{scene}: " + (rows[-1]["error"] if "error" in rows[-1] else
                               f"test NLL/move {rows[-1]['test_nll']:.4f} (constant {rows[-1]['test_nll_c']:.4f}), "
                               f"MHD {rows[-1]['test_mhd']:.2f} (constant {rows[-1]['test_mhd_c']:.2f})"), flush=True)
-    text = [f"# Pedestrian tracks: learned cost vs the best constant cost\n",
+    text = ["# Pedestrian tracks: learned cost vs the best constant cost\n",
             f"Data: {args.root} ({', '.join(scenes)}); runs: {args.runs}; train flags: "
             f"`{' '.join([*FLAGS, *train_args]) or 'defaults'}`. NLL per move in nats, MHD in grid cells.\n",
             table(rows)]

@@ -25,7 +25,7 @@ from .network import pad_map
 from .paths import path_counts
 
 __all__ = ["GoalCounts", "PreparedMap", "bucket_shape", "prepare_maps", "goal_batches", "goal_batch_arrays",
-           "count_goals", "count_paths"]
+           "count_goals"]
 
 
 @dataclass(frozen=True)
@@ -184,7 +184,3 @@ def count_goals(prepared: Sequence[PreparedMap]) -> int:
     """The number of goals (solves) of one pass over ``prepared``."""
     return sum(len(item.goals) for item in prepared)
 
-
-def count_paths(prepared: Sequence[PreparedMap]) -> int:
-    """The number of paths of ``prepared``."""
-    return sum(goal.paths for item in prepared for goal in item.goals)

@@ -87,8 +87,13 @@ def initial_network(train: list[PreparedMap], config: NavigationConfig, num_chan
     mean, std = channel_statistics([item.features for item in train], [item.valid for item in train])
     network = build_cost_network(config.model, num_channels, hidden=config.hidden, mean=mean, std=std,
                                  key=jax.random.key(config.seed), dtype=float_dtype())
-    bias = math.log(math.expm1(cost))  # the inverse of softplus
     network = eqx.tree_at(lambda net: net.weights[-1], network, jnp.zeros_like(network.weights[-1]))
+    return with_starting_cost(network, cost)
+
+
+def with_starting_cost(network: CostNetwork, cost: float) -> CostNetwork:
+    """``network`` with its output bias set so that it predicts ``cost`` where its output weights are zero."""
+    bias = math.log(math.expm1(cost))  # the inverse of softplus
     return eqx.tree_at(lambda net: net.biases[-1], network, jnp.full_like(network.biases[-1], bias))
 
 
@@ -132,18 +137,18 @@ def _capped_problem(history: Sequence[dict[str, Any]], config: NavigationConfig)
 def _worse_problem(returned: float, constant: float, judged_on: str, history: Sequence[dict[str, Any]],
                    constant_train: float, capped: bool, best_epoch: int) -> str:
     causes = []
-    if best_epoch == 0:
-        causes.append("no trained epoch beat the untrained network on them, so that network — the constant cost "
-                      "itself — is returned")
     peak = max(record["train_nll"] for record in history)
     if peak > constant_train + max(0.25, 0.25 * constant_train):
         causes.append(f"the training NLL rose to {peak:.3f} against the constant's {constant_train:.3f}: lower --lr "
                       "(learning_rate) or lengthen --warmup")
     if capped:
         causes.append("solves stopped at max_iter (above)")
-    if len(causes) == int(best_epoch == 0):
+    if not causes:
         causes.append("too few paths for this network, or features that do not explain the paths: try --model "
                       "linear or a larger --weight-decay, more epochs or --patience, or --select")
+    if best_epoch == 0:
+        causes.insert(0, "no trained epoch beat the untrained network on them, so that network — the constant cost "
+                         "itself — is returned")
     return (f"the returned cost network is not better than the best constant cost on the {judged_on} paths "
             f"(NLL per move {returned:.4f} against {constant:.4f}); " + "; ".join(causes))
 
@@ -190,9 +195,9 @@ def fit_navigation(
     optimiser = make_optimiser(config, warmup)
     directory = None if checkpoint_dir is None else Path(checkpoint_dir)
     fingerprint = fit_fingerprint(train, validation, config)
+    untrained = initial_network(train_maps, config, train.num_channels, 1.0)  # its starting cost is set below
     restored = None
-    if directory is not None:  # the state's shapes do not depend on the starting cost: any serves as the template
-        untrained = initial_network(train_maps, config, train.num_channels, 1.0)
+    if directory is not None:  # the state's shapes do not depend on the starting cost: it serves as the template
         template = eqx.partition(untrained, trainable(untrained))[0]
         restored = read_fit_checkpoint(directory, (template, optimiser.init(template), template), fingerprint)
     if restored is not None and "constant_cost" in restored[1]:  # a resumed fit does not search again
@@ -200,7 +205,7 @@ def fit_navigation(
     else:
         constant, constant_train = best_constant_cost(train_maps, config, on_evaluation=bar.constant_search)
     initial = constant if config.initial_cost is None else config.initial_cost
-    network = initial_network(train_maps, config, train.num_channels, initial)
+    network = with_starting_cost(untrained, initial)
     params, static = eqx.partition(network, trainable(network))
     opt_state = optimiser.init(params)
     settings = config.solver_settings()
