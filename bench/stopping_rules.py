@@ -32,7 +32,6 @@ import deepirl
 from bench_planning import median_seconds, mlp_rewards, synthetic_problem
 from deepirl.maxent import log_likelihood_and_policy, maxent_statistics
 from deepirl.planning import DEFAULT_MAX_ITER, VALUE_TOL, VISITATION_TOL
-from deepirl.planning.common import policy_weights
 from deepirl.planning.fixed_point import solve_fixed_point
 from deepirl.planning.visitation import visitation_sweep
 
@@ -43,7 +42,7 @@ TIGHT = ("mass", 1e-9)
 def visitation(mdp, policy, init, init_d, rule):
     """The visitation solve of the trainer with a given (rule, tol)."""
     name, tol = rule
-    step = functools.partial(visitation_sweep, mdp, policy_weights(policy), init, mdp.discount.astype(init.dtype), mdp.terminal)
+    step = functools.partial(visitation_sweep, mdp.policy_push(policy), init, mdp.discount.astype(init.dtype), mdp.terminal)
     return solve_fixed_point(step, init_d, tol, DEFAULT_MAX_ITER, name)
 
 

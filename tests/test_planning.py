@@ -79,6 +79,55 @@ def test_grid_solvers_match_dense_oracle(x64):
     np.testing.assert_allclose(d.d, oracles.state_visitation(p, np.asarray(sol.policy), np.asarray(grid.start), 0.9), atol=ORACLE_ATOL)
 
 
+#: Grid shapes for the stencil push: single cells, rows and columns (an edge on both sides of the
+#: same cell), and a few small rectangles.
+GRID_SHAPES = [(1, 1), (1, 6), (5, 1), (4, 7)]
+
+
+@pytest.mark.parametrize("terminal", [False, True])
+def test_grid_visitation_matches_a_dense_reference_on_random_grids(x64, terminal):
+    rng = np.random.default_rng(28)
+    for height, width in GRID_SHAPES:
+        num_states = height * width
+        determinism, discount = float(rng.uniform(0.0, 1.0)), float(rng.uniform(0.5, 0.95))
+        term = (rng.random(num_states) < 0.3) if terminal else np.zeros(num_states, bool)
+        grid = deepirl.grid_mdp(height, width, determinism=determinism, discount=discount, terminal=term)
+        p = oracles.grid_dense(height, width, determinism)
+        # One push is the linear map P_wᵀ d for any non-negative weights, not only for rows summing to 1.
+        weights, d = rng.random((num_states, 5)), rng.normal(size=num_states)
+        expected = oracles.policy_matrix(p, weights).T @ d
+        fast = grid.policy_push(jnp.asarray(weights))(jnp.asarray(d))
+        general = deepirl.mdp.MDP.policy_push(grid, jnp.asarray(weights))(jnp.asarray(d))
+        np.testing.assert_allclose(fast, expected, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(general, expected, rtol=1e-12, atol=1e-12)
+        # The whole solve, with terminal states absorbing the mass that reaches them.
+        policy = rng.dirichlet(np.ones(5), size=num_states)
+        init = rng.normal(size=num_states)
+        result = deepirl.state_visitation(grid, jnp.asarray(policy), jnp.asarray(init), tol=TIGHT)
+        assert bool(result.converged)
+        np.testing.assert_allclose(
+            result.d, oracles.state_visitation(p, policy, init, discount, term), atol=ORACLE_ATOL
+        )
+
+
+def test_grid_visitation_matches_the_general_path_above_the_anderson_limit():
+    # 66 x 66 > ANDERSON_MAX_STATES: plain iteration, float32, the grid's stencils against its
+    # successor lists (the general push every MDP kind has).
+    side = 66
+    assert side * side > deepirl.planning.ANDERSON_MAX_STATES
+    rng = np.random.default_rng(3)
+    term = rng.random(side * side) < 0.05
+    grid = deepirl.grid_mdp(side, side, determinism=0.8, terminal=term)
+    policy = deepirl.soft_value_iteration(grid, jnp.asarray(rng.normal(size=side * side), jnp.float32)).policy
+    fast = deepirl.state_visitation(grid, policy, grid.start)
+    general = deepirl.state_visitation(grid.to_tabular(), policy, grid.start)
+    assert bool(fast.converged) and bool(general.converged)
+    assert np.all(np.asarray(fast.d)[term] == 0.0)
+    error = float(jnp.sum(jnp.abs(fast.d - general.d)) / jnp.sum(jnp.abs(general.d)))
+    # Each is within tol γ / (1 - γ) of the exact mass, so they are within twice that of each other.
+    assert error <= 2 * deepirl.planning.VISITATION_TOL * 0.9 / 0.1 + 1e-6
+
+
 # --- identities ----------------------------------------------------------------------------------
 
 

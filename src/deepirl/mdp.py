@@ -16,13 +16,15 @@ can evaluate them as elementwise stencils over shifted arrays (much faster than 
 * ``push(w)``    -> ``[S]``: ``sum_{s, a} P(s'|s, a) w_a(s)`` for per-action weights ``w_a [S]``.
 
 ``push`` is the transpose of ``backup``; visitation and demonstration statistics are built from it.
+``policy_push(policy)`` is ``push`` of the mass a policy moves, as a function of the state masses
+with what does not depend on them computed once (for the visitation's loop).
 """
 
 from __future__ import annotations
 
 import abc
 import functools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import equinox as eqx
@@ -167,6 +169,17 @@ class MDP(eqx.Module):
     def push_state_action(self, weights: jax.Array) -> jax.Array:
         """``push`` for weights given as one ``[S, A]`` array."""
         return self.push(tuple(weights[:, a] for a in range(self.num_actions)))
+
+    def policy_push(self, policy: jax.Array) -> Callable[[jax.Array], jax.Array]:
+        """``d -> Σ_{s,a} P(·|s,a) π(a|s) d(s)`` ``[S]``: the mass ``policy [S, A]`` moves in one step.
+
+        Whatever does not depend on ``d`` is computed here, once, so that a loop applying the
+        returned function (the visitation's sweeps) pays only for the work that does. This general
+        form is :meth:`push` of the per-action masses ``π(a|·) d``; subclasses may override it with
+        a faster exact one.
+        """
+        columns = tuple(policy[:, a] for a in range(self.num_actions))
+        return lambda d: self.push([p * d for p in columns])
 
 
 class TabularMDP(MDP):
@@ -415,6 +428,33 @@ class GridMDP(MDP):
         own, slip = self._mix(grids[0].dtype)
         shared = slip * (grids[0] + grids[1] + grids[2] + grids[3] + grids[4])
         return _grid_push_moves([own * g + shared for g in grids]).reshape(-1)
+
+    def move_probabilities(self, policy: jax.Array) -> tuple[jax.Array, ...]:
+        """Probability that each move of :data:`GRID_ACTIONS` happens under ``policy [S, A]``: ``A`` planes ``[H, W]``.
+
+        Move ``k`` happens from ``s`` with ``(d - e) π(k|s) + e Σ_a π(a|s)``, ``e = (1 - d) / 4``
+        (:meth:`_mix`). The sum is kept rather than taken as 1, so a push through these planes is the
+        same linear map as :meth:`push` of ``π(a|·) d`` for any weights, to rounding.
+        """
+        planes = policy.T.reshape(self.num_actions, self.height, self.width)  # contiguous, to shift
+        own, slip = self._mix(policy.dtype)
+        shared = slip * functools.reduce(jnp.add, list(planes))
+        return tuple(own * p + shared for p in planes)
+
+    def policy_push(self, policy: jax.Array) -> Callable[[jax.Array], jax.Array]:
+        # The slip is mixed into the policy once, not into the masses every sweep: push() of
+        # π(a|·) d adds the slip share e Σ_a π(a|·) d to each action's mass before shifting it, and
+        # XLA fuses that 5-term sum into every shifted read, so a sweep re-read all 5 policy columns
+        # per shift (1024x1024, one core: 57 ms a sweep, against 7-10 ms here, where a sweep reads d
+        # and the 5 move planes once, elementwise over the shifted [H, W] arrays).
+        moves = self.move_probabilities(policy)
+        shape = (self.height, self.width)
+
+        def push(d: jax.Array) -> jax.Array:
+            grid = d.reshape(shape)
+            return _grid_push_moves([m * grid for m in moves]).reshape(-1)
+
+        return push
 
     def successor_table(self) -> np.ndarray:
         """Intended successor of each (state, action) as an int array ``[S, A]``."""

@@ -21,7 +21,6 @@ from .common import (
     check_policy,
     check_reward,
     check_state_vector,
-    policy_weights,
     soft_solution,
     soft_sweep,
     warn_if_not_converged,
@@ -116,12 +115,12 @@ def goal_soft_value_iteration(
 @functools.partial(jax.jit, static_argnames=("horizon",))
 def _goal_policy_propagation(mdp, policy, start, goal, horizon):
     dtype = working_dtype(mdp, policy, start)
-    pi = policy_weights(policy.astype(dtype))
+    push = mdp.policy_push(policy.astype(dtype))  # built once, outside the scan
     absorbing = goal | mdp.terminal
 
     def step(carry, _):
         mu = jnp.where(absorbing, 0.0, carry)  # E_i[μ(goal)] = 0: mass at the goal stops
-        return mdp.push([p * mu for p in pi]), mu
+        return push(mu), mu
 
     _, per_step = jax.lax.scan(step, start.astype(dtype), None, length=horizon)
     return per_step.sum(axis=0)

@@ -8,19 +8,19 @@ import jax
 import jax.numpy as jnp
 
 from ..mdp import MDP
-from .common import Visitation, check_policy, check_state_vector, policy_weights, warn_if_not_converged, working_dtype
+from .common import Visitation, check_policy, check_state_vector, warn_if_not_converged, working_dtype
 from .fixed_point import DEFAULT_MAX_ITER, VISITATION_TOL, solve_fixed_point
 
 __all__ = ["state_visitation", "solve_state_visitation", "visitation_sweep"]
 
 
-def visitation_sweep(mdp, weights, init, discount, terminal, d):
+def visitation_sweep(push, init, discount, terminal, d):
     """One sweep ``D <- init + γ P_πᵀ D``, ``D = 0`` where ``terminal``.
 
-    ``weights`` are the policy's columns as :func:`~deepirl.planning.common.policy_weights` gives them.
+    ``push`` is ``d -> P_πᵀ d`` as :meth:`~deepirl.mdp.MDP.policy_push` gives it: built once per
+    solve, outside the loop, so a sweep does only the work that depends on ``d``.
     """
-    moved = mdp.push([p * d for p in weights])
-    return jnp.where(terminal, 0.0, init + discount * moved)
+    return jnp.where(terminal, 0.0, init + discount * push(d))
 
 
 def solve_state_visitation(mdp, policy, init, init_d, tol, max_iter) -> Visitation:
@@ -29,11 +29,9 @@ def solve_state_visitation(mdp, policy, init, init_d, tol, max_iter) -> Visitati
     Computes in ``init_d``'s dtype; ``max_iter`` must be static.
     """
     dtype = init_d.dtype
-    pi = policy_weights(policy.astype(dtype))
+    push = mdp.policy_push(policy.astype(dtype))
     discount = mdp.discount.astype(dtype)
-    step = functools.partial(
-        visitation_sweep, mdp, pi, init.astype(dtype), discount, mdp.terminal
-    )
+    step = functools.partial(visitation_sweep, push, init.astype(dtype), discount, mdp.terminal)
     d, sweeps, converged = solve_fixed_point(step, init_d, tol, max_iter, rule="mass")
     return Visitation(d, sweeps, converged)
 
