@@ -367,10 +367,13 @@ def test_discount_one_with_costs_above_entropy_converges(connectivity):
     sol = P.goal_values(reward, np.ones((6, 6), bool), np.array([2, 3]), connectivity=connectivity, discount=1.0)
     assert bool(sol.converged) and not bool(sol.diverged)
     assert P.check_solution(sol.converged, sol.diverged, "map 0") is True
-    # a cap too small: not converged, not diverged, and check_solution raises nothing
-    short = P.goal_values(reward, np.ones((6, 6), bool), np.array([2, 3]), connectivity=connectivity, max_iter=2)
-    assert not bool(short.converged) and not bool(short.diverged) and int(short.sweeps) == 2
-    assert P.check_solution(short.converged, short.diverged, "map 0") is False
+    # a cap too small: not converged, not diverged, and check_solution raises nothing; fast sweeping
+    # rounds the cap up to a whole cycle of four sweeps
+    for solver, sweeps in (("jacobi", 2), ("fast-sweeping", 4)):
+        short = P.goal_values(reward, np.ones((6, 6), bool), np.array([2, 3]), connectivity=connectivity, max_iter=2,
+                              solver=solver)
+        assert not bool(short.converged) and not bool(short.diverged) and int(short.sweeps) == sweeps
+        assert P.check_solution(short.converged, short.diverged, "map 0") is False
 
 
 # ----------------------------------------------------------------------------------------------
@@ -500,3 +503,100 @@ def test_value_stop_is_checked():
     left, entered = W.path_counts(np.array([(0, 0), (1, 1)]), (4, 4))
     with pytest.raises(InputError, match="value_stop must be one of all, paths"):
         P.goal_log_likelihood_and_status(reward, valid, jnp.asarray((1, 1)), left, entered, value_stop="some")
+
+
+# --- fast sweeping against Jacobi -------------------------------------------------------------------------
+
+
+def _walled_map(rng, shape, connectivity):
+    """Random costs and invalid cells, a wall sealing off the last columns (cells no path can reach
+    the goal from), and a self-avoiding walk over valid cells on the open side, ending at the goal."""
+    valid = rng.random(shape) >= 0.12
+    valid[:, shape[1] - 4] = False
+    deltas = moves(connectivity)
+    while True:
+        cells = [(int(rng.integers(shape[0])), int(rng.integers(shape[1] - 4)))]
+        if not valid[cells[0]]:
+            continue
+        for _ in range(400):
+            if len(cells) > 12:
+                break
+            dr, dc = deltas[int(rng.integers(len(deltas)))]
+            nxt = (cells[-1][0] + dr, cells[-1][1] + dc)
+            if 0 <= nxt[0] < shape[0] and 0 <= nxt[1] < shape[1] - 4 and valid[nxt] and nxt not in cells:
+                cells.append(nxt)
+        if len(cells) > 12:
+            return valid, np.array(cells)
+
+
+@pytest.mark.parametrize("connectivity", [4, 8])
+@pytest.mark.parametrize("discount", [0.9, 0.99, 1.0])
+def test_fast_sweeping_gives_the_jacobi_likelihood_and_gradient(x64, connectivity, discount):
+    """Both solvers reach the same fixed points: the likelihood within 1e-5 nats per move and the
+    gradient within 1e-4 relative L1, on random maps with invalid and unreachable cells; the
+    unreachable cells stay -inf under both."""
+    rng = np.random.default_rng(connectivity * 10 + int(discount * 100))
+    for _ in range(3):
+        shape = (int(rng.integers(9, 16)), int(rng.integers(12, 20)))
+        valid, cells = _walled_map(rng, shape, connectivity)
+        low = math.log(connectivity) + 0.3 if discount == 1.0 else 0.3
+        reward = -jnp.asarray(rng.uniform(low, low + 4.0, shape))
+        left, entered = W.path_counts(cells, shape, connectivity=connectivity)
+        goal = jnp.asarray(cells[-1])
+        settings = dict(connectivity=connectivity, discount=discount, tol=1e-9, max_iter=50_000,
+                        visitation_tol=1e-10)
+        out = {}
+        for solver in ("jacobi", "fast-sweeping"):
+            def ll(r, solver=solver):
+                return P.goal_log_likelihood_and_status(r, jnp.asarray(valid), goal, left, entered, solver=solver,
+                                                        **settings)
+            (value, status), grad = jax.value_and_grad(ll, has_aux=True)(reward)
+            values = P.goal_values(reward, valid, goal, solver=solver, **{k: settings[k] for k in
+                                                                          ("connectivity", "discount", "tol", "max_iter")})
+            assert bool(status.converged) and bool(values.converged)
+            out[solver] = (float(value), np.asarray(grad), np.asarray(values.values), int(status.sweeps))
+        (ll_j, g_j, v_j, s_j), (ll_f, g_f, v_f, s_f) = out["jacobi"], out["fast-sweeping"]
+        moves_made = len(cells) - 1
+        assert abs(ll_f - ll_j) / moves_made <= 1e-5
+        assert np.abs(g_f - g_j).sum() <= 1e-4 * np.abs(g_j).sum()
+        np.testing.assert_array_equal(np.isfinite(v_f), np.isfinite(v_j))
+        assert not np.isfinite(v_f[:, shape[1] - 3:]).any()
+        assert s_f <= s_j + 3
+
+
+def test_fast_sweeping_crosses_a_long_corridor_in_few_sweeps():
+    """A value moves one cell per Jacobi sweep; a Gauss–Seidel sweep carries it along a straight
+    corridor in one sweep, so the sweeps do not grow with the corridor's length (discount 1: at
+    discount < 1 the far end of a long corridor is in the wandering regime, where both converge at
+    the discount's rate)."""
+    sweeps = {}
+    for length in (40, 160):
+        reward = -np.full((3, length), 3.0)
+        valid = np.zeros((3, length), bool)
+        valid[1] = True
+        for solver in ("jacobi", "fast-sweeping"):
+            sol = P.goal_values(reward, valid, np.array([1, 0]), discount=1.0, tol=1e-5, solver=solver)
+            assert bool(sol.converged)
+            sweeps[solver, length] = int(sol.sweeps)
+    assert sweeps["jacobi", 160] >= 160 > 40 >= sweeps["fast-sweeping", 160] == sweeps["fast-sweeping", 40]
+
+
+def test_solver_is_checked():
+    with pytest.raises(InputError, match="solver must be one of"):
+        P.goal_values(-np.ones((3, 3)), np.ones((3, 3), bool), np.array([0, 0]), solver="newton")
+
+
+def test_sweep_views_map_moves_to_oriented_moves():
+    """Each sweep direction's view of the map is undone by unorient, and a move on the map lands on
+    the same cell as its oriented move in the view."""
+    from deepirl.navigation.sweeps import orient, oriented_move, unorient
+
+    x = np.arange(20).reshape(4, 5)
+    for direction in range(4):
+        view = orient(x, direction)
+        np.testing.assert_array_equal(unorient(view, direction), x)
+        for move in moves(8):
+            source, target = x[1, 2], x[1 + move[0], 2 + move[1]]
+            i, j = (int(k) for k in np.argwhere(view == source)[0])
+            dr, dc = oriented_move(move, direction)
+            assert view[i + dr, j + dc] == target

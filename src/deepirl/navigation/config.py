@@ -14,7 +14,8 @@ from ..errors import InputError
 from ..validation import check_int, check_real, set_frozen
 from .moves import check_connectivity
 from .network import KINDS
-from .planner import VALUE_STOPS
+from .planner import VALUE_STOPS, resolve_solver
+from .sweeps import SOLVERS
 
 __all__ = ["NavigationConfig", "GOALS_PER_STEP", "WARMUP_EPOCHS", "MIN_WARMUP_STEPS", "MAX_WARMUP_STEPS", "GOAL_SOLVES"]
 
@@ -58,6 +59,10 @@ class NavigationConfig:
     * ``value_stop`` — ``all`` (default): a value solve stops when every cell has converged;
       ``paths`` (opt-in, experimental): when the cells the paths visit and their neighbours have
       (:mod:`deepirl.navigation.planner`, "Stopping on the paths' cells"); fewer sweeps on large maps.
+    * ``solver`` — the sweeps of the value solves and their adjoints (:mod:`deepirl.navigation.sweeps`):
+      ``fast-sweeping`` (Gauss–Seidel in alternating directions: a value crosses the map in one
+      sweep along straight stretches), ``jacobi`` (one cell per sweep) or ``auto`` (fast sweeping
+      on the CPU, Jacobi elsewhere). The same fixed points, to the tolerances.
     * ``seed`` — the network's initialisation and the order of the batches.
     """
 
@@ -79,6 +84,7 @@ class NavigationConfig:
     initial_cost: float | None = None
     goal_solves: str = "auto"
     value_stop: str = "all"
+    solver: str = "auto"
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -100,6 +106,8 @@ class NavigationConfig:
             set_frozen(self, "initial_cost", check_real("initial_cost", self.initial_cost, 0.0, math.inf, open_low=True))
         if self.value_stop not in VALUE_STOPS:
             raise InputError(f"value_stop must be one of {', '.join(VALUE_STOPS)}, got {self.value_stop!r}")
+        if self.solver not in SOLVERS:
+            raise InputError(f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
         if self.goal_solves not in GOAL_SOLVES:
             raise InputError(f"goal_solves must be one of {', '.join(GOAL_SOLVES)}, got {self.goal_solves!r}")
         if not callable(getattr(optax, self.optimiser, None)):
@@ -124,4 +132,5 @@ class NavigationConfig:
     def solver_settings(self) -> dict[str, Any]:
         """The keyword settings of :func:`~deepirl.navigation.planner.goal_log_likelihood_and_status`."""
         return {"connectivity": self.connectivity, "discount": self.discount, "tol": self.tol,
-                "max_iter": self.max_iter, "visitation_tol": self.visitation_tol, "value_stop": self.value_stop}
+                "max_iter": self.max_iter, "visitation_tol": self.visitation_tol, "value_stop": self.value_stop,
+                "solver": resolve_solver(self.solver)}

@@ -16,10 +16,20 @@ is ``log pi(a|s) = r(s) + gamma V(next(s, a)) - V(s)`` (``-inf`` for moves that 
 cells of value ``-inf`` and, when the goal is given, in the goal, where no move is taken).
 
 Stopping rule of the values
-    Sweep until ``|V_new - V| <= tol + eps |V_new|`` in every cell finite in both iterates and no
+    Sweep until ``|V_new - V| <= tol + 8 eps |V_new|`` in every cell finite in both iterates and no
     cell changed finiteness (a cell becoming finite counts as not converged); ``eps`` is the
-    dtype's machine epsilon, so differences at rounding level count as converged. At most
+    dtype's machine epsilon, so differences at rounding level (:data:`VALUE_ULPS` units in the last
+    place) count as converged. At most
     ``max_iter`` sweeps; :class:`GoalSolution` reports ``converged`` and ``sweeps``.
+
+Sweeps (``solver``)
+    ``jacobi`` updates every cell from the previous iterate; ``fast-sweeping`` runs cycles of four
+    Gauss–Seidel sweeps in alternating directions (:mod:`deepirl.navigation.sweeps`), judges each
+    cycle by the stopping rule on its last sweep, and so rounds ``max_iter`` up to whole cycles of
+    four sweeps. Both reach the same fixed point, and for ``gamma < 1`` the rule means the same for
+    both: each sweep is a ``gamma``-contraction in the max norm, so a sweep that changed no value by
+    more than ``delta`` leaves them within ``gamma delta / (1 - gamma)`` of the fixed point.
+    ``auto`` (:func:`resolve_solver`) is fast sweeping on the CPU, Jacobi elsewhere.
 
 Divergence rule (``diverged``)
     ``diverged`` is set when a value is NaN or ``+inf``, and — for ``discount == 1`` only, since
@@ -34,7 +44,10 @@ Divergence rule (``diverged``)
     test is done in log space with a margin, ``log D_{i+2} >= log D_i + 0.01`` in every cell where
     ``D_i > 0``; a cell whose increment is too small to be resolved in the dtype
     (``0 < dV <= 1024 eps max(1, |V|)``, or a negative one) makes the test fail, so rounding
-    cannot raise the flag. It certifies a spectral radius ``>= exp(0.005)``; a map that diverges
+    cannot raise the flag. Under fast sweeping the same test is made on whole cycles (a cycle is
+    also an affine map ``Z -> C Z + b_C`` with ``C >= 0``, so ``D_{j+1} = C D_j``), two cycles apart;
+    ``C`` has a spectral radius above 1 exactly when ``A`` has (Stein–Rosenberg). It certifies a
+    spectral radius ``>= exp(0.005)`` (of ``A``, or of ``C``); a map that diverges
     more slowly runs to ``max_iter`` and reports not converged instead. Typical cause: ``gamma = 1``
     with costs below the moves' entropy ``log K``. :func:`check_solution` turns the flag into
     :class:`~deepirl.errors.DivergedError`.
@@ -93,6 +106,7 @@ import numpy as np
 
 from ..errors import DivergedError, InputError
 from .moves import check_connectivity, moves
+from .sweeps import CYCLE, SOLVERS, mass_push, take, value_cycle, value_sweep
 
 __all__ = [
     "GoalSolution",
@@ -108,8 +122,14 @@ __all__ = [
     "goal_policy",
     "watch_region",
     "VALUE_STOPS",
+    "SOLVERS",
+    "resolve_solver",
 ]
 
+#: Changes of a few units in the last place count as converged (the stopping rule's ``ULPS eps |V|``):
+#: fast sweeping groups a cell's log-sum-exp differently in each direction, so its iterates settle
+#: into a cycle of about 3 ulps instead of a point (seen at |V| ~ 800 in float32); 8 leaves room.
+VALUE_ULPS = 8.0
 #: Margin (nats) of the divergence certificate ``log D_{i+2} >= log D_i + margin``.
 DIVERGENCE_MARGIN = 0.01
 #: An increment ``dV`` is resolved when ``dV > DIVERGENCE_RESOLUTION * eps * max(1, |V|)``.
@@ -204,32 +224,25 @@ def _check_settings(discount, tol, max_iter, tol_name="tol"):
 
 
 # ----------------------------------------------------------------------------------------------
-# shifted arrays
+# the value solve
 
 
-def _take(x, dr: int, dc: int, fill):
-    """``out[i, j] = x[i + dr, j + dc]``, ``fill`` where that lies off the array."""
-    h, w = x.shape
-    p = jnp.pad(x, 1, constant_values=fill)
-    return p[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w]
+def resolve_solver(solver: str) -> str:
+    """``fast-sweeping`` or ``jacobi``: ``solver`` with ``auto`` resolved for the default backend (fast
+    sweeping on the CPU, where a sweep over the rows costs about as much as a Jacobi sweep; Jacobi on
+    accelerators, where the rows' sequential scan leaves the device idle — to be measured there by
+    ``bench/gpu_check.sh``)."""
+    if solver not in SOLVERS:
+        raise InputError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
+    if solver != "auto":
+        return solver
+    return "fast-sweeping" if jax.default_backend() == "cpu" else "jacobi"
 
 
 def _goal_mask(shape, goal):
     rows = jax.lax.broadcasted_iota(jnp.int32, shape, 0)
     cols = jax.lax.broadcasted_iota(jnp.int32, shape, 1)
     return (rows == goal[0]) & (cols == goal[1])
-
-
-def _backup(values, reward, keep, goal_mask, deltas, discount):
-    """One soft Bellman sweep: elementwise over the K shifted arrays, stable log-sum-exp."""
-    ninf = jnp.array(-jnp.inf, values.dtype)
-    shifted = [discount * _take(values, dr, dc, ninf) for dr, dc in deltas]
-    m = functools.reduce(jnp.maximum, shifted)
-    m_safe = jnp.where(jnp.isfinite(m), m, 0.0)
-    total = functools.reduce(jnp.add, [jnp.exp(x - m_safe) for x in shifted])
-    lse = jnp.where(jnp.isfinite(m), m_safe + jnp.log(total), ninf)
-    new = jnp.where(keep, reward + lse, ninf)
-    return jnp.where(goal_mask, jnp.zeros((), values.dtype), new)
 
 
 def _log_increment(old, new, eps):
@@ -245,51 +258,72 @@ def _log_increment(old, new, eps):
     return jnp.where(~fin_new, -jnp.inf, out)
 
 
-@functools.partial(jax.jit, static_argnames=("connectivity", "discount", "tol", "max_iter"))
-def _solve(reward, valid, goal, *, connectivity, discount, tol, max_iter, watch=None):
+def _sweep_status(old, new, tol, eps, watch, quiet_before):
+    """``(converged, quiet)`` of one sweep ``old -> new`` under the values' stopping rule (module doc):
+    no cell changed finiteness and every (watched) cell's change is within the tolerance — on two
+    consecutive sweeps when only the watched cells count (``quiet_before`` is the sweep before's)."""
+    fin_old, fin_new = jnp.isfinite(old), jnp.isfinite(new)
+    diff = jnp.where(fin_old & fin_new, jnp.abs(new - old), 0.0)
+    within = diff <= tol + VALUE_ULPS * eps * jnp.abs(jnp.where(fin_new, new, 0.0))
+    frontier_done = jnp.all(fin_old == fin_new)
+    if watch is None:
+        quiet = frontier_done & jnp.all(within)
+        return quiet, quiet
+    quiet = frontier_done & jnp.all(jnp.where(watch, within, True))
+    return quiet & quiet_before, quiet
+
+
+def _divergence(old, new, increments, eps):
+    """``(certificate, increments)``: the ``gamma = 1`` divergence certificate (module doc) for the step
+    ``old -> new`` (a sweep, or a cycle of sweeps), given the log-increments of the two steps before."""
+    d1, d2 = increments
+    d = _log_increment(old, new, eps)
+    active = ~(d2 == -jnp.inf)  # D_{i-2} > 0, or unresolved (NaN)
+    ok = jnp.where(active, d >= d2 + DIVERGENCE_MARGIN, True)
+    return jnp.any(jnp.isfinite(d2)) & jnp.all(ok), (d, d1)
+
+
+@functools.partial(jax.jit, static_argnames=("connectivity", "discount", "tol", "max_iter", "solver"))
+def _solve(reward, valid, goal, *, connectivity, discount, tol, max_iter, solver, watch=None):
     """The soft values (module doc). With ``watch`` (bool ``[H, W]``) the stopping rule looks only at
-    the watched cells' changes (module doc, "Stopping on the paths' cells")."""
+    the watched cells' changes (module doc, "Stopping on the paths' cells"). ``solver`` (resolved:
+    ``fast-sweeping`` or ``jacobi``) picks the sweeps of :mod:`deepirl.navigation.sweeps`; a
+    fast-sweeping step is a cycle of four sweeps, judged by its last sweep."""
     dtype = reward.dtype
     eps = jnp.finfo(dtype).eps
     deltas = moves(connectivity)
     gmask = _goal_mask(reward.shape, goal)
     keep = valid & ~gmask
     ninf = jnp.array(-jnp.inf, dtype)
-    v0 = jnp.where(gmask, jnp.zeros((), dtype), ninf)
-    v0 = jnp.where(valid, v0, ninf)
-    check_div = discount == 1.0
+    v0 = jnp.where(gmask & valid, jnp.zeros((), dtype), ninf)
     d0 = jnp.full(reward.shape, -jnp.inf, dtype)
+    sweeps_per_step = CYCLE if solver == "fast-sweeping" else 1
 
     def cond(carry):
-        _, _, _, sweeps, converged, diverged, _ = carry
+        _, _, sweeps, converged, diverged, _ = carry
         return (~converged) & (~diverged) & (sweeps < max_iter)
 
     def body(carry):
-        v, d1, d2, sweeps, _, _, quiet_before = carry
-        new = _backup(v, reward, keep, gmask, deltas, discount)
-        fin_old, fin_new = jnp.isfinite(v), jnp.isfinite(new)
-        both = fin_old & fin_new
-        diff = jnp.where(both, jnp.abs(new - v), 0.0)
-        thr = tol + eps * jnp.abs(jnp.where(fin_new, new, 0.0))
-        frontier_done = jnp.all(fin_old == fin_new)
-        if watch is None:
-            quiet = jnp.all(diff <= thr)
-            converged = frontier_done & quiet
-        else:
-            quiet = jnp.all(jnp.where(watch, diff <= thr, True))
-            converged = frontier_done & quiet & quiet_before
+        v, increments, sweeps, _, _, quiet_before = carry
+        new, (converged, quiet) = _step(v, quiet_before)
         diverged = jnp.any(jnp.isnan(new) | (new == jnp.inf))
-        if check_div:
-            d = _log_increment(v, new, eps)
-            active = ~(d2 == -jnp.inf)  # D_{i-2} > 0, or unresolved (NaN)
-            ok = jnp.where(active, d >= d2 + DIVERGENCE_MARGIN, True)
-            certificate = jnp.any(jnp.isfinite(d2)) & jnp.all(ok)
+        if discount == 1.0:
+            certificate, increments = _divergence(v, new, increments, eps)
             diverged = diverged | certificate
-            d1, d2 = d, d1
-        return new, d1, d2, sweeps + 1, converged & ~diverged, diverged, quiet & frontier_done
+        return new, increments, sweeps + sweeps_per_step, converged & ~diverged, diverged, quiet
 
-    init = (v0, d0, d0, jnp.array(0, jnp.int32), jnp.array(False), jnp.array(False), jnp.array(False))
-    v, _, _, sweeps, converged, diverged, _ = jax.lax.while_loop(cond, body, init)
+    def _step(v, quiet_before):
+        if solver == "jacobi":
+            new = value_sweep(v, reward, keep, gmask, deltas, discount)
+            return new, _sweep_status(v, new, tol, eps, watch, quiet_before)
+
+        def after_sweep(old, new, status):
+            return _sweep_status(old, new, tol, eps, watch, status[1])
+
+        return value_cycle(v, reward, keep, gmask, deltas, discount, after_sweep, (jnp.array(False), quiet_before))
+
+    init = (v0, (d0, d0), jnp.array(0, jnp.int32), jnp.array(False), jnp.array(False), jnp.array(False))
+    v, _, sweeps, converged, diverged, _ = jax.lax.while_loop(cond, body, init)
     return GoalSolution(v, converged, diverged, sweeps)
 
 
@@ -300,19 +334,22 @@ VALUE_STOPS = ("all", "paths")
 def watch_region(left, entered, valid, connectivity: int = 8):
     """The cells a likelihood reads: those its paths visit and their neighbours (one move away)."""
     used = (left != 0) | (entered != 0)
-    ring = [used] + [_take(used, dr, dc, False) for dr, dc in moves(connectivity)]
+    ring = [used] + [take(used, dr, dc, False) for dr, dc in moves(connectivity)]
     return functools.reduce(jnp.logical_or, ring) & valid
 
 
 def goal_values(
-    reward, valid, goal, *, connectivity: int = 8, discount: float = 0.99, tol: float = 1e-6, max_iter: int = 10_000
+    reward, valid, goal, *, connectivity: int = 8, discount: float = 0.99, tol: float = 1e-6, max_iter: int = 10_000,
+    solver: str = "auto",
 ) -> GoalSolution:
-    """Soft values of reaching ``goal`` (``[2]`` ints, may be traced) on the map; see the module doc."""
+    """Soft values of reaching ``goal`` (``[2]`` ints, may be traced) on the map; see the module doc.
+    ``solver``: ``fast-sweeping``, ``jacobi`` or ``auto`` (:func:`resolve_solver`)."""
     connectivity = check_connectivity(connectivity)
     discount, tol, max_iter = _check_settings(discount, tol, max_iter)
     reward, valid = _check_map(reward, valid)
     goal = _check_cell(goal, valid, "goal")
-    return _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter)
+    return _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter,
+                  solver=resolve_solver(solver))
 
 
 def _log_policy_list(reward, values, valid, goal, deltas, discount):
@@ -321,8 +358,8 @@ def _log_policy_list(reward, values, valid, goal, deltas, discount):
     v_here = jnp.where(finite, values, 0.0)
     out = []
     for dr, dc in deltas:
-        nxt = _take(values, dr, dc, ninf)
-        ok = finite & jnp.isfinite(nxt) & _take(valid, dr, dc, False)
+        nxt = take(values, dr, dc, ninf)
+        ok = finite & jnp.isfinite(nxt) & take(valid, dr, dc, False)
         lp = jnp.where(ok, reward + discount * jnp.where(ok, nxt, 0.0) - v_here, ninf)
         if goal is not None:
             lp = jnp.where(_goal_mask(values.shape, goal), ninf, lp)
@@ -367,6 +404,8 @@ def log_policy(reward, values, valid, *, connectivity: int = 8, discount: float 
 
 @functools.partial(jax.jit, static_argnames=("connectivity", "discount", "tol", "max_iter"))
 def _propagate(log_pi, valid, source, goal, *, connectivity, discount, tol, max_iter):
+    """``(sum_i E_i, converged)`` (:func:`propagate`): the pushes summed, stopping on the last push
+    (the partial sum's residual)."""
     deltas = moves(connectivity)
     dtype = log_pi.dtype
     probs = [jnp.exp(log_pi[k]) for k in range(len(deltas))]
@@ -380,10 +419,8 @@ def _propagate(log_pi, valid, source, goal, *, connectivity, discount, tol, max_
         return (~done) & (i < max_iter)
 
     def body(carry):
-        e, total, i, _ = carry
-        pushed = [_take(p * e, -dr, -dc, zero) for p, (dr, dc) in zip(probs, deltas)]
-        new = discount * functools.reduce(jnp.add, pushed)
-        new = jnp.where(drop, zero, new)
+        last, total, i, _ = carry
+        new = mass_push(probs, last, drop, deltas, discount)
         return new, total + new, i + 1, jnp.sum(jnp.abs(new)) <= thr
 
     init = (e0, e0, jnp.array(0, jnp.int32), jnp.sum(jnp.abs(e0)) <= thr)
@@ -434,6 +471,7 @@ def expected_visitation(
     tol: float = 1e-6,
     max_iter: int = 10_000,
     visitation_tol: float = 1e-6,
+    solver: str = "auto",
 ):
     """The forecast distribution: expected visits ``E[mu](s)`` of the cells before reaching the goal
     (Algorithm 3), for the policy of ``discount``'s values, from one-hot(``start``). The visits are
@@ -447,7 +485,9 @@ def expected_visitation(
     reward, valid = _check_map(reward, valid)
     goal = _check_cell(goal, valid, "goal")
     start = _check_cell(start, valid, "start")
-    sol = _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter)
+    solver = resolve_solver(solver)
+    sol = _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter,
+                 solver=solver)
     lp = _policy(reward, sol.values, valid, goal, connectivity=connectivity, discount=discount)
     source = _goal_mask(reward.shape, start).astype(reward.dtype)
     visits, done = _propagate(
@@ -469,26 +509,28 @@ def _ll_from_values(reward, values, left, entered, discount):
     return jnp.where(jnp.any(used & ~jnp.isfinite(values)), -jnp.inf, ll)
 
 
-def _ll_solve(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, value_stop):
+def _ll_solve(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, stop):
+    value_stop, solver = stop
     watch = None if value_stop == "all" else watch_region(left, entered, valid, connectivity)
     return _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter,
-                  watch=watch)
+                  solver=solver, watch=watch)
 
 
 @functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6, 7, 8, 9, 10))
-def _ll_core(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, visitation_tol, value_stop):
-    sol = _ll_solve(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, value_stop)
+def _ll_core(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, visitation_tol, stop):
+    sol = _ll_solve(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, stop)
     ll = _ll_from_values(reward, sol.values, left, entered, discount)
     return ll, sol.converged, sol.diverged, sol.sweeps
 
 
-def _ll_fwd(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, visitation_tol, value_stop):
-    sol = _ll_solve(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, value_stop)
+def _ll_fwd(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, visitation_tol, stop):
+    sol = _ll_solve(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, stop)
     ll = _ll_from_values(reward, sol.values, left, entered, discount)
     return (ll, sol.converged, sol.diverged, sol.sweeps), (reward, valid, goal, left, entered, sol.values)
 
 
-def _ll_bwd(connectivity, discount, tol, max_iter, visitation_tol, value_stop, res, cts):
+def _ll_bwd(connectivity, discount, tol, max_iter, visitation_tol, stop, res, cts):
+    value_stop, _ = stop  # the adjoint is propagated by Jacobi pushes whatever the value solver
     reward, valid, goal, left, entered, values = res
     g = cts[0]
     grad = _adjoint(
@@ -523,6 +565,7 @@ def goal_log_likelihood_and_status(
     max_iter: int = 10_000,
     visitation_tol: float = 1e-6,
     value_stop: str = "all",
+    solver: str = "auto",
 ):
     """``(ll, status)``: the summed log-likelihood of the paths of one goal given their counts
     ``left``/``entered`` (:func:`deepirl.navigation.paths.path_counts`; the paths must end in ``goal``), and the value solve's
@@ -531,7 +574,8 @@ def goal_log_likelihood_and_status(
     cotangent). Use ``jax.grad(..., has_aux=True)`` to get the gradient and the status together.
     Works under ``jit`` and ``vmap`` over ``(reward, valid, goal, left, entered)``. ``value_stop``:
     ``"all"`` stops the value solve when every cell has converged; ``"paths"`` when the cells the
-    paths visit and their neighbours have (module doc, "Stopping on the paths' cells")."""
+    paths visit and their neighbours have (module doc, "Stopping on the paths' cells"). ``solver``:
+    the sweeps of the value solve (:func:`resolve_solver`)."""
     if value_stop not in VALUE_STOPS:
         raise InputError(f"value_stop must be one of {', '.join(VALUE_STOPS)}, got {value_stop!r}")
     connectivity = check_connectivity(connectivity)
@@ -545,7 +589,8 @@ def goal_log_likelihood_and_status(
         if x.shape != reward.shape:
             raise InputError(f"{name} must have the reward's shape {tuple(reward.shape)}, got {tuple(x.shape)}")
     ll, converged, diverged, sweeps = _ll_core(
-        reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, float(visitation_tol), value_stop
+        reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, float(visitation_tol),
+        (value_stop, resolve_solver(solver)),
     )
     return ll, LikelihoodStatus(converged, diverged, sweeps)
 
@@ -573,12 +618,13 @@ def check_cell(cell, valid, what: str):
 
 
 def goal_policy(reward, valid, goal, *, connectivity: int = 8, discount: float = 0.99, tol: float = 1e-6,
-                max_iter: int = 10_000):
+                max_iter: int = 10_000, solver: str = "auto"):
     """``(log_pi [K, H, W], GoalSolution)``: the goal-conditioned soft policy (the goal absorbing: no
     move is taken there) from one value solve; what :mod:`deepirl.navigation.paths` walks."""
     connectivity = check_connectivity(connectivity)
     discount, tol, max_iter = _check_settings(discount, tol, max_iter)
     reward, valid = _check_map(reward, valid)
     goal = _check_cell(goal, valid, "goal")
-    sol = _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter)
+    sol = _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter,
+                 solver=resolve_solver(solver))
     return _policy(reward, sol.values, valid, goal, connectivity=connectivity, discount=discount), sol
