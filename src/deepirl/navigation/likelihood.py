@@ -9,6 +9,11 @@ negative log-likelihood per move of the step plus the weight-decay prior ``lambd
 gradient with respect to the reward is ``-(left + w)`` (``mu_D - E[mu]`` for ``gamma = 1``),
 back-propagated through the network by JAX. The best constant cost (one number fitted on the
 training paths) is the yardstick every report stands beside.
+
+With a ``mesh`` (:mod:`deepirl.navigation.devices`) a step's goals are split over its devices under
+``jax.shard_map``: each device runs the network on the step's maps (replicated) and solves its own
+goals, and the log-likelihood and its gradient are summed across devices by an explicit ``psum``.
+Without one (the default) the step is the single-device program it always was.
 """
 
 from __future__ import annotations
@@ -21,11 +26,13 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, PartitionSpec
 
 from ..errors import DivergedError
 from ..mdp import float_dtype
 from .batches import PreparedMap, count_goals, goal_batch_arrays, goal_batches
 from .config import NavigationConfig
+from .devices import GOAL_AXIS, GOAL_KEYS, place_step, step_goals
 from .network import CostNetwork, weight_decay
 from .planner import LikelihoodStatus, check_solution, goal_log_likelihood_and_status
 
@@ -67,19 +74,66 @@ def _objective(params, static, arrays, settings, mode, decay):
     return nll + decay * weight_decay(network), (nll, status)
 
 
+def _sharded_log_likelihood(params, static, arrays, settings, mode, mesh, gradient: bool):
+    """``(summed log-likelihood, its gradient with respect to params or None, status)`` of a step whose
+    goal rows are split over ``mesh``: each device solves its goals one after another (``mode``) and the
+    sums are ``psum``-ed, so the result is the single-device one up to the order of the sums. The status
+    is gathered onto every device (replicated): every process, on every host, can read it."""
+    maps = {key: arrays[key] for key in ("features", "valid")}
+    goals = {key: arrays[key] for key in GOAL_KEYS}
+
+    def local(params, maps, goals):
+        def log_likelihood(p):
+            return _batch_log_likelihood(eqx.combine(p, static), {**maps, **goals}, settings, mode)
+
+        if gradient:
+            (ll, status), grads = jax.value_and_grad(log_likelihood, has_aux=True)(params)
+            grads = jax.lax.psum(grads, GOAL_AXIS)
+        else:
+            (ll, status), grads = log_likelihood(params), None
+        status = jax.tree_util.tree_map(lambda x: jax.lax.all_gather(x, GOAL_AXIS, tiled=True), status)
+        return jax.lax.psum(ll, GOAL_AXIS), grads, status
+
+    whole, split = PartitionSpec(), PartitionSpec(GOAL_AXIS)
+    # check_vma off: the planner's custom VJP and lax.cond do not carry the varying-axis annotations;
+    # every replicated output is an explicit psum or all_gather, so nothing relies on the check.
+    run = jax.shard_map(local, mesh=mesh, in_specs=(whole, whole, split), out_specs=(whole, whole, whole),
+                        check_vma=False)
+    return run(params, maps, goals)
+
+
+def _sharded_step_gradient(params, static, arrays, settings, mode, mesh, decay):
+    """``(NLL per move, its gradient plus the weight decay's, status)`` on ``mesh`` (:func:`_objective`'s
+    value and gradient, the log-likelihood part summed over devices)."""
+    ll, ll_grads, status = _sharded_log_likelihood(params, static, arrays, settings, mode, mesh, gradient=True)
+    scale = 1.0 / jnp.maximum(arrays["moves"], 1.0)
+    decay_grads = jax.grad(lambda p: decay * weight_decay(eqx.combine(p, static)))(params)
+    grads = jax.tree_util.tree_map(lambda g, d: -g * scale + d, ll_grads, decay_grads)
+    return -ll * scale, grads, status
+
+
 @eqx.filter_jit
-def train_step(params, static, opt_state, arrays, optimiser, settings, mode, decay):
+def train_step(params, static, opt_state, arrays, optimiser, settings, mode, decay, mesh=None):
     """One optimiser step on a batch of goals (:func:`goal_batch_arrays`): ``(params, opt_state, NLL
     per move, the solves' status)``. ``mode`` is :meth:`NavigationConfig.goal_solve_mode`, ``decay``
-    the weight decay; one compiled program per bucket shape, goal count and map count."""
-    (_, (nll, status)), grads = jax.value_and_grad(_objective, has_aux=True)(params, static, arrays, settings, mode, decay)
+    the weight decay, ``mesh`` None (one device) or the mesh a step's goals are split over
+    (:func:`~deepirl.navigation.devices.place_step`); one compiled program per bucket shape, goal count,
+    map count and mesh."""
+    if mesh is None:
+        (_, (nll, status)), grads = jax.value_and_grad(_objective, has_aux=True)(params, static, arrays, settings, mode, decay)
+    else:
+        nll, grads, status = _sharded_step_gradient(params, static, arrays, settings, mode, mesh, decay)
     updates, opt_state = optimiser.update(grads, opt_state, params)
     return eqx.apply_updates(params, updates), opt_state, nll, status
 
 
 @eqx.filter_jit
-def _evaluate_batch(network, arrays, settings, mode):
-    return _batch_log_likelihood(network, arrays, settings, mode)
+def _evaluate_batch(network, arrays, settings, mode, mesh=None):
+    if mesh is None:
+        return _batch_log_likelihood(network, arrays, settings, mode)
+    params, static = eqx.partition(network, eqx.is_array)
+    ll, _, status = _sharded_log_likelihood(params, static, arrays, settings, mode, mesh, gradient=False)
+    return ll, status
 
 
 class SolveTally(NamedTuple):
@@ -96,18 +150,19 @@ def tally_solves(status: LikelihoodStatus, active: np.ndarray, where: str) -> So
 
 def negative_log_likelihood(
     network: Any, prepared: Sequence[PreparedMap], config: NavigationConfig, *, batch: int | None = None,
-    tally: bool = False,
+    tally: bool = False, mesh: Mesh | None = None,
 ) -> tuple[float, int, bool] | tuple[float, int, SolveTally]:
     """``(NLL per move, moves, converged)`` of the paths of ``prepared`` under ``network`` (a cost
     network or :class:`ConstantCost`); with ``tally=True`` the last is the :class:`SolveTally`.
+    With ``mesh`` each batch's goals are split over its devices (:mod:`deepirl.navigation.devices`).
     Solves that diverge raise :class:`~deepirl.DivergedError`."""
     settings = config.solver_settings()
     dtype = float_dtype()
     size = batch or config.goals_per_step(count_goals(prepared))
     total, moves, solves, capped = 0.0, 0, 0, 0
     for refs in goal_batches(prepared, size, None):
-        arrays = goal_batch_arrays(prepared, refs, size, dtype)
-        ll, status = _evaluate_batch(network, arrays, settings, config.goal_solve_mode())
+        arrays = goal_batch_arrays(prepared, refs, step_goals(size, mesh), dtype)
+        ll, status = _evaluate_batch(network, place_step(arrays, mesh), settings, config.goal_solve_mode(), mesh)
         counted = tally_solves(status, arrays["active"], "a held-out solve")
         solves, capped = solves + counted.solves, capped + counted.capped
         total += float(ll)
@@ -140,13 +195,15 @@ def _search_sample(prepared: Sequence[PreparedMap], max_paths: int, seed: int) -
 
 def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig, *, low: float = 0.05,
                        high: float = 100.0, evaluations: int = 16, max_paths: int = 128,
-                       on_evaluation: Callable[[int, int, float | None], None] | None = None) -> tuple[float, float]:
+                       on_evaluation: Callable[[int, int, float | None], None] | None = None,
+                       mesh: Mesh | None = None) -> tuple[float, float]:
     """``(c, NLL per move)``: the constant cost of least NLL on ``prepared``'s paths, and its NLL on all
     of them. Golden-section search over ``log c`` in ``[low, high]`` (the NLL of a constant cost is
     smooth in ``c``; 16 evaluations locate it to about 2 % of ``c``), on whole maps holding at least
     ``max_paths`` paths (drawn by ``config.seed``) — one constant is well determined by a hundred
     paths, and the search then costs a fraction of an epoch on large datasets. ``on_evaluation(k, n,
-    best cost so far)`` is called after each evaluation (the progress line)."""
+    best cost so far)`` is called after each evaluation (the progress line). ``mesh``: the devices each
+    evaluation's goals are split over (:func:`negative_log_likelihood`)."""
     sample = _search_sample(prepared, max_paths, config.seed)
     total = evaluations + (0 if len(sample) == len(prepared) else 1)
     done = {"count": 0, "best": (math.inf, None)}
@@ -154,7 +211,7 @@ def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig
     def nll(log_cost: float, maps: Sequence[PreparedMap] = sample) -> float:
         cost = ConstantCost(jnp.asarray(math.exp(log_cost), float_dtype()))
         try:
-            value = negative_log_likelihood(cost, maps, config)[0]
+            value = negative_log_likelihood(cost, maps, config, mesh=mesh)[0]
         except DivergedError:  # discount 1 and a cost below the moves' entropy: no finite likelihood
             value = math.inf
         done["count"] += 1

@@ -249,23 +249,27 @@ def _describe(candidate: Mapping[str, Any]) -> str:
     return " ".join(f"{field}={show(value)}" for field, value in candidate.items()) or "(the base config)"
 
 
-def _fit_cell(train: Dataset, held: Dataset, config: Any, val_fraction: float, seed: int, fold: int) -> dict[str, Any]:
-    """Fit on the training folds (early stopping on a part of them) and score the held-out fold."""
+def _fit_cell(train: Dataset, held: Dataset, config: Any, val_fraction: float, seed: int, fold: int,
+              devices: int | str | None = None) -> dict[str, Any]:
+    """Fit on the training folds (early stopping on a part of them) and score the held-out fold, each
+    step's goals spread over ``devices`` (:func:`~deepirl.navigation.train.fit_navigation`)."""
     import jax.numpy as jnp
 
     from ..mdp import float_dtype
     from .batches import prepare_maps
+    from .devices import goal_mesh
     from .likelihood import ConstantCost, negative_log_likelihood
     from .train import fit_navigation
 
     started = time.perf_counter()
     fit, val, held_out_by = _hold_out(train, val_fraction, seed, fold)
     prepared = prepare_maps(held, config.bucket)
+    mesh = goal_mesh(devices)
     with warnings.catch_warnings(record=True) as caught:  # one fit's warnings go into its cell, not K x N to the user
         warnings.simplefilter("always")
         try:
-            result = fit_navigation(fit, val, config, progress=False)
-            nll, moves, converged = negative_log_likelihood(result.network, prepared, config)
+            result = fit_navigation(fit, val, config, progress=False, devices=devices)
+            nll, moves, converged = negative_log_likelihood(result.network, prepared, config, mesh=mesh)
             diverged = None
         except DivergedError as error:
             result, nll, moves, converged, diverged = None, math.inf, sum(p.num_moves for p in held.paths), False, str(error)
@@ -276,7 +280,7 @@ def _fit_cell(train: Dataset, held: Dataset, config: Any, val_fraction: float, s
     if result is not None:
         constant = ConstantCost(jnp.asarray(result.constant_cost, float_dtype()))
         try:
-            constant_nll = negative_log_likelihood(constant, prepared, config)[0]
+            constant_nll = negative_log_likelihood(constant, prepared, config, mesh=mesh)[0]
         except DivergedError:
             constant_nll = math.inf
         cell.update(best_epoch=result.best_epoch, epochs_run=len(result.history),
@@ -309,6 +313,7 @@ def select_navigation(
     progress: Callable[[str], None] | None = None,
     record_path: str | os.PathLike | None = None,
     overwrite: bool = False,
+    devices: int | str | None = None,
 ) -> NavigationSelection:
     """The candidate of ``grid`` with the least K-fold held-out NLL per move on ``dataset``'s paths
     (module docstring: the folds, the fits' own hold-out for early stopping, the score, resuming).
@@ -317,7 +322,9 @@ def select_navigation(
     ``grid``: ``{field: [values]}`` (:func:`navigation_candidates`); ``progress``: receives one line
     per (candidate, fold) cell; ``record_path``: the JSON record the cells are written to, one by one,
     and resumed from; ``overwrite``: start afresh over another selection's record there. The chosen
-    candidate is not refitted here: train ``result.config`` on all the data.
+    candidate is not refitted here: train ``result.config`` on all the data. ``devices``: what every
+    fit's steps are spread over (:func:`~deepirl.navigation.train.fit_navigation`); not part of the
+    record's identity, since it changes the fits only by float rounding.
     """
     from ..selection import candidate_grid
 
@@ -346,7 +353,7 @@ def select_navigation(
                 if progress is not None:
                     progress(f"{_describe(candidate)}, fold {fold}/{folds}: stored, held-out NLL/move {_number(stored['nll'])}")
                 continue
-            cell = {"candidate": candidate, "fold": fold, **_fit_cell(train, held, config, val_fraction, seed, fold)}
+            cell = {"candidate": candidate, "fold": fold, **_fit_cell(train, held, config, val_fraction, seed, fold, devices)}
             cells[key] = json_ready(cell)
             record()
             if progress is not None:

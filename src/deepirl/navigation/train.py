@@ -35,6 +35,7 @@ from .batches import PreparedMap, count_goals, goal_batch_arrays, goal_batches, 
 from .checkpoints import fit_fingerprint, read_fit_checkpoint, write_fit_checkpoint
 from .config import NavigationConfig
 from .data import Dataset
+from .devices import goal_mesh, mesh_size, place_step, replicate, step_goals, unreplicate
 from .likelihood import ConstantCost, best_constant_cost, negative_log_likelihood, tally_solves, train_step
 from .network import CostNetwork, build_cost_network, channel_statistics, trainable
 from .training_progress import TrainingProgress
@@ -160,6 +161,7 @@ def fit_navigation(
     *,
     progress: bool | None = None,
     checkpoint_dir: str | os.PathLike | None = None,
+    devices: int | str | None = None,
 ) -> NavigationResult:
     """Learn a cost network from ``train``'s paths; ``validation``'s (held-out maps or paths) drive early
     stopping and the choice of the returned epoch. Without ``validation`` the last epoch is returned.
@@ -172,6 +174,11 @@ def fit_navigation(
     With ``checkpoint_dir`` the fit saves its state after every epoch and, started again on the same
     data and settings, resumes from there (:mod:`deepirl.navigation.checkpoints`); the result is the
     one an uninterrupted fit gives.
+
+    ``devices``: how many local JAX devices a step's goals are split over (None or 1: one, the
+    single-device program; 0 or ``"all"``: every local device; more than there are is an
+    :class:`~deepirl.InputError`). Hardware, not model: the trained network is the same up to the
+    order of floating-point sums (:mod:`deepirl.navigation.devices`), so it is no config field.
     """
     if not isinstance(config, NavigationConfig):
         raise InputError(f"config must be a NavigationConfig, got {type(config).__name__}")
@@ -179,6 +186,7 @@ def fit_navigation(
         raise InputError(f"the training paths were checked under {train.connectivity}-connectivity, "
                          f"the config asks for {config.connectivity}")
     started = time.perf_counter()
+    mesh = goal_mesh(devices)  # checked before any work
     train_maps = prepare_maps(train, config.bucket)
     if not train_maps:
         raise InputError("the training data has no paths")
@@ -203,11 +211,12 @@ def fit_navigation(
     if restored is not None and "constant_cost" in restored[1]:  # a resumed fit does not search again
         constant, constant_train = restored[1]["constant_cost"], restored[1]["constant_train_nll"]
     else:
-        constant, constant_train = best_constant_cost(train_maps, config, on_evaluation=bar.constant_search)
+        constant, constant_train = best_constant_cost(train_maps, config, on_evaluation=bar.constant_search, mesh=mesh)
     initial = constant if config.initial_cost is None else config.initial_cost
     network = with_starting_cost(untrained, initial)
     params, static = eqx.partition(network, trainable(network))
     opt_state = optimiser.init(params)
+    params, opt_state = replicate((params, opt_state), mesh)
     settings = config.solver_settings()
     dtype = float_dtype()
     rng = np.random.default_rng(config.seed)
@@ -216,6 +225,7 @@ def fit_navigation(
     converged, stopped_early, first_epoch = True, False, 1
     if restored is not None:
         (params, opt_state, best_params), record = restored
+        params, opt_state, best_params = replicate((params, opt_state, best_params), mesh)
         history, converged, stopped_early = record["history"], record["converged"], record["stopped_early"]
         best = (math.inf if record["best_score"] is None else record["best_score"], record["best_epoch"], best_params)
         initial_val, initial_tally = record.get("initial_val_nll"), record.get("initial_tally", [0, 0])
@@ -223,7 +233,8 @@ def fit_navigation(
         first_epoch = len(history) + 1
     elif val_maps:  # epoch 0, the untrained network (the constant cost): what every epoch must beat to be returned
         bar.compiling(0, "the held-out evaluation")
-        initial_val, _, initial_tally = negative_log_likelihood(eqx.combine(params, static), val_maps, config, tally=True)
+        initial_val, _, initial_tally = negative_log_likelihood(eqx.combine(params, static), val_maps, config, tally=True,
+                                                                mesh=mesh)
         converged &= initial_tally.capped == 0
         best = (initial_val, 0, params)
     else:
@@ -236,13 +247,14 @@ def fit_navigation(
         batches = goal_batches(train_maps, goals_per_step, rng)
         total, moves, solves, capped = 0.0, 0, 0, 0
         for step, refs in enumerate(batches, start=1):
-            arrays = goal_batch_arrays(train_maps, refs, goals_per_step, dtype)
+            arrays = goal_batch_arrays(train_maps, refs, step_goals(goals_per_step, mesh), dtype)
             shape = _step_shape(arrays)
             if shape not in compiled:
                 compiled.add(shape)
-                bar.compiling(epoch, f"the training step for {shape[1]}x{shape[2]} maps ({shape[0]} maps, {shape[3]} goals)")
-            params, opt_state, nll, status = train_step(params, static, opt_state, arrays, optimiser, settings,
-                                                         config.goal_solve_mode(), config.weight_decay)
+                spread = f" on {mesh_size(mesh)} devices" if mesh is not None else ""
+                bar.compiling(epoch, f"the training step for {shape[1]}x{shape[2]} maps ({shape[0]} maps, {shape[3]} goals{spread})")
+            params, opt_state, nll, status = train_step(params, static, opt_state, place_step(arrays, mesh), optimiser,
+                                                         settings, config.goal_solve_mode(), config.weight_decay, mesh)
             counted = tally_solves(status, arrays["active"], f"epoch {epoch}'s value solve")
             solves, capped = solves + counted.solves, capped + counted.capped
             total += float(nll) * float(arrays["moves"])
@@ -253,7 +265,7 @@ def fit_navigation(
         current = eqx.combine(params, static)
         record: dict[str, Any] = {"epoch": epoch, "train_nll": total / max(moves, 1), "solves": solves, "capped": capped}
         if val_maps:
-            val_nll, _, val_tally = negative_log_likelihood(current, val_maps, config, tally=True)
+            val_nll, _, val_tally = negative_log_likelihood(current, val_maps, config, tally=True, mesh=mesh)
             converged &= val_tally.capped == 0
             record.update(val_nll=val_nll, val_solves=val_tally.solves, val_capped=val_tally.capped)
         record["seconds"] = time.perf_counter() - epoch_started
@@ -272,18 +284,18 @@ def fit_navigation(
                 "initial_tally": list(initial_tally),
             })
 
-    returned = eqx.combine(best[2], static)
+    returned = eqx.combine(unreplicate(best[2], mesh), static)
     constant_model = ConstantCost(jnp.asarray(constant, dtype))
     if val_maps and config.initial_cost is None and initial_val is not None:
         constant_val = initial_val  # epoch 0 is the constant cost (zero output weights): no second pass
     else:
-        constant_val = negative_log_likelihood(constant_model, val_maps, config)[0] if val_maps else None
+        constant_val = negative_log_likelihood(constant_model, val_maps, config, mesh=mesh)[0] if val_maps else None
     if val_maps:
         judged_on, constant_nll = "held-out", constant_val
         returned_nll = history[best[1] - 1]["val_nll"] if best[1] else initial_val
     else:  # the running mean of an epoch mixes parameters; the returned network is measured once, exactly
         judged_on, constant_nll = "training", constant_train
-        returned_nll = negative_log_likelihood(returned, train_maps, config)[0]
+        returned_nll = negative_log_likelihood(returned, train_maps, config, mesh=mesh)[0]
     beats = returned_nll < constant_nll
     epoch_zero = {"epoch": 0, "val_solves": initial_tally[0], "val_capped": initial_tally[1]}
     problems = [p for p in (_capped_problem([epoch_zero, *history], config),) if p]
