@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import types
 import typing
 from pathlib import Path
@@ -168,11 +169,24 @@ def _problem_states(args: argparse.Namespace) -> int | None:
     return None  # the benchmarks' default, 32×32
 
 
+def _spreads_over_devices(args: argparse.Namespace) -> bool:
+    """Whether ``train --data`` spreads its steps over several devices or processes (``--devices``,
+    ``--distributed`` or $DEEPIRL_DISTRIBUTED). One thread would then be wrong twice: it pins XLA's
+    worker threads, which run the devices' programs, to one core, and it starts JAX's backend, after
+    which ``jax.distributed.initialize`` is refused."""
+    from ..navigation.devices import DISTRIBUTED_ENV
+
+    distributed = getattr(args, "distributed", None) is not None or bool(os.environ.get(DISTRIBUTED_ENV))
+    return distributed or getattr(args, "devices", None) not in (None, 1)
+
+
 def _automatic_cpu_threads(args: argparse.Namespace) -> int | None:
     """``--cpu-threads auto``: a thread count, or None for JAX's default (one per core)."""
     # A method's registry entry says whether its training is one long loop of small kernels, where
     # one thread is faster (DeepIRL); the baselines' fits run larger kernels, which one thread slows.
     if args.command != "train":
+        return None
+    if getattr(args, "data", None) is not None and _spreads_over_devices(args):
         return None
     from ..methods import get_method
 

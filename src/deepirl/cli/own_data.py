@@ -81,9 +81,43 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--fill-gaps", action="store_true",
                        help="fill a jump between non-neighbouring cells of a path with the straight line between them")
     group.add_argument("--drop-repeats", action="store_true", help="drop repeated cells of a path (no move) instead of refusing them")
+    group.add_argument("--devices", type=_devices_text, default=None, metavar="N|all",
+                       help="local JAX devices each step's goals are spread over (default 1; 0 or all: every local "
+                       "device; on the CPU, XLA_FLAGS=--xla_force_host_platform_device_count=N makes N); the model is "
+                       "the same up to float rounding, so a run may resume on another count")
+    group.add_argument("--distributed", nargs="?", const="auto", default=None, metavar="ADDRESS:PORT,PROCESSES,ID",
+                       help="join a multi-host run first (jax.distributed.initialize): auto detects SLURM, Open MPI "
+                       "and the like, else the coordinator's address, the number of processes and this one's index; "
+                       "also read from $DEEPIRL_DISTRIBUTED (docs/own-data.md, 'Several devices and hosts')")
     group.add_argument("--cell", type=int, default=None, metavar="PIXELS",
                        help="pool each map's pixels into grid cells of PIXELS x PIXELS pixels, the mean per band (default: "
                        "a map's maps/NAME.transform.json cell, else 1); paths.csv's points are pixels of the map files")
+
+
+def _devices_text(text: str) -> int | str:
+    """``--devices``: ``all`` or a non-negative integer (0 is all too); the count is checked against the
+    local devices when the fit starts (:func:`deepirl.navigation.devices.device_count`)."""
+    if text == "all":
+        return text
+    try:
+        count = int(text)
+    except ValueError:
+        count = -1
+    if count < 0:
+        raise argparse.ArgumentTypeError(f"expected all or a non-negative integer, got {text!r}")
+    return count
+
+
+def _start_devices(args: argparse.Namespace) -> int:
+    """``--distributed`` (or $DEEPIRL_DISTRIBUTED) first, since JAX refuses it after any computation;
+    then ``--devices`` checked against the devices there are, before the data is read: the devices a
+    step's goals are spread over (every process's, under ``--distributed``)."""
+    from ..navigation.devices import goal_mesh, initialize_distributed, mesh_size
+
+    note = initialize_distributed(args.distributed)
+    if note is not None:
+        print(f"deepirl train: {note}", file=sys.stderr)
+    return mesh_size(goal_mesh(args.devices))
 
 
 def _navigation_config(args: argparse.Namespace) -> Any:
@@ -258,6 +292,7 @@ def train_on_data(args: argparse.Namespace) -> int:
 
     started = time.perf_counter()
     _check_no_benchmark_options(args)
+    devices = _start_devices(args)
     config = _navigation_config(args)
     selecting = selection_settings(args, config)  # --select / --folds, checked before the data is read
     dataset = _load(args, args.data)
@@ -310,7 +345,8 @@ def train_on_data(args: argparse.Namespace) -> int:
     print(f"deepirl train: navigation: {fields}", file=sys.stderr)
 
     with reported_warnings() as warning_lines:
-        result = fit_navigation(train, validation, config, progress=True, checkpoint_dir=args.out / "checkpoint")
+        result = fit_navigation(train, validation, config, progress=True, checkpoint_dir=args.out / "checkpoint",
+                                devices=args.devices)
     metadata = {
         "kind": "navigation", "channels": list(train.channels), "navigation": dataclasses.asdict(config),
         "constant_cost": result.constant_cost, "data": str(args.data), "cell": args.cell,
@@ -328,7 +364,7 @@ def train_on_data(args: argparse.Namespace) -> int:
         "returned_nll": result.returned_nll, "constant_nll": result.constant_nll, "judged_on": result.judged_on,
         "beats_constant": result.beats_constant, "problems": list(result.problems),
         "goals_per_step": result.goals_per_step, "steps_per_epoch": result.steps_per_epoch,
-        "warmup_steps": result.warmup_steps,
+        "warmup_steps": result.warmup_steps, "devices": devices,
         "train": train.summary(), "validation": None if validation is None else validation.summary(),
         "train_moves": result.train_moves, "val_moves": result.val_moves, "repairs": dict(dataset.repairs),
         "seconds": result.seconds, "seconds_total": time.perf_counter() - started,

@@ -61,7 +61,7 @@ def choose_settings(args: argparse.Namespace, train: Any, config: Any,
     selection = select_navigation(
         train, config, settings["grid"], folds=folds, seed=config.seed, val_fraction=inner,
         progress=lambda line: print(f"deepirl train: select: {line}", file=sys.stderr, flush=True),
-        record_path=args.out / SELECTION_FILE,
+        record_path=args.out / SELECTION_FILE, devices=getattr(args, "devices", None),
     )
     for line in selection_table(selection):
         print(line, file=sys.stderr)
