@@ -457,9 +457,10 @@ class GridMDP(MDP):
     def policy_push(self, policy: jax.Array) -> Callable[[jax.Array], jax.Array]:
         # The slip is mixed into the policy once, not into the masses every sweep: push() of
         # π(a|·) d adds the slip share e Σ_a π(a|·) d to each action's mass before shifting it, and
-        # XLA fuses that 5-term sum into every shifted read, so a sweep re-read all 5 policy columns
-        # per shift (1024x1024, one core: 57 ms a sweep, against 7-10 ms here, where a sweep reads d
-        # and the 5 move planes once, elementwise over the shifted [H, W] arrays).
+        # XLA fuses that 5-term sum into every piece of every shift, so a sweep re-read all 5 policy
+        # columns per piece. Here a sweep reads d and the 5 move planes, elementwise over the
+        # [H, W] planes (1024x1024, one core: 25 ms a sweep before, 4.4 ms with the move planes,
+        # 2.9 ms with the in-place push of _add_into as well).
         moves = self.move_probabilities(policy)
         shape = (self.height, self.width)
 
