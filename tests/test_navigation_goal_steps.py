@@ -152,6 +152,8 @@ def test_capped_solves_are_counted_and_named_with_what_to_change():
     paths = {f"p{k}": ("a", [(k, 0), (k, 1), (k, 2), (k, 3)]) for k in range(6)}
     data = dataset_from_arrays(maps, paths)
     with pytest.warns(NotConvergedWarning, match=r"of \d+ goal-conditioned solves in .* stopped at max_iter = 3 .*raise --max-iter"):
-        result = fit_navigation(data, None, NavigationConfig(epochs=1, max_iter=3, model="linear"), progress=False)
+        # Jacobi: fast sweeping reaches a 12x12 map's fixed point within its first cycle of four sweeps
+        config = NavigationConfig(epochs=1, max_iter=3, model="linear", solver="jacobi")
+        result = fit_navigation(data, None, config, progress=False)
     assert not result.converged and result.history[0]["capped"] == result.history[0]["solves"] == 6
     assert "max_iter = 3" in result.problems[0]

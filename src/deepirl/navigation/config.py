@@ -17,7 +17,8 @@ from .network import KINDS
 from .planner import VALUE_STOPS, resolve_solver
 from .sweeps import SOLVERS
 
-__all__ = ["NavigationConfig", "GOALS_PER_STEP", "WARMUP_EPOCHS", "MIN_WARMUP_STEPS", "MAX_WARMUP_STEPS", "GOAL_SOLVES"]
+__all__ = ["NavigationConfig", "GOALS_PER_STEP", "WARMUP_EPOCHS", "MIN_WARMUP_STEPS", "MAX_WARMUP_STEPS", "GOAL_SOLVES",
+           "SOLVE_STARTS", "starts_from_wandering"]
 
 #: Goals per step when ``NavigationConfig.batch`` is None.
 GOALS_PER_STEP = 16
@@ -27,6 +28,17 @@ MIN_WARMUP_STEPS = 10
 MAX_WARMUP_STEPS = 200
 #: How a batch's goal solves run (:attr:`NavigationConfig.goal_solves`).
 GOAL_SOLVES = ("auto", "vmap", "map")
+#: How a goal's value solve starts (:attr:`NavigationConfig.solve_start`).
+SOLVE_STARTS = ("auto", "wander", "cold")
+
+def starts_from_wandering(settings: dict[str, Any], side: int) -> bool:
+    """:attr:`NavigationConfig.solve_start` of the solver ``settings`` resolved for maps of longer side
+    ``side`` (the ``auto`` rule: wander beyond the discount's horizon)."""
+    start, discount = settings["solve_start"], settings["discount"]
+    if start == "cold" or discount >= 1.0:
+        return False
+    return start == "wander" or side > 1.0 / (1.0 - discount) + 1e-6  # (1 - 0.99 is not 0.01 in floats)
+
 
 @dataclass(frozen=True)
 class NavigationConfig:
@@ -63,6 +75,13 @@ class NavigationConfig:
       ``fast-sweeping`` (Gauss–Seidel in alternating directions: a value crosses the map in one
       sweep along straight stretches), ``jacobi`` (one cell per sweep) or ``auto`` (fast sweeping
       on the CPU, Jacobi elsewhere). The same fixed points, to the tolerances.
+    * ``solve_start`` — ``wander``: with ``discount < 1`` each step solves every map's goal-free
+      ("wandering") values once and starts its goals' solves from them — cells beyond the discount's
+      horizon from a goal are then right from the start, where a cold solve reaches them only at the
+      discount's rate (:func:`deepirl.navigation.planner.wander_values`); ``cold``: every solve from
+      ``-inf``; ``auto`` (default): ``wander`` on maps whose longer side exceeds the horizon
+      ``1 / (1 - discount)`` cells, where it pays for the extra solve per map, ``cold`` on smaller
+      ones. The same values, to the tolerance; with ``discount = 1`` solves start cold.
     * ``seed`` — the network's initialisation and the order of the batches.
     """
 
@@ -85,6 +104,7 @@ class NavigationConfig:
     goal_solves: str = "auto"
     value_stop: str = "all"
     solver: str = "auto"
+    solve_start: str = "auto"
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -108,6 +128,8 @@ class NavigationConfig:
             raise InputError(f"value_stop must be one of {', '.join(VALUE_STOPS)}, got {self.value_stop!r}")
         if self.solver not in SOLVERS:
             raise InputError(f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
+        if self.solve_start not in SOLVE_STARTS:
+            raise InputError(f"solve_start must be one of {', '.join(SOLVE_STARTS)}, got {self.solve_start!r}")
         if self.goal_solves not in GOAL_SOLVES:
             raise InputError(f"goal_solves must be one of {', '.join(GOAL_SOLVES)}, got {self.goal_solves!r}")
         if not callable(getattr(optax, self.optimiser, None)):
@@ -133,4 +155,10 @@ class NavigationConfig:
         """The keyword settings of :func:`~deepirl.navigation.planner.goal_log_likelihood_and_status`."""
         return {"connectivity": self.connectivity, "discount": self.discount, "tol": self.tol,
                 "max_iter": self.max_iter, "visitation_tol": self.visitation_tol, "value_stop": self.value_stop,
-                "solver": resolve_solver(self.solver)}
+                "solver": resolve_solver(self.solver),
+                "solve_start": self.solve_start if self.discount < 1.0 else "cold"}
+
+    def starts_from_wandering(self, side: int) -> bool:
+        """Whether the goal solves on maps of longer side ``side`` start from the wandering values
+        (:attr:`solve_start`, ``auto`` resolved)."""
+        return starts_from_wandering(self.solver_settings(), side)

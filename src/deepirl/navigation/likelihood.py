@@ -31,10 +31,10 @@ from jax.sharding import Mesh, PartitionSpec
 from ..errors import DivergedError
 from ..mdp import float_dtype
 from .batches import PreparedMap, count_goals, goal_batch_arrays, goal_batches
-from .config import NavigationConfig
+from .config import NavigationConfig, starts_from_wandering
 from .devices import GOAL_AXIS, GOAL_KEYS, place_step, step_goals
 from .network import CostNetwork, weight_decay
-from .planner import LikelihoodStatus, check_solution, goal_log_likelihood_and_status
+from .planner import LikelihoodStatus, check_solution, goal_log_likelihood_and_status, wander_values
 
 __all__ = ["train_step", "negative_log_likelihood", "SolveTally", "tally_solves", "ConstantCost", "best_constant_cost"]
 
@@ -44,16 +44,36 @@ def _skipped_goal(reward: jax.Array) -> tuple[jax.Array, LikelihoodStatus]:
     return jnp.zeros((), reward.dtype), LikelihoodStatus(jnp.asarray(True), jnp.asarray(False), jnp.asarray(0, jnp.int32))
 
 
+def _wander_starts(rewards: jax.Array, valid: jax.Array, settings: dict[str, Any], mode: str) -> jax.Array:
+    """Each map slot's goal-free values (``[M, H, W]``), the start of its goals' solves. Constants to
+    the gradient: the solves reach the same values from any start."""
+    keys = ("connectivity", "discount", "tol", "max_iter", "solver")
+
+    def one(reward_and_valid):
+        reward, valid = reward_and_valid
+        return wander_values(jax.lax.stop_gradient(reward), valid, **{key: settings[key] for key in keys}).values
+
+    return jax.vmap(one)((rewards, valid)) if mode == "vmap" else jax.lax.map(one, (rewards, valid))
+
+
 def _batch_log_likelihood(network: CostNetwork, arrays: dict[str, jax.Array], settings: dict[str, Any], mode: str):
     """Summed log-likelihood of a batch's goals and the solves' status: the network runs once per map
     slot, then one solve per goal, side by side under ``vmap`` or one after another under ``lax.map``
-    (:attr:`NavigationConfig.goal_solves`), where an inactive padding goal costs no solve."""
+    (:attr:`NavigationConfig.goal_solves`), where an inactive padding goal costs no solve. With
+    ``settings["solve_start"]`` resolved to wander (:func:`~deepirl.navigation.config.starts_from_wandering`)
+    each map's goal-free values are solved once first and start every solve of its goals
+    (:func:`~deepirl.navigation.planner.wander_values`)."""
+    settings = dict(settings)
+    wander = starts_from_wandering(settings, max(arrays["valid"].shape[1:]))
+    del settings["solve_start"]
     rewards = -network(arrays["features"], arrays["valid"])
     goals = (arrays["goal_map"], arrays["goal_cell"], arrays["left"], arrays["entered"], arrays["active"])
+    starts = _wander_starts(rewards, arrays["valid"], settings, mode) if wander else None
 
     def solve(m, g, left, entered, active):
         reward, valid = rewards[m], arrays["valid"][m]
-        ll, status = goal_log_likelihood_and_status(reward, valid, g, left, entered, **settings)
+        start = None if starts is None else starts[m]
+        ll, status = goal_log_likelihood_and_status(reward, valid, g, left, entered, start=start, **settings)
         return jnp.where(active, ll, 0.0), status
 
     if mode == "vmap":

@@ -31,6 +31,18 @@ Sweeps (``solver``)
     more than ``delta`` leaves them within ``gamma delta / (1 - gamma)`` of the fixed point.
     ``auto`` (:func:`resolve_solver`) is fast sweeping on the CPU, Jacobi elsewhere.
 
+Starting from the wandering values (``start``, ``discount < 1``)
+    Beyond the discount's horizon (``~1 / (1 - gamma)`` moves) a goal barely moves a cell's value:
+    it is close to the goal-free value ``W`` (:func:`wander_values`), which every solve from ``-inf``
+    approaches only at the discount's rate. With ``start = W`` the solve runs from ``-inf`` as usual
+    until a step changes no cell's finiteness (then exactly the cells that reach the goal are
+    finite), raises every finite value to ``max(V, W)``, and goes on to the stopping rule (a step
+    that raised the values never counts as converged). For ``gamma < 1`` the update is a
+    ``gamma``-contraction on the cells that reach the goal, so it converges to the same fixed point
+    from any finite start there, under the same stopping rule and bound. (``max``: both the cold
+    iterate and ``W`` are below the fixed point when costs exceed the moves' entropy, and the larger
+    is the closer; otherwise it is merely a start.)
+
 Divergence rule (``diverged``)
     ``diverged`` is set when a value is NaN or ``+inf``, and — for ``discount == 1`` only, since
     for ``gamma < 1`` the update is a ``gamma``-contraction and the values are bounded — when a
@@ -124,6 +136,7 @@ __all__ = [
     "VALUE_STOPS",
     "SOLVERS",
     "resolve_solver",
+    "wander_values",
 ]
 
 #: Changes of a few units in the last place count as converged (the stopping rule's ``ULPS eps |V|``):
@@ -283,12 +296,22 @@ def _divergence(old, new, increments, eps):
     return jnp.any(jnp.isfinite(d2)) & jnp.all(ok), (d, d1)
 
 
+def _seed(old, new, start, seeded):
+    """``(values, seeded)``: once the step ``old -> new`` changed no cell's finiteness (every cell that
+    reaches the goal is finite), each finite value is raised to ``start``'s where that is higher
+    (module doc, "Starting from the wandering values"); later steps pass through."""
+    now = ~seeded & jnp.all(jnp.isfinite(old) == jnp.isfinite(new))
+    raised = jnp.where(jnp.isfinite(new), jnp.maximum(new, start), new)
+    return jnp.where(now, raised, new), seeded | now
+
+
 @functools.partial(jax.jit, static_argnames=("connectivity", "discount", "tol", "max_iter", "solver"))
-def _solve(reward, valid, goal, *, connectivity, discount, tol, max_iter, solver, watch=None):
+def _solve(reward, valid, goal, *, connectivity, discount, tol, max_iter, solver, watch=None, start=None):
     """The soft values (module doc). With ``watch`` (bool ``[H, W]``) the stopping rule looks only at
     the watched cells' changes (module doc, "Stopping on the paths' cells"). ``solver`` (resolved:
     ``fast-sweeping`` or ``jacobi``) picks the sweeps of :mod:`deepirl.navigation.sweeps`; a
-    fast-sweeping step is a cycle of four sweeps, judged by its last sweep."""
+    fast-sweeping step is a cycle of four sweeps, judged by its last sweep. ``start`` (``[H, W]``,
+    ``discount < 1`` only): the wandering values the solve is raised to once its frontier is done."""
     dtype = reward.dtype
     eps = jnp.finfo(dtype).eps
     deltas = moves(connectivity)
@@ -300,17 +323,21 @@ def _solve(reward, valid, goal, *, connectivity, discount, tol, max_iter, solver
     sweeps_per_step = CYCLE if solver == "fast-sweeping" else 1
 
     def cond(carry):
-        _, _, sweeps, converged, diverged, _ = carry
+        _, _, sweeps, converged, diverged, _, _ = carry
         return (~converged) & (~diverged) & (sweeps < max_iter)
 
     def body(carry):
-        v, increments, sweeps, _, _, quiet_before = carry
+        v, increments, sweeps, _, _, quiet_before, seeded = carry
         new, (converged, quiet) = _step(v, quiet_before)
+        if start is not None:
+            # the step that raises the values to the start is not a converged one
+            converged = converged & seeded
+            new, seeded = _seed(v, new, start, seeded)
         diverged = jnp.any(jnp.isnan(new) | (new == jnp.inf))
         if discount == 1.0:
             certificate, increments = _divergence(v, new, increments, eps)
             diverged = diverged | certificate
-        return new, increments, sweeps + sweeps_per_step, converged & ~diverged, diverged, quiet
+        return new, increments, sweeps + sweeps_per_step, converged & ~diverged, diverged, quiet, seeded
 
     def _step(v, quiet_before):
         if solver == "jacobi":
@@ -322,9 +349,46 @@ def _solve(reward, valid, goal, *, connectivity, discount, tol, max_iter, solver
 
         return value_cycle(v, reward, keep, gmask, deltas, discount, after_sweep, (jnp.array(False), quiet_before))
 
-    init = (v0, (d0, d0), jnp.array(0, jnp.int32), jnp.array(False), jnp.array(False), jnp.array(False))
-    v, _, sweeps, converged, diverged, _ = jax.lax.while_loop(cond, body, init)
+    false = jnp.array(False)
+    init = (v0, (d0, d0), jnp.array(0, jnp.int32), false, false, false, jnp.array(start is None))
+    v, _, sweeps, converged, diverged, _, _ = jax.lax.while_loop(cond, body, init)
     return GoalSolution(v, converged, diverged, sweeps)
+
+
+@functools.partial(jax.jit, static_argnames=("connectivity", "discount", "tol", "max_iter", "solver"))
+def _wander(reward, valid, *, connectivity, discount, tol, max_iter, solver):
+    """The goal-free soft values ``W = r + log sum_a exp(gamma W(next))`` (module doc), from the
+    per-cell estimate ``(r + log K(s)) / (1 - gamma)`` (exact on open ground of constant cost; ``K(s)``
+    the moves that exist in ``s``), to the values' stopping rule."""
+    dtype = reward.dtype
+    eps = jnp.finfo(dtype).eps
+    deltas = moves(connectivity)
+    count = functools.reduce(jnp.add, [take(valid, dr, dc, False).astype(dtype) for dr, dc in deltas])
+    moving = valid & (count > 0)
+    ninf = jnp.array(-jnp.inf, dtype)
+    w0 = jnp.where(moving, (reward + jnp.log(jnp.where(moving, count, 1.0))) / (1.0 - discount), ninf)
+    nowhere = jnp.zeros(reward.shape, bool)
+
+    def step(w):
+        if solver == "jacobi":
+            new = value_sweep(w, reward, moving, nowhere, deltas, discount)
+            return new, _sweep_status(w, new, tol, eps, None, False)[0]
+
+        def after_sweep(old, new, status):
+            return _sweep_status(old, new, tol, eps, None, status[1])
+
+        new, (converged, _) = value_cycle(w, reward, moving, nowhere, deltas, discount, after_sweep, (False, False))
+        return new, converged
+
+    def cond(carry):
+        return (~carry[2]) & (carry[1] < max_iter)
+
+    def body(carry):
+        new, converged = step(carry[0])
+        return new, carry[1] + (CYCLE if solver == "fast-sweeping" else 1), converged
+
+    w, sweeps, converged = jax.lax.while_loop(cond, body, (w0, jnp.array(0, jnp.int32), jnp.array(False)))
+    return GoalSolution(w, converged, jnp.array(False), sweeps)
 
 
 #: Which cells the value solve's stopping rule looks at (:func:`goal_log_likelihood_and_status`).
@@ -340,16 +404,47 @@ def watch_region(left, entered, valid, connectivity: int = 8):
 
 def goal_values(
     reward, valid, goal, *, connectivity: int = 8, discount: float = 0.99, tol: float = 1e-6, max_iter: int = 10_000,
-    solver: str = "auto",
+    solver: str = "auto", start=None,
 ) -> GoalSolution:
     """Soft values of reaching ``goal`` (``[2]`` ints, may be traced) on the map; see the module doc.
-    ``solver``: ``fast-sweeping``, ``jacobi`` or ``auto`` (:func:`resolve_solver`)."""
+    ``solver``: ``fast-sweeping``, ``jacobi`` or ``auto`` (:func:`resolve_solver`); ``start``: the
+    map's :func:`wander_values` (``discount < 1``; the same values, in fewer sweeps)."""
     connectivity = check_connectivity(connectivity)
     discount, tol, max_iter = _check_settings(discount, tol, max_iter)
     reward, valid = _check_map(reward, valid)
     goal = _check_cell(goal, valid, "goal")
     return _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter,
-                  solver=resolve_solver(solver))
+                  solver=resolve_solver(solver), start=_check_start(start, reward, discount))
+
+
+def wander_values(
+    reward, valid, *, connectivity: int = 8, discount: float = 0.99, tol: float = 1e-6, max_iter: int = 10_000,
+    solver: str = "auto",
+) -> GoalSolution:
+    """The goal-free soft values of the map (``discount < 1``): ``W(s) = r(s) + log sum_a exp(gamma
+    W(next(s, a)))`` on every valid cell with a move (``-inf`` elsewhere), the values of walkers who
+    never stop. Far beyond the discount's horizon from a goal the goal's values are these; one solve
+    per map serves as the ``start`` of all its goals' solves (module doc)."""
+    connectivity = check_connectivity(connectivity)
+    discount, tol, max_iter = _check_settings(discount, tol, max_iter)
+    if discount == 1.0:
+        raise InputError("wander_values needs a discount below 1: undiscounted walkers who never stop have no finite value")
+    reward, valid = _check_map(reward, valid)
+    return _wander(reward, valid, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter,
+                   solver=resolve_solver(solver))
+
+
+def _check_start(start, reward, discount):
+    """``start`` in the reward's dtype, checked: a ``[H, W]`` array, and only for ``discount < 1`` (the
+    raise to it is sound for a contraction only: module doc)."""
+    if start is None:
+        return None
+    if float(discount) == 1.0:
+        raise InputError("start (the wandering values) needs a discount below 1; at discount 1 solves start cold")
+    start = jnp.asarray(start, reward.dtype)
+    if start.shape != reward.shape:
+        raise InputError(f"start must have the reward's shape {tuple(reward.shape)}, got {tuple(start.shape)}")
+    return start
 
 
 def _log_policy_list(reward, values, valid, goal, deltas, discount):
@@ -509,29 +604,29 @@ def _ll_from_values(reward, values, left, entered, discount):
     return jnp.where(jnp.any(used & ~jnp.isfinite(values)), -jnp.inf, ll)
 
 
-def _ll_solve(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, stop):
+def _ll_solve(reward, valid, goal, left, entered, start, connectivity, discount, tol, max_iter, stop):
     value_stop, solver = stop
     watch = None if value_stop == "all" else watch_region(left, entered, valid, connectivity)
     return _solve(reward, valid, goal, connectivity=connectivity, discount=discount, tol=tol, max_iter=max_iter,
-                  solver=solver, watch=watch)
+                  solver=solver, watch=watch, start=start)
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6, 7, 8, 9, 10))
-def _ll_core(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, visitation_tol, stop):
-    sol = _ll_solve(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, stop)
+@functools.partial(jax.custom_vjp, nondiff_argnums=(6, 7, 8, 9, 10, 11))
+def _ll_core(reward, valid, goal, left, entered, start, connectivity, discount, tol, max_iter, visitation_tol, stop):
+    sol = _ll_solve(reward, valid, goal, left, entered, start, connectivity, discount, tol, max_iter, stop)
     ll = _ll_from_values(reward, sol.values, left, entered, discount)
     return ll, sol.converged, sol.diverged, sol.sweeps
 
 
-def _ll_fwd(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, visitation_tol, stop):
-    sol = _ll_solve(reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, stop)
+def _ll_fwd(reward, valid, goal, left, entered, start, connectivity, discount, tol, max_iter, visitation_tol, stop):
+    sol = _ll_solve(reward, valid, goal, left, entered, start, connectivity, discount, tol, max_iter, stop)
     ll = _ll_from_values(reward, sol.values, left, entered, discount)
-    return (ll, sol.converged, sol.diverged, sol.sweeps), (reward, valid, goal, left, entered, sol.values)
+    return (ll, sol.converged, sol.diverged, sol.sweeps), (reward, valid, goal, left, entered, start, sol.values)
 
 
 def _ll_bwd(connectivity, discount, tol, max_iter, visitation_tol, stop, res, cts):
     value_stop, _ = stop  # the adjoint is propagated by Jacobi pushes whatever the value solver
-    reward, valid, goal, left, entered, values = res
+    reward, valid, goal, left, entered, start, values = res
     g = cts[0]
     grad = _adjoint(
         reward,
@@ -546,7 +641,9 @@ def _ll_bwd(connectivity, discount, tol, max_iter, visitation_tol, stop, res, ct
         max_iter=max_iter,
         normalise=value_stop != "all",
     )
-    return g * grad, None, None, jnp.zeros_like(left), jnp.zeros_like(entered)
+    # the start only speeds the solve up: the values, and so the likelihood, do not depend on it
+    no_start = None if start is None else jnp.zeros_like(start)
+    return g * grad, None, None, jnp.zeros_like(left), jnp.zeros_like(entered), no_start
 
 
 _ll_core.defvjp(_ll_fwd, _ll_bwd)
@@ -566,6 +663,7 @@ def goal_log_likelihood_and_status(
     visitation_tol: float = 1e-6,
     value_stop: str = "all",
     solver: str = "auto",
+    start=None,
 ):
     """``(ll, status)``: the summed log-likelihood of the paths of one goal given their counts
     ``left``/``entered`` (:func:`deepirl.navigation.paths.path_counts`; the paths must end in ``goal``), and the value solve's
@@ -575,7 +673,10 @@ def goal_log_likelihood_and_status(
     Works under ``jit`` and ``vmap`` over ``(reward, valid, goal, left, entered)``. ``value_stop``:
     ``"all"`` stops the value solve when every cell has converged; ``"paths"`` when the cells the
     paths visit and their neighbours have (module doc, "Stopping on the paths' cells"). ``solver``:
-    the sweeps of the value solve (:func:`resolve_solver`)."""
+    the sweeps of the value solve (:func:`resolve_solver`). ``start``: the map's
+    :func:`wander_values` (``discount < 1``), which the solve is raised to once every cell that
+    reaches the goal is finite: the same likelihood, in fewer sweeps where cells lie beyond the
+    discount's horizon (module doc, "Starting from the wandering values")."""
     if value_stop not in VALUE_STOPS:
         raise InputError(f"value_stop must be one of {', '.join(VALUE_STOPS)}, got {value_stop!r}")
     connectivity = check_connectivity(connectivity)
@@ -588,8 +689,9 @@ def goal_log_likelihood_and_status(
     for name, x in (("left", left), ("entered", entered)):
         if x.shape != reward.shape:
             raise InputError(f"{name} must have the reward's shape {tuple(reward.shape)}, got {tuple(x.shape)}")
+    start = _check_start(start, reward, discount)
     ll, converged, diverged, sweeps = _ll_core(
-        reward, valid, goal, left, entered, connectivity, discount, tol, max_iter, float(visitation_tol),
+        reward, valid, goal, left, entered, start, connectivity, discount, tol, max_iter, float(visitation_tol),
         (value_stop, resolve_solver(solver)),
     )
     return ll, LikelihoodStatus(converged, diverged, sweeps)

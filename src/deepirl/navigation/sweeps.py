@@ -159,20 +159,33 @@ def oriented_move(move: tuple[int, int], direction: int) -> tuple[int, int]:
 def _value_sweep_down(values, reward, keep, goal_mask, deltas, discount):
     """Rows top to bottom: row ``i`` reads the new row ``i - 1`` and the old rows ``i`` and ``i + 1``.
 
-    The old rows' part of every cell's log-sum-exp is computed for all rows at once; the scan over the
-    rows adds the up-moves' terms from the row just computed (the one sequential part)."""
+    The old rows' terms of every cell's log-sum-exp are reduced for all rows at once, to their
+    maximum and the sum of their exponentials relative to it; the scan over the rows adds the
+    up-moves' terms from the row just computed (the one sequential part) to that pair."""
     ninf = jnp.array(-jnp.inf, values.dtype)
-    old = log_sum_exp([discount * take(values, dr, dc, ninf) for dr, dc in deltas if dr >= 0])
+    old = [discount * take(values, dr, dc, ninf) for dr, dc in deltas if dr >= 0]
+    old_max = functools.reduce(jnp.maximum, old)
+    old_safe = jnp.where(jnp.isfinite(old_max), old_max, 0.0)
+    old_sum = functools.reduce(jnp.add, [jnp.exp(x - old_safe) for x in old])
     up = [dc for dr, dc in deltas if dr == -1]
 
     def row(previous, xs):
-        old_row, reward_row, keep_row, goal_row = xs
-        lse = log_sum_exp([old_row] + [_take_row(discount * previous, dc, ninf) for dc in up])
+        max_row, safe_row, sum_row, reward_row, keep_row, goal_row = xs
+        terms = [_take_row(discount * previous, dc, ninf) for dc in up]
+        m = functools.reduce(jnp.maximum, terms, max_row)
+        finite = jnp.isfinite(m)
+        m_safe = jnp.where(finite, m, 0.0)
+        # the old terms' sum rescaled to the new maximum; none (0) where there were no old terms
+        rescaled = jnp.where(jnp.isfinite(max_row), sum_row * jnp.exp(safe_row - m_safe), 0.0)
+        total = functools.reduce(jnp.add, [jnp.exp(t - m_safe) for t in terms], rescaled)
+        lse = jnp.where(finite, m_safe + jnp.log(total), ninf)
         new = _finish_values(lse, reward_row, keep_row, goal_row)
         return new, new
 
     first = jnp.full(values.shape[1:], -jnp.inf, values.dtype)
-    _, new = jax.lax.scan(row, first, (old, reward, keep, goal_mask))
+    xs = (old_max, old_safe, old_sum, reward, keep, goal_mask)
+    # (unrolling the scan over rows measured 8x slower on the CPU)
+    _, new = jax.lax.scan(row, first, xs)
     return new
 
 
@@ -180,11 +193,13 @@ def _value_sweep_down(values, reward, keep, goal_mask, deltas, discount):
 
 
 def value_cycle(values, reward, keep, goal_mask, deltas, discount, after_sweep, carry):
-    """Four Gauss–Seidel sweeps of the values; ``after_sweep(old, new, carry) -> carry`` after each
-    (the stopping rule's bookkeeping). Returns ``(values, carry)``."""
+    """Four Gauss–Seidel sweeps of the values; ``after_sweep(old, new, carry) -> carry`` after each of
+    the last two (the stopping rule's bookkeeping: a cycle is judged by its last sweep, and the rule
+    on the paths' cells by its last two). Returns ``(values, carry)``."""
     for direction in range(CYCLE):
         view = [orient(x, direction) for x in (values, reward, keep, goal_mask)]
         new = unorient(_value_sweep_down(*view, deltas, discount), direction)
-        carry = after_sweep(values, new, carry)
+        if direction >= CYCLE - 2:
+            carry = after_sweep(values, new, carry)
         values = new
     return values, carry
