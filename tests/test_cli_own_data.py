@@ -363,3 +363,17 @@ def test_help_says_what_each_command_does_for_own_data(command, capsys):
         main(["--help"])
     top = " ".join(capsys.readouterr().out.split())
     assert "your own maps and demonstrated paths" in top and "benchmark worlds" in top
+
+
+def test_train_data_takes_the_solver_and_the_solve_start(town_run, tmp_path):
+    """--solver and --solve-start reach the fit and the saved model's settings; the values, and so
+    the first epoch's training NLL, are the same to the tolerance whichever is chosen."""
+    data, run = town_run
+    other = tmp_path / "jacobi"
+    assert main(["train", "--data", str(data), "--out", str(other), "--val-fraction", "0.25", *QUICK,
+                 "--solver", "jacobi", "--solve-start", "wander"]) == 0
+    saved = json.loads((other / "run.json").read_text())["navigation"]
+    assert saved["solver"] == "jacobi" and saved["solve_start"] == "wander"
+    first = [json.loads((r / "metrics.json").read_text())["history"][0]["train_nll"] for r in (run, other)]
+    assert abs(first[0] - first[1]) <= 1e-4
+    assert main(["train", "--data", str(data), "--out", str(tmp_path / "bad"), "--solver", "newton"]) == 2

@@ -47,7 +47,9 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
     ``--optimiser``, ``--max-iter`` and ``--discount`` — the gamma of the goal-conditioned soft values,
     default 0.99 — are shared with the benchmark runs)."""
     from ..navigation.data import HOLD_OUT_MAPS_FROM
-    from ..navigation.config import GOALS_PER_STEP, MAX_WARMUP_STEPS, MIN_WARMUP_STEPS, WARMUP_EPOCHS, NavigationConfig
+    from ..navigation.config import (GOALS_PER_STEP, MAX_WARMUP_STEPS, MIN_WARMUP_STEPS, SOLVE_STARTS, WARMUP_EPOCHS,
+                                     NavigationConfig)
+    from ..navigation.sweeps import SOLVERS
 
     default = NavigationConfig()
     group = parser.add_argument_group(
@@ -78,6 +80,13 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
                        help=f"epochs without a better held-out NLL before stopping; 0: never (default {default.patience})")
     group.add_argument("--bucket", type=int, default=default.bucket,
                        help=f"map sides are padded up to a multiple of this, so sizes share compilations (default {default.bucket})")
+    group.add_argument("--solver", choices=SOLVERS, default=default.solver,
+                       help="the value solves' sweeps: fast-sweeping (Gauss-Seidel in alternating directions), jacobi, "
+                       f"or auto: fast sweeping on the CPU, Jacobi elsewhere (default {default.solver}); the same values")
+    group.add_argument("--solve-start", choices=SOLVE_STARTS, default=default.solve_start,
+                       help="wander: start each goal's solve from its map's goal-free values (one extra solve per map "
+                       "and step; fewer sweeps beyond the discount's horizon), cold, or auto: wander on maps wider than "
+                       f"1 / (1 - discount) cells (default {default.solve_start}); the same values")
     group.add_argument("--fill-gaps", action="store_true",
                        help="fill a jump between non-neighbouring cells of a path with the straight line between them")
     group.add_argument("--drop-repeats", action="store_true", help="drop repeated cells of a path (no move) instead of refusing them")
@@ -124,7 +133,8 @@ def _navigation_config(args: argparse.Namespace) -> Any:
     from ..navigation.config import NavigationConfig
 
     fields = {"connectivity": args.connectivity, "epochs": args.epochs, "batch": args.batch, "warmup": args.warmup,
-              "patience": args.patience, "bucket": args.bucket, "seed": 0 if args.seed is None else args.seed}
+              "patience": args.patience, "bucket": args.bucket, "solver": args.solver, "solve_start": args.solve_start,
+              "seed": 0 if args.seed is None else args.seed}
     for dest, field in _DATA_FIELDS.items():
         if getattr(args, dest, None) is not None:
             fields[field] = tuple(getattr(args, dest)) if field == "hidden" else getattr(args, dest)
