@@ -16,5 +16,7 @@ echo "== issue 14: the visitation's stopping rule before and after"
 (cd bench && timeout 90 python stopping_rules.py --sizes 32 512 1024 --steps 10 --out "../$OUT/stopping_rules.json")
 echo "== own maps and paths: one training epoch, 1000 paths on 250 maps of 64x64"
 timeout 120 python bench/navigation_speed.py --headline-only --epochs 3 || echo "navigation bench failed or timed out"
+echo "== issue 28: one goal-conditioned solve at 256^2 and 512^2 by solver (auto is Jacobi on a GPU: is it right?)"
+timeout 60 python bench/goal_solvers.py --sides 256 512 --repeats 1 --out "$OUT/goal_solvers.json" || echo "goal solvers bench failed or timed out"
 echo "== issue 18: finite-horizon MCE IRL step against the discounted one (deepirl only; imitation is not on the device)"
 timeout 90 python bench/mce_speed.py --sizes 32 128 --rounds 1 --steps 20 --repeats 2 --imitation-python /nonexistent --out "$OUT/mce_speed.json" || echo "finite-horizon bench failed or timed out"
