@@ -1,7 +1,11 @@
 """Seconds and memory of one training epoch of the navigation model (own maps and paths), after compilation.
 
 Run: ``taskset -c 1 python bench/navigation_speed.py [--sides 32 64 128 256] [--paths 100 1000 10000]
-[--epochs 4] [--headline-only]``.
+[--epochs 4] [--headline-only]``. ``--devices N`` spreads each step's goals over N local devices
+(``fit_navigation(devices=N)``; on the CPU run it with
+``XLA_FLAGS=--xla_force_host_platform_device_count=N`` and N cores, e.g. ``taskset -c 0,1``, and
+JAX's default thread pool, not one thread) and writes ``results/navigation_speed_devices_N.json``
+(also for ``--devices 1``, the baseline beside it, so the headline's JSON is left as it is).
 
 The issue's goal: one epoch over 1,000 paths on 250 maps of 64×64 with the default network in ≤ 20 s
 on the project's 2-core CPU, cost linear in paths and in cells, peak memory ≤ 2 GB.
@@ -86,12 +90,14 @@ def _mode(config) -> str:
     return config.goal_solve_mode() if hasattr(config, "goal_solve_mode") else "vmap"
 
 
-def _epoch(prepared, params, static, opt_state, optimiser, settings, config, rng, dtype):
-    """One epoch of fit_navigation's loop; returns the new state and the epoch's record."""
+def _epoch(prepared, params, static, opt_state, optimiser, settings, config, rng, dtype, mesh=None):
+    """One epoch of fit_navigation's loop (its steps' goals split over ``mesh``, or one device); returns
+    the new state and the epoch's record."""
     import numpy as np
 
     from deepirl.navigation.planner import check_solution
     from deepirl.navigation.batches import count_goals, goal_batch_arrays, goal_batches
+    from deepirl.navigation.devices import place_step, step_goals
     from deepirl.navigation.likelihood import train_step
 
     started, cpu_started = time.perf_counter(), time.process_time()
@@ -101,10 +107,12 @@ def _epoch(prepared, params, static, opt_state, optimiser, settings, config, rng
     size = config.goals_per_step(count_goals(prepared))
     for refs in goal_batches(prepared, size, rng):
         t0 = time.perf_counter()
-        arrays = goal_batch_arrays(prepared, refs, size, dtype)
+        arrays = goal_batch_arrays(prepared, refs, step_goals(size, mesh), dtype)
+        placed = place_step(arrays, mesh)
         host += time.perf_counter() - t0
-        params, opt_state, nll, status = train_step(params, static, opt_state, arrays, optimiser, settings,
-                                                     *_mode_args(config), config.weight_decay)
+        params, opt_state, nll, status = train_step(params, static, opt_state, placed, optimiser, settings,
+                                                     *_mode_args(config), config.weight_decay,
+                                                     **({"mesh": mesh} if mesh is not None else {}))
         converged &= check_solution(status.converged, status.diverged)
         total += float(nll) * float(arrays["moves"])
         moves += int(arrays["moves"])
@@ -133,8 +141,9 @@ def _epoch(prepared, params, static, opt_state, optimiser, settings, config, rng
 
 
 def _train_epochs(dataset, epochs: int, goal_solves: str | None = None, value_stop: str | None = None,
-                  discount: float | None = None):
-    """Per-epoch records of the default NavigationConfig's training loop on ``dataset``."""
+                  discount: float | None = None, devices: int = 1):
+    """Per-epoch records of the default NavigationConfig's training loop on ``dataset``, each step's
+    goals spread over ``devices`` (fit_navigation's ``devices``)."""
     import equinox as eqx
     import numpy as np
 
@@ -143,16 +152,18 @@ def _train_epochs(dataset, epochs: int, goal_solves: str | None = None, value_st
     from deepirl.navigation.batches import prepare_maps
     from deepirl.navigation.batches import count_goals, goal_batches
     from deepirl.navigation.config import NavigationConfig
+    from deepirl.navigation.devices import goal_mesh, replicate, unreplicate
     from deepirl.navigation.likelihood import best_constant_cost
     from deepirl.navigation.train import initial_network, make_optimiser
 
+    mesh = goal_mesh(devices)
     chosen = {"goal_solves": goal_solves, "value_stop": value_stop, "discount": discount}
     config = NavigationConfig(epochs=epochs, **{k: v for k, v in chosen.items() if v is not None})
     t0 = time.perf_counter()
     prepared = prepare_maps(dataset, config.bucket)
     prepare_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    constant, _ = best_constant_cost(prepared, config)  # fit_navigation starts from the best constant cost
+    constant, _ = best_constant_cost(prepared, config, mesh=mesh)  # fit_navigation starts from the best constant cost
     constant_s = time.perf_counter() - t0
     initial = constant if config.initial_cost is None else config.initial_cost
     network = initial_network(prepared, config, dataset.num_channels, initial)
@@ -160,14 +171,18 @@ def _train_epochs(dataset, epochs: int, goal_solves: str | None = None, value_st
     steps = len(goal_batches(prepared, config.goals_per_step(count_goals(prepared)), None))
     optimiser = make_optimiser(config, config.warmup_steps(steps))
     opt_state = optimiser.init(params)
+    params, opt_state = replicate((params, opt_state), mesh)
     settings = config.solver_settings()
     dtype = float_dtype()
     rng = np.random.default_rng(config.seed)
     history = []
     for _ in range(epochs):
-        params, opt_state, record = _epoch(prepared, params, static, opt_state, optimiser, settings, config, rng, dtype)
+        params, opt_state, record = _epoch(prepared, params, static, opt_state, optimiser, settings, config, rng, dtype,
+                                           mesh)
         history.append(record)
-    return config, prepared, {"prepare_s": prepare_s, "constant_cost_s": constant_s, "initial_cost": initial}, history, params
+    # The yardstick's per-path loop runs on one device from these parameters.
+    setup = {"prepare_s": prepare_s, "constant_cost_s": constant_s, "initial_cost": initial}
+    return config, prepared, setup, history, unreplicate(params, mesh)
 
 
 def _yardstick(dataset, prepared, config, limit: int, start) -> dict:
@@ -257,14 +272,16 @@ def _yardstick(dataset, prepared, config, limit: int, start) -> dict:
 
 
 def run_single(side: int, paths: int, epochs: int, yardstick_paths: int, goal_solves: str | None,
-               value_stop: str | None = None, discount: float | None = None) -> dict:
+               value_stop: str | None = None, discount: float | None = None, devices: int = 1) -> dict:
     import jax
 
     from deepirl import runtime
     from deepirl.navigation.datadir import load_dataset
 
     threads = runtime.available_cores()
-    if threads > 1:  # the same rule as deepirl train --cpu-threads auto for maps up to 256×256
+    # The same rule as deepirl train --cpu-threads auto for maps up to 256×256: one thread on one
+    # device; with several, JAX's default, since one thread pins XLA's worker threads to one core.
+    if threads > 1 and devices == 1:
         runtime.set_cpu_threads(1)
     maps = max(1, round(paths / PATHS_PER_MAP))
     # The towns are generated in a child process and written as a DATA directory, which this process
@@ -278,12 +295,13 @@ def run_single(side: int, paths: int, epochs: int, yardstick_paths: int, goal_so
         load_s = time.perf_counter() - t0
     generate_s = generated["generate_s"]
     rss_after_data = _rss_mib()
-    config, prepared, setup, history, trained = _train_epochs(dataset, epochs, goal_solves, value_stop, discount)
+    config, prepared, setup, history, trained = _train_epochs(dataset, epochs, goal_solves, value_stop, discount, devices)
     warm = [h["seconds"] for h in history[1:]]
     epoch_s = statistics.median(warm)
     actual = len(dataset.paths)
     row = {
         "goal_solves": _mode(config),  # how a batch's goal solves ran: vmap (side by side) or map (one by one)
+        "devices": devices,  # a step's goals spread over this many local devices
         "value_stop": config.value_stop,
         "discount": config.discount,
         "side": side,
@@ -319,7 +337,7 @@ def run_single(side: int, paths: int, epochs: int, yardstick_paths: int, goal_so
         "train_nll": [h["train_nll"] for h in history],
         "converged": all(h["converged"] for h in history),
         "peak_rss_mib_after_data": rss_after_data,
-        "cpu_threads": 1 if threads > 1 else "1 (one core)",
+        "cpu_threads": (1 if threads > 1 else "1 (one core)") if devices == 1 else f"default ({threads} cores)",
         "jax": jax.__version__,
     }
     if yardstick_paths > 0:
@@ -418,6 +436,10 @@ def main() -> None:
     parser.add_argument("--discount", type=float, default=None,
                         help="NavigationConfig.discount (default: the config's); another writes "
                              "results/navigation_speed[_value_stop_paths]_discount_<d>.json")
+    parser.add_argument("--devices", type=int, default=None,
+                        help="local devices each step's goals are spread over (fit_navigation's devices; on the CPU with "
+                             "XLA_FLAGS=--xla_force_host_platform_device_count=N); given, it writes "
+                             "results/navigation_speed[...]_devices_<N>.json (default: one device, the usual file)")
     parser.add_argument("--append", action="store_true",
                         help="keep the rows of the existing JSON that this invocation does not measure")
     parser.add_argument("--check", action="store_true", help="also check the bench loop against fit_navigation")
@@ -429,7 +451,7 @@ def main() -> None:
         parser.error("--epochs must be at least 4: one compiling epoch and at least 3 timed ones")
     if args.single:
         print(json.dumps(run_single(*args.single, args.epochs, args.yardstick_paths, args.goal_solves,
-                                    args.value_stop, args.discount)))
+                                    args.value_stop, args.discount, args.devices or 1)))
         return
     if args.check_only:
         print(json.dumps(run_check()))
@@ -465,7 +487,9 @@ def main() -> None:
     name = "navigation_speed" + ("" if value_stop == NavigationConfig().value_stop else f"_value_stop_{value_stop}")
     discount = NavigationConfig().discount if args.discount is None else args.discount
     out["discount"] = discount
-    name += ("" if discount == NavigationConfig().discount else f"_discount_{discount:g}") + ".json"
+    name += ("" if discount == NavigationConfig().discount else f"_discount_{discount:g}")
+    out["devices"] = args.devices or 1
+    name += ("" if args.devices is None else f"_devices_{args.devices}") + ".json"
     path = Path(__file__).parent / "results" / name
     old = json.loads(path.read_text()) if args.append and path.exists() else {}
     old_rows = old.get("rows", [])
@@ -500,7 +524,8 @@ def main() -> None:
                            "--yardstick-paths", str(yardstick)]
                           + (["--goal-solves", args.goal_solves] if args.goal_solves else [])
                           + (["--value-stop", args.value_stop] if args.value_stop else [])
-                          + (["--discount", str(args.discount)] if args.discount is not None else []),
+                          + (["--discount", str(args.discount)] if args.discount is not None else [])
+                          + (["--devices", str(args.devices)] if args.devices is not None else []),
                           timeout=args.run_budget * 1.5 + 60)
         row.setdefault("goal_solves", mode)
         row.setdefault("side", side)
