@@ -71,7 +71,7 @@ class FakeFit:
     def __init__(self, costs: dict[float, float], stop_after: int | None = None):
         self.costs, self.stop_after, self.calls = costs, stop_after, []
 
-    def __call__(self, train, validation=None, config=None, *, progress=None, checkpoint_dir=None):
+    def __call__(self, train, validation=None, config=None, *, progress=None, checkpoint_dir=None, devices=None):
         if self.stop_after is not None and len(self.calls) >= self.stop_after:
             raise KeyboardInterrupt
         self.calls.append((names(train), set() if validation is None else names(validation), config))
@@ -220,7 +220,7 @@ def test_train_data_select_writes_the_selection_and_trains_the_choice(tmp_path, 
     """The selection's fits faked (known scores), the chosen setting trained for real."""
     fake, real, final = FakeFit({0.01: 3.0, 0.05: 40.0}), train_module.fit_navigation, []
 
-    def fit(train, validation=None, config=None, *, progress=None, checkpoint_dir=None):
+    def fit(train, validation=None, config=None, *, progress=None, checkpoint_dir=None, devices=None):
         if checkpoint_dir is None:  # a selection cell
             return fake(train, validation, config)
         final.append((names(train), names(validation), config))
