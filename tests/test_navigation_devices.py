@@ -23,7 +23,7 @@ import pytest
 from deepirl.cli import build_parser, main
 from deepirl.cli.arguments import UsageError
 from deepirl.errors import InputError
-from deepirl.navigation.devices import device_count, distributed_settings, goal_mesh, step_goals
+from deepirl.navigation.devices import device_count, distributed_settings, goal_mesh, padded_slots, step_goals
 
 SCRIPT = os.path.abspath(__file__)
 #: A fit small enough to compile in a few seconds: 3 random 12x12 maps, 12 paths, 3 goals per step (so
@@ -67,6 +67,9 @@ def test_one_device_is_no_mesh_and_too_many_is_an_input_error_naming_both():
     assert goal_mesh(None) is None and goal_mesh(1) is None  # one process, one device: the unsharded step
     assert device_count(None) == 1 and device_count(0) == device_count("all") == local
     assert step_goals(16, None) == 16
+    # Map slots padded to a multiple of the devices by repeating the first (no goal points at them).
+    slots = np.arange(6).reshape(3, 2)
+    assert padded_slots(slots, 2).tolist() == [[0, 1], [2, 3], [4, 5], [0, 1]] and padded_slots(slots, 3) is slots
     with pytest.raises(InputError, match=rf"devices = {local + 1} .* {local} local cpu device"):
         device_count(local + 1)
     for bad in (-1, 1.5, "two", True):

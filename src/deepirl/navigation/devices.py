@@ -3,10 +3,12 @@
 
 The goal axis of a step's arrays (``goal_map``, ``goal_cell``, ``left``, ``entered``, ``active``:
 :func:`deepirl.navigation.batches.goal_batch_arrays`) is split over a one-axis :class:`~jax.sharding.Mesh`
-(axis :data:`GOAL_AXIS`); the maps (``features``, ``valid``), the move count and the network's
-parameters are replicated. Each device solves its own goals (:mod:`deepirl.navigation.likelihood`
-runs them under ``jax.shard_map``) and the log-likelihood and its gradient are summed across devices
-by an explicit ``psum``. A step's goal count is padded with inactive goals (which cost no solve
+(axis :data:`GOAL_AXIS`), and so are the map slots of ``features``: each device runs the network on
+its share of the step's maps and the costs are all-gathered (on 64x64 maps the network costs as much
+as the solves, and running it on every map on every device made 2 devices no faster than one). The
+validity masks, the move count and the network's parameters are replicated. Each device solves its
+own goals (:mod:`deepirl.navigation.likelihood` runs them under ``jax.shard_map``) and the
+log-likelihood and its gradient are summed across devices by an explicit ``psum``. A step's goal count is padded with inactive goals (which cost no solve
 under ``lax.map``) to a multiple of the device count. The number of devices is hardware, not model:
 the trained network is the same within floating-point tolerance (the sums are taken in another order).
 
@@ -28,13 +30,15 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ..errors import InputError
 
-__all__ = ["GOAL_AXIS", "GOAL_KEYS", "DISTRIBUTED_ENV", "device_count", "goal_mesh", "mesh_size", "step_goals",
-           "place_step", "replicate", "unreplicate", "initialize_distributed", "distributed_settings"]
+__all__ = ["GOAL_AXIS", "GOAL_KEYS", "MAP_KEYS", "DISTRIBUTED_ENV", "device_count", "goal_mesh", "mesh_size",
+           "step_goals", "padded_slots", "place_step", "replicate", "unreplicate", "initialize_distributed", "distributed_settings"]
 
 #: The mesh axis a step's goals are split over.
 GOAL_AXIS = "goals"
 #: The arrays of a step (:func:`~deepirl.navigation.batches.goal_batch_arrays`) that have one row per goal.
 GOAL_KEYS = ("goal_map", "goal_cell", "left", "entered", "active")
+#: The arrays of a step with one row per map slot.
+MAP_KEYS = ("features", "valid")
 #: The environment variable that asks ``deepirl train --data`` for ``jax.distributed.initialize``
 #: (the same values as ``--distributed``: ``auto`` or ``ADDRESS:PORT,PROCESSES,PROCESS_ID``).
 DISTRIBUTED_ENV = "DEEPIRL_DISTRIBUTED"
@@ -90,9 +94,18 @@ def _placed(array: np.ndarray, sharding: NamedSharding) -> jax.Array:
     return jax.make_array_from_callback(np.shape(array), sharding, lambda index: np.asarray(array)[index])
 
 
+def padded_slots(array: np.ndarray, size: int) -> np.ndarray:
+    """``array``'s map slots (axis 0) padded to a multiple of ``size`` by repeating the first, as the
+    batch builder pads them to a power of two: no goal points at the extra slots."""
+    extra = -len(array) % size
+    return array if not extra else np.concatenate([array, np.repeat(array[:1], extra, axis=0)])
+
+
 def place_step(arrays: Mapping[str, Any], mesh: Mesh | None) -> Mapping[str, Any]:
-    """A step's arrays on ``mesh``: the goal rows split over its devices, the rest replicated
-    (``arrays`` itself without a mesh). The goal count must be a multiple of the devices (:func:`step_goals`)."""
+    """A step's arrays on ``mesh`` (``arrays`` itself without a mesh): the goal rows and the map slots
+    of ``features`` split over its devices (each device runs the network on its share of the maps), the
+    rest — ``valid``, which every device's solves read for any map, and ``moves`` — replicated. The goal
+    count must be a multiple of the devices (:func:`step_goals`); the map slots are padded to one here."""
     if mesh is None:
         return arrays
     size = mesh_size(mesh)
@@ -100,7 +113,9 @@ def place_step(arrays: Mapping[str, Any], mesh: Mesh | None) -> Mapping[str, Any
     if goals % size:
         raise ValueError(f"a step's {goals} goals do not split over {size} devices; build it with step_goals()")
     split, whole = NamedSharding(mesh, PartitionSpec(GOAL_AXIS)), NamedSharding(mesh, PartitionSpec())
-    return {key: _placed(value, split if key in GOAL_KEYS else whole) for key, value in arrays.items()}
+    maps = {key: padded_slots(arrays[key], size) for key in MAP_KEYS}
+    return {key: _placed(maps.get(key, value), split if key in GOAL_KEYS or key == "features" else whole)
+            for key, value in arrays.items()}
 
 
 def replicate(tree: Any, mesh: Mesh | None) -> Any:

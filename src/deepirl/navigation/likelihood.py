@@ -10,9 +10,10 @@ gradient with respect to the reward is ``-(left + w)`` (``mu_D - E[mu]`` for ``g
 back-propagated through the network by JAX. The best constant cost (one number fitted on the
 training paths) is the yardstick every report stands beside.
 
-With a ``mesh`` (:mod:`deepirl.navigation.devices`) a step's goals are split over its devices under
-``jax.shard_map``: each device runs the network on the step's maps (replicated) and solves its own
-goals, and the log-likelihood and its gradient are summed across devices by an explicit ``psum``.
+With a ``mesh`` (:mod:`deepirl.navigation.devices`) a step's goals and maps are split over its devices
+under ``jax.shard_map``: each device runs the network on its share of the maps, the costs are
+all-gathered, each device solves its own goals, and the log-likelihood and its gradient are summed
+across devices by an explicit ``psum``.
 Without one (the default) the step is the single-device program it always was.
 """
 
@@ -96,15 +97,22 @@ def _objective(params, static, arrays, settings, mode, decay):
 
 def _sharded_log_likelihood(params, static, arrays, settings, mode, mesh, gradient: bool):
     """``(summed log-likelihood, its gradient with respect to params or None, status)`` of a step whose
-    goal rows are split over ``mesh``: each device solves its goals one after another (``mode``) and the
-    sums are ``psum``-ed, so the result is the single-device one up to the order of the sums. The status
-    is gathered onto every device (replicated): every process, on every host, can read it."""
-    maps = {key: arrays[key] for key in ("features", "valid")}
+    goal rows and map slots are split over ``mesh`` (:func:`~deepirl.navigation.devices.place_step`).
+
+    Each device runs the network on its share of the step's maps — the network is as costly as the
+    solves on 64x64 maps, so running it on every map on every device ate the second device's gain —
+    and the costs are all-gathered, since a device's goals may lie on any map (the gradient sends each
+    map's cost cotangent back to the device that computed it). Each device then solves its own goals
+    one after another (``mode``), and the log-likelihood and the gradient are ``psum``-ed: the
+    single-device result up to the order of the sums. The status is gathered onto every device
+    (replicated), so every process, on every host, can read it."""
     goals = {key: arrays[key] for key in GOAL_KEYS}
 
-    def local(params, maps, goals):
+    def local(params, features, valid_local, valid, goals):
         def log_likelihood(p):
-            return _batch_log_likelihood(eqx.combine(p, static), {**maps, **goals}, settings, mode)
+            costs = jax.lax.all_gather(eqx.combine(p, static)(features, valid_local), GOAL_AXIS, tiled=True)
+            step = {"features": features, "valid": valid, **goals}
+            return _batch_log_likelihood(lambda *_: costs, step, settings, mode)  # the costs, already computed
 
         if gradient:
             (ll, status), grads = jax.value_and_grad(log_likelihood, has_aux=True)(params)
@@ -117,9 +125,10 @@ def _sharded_log_likelihood(params, static, arrays, settings, mode, mesh, gradie
     whole, split = PartitionSpec(), PartitionSpec(GOAL_AXIS)
     # check_vma off: the planner's custom VJP and lax.cond do not carry the varying-axis annotations;
     # every replicated output is an explicit psum or all_gather, so nothing relies on the check.
-    run = jax.shard_map(local, mesh=mesh, in_specs=(whole, whole, split), out_specs=(whole, whole, whole),
+    run = jax.shard_map(local, mesh=mesh, in_specs=(whole, split, split, whole, split), out_specs=(whole, whole, whole),
                         check_vma=False)
-    return run(params, maps, goals)
+    # valid twice: each device's own map slots for the network, every slot for the solves.
+    return run(params, arrays["features"], arrays["valid"], arrays["valid"], goals)
 
 
 def _sharded_step_gradient(params, static, arrays, settings, mode, mesh, decay):
