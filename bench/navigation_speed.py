@@ -204,7 +204,8 @@ def _yardstick(dataset, prepared, config, limit: int, start) -> dict:
     from deepirl.navigation.train import initial_network
 
     dtype = float_dtype()
-    settings = config.solver_settings()
+    # one path, one goal, one map per call: nothing to share a map's wandering values with
+    settings = {key: value for key, value in config.solver_settings().items() if key != "solve_start"}
     decay = config.weight_decay
     by_name = {item.name: item for item in prepared}
     items = []  # (features [1,H,W,C], valid [1,H,W], goal [2], left, entered, moves) per path
