@@ -586,17 +586,17 @@ def test_solver_is_checked():
         P.goal_values(-np.ones((3, 3)), np.ones((3, 3), bool), np.array([0, 0]), solver="newton")
 
 
-def test_sweep_views_map_moves_to_oriented_moves():
-    """Each sweep direction's view of the map is undone by unorient, and a move on the map lands on
-    the same cell as its oriented move in the view."""
-    from deepirl.navigation.sweeps import orient, oriented_move, unorient
+def test_sweep_views_are_undone_and_keep_the_move_set():
+    """Each sweep direction's view of the map is undone by unorient, and a cell's neighbours on the
+    map are its neighbours in the view under the same move set."""
+    from deepirl.navigation.sweeps import orient, unorient
 
     x = np.arange(20).reshape(4, 5)
     for direction in range(4):
         view = orient(x, direction)
         np.testing.assert_array_equal(unorient(view, direction), x)
-        for move in moves(8):
-            source, target = x[1, 2], x[1 + move[0], 2 + move[1]]
-            i, j = (int(k) for k in np.argwhere(view == source)[0])
-            dr, dc = oriented_move(move, direction)
-            assert view[i + dr, j + dc] == target
+        i, j = (int(k) for k in np.argwhere(view == x[1, 2])[0])
+        on_map = {int(x[1 + dr, 2 + dc]) for dr, dc in moves(8)}
+        in_view = {int(view[i + dr, j + dc]) for dr, dc in moves(8)
+                   if 0 <= i + dr < view.shape[0] and 0 <= j + dc < view.shape[1]}
+        assert in_view == on_map

@@ -25,9 +25,9 @@ Jacobi pushes: its mass wanders in the same way, and the Gauss–Seidel version 
 
 Directions. A sweep runs "downwards" on an oriented view of the arrays: ``orient(x, d)`` is ``x``
 itself (``d = 0``, top to bottom), flipped upside down (1, bottom to top), transposed (2, left to
-right) or transposed and flipped (3, right to left); a move ``(dr, dc)`` of the map is the move
-:func:`oriented_move` of the view. The move sets of 4- and 8-connectivity are closed under these
-symmetries, so a sweep of the values needs no bookkeeping of which move is which.
+right) or transposed and flipped (3, right to left). The move sets of 4- and 8-connectivity are
+closed under these symmetries (a move of the map is a move of the view), so a sweep of the values
+needs no bookkeeping of which move is which.
 
 Why the sweeps keep today's guarantees (the planner's module doc has the rules themselves):
 
@@ -61,7 +61,6 @@ __all__ = [
     "value_cycle",
     "orient",
     "unorient",
-    "oriented_move",
     "CYCLE",
 ]
 
@@ -145,12 +144,6 @@ def unorient(y, direction: int):
     for view in reversed(_VIEWS[direction]):
         y = view(y)
     return y
-
-
-def oriented_move(move: tuple[int, int], direction: int) -> tuple[int, int]:
-    """The move of :func:`orient`'s view that is ``move = (dr, dc)`` on the map."""
-    dr, dc = move
-    return ((dr, dc), (-dr, dc), (dc, dr), (-dc, dr))[direction]
 
 
 # --- one downward Gauss–Seidel sweep on an oriented view ---------------------------------------------------
