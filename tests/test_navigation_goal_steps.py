@@ -15,7 +15,7 @@ import pytest
 
 from deepirl.cli import main
 from deepirl.errors import NotBetterThanConstantWarning
-from deepirl.navigation.batches import goal_batch_arrays, goal_batches, prepare_maps
+from deepirl.navigation.batches import goal_batch_arrays, goal_batches, map_slots, prepare_maps
 from deepirl.navigation.data import HOLD_OUT_MAPS_FROM, dataset_from_arrays
 from deepirl.navigation.datadir import write_dataset
 from deepirl.navigation.example import town_dataset
@@ -64,7 +64,7 @@ def test_a_step_takes_goals_across_maps_and_an_epoch_passes_every_goal():
     assert len(refs) == 15 and sorted(len(b) for b in batches) == [3, 4, 4, 4]
     arrays = goal_batch_arrays(prepared, batches[0], 4, np.float32)
     distinct = len({m for m, _ in batches[0]})
-    assert arrays["features"].shape[0] == 1 << math.ceil(math.log2(distinct)) and arrays["active"].all()
+    assert arrays["features"].shape[0] == map_slots(distinct) and arrays["active"].all()
     last = goal_batch_arrays(prepared, min(batches, key=len), 4, np.float32)
     assert last["active"].tolist() == [True, True, True, False] and last["left"][3].sum() == 0
     # Padding and batching change no likelihood: all batch sizes, either solve mode.
@@ -74,6 +74,13 @@ def test_a_step_takes_goals_across_maps_and_an_epoch_passes_every_goal():
         other = negative_log_likelihood(cost, prepared, NavigationConfig(batch=batch, goal_solves=solves))
         np.testing.assert_allclose(other[0], reference[0], rtol=1e-6)
         assert other[1] == reference[1] == 5 * 3 * 2 + 1
+
+
+def test_map_slots_pad_to_powers_of_two_and_three_times_them():
+    assert [map_slots(n) for n in range(1, 18)] == [1, 2, 3, 4, 6, 6, 8, 8, 12, 12, 12, 12, 16, 16, 16, 16, 24]
+    for n in range(1, 200):  # holds them, wastes under a third, and only the listed sizes
+        slots = map_slots(n)
+        assert n <= slots < 1.5 * n + 1 and slots in {2 ** k for k in range(9)} | {3 * 2 ** k for k in range(8)}
 
 
 def test_hold_out_takes_maps_from_enough_maps_and_paths_below():

@@ -160,13 +160,18 @@ def test_a_step_gives_the_same_likelihood_from_either_start():
     from deepirl.navigation.town import TownConfig
     from deepirl.navigation.train import initial_network
 
-    data = town_dataset(2, 3, seed=1, config=TownConfig(height=24, width=28)).dataset
-    results = []
+    # 5 maps of 2 goals in one step: 6 map slots, one of them padding, whose wandering solve is
+    # skipped one goal at a time (map) and done side by side (vmap)
+    data = town_dataset(5, 2, seed=1, config=TownConfig(height=24, width=28)).dataset
+    results = {}
     for start in ("cold", "wander"):
-        config = NavigationConfig(solve_start=start, tol=1e-5)
-        prepared = prepare_maps(data, config.bucket)
-        network = initial_network(prepared, config, data.num_channels, 4.0)
-        results.append(negative_log_likelihood(network, prepared, config, tally=True))
-    (cold, moves_c, tally_c), (wander, moves_w, tally_w) = results
-    assert moves_c == moves_w and tally_c.capped == tally_w.capped == 0
-    assert abs(cold - wander) <= 1e-5
+        for solves in ("map", "vmap"):
+            config = NavigationConfig(solve_start=start, tol=1e-5, goal_solves=solves)
+            prepared = prepare_maps(data, config.bucket)
+            network = initial_network(prepared, config, data.num_channels, 4.0)
+            results[start, solves] = negative_log_likelihood(network, prepared, config, tally=True)
+    cold, moves, tally = results["cold", "map"]
+    assert len(prepared) == 5 and tally.capped == 0
+    for nll, other_moves, other_tally in results.values():
+        assert other_moves == moves and other_tally.capped == 0
+        assert abs(nll - cold) <= 1e-5

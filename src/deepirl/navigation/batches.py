@@ -7,13 +7,12 @@ goal's likelihood reads its paths only through them. A step takes a batch of *go
 of one bucket shape (:func:`goal_batches`): an epoch is one pass over every goal, so one map
 with 300 paths gets as many steps as 300 maps with one path each. A batch's arrays
 (:func:`goal_batch_arrays`) hold its goals, padded to a fixed count by inactive goals, and the
-distinct maps they lie on, padded to a power of two: so one compiled step serves every batch of a
-bucket shape and map count.
+distinct maps they lie on, padded to the next of 1, 2, 3, 4, 6, 8, 12, 16, ... (:func:`map_slots`): so
+one compiled step serves every batch of a bucket shape and map count.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -25,7 +24,7 @@ from .network import pad_map
 from .paths import path_counts
 
 __all__ = ["GoalCounts", "PreparedMap", "bucket_shape", "prepare_maps", "goal_batches", "goal_batch_arrays",
-           "count_goals"]
+           "count_goals", "map_slots"]
 
 
 @dataclass(frozen=True)
@@ -140,8 +139,17 @@ def goal_batches(prepared: Sequence[PreparedMap], goals_per_step: int,
     return batches
 
 
-def _power_of_two(n: int) -> int:
-    return 1 << max(0, math.ceil(math.log2(max(n, 1))))
+def map_slots(maps: int) -> int:
+    """The map slots of a step on ``maps`` distinct maps: the least of 1, 2, 3, 4, 6, 8, 12, 16, ...
+    (powers of two and three times them) that holds them. The network runs on every slot and the
+    padding slots repeat a map, so the padding is wasted work: at most a third of the slots here,
+    where padding to a power of two wasted up to half (5 maps, the usual step of 16 goals on maps of
+    4 paths, took 8 slots: 45 % of an epoch's network runs were padding). Few sizes, since each
+    is compiled once."""
+    maps = max(int(maps), 1)
+    power = 1 << (maps - 1).bit_length()  # the least power of two >= maps
+    three_quarters = 3 * power // 4  # three times the power of two below it
+    return three_quarters if maps <= three_quarters and power >= 4 else power
 
 
 def goal_batch_arrays(prepared: Sequence[PreparedMap], refs: Sequence[tuple[int, int]], goals_per_step: int,
@@ -149,14 +157,14 @@ def goal_batch_arrays(prepared: Sequence[PreparedMap], refs: Sequence[tuple[int,
     """The arrays of one step over the goals ``refs`` (:func:`goal_batches`).
 
     ``features [M, Hb, Wb, C]`` and ``valid [M, Hb, Wb]`` hold the distinct maps of the goals (the
-    network runs once per map, however many goals it has), ``M`` padded to a power of two by repeating
-    the first; ``goal_map [G]``, ``goal_cell [G, 2]``, ``left``/``entered [G, Hb, Wb]`` and ``active
+    network runs once per map, however many goals it has), ``M`` padded to :func:`map_slots` by
+    repeating the first; ``goal_map [G]``, ``goal_cell [G, 2]``, ``left``/``entered [G, Hb, Wb]`` and ``active
     [G]`` the goals, padded to ``G = goals_per_step`` by inactive goals (no counts, the first goal's
     cell): so one compiled step serves every batch of a bucket shape and map count.
     """
     maps = list(dict.fromkeys(m for m, _ in refs))
     slot = {m: k for k, m in enumerate(maps)}
-    slots = _power_of_two(len(maps))
+    slots = map_slots(len(maps))
     filled = (maps * slots)[:slots]
     shape = prepared[maps[0]].valid.shape
     count = max(goals_per_step, len(refs))

@@ -45,16 +45,22 @@ def _skipped_goal(reward: jax.Array) -> tuple[jax.Array, LikelihoodStatus]:
     return jnp.zeros((), reward.dtype), LikelihoodStatus(jnp.asarray(True), jnp.asarray(False), jnp.asarray(0, jnp.int32))
 
 
-def _wander_starts(rewards: jax.Array, valid: jax.Array, settings: dict[str, Any], mode: str) -> jax.Array:
+def _wander_starts(rewards: jax.Array, valid: jax.Array, used: jax.Array, settings: dict[str, Any],
+                   mode: str) -> jax.Array:
     """Each map slot's goal-free values (``[M, H, W]``), the start of its goals' solves. Constants to
-    the gradient: the solves reach the same values from any start."""
+    the gradient: the solves reach the same values from any start. Under ``lax.map`` a slot no active
+    goal uses (``used`` False: padding, or on several devices another device's map) is not solved
+    and starts nothing (``-inf``: a cold start)."""
     keys = ("connectivity", "discount", "tol", "max_iter", "solver")
 
-    def one(reward_and_valid):
-        reward, valid = reward_and_valid
+    def one(reward, valid):
         return wander_values(jax.lax.stop_gradient(reward), valid, **{key: settings[key] for key in keys}).values
 
-    return jax.vmap(one)((rewards, valid)) if mode == "vmap" else jax.lax.map(one, (rewards, valid))
+    if mode == "vmap":
+        return jax.vmap(one)(rewards, valid)
+    return jax.lax.map(lambda args: jax.lax.cond(args[2], lambda: one(args[0], args[1]),
+                                                 lambda: jnp.full(args[0].shape, -jnp.inf, args[0].dtype)),
+                       (rewards, valid, used))
 
 
 def _batch_log_likelihood(network: CostNetwork, arrays: dict[str, jax.Array], settings: dict[str, Any], mode: str):
@@ -69,7 +75,8 @@ def _batch_log_likelihood(network: CostNetwork, arrays: dict[str, jax.Array], se
     del settings["solve_start"]
     rewards = -network(arrays["features"], arrays["valid"])
     goals = (arrays["goal_map"], arrays["goal_cell"], arrays["left"], arrays["entered"], arrays["active"])
-    starts = _wander_starts(rewards, arrays["valid"], settings, mode) if wander else None
+    used = jnp.zeros(rewards.shape[0], bool).at[arrays["goal_map"]].max(arrays["active"])
+    starts = _wander_starts(rewards, arrays["valid"], used, settings, mode) if wander else None
 
     def solve(m, g, left, entered, active):
         reward, valid = rewards[m], arrays["valid"][m]
