@@ -318,6 +318,17 @@ class ConvCost(_CostNetwork):
         return 1 + (KERNEL_SIZE - 1) * (len(self.weights) - 1)
 
     def _pre_activation(self, h: jax.Array, valid: jax.Array | None) -> jax.Array:
+        if h.shape[0] > 1 and jax.default_backend() == "cpu":
+            # One map at a time on the CPU, each through all its layers: a map's activations (512 KB
+            # at 64x64 and width 32) then stay in cache between layers, and XLA's CPU convolution
+            # does not slow down with the batch. Measured forward + backward, (32, 32), one core:
+            # 13.5 -> 5.0 ms a map on 6 maps of 64x64, 64 -> 31 ms on 4 of 128x128 (docs/performance.md).
+            # A GPU wants the whole batch in one call.
+            return jnp.concatenate([self._maps_pre_activation(h[i : i + 1], None if valid is None else valid[i : i + 1])
+                                    for i in range(h.shape[0])])
+        return self._maps_pre_activation(h, valid)
+
+    def _maps_pre_activation(self, h: jax.Array, valid: jax.Array | None) -> jax.Array:
         pad = KERNEL_SIZE // 2
         if valid is not None:
             heights = jnp.sum(valid[:, :, 0], axis=1)
