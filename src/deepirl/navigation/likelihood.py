@@ -34,6 +34,7 @@ from ..mdp import float_dtype
 from .batches import PreparedMap, count_goals, goal_batch_arrays, goal_batches
 from .config import NavigationConfig, starts_from_wandering
 from .devices import GOAL_AXIS, GOAL_KEYS, place_step, step_goals
+from .minimise import brent_minimum
 from .network import CostNetwork, weight_decay
 from .planner import LikelihoodStatus, check_solution, goal_log_likelihood_and_status, wander_values
 
@@ -230,19 +231,21 @@ def _search_sample(prepared: Sequence[PreparedMap], max_paths: int, seed: int) -
 
 
 def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig, *, low: float = 0.05,
-                       high: float = 100.0, evaluations: int = 16, max_paths: int = 128,
+                       high: float = 100.0, evaluations: int = 16, log_tol: float = 0.005, max_paths: int = 128,
                        on_evaluation: Callable[[int, int, float | None], None] | None = None,
                        mesh: Mesh | None = None) -> tuple[float, float]:
     """``(c, NLL per move)``: the constant cost of least NLL on ``prepared``'s paths, and its NLL on all
-    of them. Golden-section search over ``log c`` in ``[low, high]`` (the NLL of a constant cost is
-    smooth in ``c``; 16 evaluations locate it to about 2 % of ``c``), on whole maps holding at least
-    ``max_paths`` paths (drawn by ``config.seed``) — one constant is well determined by a hundred
-    paths, and the search then costs a fraction of an epoch on large datasets. ``on_evaluation(k, n,
-    best cost so far)`` is called after each evaluation (the progress line). ``mesh``: the devices each
-    evaluation's goals are split over (:func:`negative_log_likelihood`)."""
+    of them. Brent's method over ``log c`` in ``[low, high]`` (:func:`~deepirl.navigation.minimise.brent_minimum`:
+    the NLL of a constant cost is smooth in ``c``, so parabolic steps locate it to ``log_tol`` — 0.5 %
+    of ``c`` — in about 10 evaluations, at most ``evaluations``; the golden-section search before it
+    took 16 to reach 0.4 %), on whole maps holding at least ``max_paths`` paths (drawn by
+    ``config.seed``) — one constant is well determined by a hundred paths, and the search then costs a
+    fraction of an epoch on large datasets. ``on_evaluation(k, n, best cost so far)`` is called after
+    each evaluation (the progress line; ``n`` is the most there can be, and the last call has ``k ==
+    n``). ``mesh``: the devices each evaluation's goals are split over (:func:`negative_log_likelihood`)."""
     sample = _search_sample(prepared, max_paths, config.seed)
-    total = evaluations + (0 if len(sample) == len(prepared) else 1)
-    done = {"count": 0, "best": (math.inf, None)}
+    whole = len(sample) == len(prepared)
+    done = {"count": 0, "best": (math.inf, None), "total": evaluations + (0 if whole else 1)}
 
     def nll(log_cost: float, maps: Sequence[PreparedMap] = sample) -> float:
         cost = ConstantCost(jnp.asarray(math.exp(log_cost), float_dtype()))
@@ -254,24 +257,16 @@ def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig
         if value < done["best"][0]:
             done["best"] = (value, math.exp(log_cost))
         if on_evaluation is not None:
-            on_evaluation(done["count"], total, done["best"][1])
+            on_evaluation(done["count"], done["total"], done["best"][1])
         return value
 
-    ratio = (math.sqrt(5) - 1) / 2
-    a, b = math.log(low), math.log(high)
-    c, d = b - ratio * (b - a), a + ratio * (b - a)
-    fc, fd = nll(c), nll(d)
-    for _ in range(evaluations - 2):
-        if fc <= fd:
-            b, d, fd = d, c, fc
-            c = b - ratio * (b - a)
-            fc = nll(c)
-        else:
-            a, c, fc = c, d, fd
-            d = a + ratio * (b - a)
-            fd = nll(d)
-    best = c if fc <= fd else d
-    return math.exp(best), (min(fc, fd) if len(sample) == len(prepared) else nll(best, prepared))
+    best, value, count = brent_minimum(nll, math.log(low), math.log(high), xtol=log_tol, max_evaluations=evaluations)
+    if whole:
+        if on_evaluation is not None and count < evaluations:
+            on_evaluation(count, count, done["best"][1])  # the search ended early: its last line
+        return math.exp(best), value
+    done["total"] = count + 1  # the progress line's total: the search's evaluations, and this one
+    return math.exp(best), nll(best, prepared)
 
 
 # --- the fit -----------------------------------------------------------------------------------------------
