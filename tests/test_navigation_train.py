@@ -134,6 +134,26 @@ def test_best_constant_cost_is_the_minimum():
     assert cost_one > math.log(8) and math.isfinite(nll_one)
 
 
+def test_the_constant_search_samples_whole_maps_up_to_its_paths_or_moves():
+    from deepirl.navigation.likelihood import _search_sample
+
+    rng = np.random.default_rng(3)
+    maps = {name: rng.random((12, 12, 1)).astype(np.float32) for name in "abcdef"}
+    # map a: 3 short paths of 2 moves; the others: one path of 11 moves each
+    paths = {f"a{k}": ("a", [(k, 0), (k, 1), (k, 2)]) for k in range(3)}
+    paths |= {f"{m}": (m, [(0, col) for col in range(12)]) for m in "bcdef"}
+    prepared = prepare_maps(dataset_from_arrays(maps, paths), 16)
+    everything = _search_sample(prepared, 128, 4096, seed=0)
+    assert len(everything) == 6
+    for max_paths, max_moves in ((2, 4096), (128, 20), (128, 1)):
+        sample = _search_sample(prepared, max_paths, max_moves, seed=0)
+        held = [sum(goal.paths for goal in item.goals) for item in sample]
+        moves = [sum(goal.moves for goal in item.goals) for item in sample]
+        assert sample == everything[:len(sample)]  # the same seeded order, cut where a bound is reached
+        assert sum(held) >= max_paths or sum(moves) >= max_moves
+        assert sum(held[:-1]) < max_paths and sum(moves[:-1]) < max_moves
+
+
 def test_bad_settings_and_data_are_refused():
     with pytest.raises(InputError, match="model must be one of conv, mlp, linear"):
         NavigationConfig(model="resnet")

@@ -96,7 +96,8 @@ def _placed(array: np.ndarray, sharding: NamedSharding) -> jax.Array:
 
 def padded_slots(array: np.ndarray, size: int) -> np.ndarray:
     """``array``'s map slots (axis 0) padded to a multiple of ``size`` by repeating the first, as the
-    batch builder pads them to a power of two: no goal points at the extra slots."""
+    batch builder pads them to :func:`~deepirl.navigation.batches.map_slots`: no goal points at the
+    extra slots."""
     extra = -len(array) % size
     return array if not extra else np.concatenate([array, np.repeat(array[:1], extra, axis=0)])
 

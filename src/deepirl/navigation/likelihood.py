@@ -19,6 +19,7 @@ Without one (the default) the step is the single-device program it always was.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
@@ -218,39 +219,50 @@ class ConstantCost(eqx.Module):
         return jnp.full(features.shape[:-1], self.cost, features.dtype)
 
 
-def _search_sample(prepared: Sequence[PreparedMap], max_paths: int, seed: int) -> list[PreparedMap]:
-    """Whole maps, in an order drawn from ``seed``, until they hold ``max_paths`` paths (all if fewer)."""
+def _search_sample(prepared: Sequence[PreparedMap], max_paths: int, max_moves: int, seed: int) -> list[PreparedMap]:
+    """Whole maps, in an order drawn from ``seed``, until they hold ``max_paths`` paths or ``max_moves``
+    moves (all if fewer)."""
     order = np.random.default_rng(seed).permutation(len(prepared))
-    chosen, paths = [], 0
+    chosen, paths, moves = [], 0, 0
     for index in order:
-        if paths >= max_paths:
+        if paths >= max_paths or moves >= max_moves:
             break
         chosen.append(prepared[index])
         paths += sum(goal.paths for goal in prepared[index].goals)
+        moves += sum(goal.moves for goal in prepared[index].goals)
     return chosen
 
 
 def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig, *, low: float = 0.05,
-                       high: float = 100.0, evaluations: int = 16, log_tol: float = 0.005, max_paths: int = 128,
+                       high: float = 100.0, evaluations: int = 16, log_tol: float = 0.005,
+                       search_tol: float = 1e-2, max_paths: int = 128, max_moves: int = 4096,
                        on_evaluation: Callable[[int, int, float | None], None] | None = None,
                        mesh: Mesh | None = None) -> tuple[float, float]:
     """``(c, NLL per move)``: the constant cost of least NLL on ``prepared``'s paths, and its NLL on all
     of them. Brent's method over ``log c`` in ``[low, high]`` (:func:`~deepirl.navigation.minimise.brent_minimum`:
     the NLL of a constant cost is smooth in ``c``, so parabolic steps locate it to ``log_tol`` — 0.5 %
     of ``c`` — in about 10 evaluations, at most ``evaluations``; the golden-section search before it
-    took 16 to reach 0.4 %), on whole maps holding at least ``max_paths`` paths (drawn by
-    ``config.seed``) — one constant is well determined by a hundred paths, and the search then costs a
-    fraction of an epoch on large datasets. ``on_evaluation(k, n, best cost so far)`` is called after
+    took 16 to reach 0.4 %), on whole maps holding at least ``max_paths`` paths or ``max_moves``
+    moves (drawn by ``config.seed``). One constant is well determined by a hundred paths of a few
+    dozen moves — what pins it down is the moves, each a term of the log-likelihood — and the search
+    then costs a fraction of an epoch on large datasets; on large maps, whose paths have hundreds of
+    moves, the moves' bound keeps the sample to about ten paths (each of whose solves covers the
+    whole map) instead of a hundred. ``on_evaluation(k, n, best cost so far)`` is called after
     each evaluation (the progress line; ``n`` is the most there can be, and the last call has ``k ==
-    n``). ``mesh``: the devices each evaluation's goals are split over (:func:`negative_log_likelihood`)."""
-    sample = _search_sample(prepared, max_paths, config.seed)
-    whole = len(sample) == len(prepared)
-    done = {"count": 0, "best": (math.inf, None), "total": evaluations + (0 if whole else 1)}
+    n``). ``mesh``: the devices each evaluation's goals are split over (:func:`negative_log_likelihood`).
 
-    def nll(log_cost: float, maps: Sequence[PreparedMap] = sample) -> float:
+    The candidates' value solves stop at ``search_tol`` (or ``config.tol`` if looser), the cost found
+    is then evaluated once at ``config.tol``: at 256x256 a solve to 1e-2 takes half the time of one to
+    1e-4, and moves the NLL per move by 1e-4 — by an amount that varies smoothly with ``c`` (3e-4 per
+    unit of ``log c``), so the minimum moves by 0.03 % of ``c``, far below ``log_tol``."""
+    sample = _search_sample(prepared, max_paths, max_moves, config.seed)
+    searching = dataclasses.replace(config, tol=max(config.tol, search_tol))
+    done = {"count": 0, "best": (math.inf, None), "total": evaluations + 1}
+
+    def nll(log_cost: float, maps: Sequence[PreparedMap] = sample, settings: NavigationConfig = searching) -> float:
         cost = ConstantCost(jnp.asarray(math.exp(log_cost), float_dtype()))
         try:
-            value = negative_log_likelihood(cost, maps, config, mesh=mesh)[0]
+            value = negative_log_likelihood(cost, maps, settings, mesh=mesh)[0]
         except DivergedError:  # discount 1 and a cost below the moves' entropy: no finite likelihood
             value = math.inf
         done["count"] += 1
@@ -260,13 +272,9 @@ def best_constant_cost(prepared: Sequence[PreparedMap], config: NavigationConfig
             on_evaluation(done["count"], done["total"], done["best"][1])
         return value
 
-    best, value, count = brent_minimum(nll, math.log(low), math.log(high), xtol=log_tol, max_evaluations=evaluations)
-    if whole:
-        if on_evaluation is not None and count < evaluations:
-            on_evaluation(count, count, done["best"][1])  # the search ended early: its last line
-        return math.exp(best), value
+    best, _, count = brent_minimum(nll, math.log(low), math.log(high), xtol=log_tol, max_evaluations=evaluations)
     done["total"] = count + 1  # the progress line's total: the search's evaluations, and this one
-    return math.exp(best), nll(best, prepared)
+    return math.exp(best), nll(best, prepared, config)
 
 
 # --- the fit -----------------------------------------------------------------------------------------------
