@@ -106,6 +106,23 @@ def test_padded_batch_gives_the_unpadded_costs_on_the_valid_region():
     assert float(jnp.abs(single(zeros)[:7, :9] - single(small)).max()) > 1e-3
 
 
+def test_a_batch_of_large_maps_gives_each_maps_own_costs():
+    """Maps of 32x32 cells and more run one at a time on the CPU: the same costs as one-map calls,
+    padded maps included."""
+    from deepirl.navigation.network import ONE_MAP_AT_A_TIME_CELLS
+
+    network = _perturbed(_network("conv"))
+    small, whole = _map((20, 30, C), 3), _map((32, 32, C), 4)
+    padded, valid = pad_map(small, 32, 32)
+    assert 32 * 32 >= ONE_MAP_AT_A_TIME_CELLS
+    features = jnp.stack([padded, whole])
+    masks = jnp.stack([valid, jnp.ones((32, 32), bool)])
+    costs = eqx.filter_jit(lambda f, v: network(f, v))
+    batch = costs(features, masks)
+    np.testing.assert_array_equal(batch[0, :20, :30], costs(padded, valid)[:20, :30])
+    np.testing.assert_array_equal(batch[1], costs(whole, masks[1]))
+
+
 def test_all_true_mask_equals_no_mask():
     network = _perturbed(_network("conv"))
     features = _map((6, 5, C), 3)

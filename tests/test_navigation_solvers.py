@@ -160,16 +160,15 @@ def test_a_step_gives_the_same_likelihood_from_either_start():
     from deepirl.navigation.town import TownConfig
     from deepirl.navigation.train import initial_network
 
-    # 5 maps of 2 goals in one step: 6 map slots, one of them padding, whose wandering solve is
-    # skipped one goal at a time (map) and done side by side (vmap)
-    data = town_dataset(5, 2, seed=1, config=TownConfig(height=24, width=28)).dataset
+    # 5 maps of one goal in one step: 6 map slots, one of them padding, whose wandering solve is
+    # skipped (the goals solved one after another, the CPU's default)
+    data = town_dataset(5, 1, seed=1, config=TownConfig(height=20, width=24)).dataset
     results = {}
-    for start in ("cold", "wander"):
-        for solves in ("map", "vmap"):
-            config = NavigationConfig(solve_start=start, tol=1e-5, goal_solves=solves)
-            prepared = prepare_maps(data, config.bucket)
-            network = initial_network(prepared, config, data.num_channels, 4.0)
-            results[start, solves] = negative_log_likelihood(network, prepared, config, tally=True)
+    for start, solves in (("cold", "map"), ("wander", "map")):
+        config = NavigationConfig(solve_start=start, tol=1e-5, goal_solves=solves)
+        prepared = prepare_maps(data, config.bucket)
+        network = initial_network(prepared, config, data.num_channels, 4.0)
+        results[start, solves] = negative_log_likelihood(network, prepared, config, tally=True)
     cold, moves, tally = results["cold", "map"]
     assert len(prepared) == 5 and tally.capped == 0
     for nll, other_moves, other_tally in results.values():

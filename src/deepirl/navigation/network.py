@@ -288,6 +288,10 @@ def _mlp_pre_activation(h: jax.Array, weights: Sequence[jax.Array], biases: Sequ
     return matmul_last_axis(h, weights[-1])[..., 0] + biases[-1][0]
 
 
+#: On the CPU, :class:`ConvCost` runs a batch of maps of at least this many cells one map at a time.
+ONE_MAP_AT_A_TIME_CELLS = 32 * 32
+
+
 class ConvCost(_CostNetwork):
     """Fully convolutional cost: 3×3 convolutions + ReLU (widths ``hidden``), a 1×1 convolution, softplus.
 
@@ -318,12 +322,13 @@ class ConvCost(_CostNetwork):
         return 1 + (KERNEL_SIZE - 1) * (len(self.weights) - 1)
 
     def _pre_activation(self, h: jax.Array, valid: jax.Array | None) -> jax.Array:
-        if h.shape[0] > 1 and jax.default_backend() == "cpu":
+        if h.shape[0] > 1 and h.shape[1] * h.shape[2] >= ONE_MAP_AT_A_TIME_CELLS and jax.default_backend() == "cpu":
             # One map at a time on the CPU, each through all its layers: a map's activations (512 KB
             # at 64x64 and width 32) then stay in cache between layers, and XLA's CPU convolution
             # does not slow down with the batch. Measured forward + backward, (32, 32), one core:
-            # 13.5 -> 5.0 ms a map on 6 maps of 64x64, 64 -> 31 ms on 4 of 128x128 (docs/performance.md).
-            # A GPU wants the whole batch in one call.
+            # 3.6 -> 1.2 ms a map on 16 maps of 32x32, 13.5 -> 5.0 ms on 6 of 64x64, 64 -> 31 ms on
+            # 4 of 128x128 (docs/performance.md). Smaller maps fit in cache as a batch, and each
+            # unrolled map adds to compiling. A GPU wants the whole batch in one call.
             return jnp.concatenate([self._maps_pre_activation(h[i : i + 1], None if valid is None else valid[i : i + 1])
                                     for i in range(h.shape[0])])
         return self._maps_pre_activation(h, valid)
