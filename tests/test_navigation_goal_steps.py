@@ -77,10 +77,11 @@ def test_a_step_takes_goals_across_maps_and_an_epoch_passes_every_goal():
 
 
 def test_map_slots_pad_to_powers_of_two_and_three_times_them():
-    assert [map_slots(n) for n in range(1, 18)] == [1, 2, 3, 4, 6, 6, 8, 8, 12, 12, 12, 12, 16, 16, 16, 16, 24]
-    for n in range(1, 200):  # holds them, wastes under a third, and only the listed sizes
+    assert [map_slots(n) for n in range(1, 18)] == [1, 2, 4, 4, 6, 6, 8, 8, 12, 12, 12, 12, 16, 16, 16, 16, 24]
+    for n in range(1, 200):  # holds them, wastes at most a third, and only the listed sizes
         slots = map_slots(n)
-        assert n <= slots < 1.5 * n + 1 and slots in {2 ** k for k in range(9)} | {3 * 2 ** k for k in range(8)}
+        assert n <= slots <= 1.5 * n - 0.5 or n == 1
+        assert slots in {2 ** k for k in range(9)} | {3 * 2 ** k for k in range(1, 8)}
 
 
 def test_hold_out_takes_maps_from_enough_maps_and_paths_below():

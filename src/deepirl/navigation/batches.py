@@ -7,7 +7,7 @@ goal's likelihood reads its paths only through them. A step takes a batch of *go
 of one bucket shape (:func:`goal_batches`): an epoch is one pass over every goal, so one map
 with 300 paths gets as many steps as 300 maps with one path each. A batch's arrays
 (:func:`goal_batch_arrays`) hold its goals, padded to a fixed count by inactive goals, and the
-distinct maps they lie on, padded to the next of 1, 2, 3, 4, 6, 8, 12, 16, ... (:func:`map_slots`): so
+distinct maps they lie on, padded to the next of 1, 2, 4, 6, 8, 12, 16, ... (:func:`map_slots`): so
 one compiled step serves every batch of a bucket shape and map count.
 """
 
@@ -140,16 +140,17 @@ def goal_batches(prepared: Sequence[PreparedMap], goals_per_step: int,
 
 
 def map_slots(maps: int) -> int:
-    """The map slots of a step on ``maps`` distinct maps: the least of 1, 2, 3, 4, 6, 8, 12, 16, ...
-    (powers of two and three times them) that holds them. The network runs on every slot and the
-    padding slots repeat a map, so the padding is wasted work: at most a third of the slots here,
-    where padding to a power of two wasted up to half (5 maps, the usual step of 16 goals on maps of
-    4 paths, took 8 slots: 45 % of an epoch's network runs were padding). Few sizes, since each
-    is compiled once."""
+    """The map slots of a step on ``maps`` distinct maps: the least of 1, 2, 4, 6, 8, 12, 16, 24, ...
+    (powers of two, and three times those from 2 on) that holds them. The network runs on every slot
+    and the padding slots repeat a map, so the padding is wasted work: at most a third of the slots
+    here, where padding to a power of two wasted up to half (5 maps, the usual step of 16 goals on
+    maps of 4 paths, took 8 slots: 45 % of an epoch's network runs were padding). Few sizes, since
+    each is compiled once: 3 maps take 4 slots, as a third size for steps of 3 and 4 maps (the
+    24-town example) cost more compiling than the padding it saved."""
     maps = max(int(maps), 1)
     power = 1 << (maps - 1).bit_length()  # the least power of two >= maps
     three_quarters = 3 * power // 4  # three times the power of two below it
-    return three_quarters if maps <= three_quarters and power >= 4 else power
+    return three_quarters if maps <= three_quarters and power >= 8 else power
 
 
 def goal_batch_arrays(prepared: Sequence[PreparedMap], refs: Sequence[tuple[int, int]], goals_per_step: int,
