@@ -58,11 +58,13 @@ def _wander_starts(rewards: jax.Array, valid: jax.Array, used: jax.Array, settin
     def one(reward, valid):
         return wander_values(jax.lax.stop_gradient(reward), valid, **{key: settings[key] for key in keys}).values
 
+    def one_if_used(args):
+        reward, valid, is_used = args
+        return jax.lax.cond(is_used, lambda: one(reward, valid), lambda: jnp.full(reward.shape, -jnp.inf, reward.dtype))
+
     if mode == "vmap":
         return jax.vmap(one)(rewards, valid)
-    return jax.lax.map(lambda args: jax.lax.cond(args[2], lambda: one(args[0], args[1]),
-                                                 lambda: jnp.full(args[0].shape, -jnp.inf, args[0].dtype)),
-                       (rewards, valid, used))
+    return jax.lax.map(one_if_used, (rewards, valid, used))
 
 
 def _batch_log_likelihood(network: CostNetwork, arrays: dict[str, jax.Array], settings: dict[str, Any], mode: str):
