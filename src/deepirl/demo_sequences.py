@@ -10,14 +10,17 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import numpy as np
 
-from .demos import Demonstrations, _integral, _short
 from .errors import InputError
 from .mdp import GridMDP
+from .validation import integer_indices, short_repr
+
+if TYPE_CHECKING:  # the class is passed in (cls): demos imports this module, not the other way round
+    from .demos import Demonstrations
 
 __all__ = ["from_trajectories", "from_paths"]
 
@@ -47,16 +50,16 @@ def _element_error(label: str, i: int, seq: Any, expected: str) -> InputError:
     for t, e in enumerate(elements):
         if cells[t]:
             if len(e) != 2 or not all(_is_number(v) for v in e):
-                return InputError(f"{label} {i}, step {t}: expected {expected}, got {_short(e)}")
+                return InputError(f"{label} {i}, step {t}: expected {expected}, got {short_repr(e)}")
         elif not _is_number(e):
-            return InputError(f"{label} {i}, step {t}: expected {expected}, got {_short(e)}")
+            return InputError(f"{label} {i}, step {t}: expected {expected}, got {short_repr(e)}")
     if len(set(cells)) > 1:
         t = cells.index(not cells[0])
         return InputError(
             f"{label} {i}, step {t}: mixes state indices and (row, col) cells; give every state of a "
-            f"trajectory the same way (got {_short(elements[t])} after {_short(elements[0])})"
+            f"trajectory the same way (got {short_repr(elements[t])} after {short_repr(elements[0])})"
         )
-    return InputError(f"{label} {i}: expected {expected} at every step, got {_short(seq)}")
+    return InputError(f"{label} {i}: expected {expected} at every step, got {short_repr(seq)}")
 
 
 def _step_namer(label: str, i: int):
@@ -84,8 +87,8 @@ def _has_bool(seq: Any, nested: bool = False) -> int | None:
 def _cells_to_states(label: str, i: int, cells: np.ndarray, grid: GridMDP) -> np.ndarray:
     """``[L, 2]`` (row, col) cells as state indices ``row * width + col``; off-grid cells are errors."""
     where = _step_namer(label, i)
-    rows = _integral(cells[:, 0], True, "row", where, negative_ok=True)
-    cols = _integral(cells[:, 1], True, "column", where, negative_ok=True)
+    rows = integer_indices(cells[:, 0], True, "row", where, negative_ok=True)
+    cols = integer_indices(cells[:, 1], True, "column", where, negative_ok=True)
     outside = (rows < 0) | (rows >= grid.height) | (cols < 0) | (cols >= grid.width)
     if outside.any():
         t = int(np.argmax(outside))
@@ -110,15 +113,15 @@ def _parse_states(label: str, i: int, seq: Any, grid: GridMDP | None) -> np.ndar
         raise _element_error(label, i, seq, expected)
     t = _has_bool(seq, nested=arr.ndim == 2)
     if t is not None:
-        element = _short(list(seq)[t])
+        element = short_repr(list(seq)[t])
         if arr.ndim == 2:
             raise InputError(f"{label} {i}, step {t}: cell {element} holds a bool, not a row or column")
         raise InputError(f"{label} {i}, step {t}: state {element} is a bool, not a state index")
     if arr.ndim == 1:
-        return _integral(arr, True, "state", _step_namer(label, i))
+        return integer_indices(arr, True, "state", _step_namer(label, i))
     if grid is None:
         raise InputError(
-            f"{label} {i}: the states are (row, col) cells (step 0 is {_short(list(seq)[0])}); pass grid= "
+            f"{label} {i}: the states are (row, col) cells (step 0 is {short_repr(list(seq)[0])}); pass grid= "
             "(the GridMDP) to Demonstrations.from_trajectories to convert them to state indices "
             "row * width + col, or give state indices"
         )
@@ -135,12 +138,12 @@ def _parse_actions(label: str, i: int, seq: Any) -> np.ndarray:
     if arr.dtype == object or arr.ndim != 1:
         for t, e in enumerate(seq):
             if not _is_number(e):
-                raise InputError(f"{label} {i}, step {t}: expected an action index (an integer), got {_short(e)}")
-        raise InputError(f"{label} {i}: expected a sequence of action indices (integers), got {_short(seq)}")
+                raise InputError(f"{label} {i}, step {t}: expected an action index (an integer), got {short_repr(e)}")
+        raise InputError(f"{label} {i}: expected a sequence of action indices (integers), got {short_repr(seq)}")
     t = _has_bool(seq)
     if t is not None:
-        raise InputError(f"{label} {i}, step {t}: action {_short(list(seq)[t])} is a bool, not an action index")
-    return _integral(arr, True, "action", _step_namer(label, i))
+        raise InputError(f"{label} {i}, step {t}: action {short_repr(list(seq)[t])} is a bool, not an action index")
+    return integer_indices(arr, True, "action", _step_namer(label, i))
 
 
 def _check_grid(grid: Any, method: str) -> GridMDP:
@@ -154,7 +157,7 @@ def from_trajectories(cls: type[Demonstrations], trajectories: Sequence[Any], *,
     if grid is not None:
         grid = _check_grid(grid, "from_trajectories")
     if not _is_sequence(trajectories):
-        raise InputError(f"trajectories must be a list of (states, actions) pairs, got {_short(trajectories)}")
+        raise InputError(f"trajectories must be a list of (states, actions) pairs, got {short_repr(trajectories)}")
     if len(trajectories) == 0:
         raise InputError("no trajectories given: demonstrations must hold at least one (state, action) pair")
     parsed = []
@@ -164,7 +167,7 @@ def from_trajectories(cls: type[Demonstrations], trajectories: Sequence[Any], *,
             if _is_sequence(traj) and len(traj) and all(_is_sequence(c) and len(c) == 2 for c in traj):
                 hint = "; for a path of (row, col) cells without actions use Demonstrations.from_paths(grid, paths)"
             raise InputError(
-                f"trajectory {i}: expected a (states, actions) pair of equal-length sequences, got {_short(traj)}{hint}"
+                f"trajectory {i}: expected a (states, actions) pair of equal-length sequences, got {short_repr(traj)}{hint}"
             )
         s, a = traj
         if len(s) != len(a):
@@ -184,13 +187,13 @@ def from_paths(cls: type[Demonstrations], grid: GridMDP, paths: Sequence[Any]) -
     """The body of :meth:`Demonstrations.from_paths` (``cls``: the class it is called on)."""
     grid = _check_grid(grid, "from_paths")
     if not _is_sequence(paths):
-        raise InputError(f"paths must be a list of paths, each a sequence of (row, col) cells, got {_short(paths)}")
+        raise InputError(f"paths must be a list of paths, each a sequence of (row, col) cells, got {short_repr(paths)}")
     if len(paths) == 0:
         raise InputError("no paths given: demonstrations must hold at least one (state, action) pair")
     trajectories = []
     for i, path in enumerate(paths):
         if not _is_sequence(path):
-            raise InputError(f"path {i}: expected a sequence of (row, col) cells, got {_short(path)}")
+            raise InputError(f"path {i}: expected a sequence of (row, col) cells, got {short_repr(path)}")
         if len(path) < 2:
             raise InputError(
                 f"path {i} has {len(path)} cell(s): a path needs at least 2, since its last cell only ends the "
@@ -203,11 +206,11 @@ def from_paths(cls: type[Demonstrations], grid: GridMDP, paths: Sequence[Any]) -
         if cells.dtype == object or cells.ndim != 2 or cells.shape[1] != 2:
             for t, e in enumerate(path):
                 if not (_is_sequence(e) and len(e) == 2 and all(_is_number(v) for v in e)):
-                    raise InputError(f"path {i}, step {t}: expected a (row, col) cell, got {_short(e)}")
-            raise InputError(f"path {i}: expected a sequence of (row, col) cells, got {_short(path)}")
+                    raise InputError(f"path {i}, step {t}: expected a (row, col) cell, got {short_repr(e)}")
+            raise InputError(f"path {i}: expected a sequence of (row, col) cells, got {short_repr(path)}")
         t = _has_bool(path, nested=True)
         if t is not None:
-            raise InputError(f"path {i}, step {t}: cell {_short(list(path)[t])} holds a bool, not a row or column")
+            raise InputError(f"path {i}, step {t}: cell {short_repr(list(path)[t])} holds a bool, not a row or column")
         states = _cells_to_states("path", i, cells, grid)
         rows, cols = np.divmod(states, grid.width)
         delta = np.stack([np.diff(rows), np.diff(cols)], axis=1)

@@ -28,32 +28,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import demo_sequences
 from .errors import InputError
 from .mdp import GRID_ACTIONS, MDP, GridMDP, TabularMDP, is_concrete
+from .validation import INDEX_MAX, integer_indices, short_repr
 
 __all__ = ["Demonstrations"]
 
-#: States and actions are stored as int32.
-_INDEX_MAX = int(np.iinfo(np.int32).max)
-
 
 # --- parsing helpers -----------------------------------------------------------------------------
-
-
-def _short(x: Any, limit: int = 60) -> str:
-    text = repr(_plain(x))
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _plain(x: Any) -> Any:
-    """NumPy scalars (and cells of them) as Python values, for messages: ``True``, not ``np.True_``."""
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, (tuple, list)):
-        return type(x)(_plain(v) for v in x)
-    return x
-
-
 
 
 def _as_array(x: Any, name: str) -> Any:
@@ -64,50 +47,11 @@ def _as_array(x: Any, name: str) -> Any:
         return np.asarray(x)
     except (ValueError, TypeError):
         raise InputError(
-            f"{name} must be a rectangular [N, T] array, got ragged or mixed input {_short(x)}; for "
+            f"{name} must be a rectangular [N, T] array, got ragged or mixed input {short_repr(x)}; for "
             "trajectories of different lengths use Demonstrations.from_trajectories or from_lengths"
         ) from None
 
 
-def _integral(values: np.ndarray, valid: np.ndarray, what: str, where: Any, *, negative_ok: bool = False) -> np.ndarray:
-    """``values`` as int64 where ``valid`` (0 elsewhere), refusing what is not a usable integer.
-
-    ``where(index)`` names the offending element (``"trajectory i, step t"``). Integers and
-    integer-valued floats pass; bools, non-integer or non-finite floats, negative values (unless
-    ``negative_ok``), values beyond int32 and any other dtype are an error.
-    """
-    values = np.asarray(values)
-    valid = np.broadcast_to(np.asarray(valid, bool), values.shape)
-
-    def fail(bad: np.ndarray, why: str) -> None:
-        index = tuple(int(j) for j in np.argwhere(bad)[0])
-        raise InputError(f"{where(index)}: {what} {values[index].item()!r} {why}")
-
-    kind = values.dtype.kind
-    if kind == "b":
-        if valid.any():
-            fail(valid, f"is a bool, not an integer {what} index")
-        return np.zeros(values.shape, np.int64)
-    if kind == "f":
-        finite = np.isfinite(values)
-        if (valid & ~finite).any():
-            fail(valid & ~finite, "is not a finite number")
-        integral = finite & (values == np.round(np.where(finite, values, 0)))
-        if (valid & ~integral).any():
-            fail(valid & ~integral, "is not an integer (it would be truncated)")
-    elif kind not in "iu":
-        if valid.any():
-            index = tuple(int(j) for j in np.argwhere(valid)[0])
-            raise InputError(f"{where(index)}: {what} {_short(values[index])} is not an integer (dtype {values.dtype})")
-        return np.zeros(values.shape, np.int64)
-    if not negative_ok and (valid & (values < 0)).any():
-        fail(valid & (values < 0), "is negative")
-    huge = valid & ((values > _INDEX_MAX) | (values < -_INDEX_MAX))
-    if huge.any():
-        fail(huge, f"is too large (indices are int32, at most {_INDEX_MAX})")
-    if kind == "f":
-        return np.where(valid, values, 0).astype(np.int64)  # padding may hold NaN
-    return values.astype(np.int64)  # integers: padding kept as given
 
 
 # --- dynamics --------------------------------------------------------------------------------------
@@ -196,7 +140,7 @@ class Demonstrations(eqx.Module):
     @staticmethod
     def _check_range(states: np.ndarray, actions: np.ndarray, m: np.ndarray) -> None:
         for name, x in (("state", states), ("action", actions)):
-            for bad, why in (((x < 0) & m, "is negative"), ((x > _INDEX_MAX) & m, f"is too large (indices are int32, at most {_INDEX_MAX})")):
+            for bad, why in (((x < 0) & m, "is negative"), ((x > INDEX_MAX) & m, f"is too large (indices are int32, at most {INDEX_MAX})")):
                 if bad.any():
                     i, t = np.argwhere(bad)[0]
                     raise InputError(f"trajectory {i}, step {t}: {name} {x[i, t]} {why}")
@@ -216,14 +160,14 @@ class Demonstrations(eqx.Module):
             raise InputError(f"lengths must have shape [N] = ({states.shape[0] if states.ndim else '?'},), got {lengths.shape}")
         if actions.shape != states.shape:
             raise InputError(f"actions must have the shape of states {tuple(states.shape)}, got {tuple(actions.shape)}")
-        lengths = _integral(lengths, True, "length", lambda index: f"trajectory {index[0]}", negative_ok=True)
+        lengths = integer_indices(lengths, True, "length", lambda index: f"trajectory {index[0]}", negative_ok=True)
         if np.any(lengths < 0) or np.any(lengths > states.shape[1]):
             i = int(np.argmax((lengths < 0) | (lengths > states.shape[1])))
             raise InputError(f"trajectory {i} has length {lengths[i]}, outside 0..{states.shape[1]}")
         mask = np.arange(states.shape[1])[None, :] < lengths[:, None]
         where = lambda index: f"trajectory {index[0]}, step {index[1]}"
-        states = _integral(np.asarray(states), mask, "state", where)
-        actions = _integral(np.asarray(actions), mask, "action", where)
+        states = integer_indices(np.asarray(states), mask, "state", where)
+        actions = integer_indices(np.asarray(actions), mask, "action", where)
         return cls(states, actions, mask)
 
     @classmethod
@@ -241,9 +185,7 @@ class Demonstrations(eqx.Module):
         For example, ``from_trajectories([([(0, 0), (0, 1), (1, 1)], [2, 1, 0])], grid=grid)`` is the
         trajectory of states ``0, 1, width + 1`` with actions right, down, stay.
         """
-        from .demo_sequences import from_trajectories
-
-        return from_trajectories(cls, trajectories, grid=grid)
+        return demo_sequences.from_trajectories(cls, trajectories, grid=grid)
 
     @classmethod
     def from_paths(cls, grid: GridMDP, paths: Sequence[Any]) -> "Demonstrations":
@@ -257,9 +199,7 @@ class Demonstrations(eqx.Module):
         Cells outside the grid are errors, never wrapped into the next row. Trajectory ``i`` of the
         result is path ``i``.
         """
-        from .demo_sequences import from_paths
-
-        return from_paths(cls, grid, paths)
+        return demo_sequences.from_paths(cls, grid, paths)
 
     @classmethod
     def from_pairs(cls, states: Any, actions: Any) -> "Demonstrations":

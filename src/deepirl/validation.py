@@ -3,7 +3,9 @@
 Each check returns the value normalised (``int``, ``float``, ``bool``) or raises
 :class:`~deepirl.InputError` naming the field; :func:`set_frozen` stores the normalised value on a
 frozen dataclass from its ``__post_init__``; :func:`check_key` checks a JAX PRNG key argument;
-:func:`config_record` is what identifies a config in stored records.
+:func:`config_record` is what identifies a config in stored records. :func:`integer_indices` checks
+arrays of indices given by a user (states, actions, cells) and :func:`short_repr` quotes a bad value in
+a message.
 """
 
 from __future__ import annotations
@@ -20,7 +22,10 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["check_int", "check_real", "check_bool", "check_key", "set_frozen", "resolve_config", "positive_int_text", "yes_no_text", "listed",
-           "RECORDED_WHEN_SET", "config_record"]
+           "RECORDED_WHEN_SET", "config_record", "short_repr", "integer_indices", "INDEX_MAX"]
+
+#: States, actions and cells are stored as int32: the largest index an input may hold.
+INDEX_MAX = int(np.iinfo(np.int32).max)
 
 
 RECORDED_WHEN_SET = {"recorded_when_set": True}
@@ -118,3 +123,62 @@ def check_key(key: Any) -> None:
     if dtype == np.uint32 and getattr(key, "shape", None) == (2,):
         return
     raise InputError(f"key must be a JAX PRNG key such as jax.random.key(0), got {type(key).__name__} {getattr(key, 'shape', '')}")
+
+
+# --- integer inputs (states, actions, cells) ---------------------------------------------------------
+
+
+def short_repr(x: Any, limit: int = 60) -> str:
+    """``repr(x)`` for an error message, NumPy scalars as Python values, cut to ``limit`` characters."""
+    text = repr(_plain_value(x))
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _plain_value(x: Any) -> Any:
+    """NumPy scalars (and cells of them) as Python values, for messages: ``True``, not ``np.True_``."""
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, (tuple, list)):
+        return type(x)(_plain_value(v) for v in x)
+    return x
+
+
+def integer_indices(values: np.ndarray, valid: np.ndarray, what: str, where: Any, *, negative_ok: bool = False) -> np.ndarray:
+    """``values`` as int64 where ``valid`` (0 elsewhere), refusing what is not a usable integer.
+
+    ``where(index)`` names the offending element (``"trajectory i, step t"``). Integers and
+    integer-valued floats pass; bools, non-integer or non-finite floats, negative values (unless
+    ``negative_ok``), values beyond int32 and any other dtype are an error.
+    """
+    values = np.asarray(values)
+    valid = np.broadcast_to(np.asarray(valid, bool), values.shape)
+
+    def fail(bad: np.ndarray, why: str) -> None:
+        index = tuple(int(j) for j in np.argwhere(bad)[0])
+        raise InputError(f"{where(index)}: {what} {values[index].item()!r} {why}")
+
+    kind = values.dtype.kind
+    if kind == "b":
+        if valid.any():
+            fail(valid, f"is a bool, not an integer {what} index")
+        return np.zeros(values.shape, np.int64)
+    if kind == "f":
+        finite = np.isfinite(values)
+        if (valid & ~finite).any():
+            fail(valid & ~finite, "is not a finite number")
+        integral = finite & (values == np.round(np.where(finite, values, 0)))
+        if (valid & ~integral).any():
+            fail(valid & ~integral, "is not an integer (it would be truncated)")
+    elif kind not in "iu":
+        if valid.any():
+            index = tuple(int(j) for j in np.argwhere(valid)[0])
+            raise InputError(f"{where(index)}: {what} {short_repr(values[index])} is not an integer (dtype {values.dtype})")
+        return np.zeros(values.shape, np.int64)
+    if not negative_ok and (valid & (values < 0)).any():
+        fail(valid & (values < 0), "is negative")
+    huge = valid & ((values > INDEX_MAX) | (values < -INDEX_MAX))
+    if huge.any():
+        fail(huge, f"is too large (indices are int32, at most {INDEX_MAX})")
+    if kind == "f":
+        return np.where(valid, values, 0).astype(np.int64)  # padding may hold NaN
+    return values.astype(np.int64)  # integers: padding kept as given
