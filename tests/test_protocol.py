@@ -62,15 +62,8 @@ def _imported_modules(path: Path, *, module_level_only: bool) -> set[str]:
 def test_metrics_imports_no_benchmark_module_and_sampling_not_the_protocol():
     metrics = _imported_modules(SOURCE / "metrics.py", module_level_only=False)
     assert not [name for name in metrics if "benchmarks" in name or "protocol" in name], metrics
-    sampling = _imported_modules(SOURCE / "sampling.py", module_level_only=True)
+    sampling = _imported_modules(SOURCE / "sampling.py", module_level_only=False)
     assert not [name for name in sampling if "registry" in name or "protocol" in name], sampling
-
-
-def test_the_readme_expert_sampler_is_the_protocols():
-    assert deepirl.sampling.sample_expert_demonstrations is protocol.sample_expert_demonstrations
-    from deepirl.sampling import sample_expert_demonstrations
-
-    assert sample_expert_demonstrations is protocol.sample_expert_demonstrations
 
 
 def test_sampling_imports_no_benchmark_module():

@@ -1,7 +1,7 @@
 """Sampling demonstrations from a policy, and the expert's policy (SPEC §2.5).
 
 The benchmarks' expert demonstrations (``sample_expert_demonstrations``) are part of the protocol,
-:mod:`deepirl.protocol`; the name stays importable from here.
+:mod:`deepirl.protocol`, which builds them from this module's parts.
 
 Each trajectory starts in a state drawn from the MDP's start distribution (uniform on the
 benchmarks); each step records ``(s_t, a_t)`` with ``a_t ~ π(·|s_t)`` — the *intended* action —
@@ -183,12 +183,3 @@ def expert_policy(
         return (1.0 - random_action_prob) * greedy + random_action_prob / mdp.num_actions
     raise InputError(f"unknown expert {expert!r}; experts: {', '.join(EXPERTS)}")
 
-
-def __getattr__(name: str) -> Any:
-    """``sample_expert_demonstrations`` lives in :mod:`deepirl.protocol` (above the benchmarks); the
-    README's ``deepirl.sampling.sample_expert_demonstrations`` still finds it."""
-    if name == "sample_expert_demonstrations":
-        from .protocol import sample_expert_demonstrations
-
-        return sample_expert_demonstrations
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
