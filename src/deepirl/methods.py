@@ -24,11 +24,17 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Callable
 from typing import Any
 
+import jax
+import numpy as np
+
+from . import baselines
+from .baselines import GPIRLConfig, GPIRLResult, LinearMaxEntConfig, LinearMaxEntResult, NPBFIRLConfig, NPBFIRLResult
 from .errors import InputError
+from .method_entry import FitSummary, MethodEntry, Option
+from .train.entry import deepirl_entry
 
 __all__ = [
     "METHODS", "FitSummary", "MethodEntry", "Option", "register", "unregister", "registered", "get_method", "model_classes",
@@ -37,115 +43,6 @@ __all__ = [
 
 #: The built-in methods, in the order the paper's figures list them (:func:`registered` adds any other).
 METHODS = ("deepirl", "maxent", "gpirl", "npbfirl")
-
-
-@dataclass(frozen=True)
-class FitSummary:
-    """How a fit ended, in the same fields for every method (``metrics.json``'s and a sweep record's ``fit``).
-
-    * ``objective`` — the method's final objective (DeepIRL: the best MaxEnt log-likelihood with its
-      prior, ``L_D + L_θ``, which it maximises — mean per pair by default; linear MaxEnt: the negative
-      MaxEnt log-likelihood with its penalty, which L-BFGS minimises; GPIRL: the negative log
-      posterior; NPB-FIRL: the negative log posterior of its estimate). Comparable within a method,
-      not across methods.
-    * ``iterations`` — iterations run, in the unit of the entry's ``iterations_unit`` (training
-      iterations, L-BFGS iterations, MCMC sweeps).
-    * ``converged`` — every solve and the optimiser met their tolerances (DeepIRL: every soft value
-      iteration and visitation solve; L-BFGS: its stopping rule before the iteration cap; NPB-FIRL:
-      every policy-iteration solve of the chain).
-    * ``stopped_early`` — ended before its iteration budget by its own stopping rule (DeepIRL's
-      early stop on the objective, L-BFGS's tolerances; NPB-FIRL runs all its sweeps: False).
-    * ``unconverged_iterations`` — iterations whose inner solves stopped at their cap, where the
-      method counts them (DeepIRL); None where it does not.
-    """
-
-    objective: float
-    iterations: int
-    converged: bool
-    stopped_early: bool
-    unconverged_iterations: int | None = None
-
-    def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-
-@dataclass(frozen=True)
-class Option:
-    """A ``deepirl train`` option of a method: ``--flag`` stored under ``dest`` (None: not given).
-
-    ``arguments`` are :meth:`argparse.ArgumentParser.add_argument`'s further keywords (``type``,
-    ``choices``, ``nargs``, ``action``, ``const``, ``metavar``); ``help`` is completed by the default
-    the method trains with, ``default_of(configs)`` read from its default configs per feature kind
-    and N (``deepirl train --help`` computes it, never writes it out). The entry's ``apply_options``
-    puts the given value into the configs.
-    """
-
-    dest: str
-    flag: str
-    help: str
-    arguments: Mapping[str, Any] = dataclasses.field(default_factory=dict)
-    default_of: Callable[[dict[str, Any]], Any] | None = None
-
-
-def _no_note(summary: FitSummary, model: Any) -> str | None:
-    return None
-
-
-def _no_network(options: tuple[tuple[str, str, Any], ...]) -> str:
-    return ""
-
-
-@dataclass(frozen=True)
-class MethodEntry:
-    """A registered method.
-
-    * ``name`` — what ``--algo``, ``--methods`` and a sweep cell call it; ``label`` — its name in
-      figures and tables; ``description`` — its entry in ``deepirl train --algo``'s help.
-    * ``config_types`` — the frozen dataclasses of its configs; ``default_configs(feature_kind, N, *,
-      seed, num_features)`` returns ``{name: config}`` (``num_features``: the features' depth D, or None
-      where unknown) (and raises :class:`InputError` for a feature kind it refuses).
-    * ``fit(problem, configs, *, checkpoint_dir, progress)`` — ``(reward model, FitSummary)`` for a
-      :class:`deepirl.Problem`; the model is callable on features and one of ``model_types``, whose classes have
-      ``spec()`` and ``from_spec(spec, dtype)`` for :mod:`deepirl.saved`.
-    * ``binary_features`` — it takes binary feature kinds only (sweeps skip the others).
-    * ``iterations`` — ``(config name, field)`` that ``deepirl train --iterations`` sets;
-      ``iterations_unit`` — what it counts, for the help (None: training iterations).
-    * ``options`` — the further ``deepirl train`` options it takes (:class:`Option`; a method may
-      share one another method declares, with the same dest and flag); ``apply_options(configs,
-      given)`` applies ``{dest: value or None}`` (``iterations`` included) to its configs (None:
-      ``--iterations`` sets the ``iterations`` field).
-    * ``convergence_note(summary, model)`` — what did not converge, with the option that helps, or None.
-    * ``single_thread_training`` — ``--cpu-threads auto`` runs its training on one thread (a long
-      loop of small kernels, where one thread is faster).
-    * ``network(options)`` — the reward network a sweep cell with these options trains ("" if none
-      to name), the table's ``model`` column.
-    """
-
-    name: str
-    label: str
-    config_types: tuple[type, ...]
-    default_configs: Callable[..., dict[str, Any]]
-    fit: Callable[..., tuple[Any, FitSummary]]
-    model_types: tuple[type, ...]
-    iterations: tuple[str, str]
-    description: str = ""
-    binary_features: bool = False
-    iterations_unit: str | None = None
-    options: tuple[Option, ...] = ()
-    apply_options: Callable[[dict[str, Any], Mapping[str, Any]], dict[str, Any]] | None = None
-    convergence_note: Callable[[FitSummary, Any], str | None] = _no_note
-    single_thread_training: bool = False
-    network: Callable[[tuple[tuple[str, str, Any], ...]], str] = _no_network
-
-    def configure(self, configs: dict[str, Any], given: Mapping[str, Any]) -> dict[str, Any]:
-        """``configs`` with the command line's ``given`` options (None: not given) applied."""
-        if self.apply_options is not None:
-            return self.apply_options(configs, given)
-        iterations = given.get("iterations")
-        if iterations is None:
-            return dict(configs)
-        name, field = self.iterations
-        return {**configs, name: dataclasses.replace(configs[name], **{field: iterations})}
 
 
 _REGISTRY: dict[str, MethodEntry] = {}
@@ -247,10 +144,6 @@ def _baseline_fit(
     L-BFGS fit (``stops_early``) that converged stopped by its tolerances, before its cap."""
 
     def fit(problem, configs, *, checkpoint_dir=None, progress=None):
-        import jax
-
-        from . import baselines
-
         config = configs[name]
         if reports_progress and progress is not None:
             config = dataclasses.replace(config, progress=progress)
@@ -272,8 +165,6 @@ def _lbfgs_note(summary: FitSummary, model: Any) -> str | None:
 
 
 def _gpirl_note(summary: FitSummary, model: Any) -> str | None:
-    import numpy as np
-
     notes = [note] if (note := _lbfgs_note(summary, model)) else []
     if bool(np.asarray(getattr(model, "fallback", False))):
         notes.append("the final K_uu needed the eigendecomposition fallback (ill-conditioned kernel)")
@@ -287,21 +178,15 @@ def _npbfirl_note(summary: FitSummary, model: Any) -> str | None:
 
 
 def _maxent_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None) -> dict[str, Any]:
-    from .baselines import LinearMaxEntConfig
-
     return {"maxent": LinearMaxEntConfig(seed=seed)}
 
 
 def _gpirl_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None) -> dict[str, Any]:
-    from .baselines import GPIRLConfig
-
     # The toolkit pairs continuous features with the warped kernel, discrete with plain ARD (SPEC §2.3).
     return {"gpirl": GPIRLConfig(warp=feature_kind == "continuous", seed=seed)}
 
 
 def _npbfirl_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None) -> dict[str, Any]:
-    from .baselines import NPBFIRLConfig
-
     # Conjunctions of atomic binary features (SPEC §8.1): the toolkit runs FIRL on discrete features only.
     if feature_kind == "continuous":
         raise InputError(
@@ -312,12 +197,6 @@ def _npbfirl_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_fe
 
 
 def _register_builtins() -> None:
-    from .baselines import GPIRLConfig, LinearMaxEntConfig, NPBFIRLConfig
-    from .baselines.gpirl import GPIRLResult
-    from .baselines.linear_maxent import LinearMaxEntResult
-    from .baselines.npbfirl import NPBFIRLResult
-    from .train.entry import deepirl_entry
-
     register(deepirl_entry())
     register(MethodEntry(
         "maxent", "MaxEnt", (LinearMaxEntConfig,), _maxent_configs, _baseline_fit("maxent", "fit_linear_maxent"), (LinearMaxEntResult,),

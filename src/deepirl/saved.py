@@ -15,7 +15,9 @@ save leaves the previous pair (or nothing), never a half-written file under the 
 (:mod:`deepirl.storage`, which cost networks share).
 
 The description is the model's ``spec()``, and ``from_spec(spec, dtype)`` on the class it names
-rebuilds the skeleton: the saveable classes are the model types of the registered methods
+rebuilds the skeleton. A model that wraps another (standardised inputs, the input warp) describes it
+under the key ``"model"``: the inner model is rebuilt first and handed over, ``from_spec(spec, dtype,
+inner)``, so that no model class needs this module. The saveable classes are the model types of the registered methods
 (:mod:`deepirl.methods`). Built in: :class:`~deepirl.rewards.LinearReward`, :class:`~deepirl.rewards.MLPReward`, :class:`~deepirl.rewards.ConvReward`,
 :class:`~deepirl.rewards.StandardisedReward` around any of them, and the baselines'
 :class:`~deepirl.baselines.LinearMaxEntResult`, :class:`~deepirl.baselines.GPIRLResult` and
@@ -95,6 +97,8 @@ def model_from_spec(spec: dict[str, Any], dtype: Any) -> Any:
     classes = _model_classes()
     if kind not in classes:
         raise InputError(f"unknown model class {kind!r}")
+    if "model" in spec:  # a wrapper: its inner model first (module doc)
+        return classes[kind].from_spec(spec, dtype, model_from_spec(spec["model"], dtype))
     return classes[kind].from_spec(spec, dtype)
 
 

@@ -101,8 +101,7 @@ class InputWarp(eqx.Module):
         return {"class": "InputWarp", "in_features": self.in_features, "steps": self.steps, "model": self.model.spec()}
 
     @classmethod
-    def from_spec(cls, spec: dict[str, Any], dtype: Any) -> InputWarp:
-        """A model of the described structure; the inner model is rebuilt from its own description."""
-        from .saved import model_from_spec
-
-        return cls(int(spec["in_features"]), int(spec["steps"]), model_from_spec(spec["model"], dtype), dtype=dtype)
+    def from_spec(cls, spec: dict[str, Any], dtype: Any, inner: Any) -> InputWarp:
+        """A model of the described structure around ``inner``, the model rebuilt from ``spec["model"]``
+        (:func:`deepirl.saved.model_from_spec`)."""
+        return cls(int(spec["in_features"]), int(spec["steps"]), inner, dtype=dtype)

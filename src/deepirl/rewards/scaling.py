@@ -139,12 +139,11 @@ class StandardisedReward(eqx.Module):
         return {"class": "StandardisedReward", "in_features": self.in_features, **self.scaler.spec(), "model": self.model.spec()}
 
     @classmethod
-    def from_spec(cls, spec: dict[str, Any], dtype: Any) -> StandardisedReward:
-        """A model of the described structure; the inner model is rebuilt from its own description."""
-        from ..saved import model_from_spec
-
+    def from_spec(cls, spec: dict[str, Any], dtype: Any, inner: RewardModel) -> StandardisedReward:
+        """A model of the described structure around ``inner``, the model rebuilt from ``spec["model"]``
+        (:func:`deepirl.saved.model_from_spec`)."""
         scaler = FeatureScaler.from_spec(spec, dtype, int(spec["in_features"]))
-        return cls(scaler, model_from_spec(spec["model"], dtype))
+        return cls(scaler, inner)
 
     def weight_arrays(self) -> tuple[jax.Array, ...]:
         """The inner model's weights; the scaler's statistics are not parameters."""

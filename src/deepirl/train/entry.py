@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Mapping
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from ..mce import MCE_STARTS
+from ..method_entry import FitSummary, MethodEntry, Option
 from ..rewards import CONV_BORDERS, FEATURE_TRANSFORMS, ConvReward, LinearReward, MLPReward, StandardisedReward
 from ..validation import positive_int_text, yes_no_text
 from ..warp import InputWarp
@@ -21,18 +22,11 @@ from .configs import WARP_KINDS, ModelConfig, OptimiserConfig, TrainConfig
 from .recommended import recommended_configs
 from .loop import fit
 
-if TYPE_CHECKING:
-    from ..methods import FitSummary, MethodEntry, Option
-
 __all__ = ["deepirl_entry"]
 
 
 def deepirl_entry() -> MethodEntry:
     """DeepIRL's :class:`MethodEntry` (registered by :mod:`deepirl.methods` as a built-in)."""
-    # The registry's types are imported when called, not with this module: deepirl.methods imports
-    # this module while it registers its built-ins, and either module may be imported first.
-    from ..methods import MethodEntry
-
     return MethodEntry(
         "deepirl", "DeepIRL", (ModelConfig, OptimiserConfig, TrainConfig), _default_configs, _fit,
         (LinearReward, MLPReward, ConvReward, StandardisedReward, InputWarp), ("train", "iterations"),
@@ -48,8 +42,6 @@ def _default_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_fe
 
 
 def _fit(problem, configs, *, checkpoint_dir=None, progress=None):
-    from ..methods import FitSummary
-
     result = fit(
         problem, configs["model"], configs["optimiser"], configs["train"], checkpoint_dir=checkpoint_dir, progress=progress,
     )
@@ -122,8 +114,6 @@ def _conv_fields(model: Any, given: Mapping[str, Any]) -> dict[str, Any]:
 
 def _option_list() -> tuple[Option, ...]:
     """DeepIRL's ``deepirl train`` options: the reward network, the optimiser and the trainer's solves."""
-    from ..methods import Option
-
     def field(config: str, name: str, show: Callable[[Any], Any] = lambda value: value) -> Callable[[dict[str, Any]], Any]:
         return lambda configs: show(getattr(configs[config], name))
 
