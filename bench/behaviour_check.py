@@ -39,7 +39,8 @@ VOLATILE_KEYS = {"seconds", "elapsed", "elapsed_seconds", "started", "finished",
                  "wall_seconds", "cell_seconds", "hostname", "host", "python", "out", "data", "val", "model",
                  "path", "directory", "argv", "pid", "versions"}
 SECONDS = re.compile(r"\d+(\.\d+)?\s*(s|min|ms)\b|\d+:\d\d(:\d\d)?|\d+(\.\d+)?(s|it)/(it|s)")
-METHODS = ("deepirl", "maxent", "gpirl", "npbfirl")
+#: Every built-in method and the feature kind it is run on (NPB-FIRL takes binary features only).
+METHODS = {"deepirl": "continuous", "maxent": "continuous", "gpirl": "continuous", "npbfirl": "discrete"}
 
 
 def _strip(value):
@@ -98,12 +99,12 @@ def run_all(work: Path) -> dict[str, str]:
     deepirl("forecast", "--model", "town-run/model", "--map", first_map, "--start", "2", "2", "--goal", "60", "60",
             "--out", "town-forecast.png", cwd=work)
     # the paper path: every built-in method on a small world, and the model evaluated on another
-    for method in METHODS:
-        printed[f"train {method}"] = deepirl("train", "--env", "objectworld", "--features", "continuous", "--algo", method,
+    for method, features in METHODS.items():
+        printed[f"train {method}"] = deepirl("train", "--env", "objectworld", "--features", features, "--algo", method,
                                              "--demos", "8", "--seed", "0", "--size", "12", "--iterations", "20",
                                              "--out", f"train-{method}", cwd=work)
         printed[f"evaluate {method}"] = deepirl("evaluate", "--model", f"train-{method}/model", "--env", "objectworld",
-                                                "--seed", "5", "--size", "12", cwd=work)
+                                                "--seed", "5", "--size", "12", "--features", features, cwd=work)
     # the committed sweep: nothing to compute, the same report
     results = ROOT / "docs" / "results" / "full" if SOURCE is None else SOURCE.parent / "docs" / "results" / "full"
     shutil.copytree(results, work / "results")
