@@ -22,7 +22,7 @@ from .benchmarks.objectworld import Objectworld
 from .benchmarks.world import GridWorld
 from .errors import InputError
 
-__all__ = ["draw_reward_map", "draw_world", "world_figure", "reward_maps_figure", "save_figure", "colour_palette"]
+__all__ = ["draw_reward_map", "draw_world", "world_figure", "reward_maps_figure", "save_figure", "colour_palette", "new_figure"]
 
 #: Inches per panel side.
 PANEL_INCHES = 4.0
@@ -38,8 +38,11 @@ def colour_palette(count: int) -> list[tuple[float, float, float, float]]:
     return [cmap(i % cmap.N) for i in range(count)]
 
 
-def _new_figure(columns: int, rows: int = 1) -> Figure:
-    figure = Figure(figsize=(PANEL_INCHES * columns, PANEL_INCHES * rows + 0.4), layout="constrained")
+def new_figure(columns: int, rows: int = 1, *, width: float = PANEL_INCHES, height: float = PANEL_INCHES,
+               title_inches: float = 0.4) -> Figure:
+    """A figure of ``columns x rows`` panels of ``width x height`` inches (and ``title_inches`` for its
+    title), drawn by Agg without pyplot: nothing global is touched, so figures can be made in threads."""
+    figure = Figure(figsize=(width * columns, height * rows + title_inches), layout="constrained")
     FigureCanvasAgg(figure)
     return figure
 
@@ -114,7 +117,7 @@ def draw_world(ax: Axes, world: GridWorld, *, title: str = "") -> Any:
 
 def world_figure(world: GridWorld, *, title: str = "") -> Figure:
     """One panel: :func:`draw_world` with a colour bar of the reward."""
-    figure = _new_figure(1)
+    figure = new_figure(1)
     ax = figure.add_subplot()
     image = draw_world(ax, world, title=title)
     figure.colorbar(image, ax=ax, shrink=0.8, label="true reward")
@@ -148,7 +151,7 @@ def reward_maps_figure(
         maps = [(t, _normalised(m)) for t, m in maps]
     vmin = min(float(m.min()) for _, m in maps)
     vmax = max(float(m.max()) for _, m in maps)
-    figure = _new_figure(len(maps))
+    figure = new_figure(len(maps))
     axes = figure.subplots(1, len(maps), squeeze=False)[0]
     for ax, (title, reward_map) in zip(axes, maps):
         image = draw_reward_map(ax, reward_map, vmin=vmin, vmax=vmax, title=title)

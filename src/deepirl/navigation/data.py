@@ -40,11 +40,13 @@ __all__ = [
 _REPAIR_KEYS = ("gaps_filled", "cells_added", "repeats_dropped")
 
 
-def _zero_repairs() -> dict[str, int]:
+def zero_repairs() -> dict[str, int]:
+    """The counts of repairs a reader makes to paths (gaps filled, cells added, repeats dropped), all 0."""
     return {key: 0 for key in _REPAIR_KEYS}
 
 
-def _plural(n: int, word: str) -> str:
+def plural(n: int, word: str) -> str:
+    """``"1 map"``, ``"2 maps"``: a count and its noun, for messages."""
     return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
@@ -143,7 +145,7 @@ def _neighbour_steps(connectivity: int) -> set[tuple[int, int]]:
     return set(moves(connectivity))
 
 
-def _check_cells(
+def check_cells(
     name: str,
     map_name: str,
     cells: np.ndarray,
@@ -202,7 +204,7 @@ def _check_cells(
         if cells.shape[0] < 2:
             raise InputError(
                 f"{at(0)}: path {name!r} has only one cell after dropping "
-                f"{_plural(int(repeat.sum()), 'repeated cell')}; "
+                f"{plural(int(repeat.sum()), 'repeated cell')}; "
                 "a path needs a start and a goal at least one move apart"
             )
     steps = cells[1:] - cells[:-1]
@@ -274,7 +276,7 @@ class Dataset:
     paths: tuple[DemoPath, ...] = ()
     channels: tuple[str, ...] = ()
     connectivity: int = 8
-    repairs: dict[str, int] = field(default_factory=_zero_repairs)
+    repairs: dict[str, int] = field(default_factory=zero_repairs)
 
     def __post_init__(self):
         connectivity = check_connectivity(self.connectivity)
@@ -291,7 +293,7 @@ class Dataset:
                 arr = as_features(features, f"map {name!r}")
             if first is not None and arr.shape[2] != maps[first].shape[2]:
                 raise InputError(
-                    f"map {name!r} has {_plural(arr.shape[2], 'channel')} but map {first!r} has "
+                    f"map {name!r} has {plural(arr.shape[2], 'channel')} but map {first!r} has "
                     f"{maps[first].shape[2]}; all maps need the same channels"
                 )
             first = first or name
@@ -301,8 +303,8 @@ class Dataset:
             channels = tuple(f"channel {k}" for k in range(maps[first].shape[2]))
         if first is not None and len(channels) != maps[first].shape[2]:
             raise InputError(
-                f"{_plural(len(channels), 'channel name')} given for maps with "
-                f"{_plural(maps[first].shape[2], 'channel')}"
+                f"{plural(len(channels), 'channel name')} given for maps with "
+                f"{plural(maps[first].shape[2], 'channel')}"
             )
         for k, c in enumerate(channels):
             if not isinstance(c, str) or not c.strip() or c != c.strip() or "\n" in c or "\r" in c:
@@ -333,11 +335,11 @@ class Dataset:
                 or any((int(d[0]), int(d[1])) not in allowed for d in cells[1:] - cells[:-1])
             ):
                 # Names the exact problem (one cell, off the map, repeat, gap).
-                _check_cells(
+                check_cells(
                     p.name, p.map, cells, (h, w), connectivity=connectivity, fill_gaps=False,
-                    drop_repeats=False, repairs=_zero_repairs(), lines=None, source="path",
+                    drop_repeats=False, repairs=zero_repairs(), lines=None, source="path",
                 )
-        repairs = _zero_repairs()
+        repairs = zero_repairs()
         repairs.update({k: int(v) for k, v in dict(self.repairs).items()})
         object.__setattr__(self, "maps", maps)
         object.__setattr__(self, "paths", paths)
@@ -456,14 +458,14 @@ class Dataset:
             if large != small:
                 size += f" to {large[0]}x{large[1]}"
             inside.append(size)
-        inside.append(_plural(self.num_channels, "channel"))
+        inside.append(plural(self.num_channels, "channel"))
         moves_total = sum(p.num_moves for p in self.paths)
-        counted = _plural(len(self.maps) - len(without), "map")
+        counted = plural(len(self.maps) - len(without), "map")
         if without:
             counted += f" with paths ({', '.join(inside)}) and {len(without)} without"
         else:
             counted += f" ({', '.join(inside)})"
-        return f"{counted}, {_plural(len(self.paths), 'path')}, {_plural(moves_total, 'move')}"
+        return f"{counted}, {plural(len(self.paths), 'path')}, {plural(moves_total, 'move')}"
 
     def __repr__(self) -> str:
         return f"Dataset({self.summary()}, connectivity={self.connectivity})"
@@ -532,7 +534,7 @@ def dataset_from_arrays(
                 f"path name {name!r} cannot be used: it must be non-empty text without line breaks "
                 "or leading/trailing spaces"
             )
-    repairs = _zero_repairs()
+    repairs = zero_repairs()
     built = []
     for name, entry in items:
         try:
@@ -542,7 +544,7 @@ def dataset_from_arrays(
         if map_name not in checked:
             raise InputError(f"path {name!r} is on map {map_name!r}, which is not one of the maps ({listed(checked)})")
         arr = _python_cells(name, cells)
-        arr = _check_cells(
+        arr = check_cells(
             name, map_name, arr, checked[map_name].shape[:2], connectivity=connectivity,
             fill_gaps=fill_gaps, drop_repeats=drop_repeats, repairs=repairs, lines=None, source="path",
         )

@@ -43,7 +43,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..validation import listed
-from .data import Dataset, DemoPath, _check_cells, _plural, _zero_repairs
+from .data import Dataset, DemoPath, check_cells, plural, zero_repairs
 from .maps import MAP_SUFFIXES, MapFile, read_map_file, world_matrix
 from .moves import check_connectivity
 from .transforms import TRANSFORM_SUFFIX, check_cell, world_to_pixel
@@ -106,7 +106,7 @@ def _read_channels(path: Path, num_channels: int) -> tuple[str, ...]:
             raise InputError(f"{path} line {i}: channel name {name!r} appears twice")
     if len(lines) != num_channels:
         raise InputError(
-            f"{path}: {_plural(len(lines), 'channel name')} for maps with {_plural(num_channels, 'channel')}; "
+            f"{path}: {plural(len(lines), 'channel name')} for maps with {plural(num_channels, 'channel')}; "
             "give one name a line, one for each channel"
         )
     return tuple(lines)
@@ -182,7 +182,7 @@ def _point_cell(
         except ValueError:
             raise InputError(f"{at}: row and col must be integers, got {a!r} and {b!r}") from None
         if map_file.cell == 1:
-            return pixel  # as given; a cell off the map is refused with its path by _check_cells
+            return pixel  # as given; a cell off the map is refused with its path by check_cells
         what = "the point is in"
     (r, c), (h, w) = pixel, map_file.pixels
     if not (0 <= r < h and 0 <= c < w):
@@ -325,7 +325,7 @@ def load_dataset(
         features = read[name].features
         if first is not None and features.shape[2] != maps[first].shape[2]:
             raise InputError(
-                f"{file}: map {name!r} has {_plural(features.shape[2], 'channel')} but map {first!r} "
+                f"{file}: map {name!r} has {plural(features.shape[2], 'channel')} but map {first!r} "
                 f"({files[first].name}) has {maps[first].shape[2]}; all maps need the same channels"
             )
         first = first or name
@@ -333,10 +333,10 @@ def load_dataset(
     num_channels = maps[first].shape[2]  # type: ignore[index]
     channels_path = root / "channels.txt"
     channels = _read_channels(channels_path, num_channels) if channels_path.is_file() else ()
-    repairs = _zero_repairs()
+    repairs = zero_repairs()
     built = []
     for name, map_name, cells, lines in _read_paths_csv(csv_path, read):
-        cells = _check_cells(
+        cells = check_cells(
             name, map_name, cells, maps[map_name].shape[:2], connectivity=connectivity, fill_gaps=fill_gaps,
             drop_repeats=drop_repeats, repairs=repairs, lines=lines, source=str(csv_path),
         )

@@ -24,7 +24,7 @@ from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
 from ..errors import InputError
-from ..figures import _new_figure, save_figure
+from ..figures import new_figure, save_figure
 
 __all__ = [
     "path_figure",
@@ -303,7 +303,7 @@ def path_figure(
             raise InputError("forecast must hold non-negative expected visits")
 
     panels = 1 + (base is not None) + (forecast is not None)
-    figure = _new_figure(panels)
+    figure = new_figure(panels)
     axes = list(figure.subplots(1, panels, squeeze=False)[0])
     paths = {"demonstrated": demonstrated, "likely": likely, "samples": samples, **ends}
 
@@ -366,7 +366,7 @@ def cost_maps_figure(costs: Mapping[str, Any], *, truth: Any = None, title: str 
 
     columns = min(len(maps), MAX_COLUMNS)
     rows = math.ceil(len(maps) / columns)
-    figure = _new_figure(columns, rows)
+    figure = new_figure(columns, rows)
     for i, (panel_title, cost) in enumerate(maps):
         ax = figure.add_subplot(rows, columns, i + 1)
         image = ax.imshow(cost, origin="upper", cmap=_COST_CMAP, interpolation="nearest")
@@ -452,7 +452,7 @@ def nll_curve_figure(
         if value is not None and not (isinstance(value, (int, float, np.number)) and math.isfinite(float(value))):
             raise InputError(f"{name} must be a finite number, got {value!r}")
 
-    figure = _new_figure(1)
+    figure = new_figure(1)
     ax = figure.add_subplot()
     ax.plot(epochs, train, color=_TRAIN, marker="o", markersize=3, label="train")
     if constant_train is not None:

@@ -23,11 +23,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ..benchmarks import build_world
-from ..figures import reward_maps_figure, save_figure
+from ..figures import new_figure, reward_maps_figure, save_figure
 from ..methods import get_method, registered
 from ..metrics import protocol_summary
 from ..storage import atomic_write
@@ -189,16 +188,10 @@ def _draw_panel(ax: Any, rows: list[dict[str, Any]], panel: Panel) -> None:
     ax.grid(alpha=0.3)
 
 
-def _new_figure(columns: int, rows: int) -> Figure:
-    figure = Figure(figsize=(5.0 * columns, 3.8 * rows), layout="constrained")
-    FigureCanvasAgg(figure)
-    return figure
-
-
 def evd_figure(rows: list[dict[str, Any]], panels: list[Panel], title: str, *, columns: int = 2) -> Figure:
     """Panels of EVD curves (mean ± s.e. shading per series), one legend for all."""
     grid_rows = math.ceil(len(panels) / columns)
-    figure = _new_figure(columns, grid_rows)
+    figure = new_figure(columns, grid_rows, width=5.0, height=3.8, title_inches=0.0)
     axes = figure.subplots(grid_rows, columns, squeeze=False).ravel()
     for ax, panel in zip(axes, panels):
         _draw_panel(ax, rows, panel)

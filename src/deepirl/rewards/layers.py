@@ -22,7 +22,8 @@ from ..errors import InputError
 _SHAPE_NAMES = {2: "[S, D]", 3: "[H, W, D]"}
 
 
-def _check_positive_ints(name: str, values: Sequence[int]) -> tuple[int, ...]:
+def check_positive_ints(name: str, values: Sequence[int]) -> tuple[int, ...]:
+    """``values`` as a tuple of ints, or an :class:`InputError` naming ``name`` if any is not a positive integer."""
     values = tuple(values)
     # bool is an Integral too, but True as a width is surely a mistake.
     if not all(isinstance(v, numbers.Integral) and not isinstance(v, bool) and v > 0 for v in values):
@@ -53,7 +54,7 @@ def _weight_shape(kernel_size: int, fan_in: int, fan_out: int) -> tuple[int, ...
     return (kernel_size, kernel_size, fan_in, fan_out)  # HWIO
 
 
-def _init_layers(
+def init_layers(
     key: jax.Array, widths: Sequence[int], kernel_sizes: Sequence[int], dtype: Any
 ) -> tuple[tuple[jax.Array, ...], tuple[jax.Array, ...]]:
     """Weights and zero biases of a ReLU stack ``widths[0] → … → widths[-1]``, one kernel size a layer.
@@ -139,7 +140,7 @@ def _apply_layer(h: jax.Array, weight: jax.Array, bias: jax.Array, padding: str 
     return out[0] + bias
 
 
-def _apply_layers(
+def apply_layers(
     h: jax.Array, weights: Sequence[jax.Array], biases: Sequence[jax.Array], padding: str = "SAME"
 ) -> jax.Array:
     """ReLU between layers, none after the last, whose single output channel is dropped."""
@@ -148,11 +149,11 @@ def _apply_layers(
     return _apply_layer(h, weights[-1], biases[-1], padding)[..., 0]
 
 
-#: States per block when a per-state network runs on the CPU (:func:`_apply_per_state`).
+#: States per block when a per-state network runs on the CPU (:func:`apply_per_state`).
 CPU_STATE_BLOCK = 1024
 
 
-def _apply_per_state(network: Any, features: jax.Array, block: int) -> jax.Array:
+def apply_per_state(network: Any, features: jax.Array, block: int) -> jax.Array:
     """``network`` (a per-state map ``[S, D] → [S]``) on ``features [..., D]``, in blocks of ``block`` states.
 
     Evaluated whole, a width-64 MLP on a million states keeps ~1 GB of activations for the backward

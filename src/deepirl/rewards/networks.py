@@ -17,10 +17,10 @@ from ..errors import InputError
 from ..mdp import float_dtype
 from . import layers
 from .layers import (
-    _apply_layers,
-    _apply_per_state,
-    _check_positive_ints,
-    _init_layers,
+    apply_layers,
+    apply_per_state,
+    check_positive_ints,
+    init_layers,
     matmul_last_axis,
     prepare_features,
     symmetric_kernel,
@@ -46,10 +46,10 @@ class LinearReward(eqx.Module):
     in_features: int = eqx.field(static=True)
 
     def __init__(self, in_features: int, *, key: jax.Array, dtype: Any = None):
-        (self.in_features,) = _check_positive_ints("in_features", (in_features,))
+        (self.in_features,) = check_positive_ints("in_features", (in_features,))
         dtype = float_dtype() if dtype is None else dtype
         # The output layer of an MLP without hidden layers: LeCun-normal.
-        (weight,), _ = _init_layers(key, (in_features, 1), (1,), dtype)
+        (weight,), _ = init_layers(key, (in_features, 1), (1,), dtype)
         self.weights = weight[:, 0]
 
     def __call__(self, features: jax.Array) -> jax.Array:
@@ -84,16 +84,16 @@ class MLPReward(eqx.Module):
     in_features: int = eqx.field(static=True)
 
     def __init__(self, in_features: int, hidden: Sequence[int] = (64, 64), *, key: jax.Array, dtype: Any = None):
-        (self.in_features,) = _check_positive_ints("in_features", (in_features,))
-        widths = (in_features, *_check_positive_ints("hidden", hidden), 1)
+        (self.in_features,) = check_positive_ints("in_features", (in_features,))
+        widths = (in_features, *check_positive_ints("hidden", hidden), 1)
         dtype = float_dtype() if dtype is None else dtype
-        self.weights, self.biases = _init_layers(key, widths, (1,) * (len(widths) - 1), dtype)
+        self.weights, self.biases = init_layers(key, widths, (1,) * (len(widths) - 1), dtype)
 
     def __call__(self, features: jax.Array) -> jax.Array:
         """``[S, D] → [S]`` or ``[H, W, D] → [H, W]``."""
         features = prepare_features(features, self.in_features, (2, 3), "MLPReward", self.weights[0].dtype)
         # The block size is read from its module at each call, so it can be set there (tests do).
-        return _apply_per_state(lambda f: _apply_layers(f, self.weights, self.biases), features, layers.CPU_STATE_BLOCK)
+        return apply_per_state(lambda f: apply_layers(f, self.weights, self.biases), features, layers.CPU_STATE_BLOCK)
 
     def spec(self) -> dict[str, Any]:
         """The JSON description :meth:`from_spec` rebuilds this model's structure from (:mod:`deepirl.saved`)."""
@@ -153,12 +153,12 @@ class ConvReward(eqx.Module):
         key: jax.Array,
         dtype: Any = None,
     ):
-        (self.in_features,) = _check_positive_ints("in_features", (in_features,))
+        (self.in_features,) = check_positive_ints("in_features", (in_features,))
         if border not in CONV_BORDERS:
             raise InputError(f"border must be one of {', '.join(CONV_BORDERS)}, got {border!r}")
         self.border = border
         self.symmetric = bool(symmetric)
-        widths = (in_features, *_check_positive_ints("hidden", hidden), 1)
+        widths = (in_features, *check_positive_ints("hidden", hidden), 1)
         num_layers = len(widths) - 1
         if not (isinstance(spatial_layers, int) and 0 <= spatial_layers <= num_layers):
             raise InputError(f"spatial_layers must be an integer in [0, {num_layers}], got {spatial_layers}")
@@ -167,7 +167,7 @@ class ConvReward(eqx.Module):
             raise InputError(f"kernel_size must be a positive odd integer, got {kernel_size}")
         kernel_sizes = (kernel_size,) * spatial_layers + (1,) * (num_layers - spatial_layers)
         dtype = float_dtype() if dtype is None else dtype
-        self.weights, self.biases = _init_layers(key, widths, kernel_sizes, dtype)
+        self.weights, self.biases = init_layers(key, widths, kernel_sizes, dtype)
 
     @property
     def receptive_field(self) -> int:
@@ -178,7 +178,7 @@ class ConvReward(eqx.Module):
         """``[H, W, D] → [H, W]``; per-state features ``[S, D]`` have no spatial layout and are refused."""
         features = prepare_features(features, self.in_features, (3,), "ConvReward", self.weights[0].dtype)
         if self.border == "zeros":
-            return self._oriented(lambda h, weights: _apply_layers(h, weights, self.biases), features)
+            return self._oriented(lambda h, weights: apply_layers(h, weights, self.biases), features)
         return self.on_padded(self.pad_outside(features))
 
     def pad_outside(self, features: jax.Array, value: Any = 0.0) -> jax.Array:
@@ -188,7 +188,7 @@ class ConvReward(eqx.Module):
 
     def on_padded(self, padded: jax.Array) -> jax.Array:
         """The reward map ``[H, W]`` of a map :meth:`pad_outside` padded (unpadded layers)."""
-        return self._oriented(lambda h, weights: _apply_layers(h, weights, self.biases, "VALID"), padded)
+        return self._oriented(lambda h, weights: apply_layers(h, weights, self.biases, "VALID"), padded)
 
     def _oriented(self, network: Any, h: jax.Array) -> jax.Array:
         return network(h, self.layer_weights())

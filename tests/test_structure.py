@@ -1,0 +1,168 @@
+"""The package's structure, read from its source: no import cycles, no private names across modules.
+
+Both are read from the syntax trees, so lazy imports inside functions count as much as those at the top
+of a module; only imports under ``if TYPE_CHECKING:`` (never run) are left out.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+SOURCE = Path(__file__).resolve().parent.parent / "src"
+
+
+def _modules() -> dict[str, Path]:
+    found = {}
+    for path in sorted((SOURCE / "deepirl").rglob("*.py")):
+        parts = path.relative_to(SOURCE).with_suffix("").parts
+        found[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return found
+
+
+MODULES = _modules()
+
+
+def _is_type_checking(node: ast.If) -> bool:
+    test = node.test
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _imports(tree: ast.AST):
+    """Every import statement of ``tree``, at any depth, but those under ``if TYPE_CHECKING:``."""
+    for node in ast.iter_child_nodes(tree):
+        if isinstance(node, ast.If) and _is_type_checking(node):
+            yield from (n for child in node.orelse for n in _imports_of(child))
+            continue
+        yield from _imports_of(node)
+
+
+def _imports_of(node: ast.AST):
+    if isinstance(node, (ast.Import, ast.ImportFrom)):
+        yield node
+    else:
+        yield from _imports(node)
+
+
+def _base(module: str, is_package: bool, node: ast.ImportFrom) -> str:
+    """The absolute name ``from ... import`` reads from."""
+    if node.level == 0:
+        return node.module or ""
+    package = module.split(".") if is_package else module.split(".")[:-1]
+    package = package[: len(package) - node.level + 1]
+    return ".".join(package + ([node.module] if node.module else []))
+
+
+def edges_of(module: str, source: str, modules, is_package: bool = False) -> set[str]:
+    """The ``modules`` that ``module`` (its ``source``) imports. ``from P import name`` is an edge to
+    ``P.name`` when that is a module, else to ``P`` itself (its ``__init__`` runs and hands the name
+    over)."""
+    edges = set()
+    for node in _imports(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            edges.update(a.name for a in node.names if a.name in modules)
+            continue
+        base = _base(module, is_package, node)
+        submodules = {f"{base}.{a.name}" for a in node.names} & set(modules)
+        edges.update(submodules)
+        if len(submodules) < len(node.names) and base in modules:
+            edges.add(base)
+    return edges
+
+
+def import_edges() -> dict[str, set[str]]:
+    """``{module: the deepirl modules it imports}``."""
+    return {module: edges_of(module, path.read_text(), MODULES, path.name == "__init__.py")
+            for module, path in MODULES.items()}
+
+
+def strongly_connected(edges: dict[str, set[str]]) -> list[list[str]]:
+    """The graph's strongly connected components of more than one module (Tarjan, iteratively)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found = []
+    for root in sorted(edges):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(edges[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, children = work[-1]
+            child = next(children, None)
+            if child is not None:
+                if child not in index:
+                    index[child] = low[child] = len(index)
+                    stack.append(child)
+                    on_stack.add(child)
+                    work.append((child, iter(sorted(edges[child]))))
+                elif child in on_stack:
+                    low[node] = min(low[node], index[child])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                component = []
+                while True:
+                    member = stack.pop()
+                    on_stack.discard(member)
+                    component.append(member)
+                    if member == node:
+                        break
+                if len(component) > 1:
+                    found.append(sorted(component))
+    return found
+
+
+def test_the_cycle_finder_finds_a_cycle_and_only_cycles():
+    assert strongly_connected({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert strongly_connected({"a": {"b"}, "b": set(), "c": {"b"}}) == []
+
+
+def test_the_import_graph_sees_lazy_relative_and_package_imports_but_not_type_checking_ones():
+    modules = {"p", "p.a", "p.b", "p.c", "p.d", "q"}
+    source = """
+from typing import TYPE_CHECKING
+from . import b
+from .c import name
+import q
+if TYPE_CHECKING:
+    from .d import Type
+def lazy():
+    from p import c
+"""
+    assert edges_of("p.a", source, modules) == {"p.b", "p.c", "q"}
+    assert edges_of("p", "from .a import thing\nfrom p import d, other\n", modules, is_package=True) == {"p.a", "p.d", "p"}
+
+
+def test_no_module_imports_itself_round_a_cycle():
+    cycles = strongly_connected(import_edges())
+    assert cycles == [], "import cycles: " + "; ".join(" <-> ".join(c) for c in cycles)
+
+
+def private_imports(module: str, source: str, is_package: bool = False) -> list[str]:
+    """``"module imports other._name"`` for each private name ``module`` imports from a deepirl module."""
+    found = []
+    for node in _imports(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom):
+            base = _base(module, is_package, node)
+            if base.split(".")[0] == "deepirl":
+                found += [f"{module} imports {base}.{a.name}" for a in node.names
+                          if a.name.startswith("_") and not a.name.startswith("__")]
+    return found
+
+
+def test_the_private_name_finder_sees_relative_imports_and_leaves_dunders():
+    source = "from .layers import _init, public\nfrom .. import __version__\nfrom numpy import _private\n"
+    assert private_imports("deepirl.rewards.networks", source) == ["deepirl.rewards.networks imports deepirl.rewards.layers._init"]
+
+
+def test_no_private_name_is_imported_from_another_module():
+    found = [line for module, path in MODULES.items()
+             for line in private_imports(module, path.read_text(), path.name == "__init__.py")]
+    assert found == []
