@@ -19,9 +19,10 @@ import numpy as np
 import pytest
 
 import deepirl.saved
-from deepirl import cli
 from deepirl.cli import main
-from deepirl.cli.train import _config_lines, _over_demos
+from deepirl.cli.files import load_array
+from deepirl.cli.reporting import reported_warnings
+from deepirl.cli.train import _config_lines, _over_demos, convergence_warning
 from deepirl.errors import DeepIRLWarning, InputError
 from deepirl.methods import FitSummary
 from deepirl.rewards import LinearReward
@@ -251,7 +252,7 @@ def test_bad_thread_counts_are_one_line(model_dir, tmp_path, capsys):
 
 
 def test_each_distinct_warning_is_printed_once(capsys):
-    with cli.reported_warnings() as lines:
+    with reported_warnings() as lines:
         for _ in range(3):
             warnings.warn("soft value iteration did not converge within 10 sweeps", DeepIRLWarning)
         warnings.warn("state visitation did not converge", DeepIRLWarning)
@@ -456,7 +457,7 @@ class _GP:
 )
 def test_convergence_warning_of_every_method(algo, model, summary, expected):
     fields = {"objective": 0.0, "stopped_early": False, **summary}
-    note = cli.convergence_warning(algo, model, FitSummary(**fields))
+    note = convergence_warning(algo, model, FitSummary(**fields))
     assert note == expected if expected is None else expected in note
 
 
@@ -488,7 +489,7 @@ def test_archives_are_checked_member_by_member(tmp_path):
     data[start: start + 40] = bytes(40)
     (tmp_path / "a.npz").write_bytes(bytes(data))
     with pytest.raises(InputError, match="a.npz is not a readable .npy or .npz file"):
-        cli.load_array(str(tmp_path / "a.npz"))
+        load_array(str(tmp_path / "a.npz"))
 
 
 def test_the_summary_of_a_run_whose_correlation_is_undefined(tmp_path):

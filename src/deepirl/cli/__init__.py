@@ -35,25 +35,6 @@ from . import evaluate, forecast, predict, reproduce, town, train, world
 from .arguments import Parser, UsageError, add_cpu_threads_option, configure_cpu_threads
 from .reporting import reported_warnings
 
-# What deepirl.cli offered when it was one module stays importable from here.
-from .files import load_array as load_array
-from .files import read_json as read_json
-from .files import save_world_arrays as save_world_arrays
-from .files import split_array_spec as split_array_spec
-from .run_directory import MANIFEST_FORMAT as MANIFEST_FORMAT
-from .run_directory import RUN_DIRECTORIES as RUN_DIRECTORIES
-from .run_directory import RUN_FILES as RUN_FILES
-from .run_directory import RUN_MANIFEST as RUN_MANIFEST
-from .run_directory import checkpoint_history as checkpoint_history
-from .run_directory import config_differences as config_differences
-from .run_directory import prepare_run_directory as prepare_run_directory
-from .run_directory import scan_run_directory as scan_run_directory
-from .train import ALGORITHMS as ALGORITHMS
-from .train import convergence_warning as convergence_warning
-from .train import defaults_text as defaults_text
-from .train import summary_text as summary_text
-from .world import WORLD_FILES as WORLD_FILES
-
 __all__ = ["main", "build_parser", "COMMANDS", "UsageError"]
 
 
