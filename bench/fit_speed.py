@@ -24,7 +24,8 @@ import deepirl
 from deepirl import runtime
 from deepirl.protocol import sample_expert_demonstrations
 from deepirl.sampling import demonstration_key
-from deepirl.train import Problem, fit, recommended_configs
+from deepirl.problem import Problem
+from deepirl.train import fit, recommended_configs
 
 ITERATIONS = 1000
 

@@ -51,7 +51,8 @@ import deepirl
 from deepirl.baselines.gpirl import GPIRLConfig, fit_gpirl, fit_keys, gpirl_objective, inducing_states, initial_params
 from deepirl.protocol import sample_expert_demonstrations
 from deepirl.sampling import demonstration_key
-from deepirl.train import Problem, fit, recommended_configs, run_steps, step_settings
+from deepirl.problem import Problem
+from deepirl.train import fit, recommended_configs, run_steps, step_settings
 from deepirl.train.step import start_run
 
 FEATURES = "discrete"

@@ -15,7 +15,8 @@ from deepirl.protocol import sample_expert_demonstrations
 from deepirl.rewards import LinearReward, MLPReward, StandardisedReward, trainable_filter
 from deepirl.sampling import demonstration_key
 from deepirl.saved import load_model, predict, save_model
-from deepirl.train import ModelConfig, OptimiserConfig, Problem, TrainConfig, fit
+from deepirl.problem import Problem
+from deepirl.train import ModelConfig, OptimiserConfig, TrainConfig, fit
 from deepirl.warp import MIN_STEP_WIDTH, InputWarp
 
 DEPTH, STEPS = 3, 4

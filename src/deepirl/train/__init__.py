@@ -19,11 +19,10 @@ One idea a module:
   divergence and non-convergence;
 * :mod:`.checkpoints` — what identifies a run, and its checkpoint written and read back.
 
-:class:`~deepirl.problem.Problem` lives in :mod:`deepirl.problem` and the progress bar in
-:mod:`deepirl.progress`; both are re-exported here as before.
+:class:`~deepirl.problem.Problem` (what a fit is given) lives in :mod:`deepirl.problem` and the
+progress bar in :mod:`deepirl.progress`.
 """
 
-from ..problem import Problem as Problem
 from .configs import ModelConfig as ModelConfig
 from .configs import OptimiserConfig as OptimiserConfig
 from .configs import TrainConfig as TrainConfig
@@ -41,7 +40,6 @@ from .step import step_settings as step_settings
 from .step import train_step as train_step
 
 __all__ = [
-    "Problem",
     "ModelConfig",
     "OptimiserConfig",
     "TrainConfig",
