@@ -12,10 +12,11 @@ the Python that runs this script:
   --data``, ``deepirl evaluate``, ``deepirl predict --png`` and ``deepirl forecast``;
 * ``deepirl train`` on a small continuous Objectworld for every built-in method (few iterations), and
   ``deepirl evaluate`` of each saved model on another world;
-* ``deepirl reproduce all`` on a copy of ``docs/results/full``, which must compute no cell and write
-  the committed report, table and figures again.
+* ``deepirl reproduce all`` on a copy of ``docs/results/full``, which must compute no cell (else the
+  check stops) and write the committed report, table and figures again.
 
-Every file written is fingerprinted by the SHA-256 of its bytes; JSON files first lose the fields
+Every file written is fingerprinted by the SHA-256 of its bytes, a Parquet table by that of its
+contents (the file's footer names the version of the library that wrote it); JSON files first lose the fields
 that hold wall-clock times or paths of this run (:data:`VOLATILE_KEYS`), and text printed on stdout is
 fingerprinted line by line with its numbers of seconds masked. ``--compare`` names every file that
 differs, is missing or is new, and exits with status 1 if any does.
@@ -52,6 +53,11 @@ def _strip(value):
 
 
 def fingerprint(path: Path) -> str:
+    if path.suffix == ".parquet":  # the table, not the file: its footer names the writing library's version
+        import pyarrow.parquet as pq
+
+        table = pq.read_table(path).to_pydict()
+        return hashlib.sha256(json.dumps(table, sort_keys=True, default=repr).encode()).hexdigest()
     if path.suffix == ".json":
         try:
             data = json.loads(path.read_text())
@@ -109,6 +115,8 @@ def run_all(work: Path) -> dict[str, str]:
     results = ROOT / "docs" / "results" / "full" if SOURCE is None else SOURCE.parent / "docs" / "results" / "full"
     shutil.copytree(results, work / "results")
     printed["reproduce all"] = deepirl("reproduce", "all", "--out", "results", cwd=work)
+    if " 0 computed, 0 failed" not in printed["reproduce all"]:
+        sys.exit(f"deepirl reproduce all computed cells of the committed sweep:\n{printed['reproduce all']}")
     prints = {f"stdout: {name}": hashlib.sha256(masked_lines(text.replace(str(work), "<work>")).encode()).hexdigest()
               for name, text in printed.items()}
     files = {str(p.relative_to(work)): fingerprint(p) for p in sorted(work.rglob("*")) if p.is_file()}
