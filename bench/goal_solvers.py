@@ -11,7 +11,7 @@ corner and near an edge. Each solve runs to the default stopping rule (``tol`` 1
 
 * ``jacobi``, cold (from ``-inf``) — the solver before issue 28;
 * ``fast-sweeping``, cold;
-* ``fast-sweeping``, started from the map's wandering values (``planner.wander_values``, solved
+* ``fast-sweeping``, started from the map's wandering values (``values.wander_values``, solved
   once per map and timed on its own: a training step solves it once per map for all its goals).
 
 Reported: the median seconds of ``repeats`` timed calls after one compiling call, the sweeps, and
@@ -57,7 +57,7 @@ def measure(side: int, cost_name: str, repeats: int) -> list[dict]:
     import jax.numpy as jnp
     import numpy as np
 
-    from deepirl.navigation import planner
+    from deepirl.navigation import values
     from deepirl.navigation.town import TownConfig, make_town, true_cost
 
     town = make_town(TownConfig(height=side, width=side), seed=0)
@@ -65,7 +65,7 @@ def measure(side: int, cost_name: str, repeats: int) -> list[dict]:
     reward = -jnp.asarray(cost, jnp.float32)
     valid = jnp.ones((side, side), bool)
     settings = {"discount": DISCOUNT, "tol": TOL, "max_iter": MAX_ITER}
-    wander, wander_s = _timed(lambda: planner.wander_values(reward, valid, solver="fast-sweeping", **settings), repeats)
+    wander, wander_s = _timed(lambda: values.wander_values(reward, valid, solver="fast-sweeping", **settings), repeats)
     rows = []
     for goal_name, goal in _goals(side).items():
         goal = jnp.asarray(goal)
@@ -73,7 +73,7 @@ def measure(side: int, cost_name: str, repeats: int) -> list[dict]:
         for label, solver, start in (("jacobi", "jacobi", None), ("fast-sweeping", "fast-sweeping", None),
                                      ("fast-sweeping + wander", "fast-sweeping", wander.values)):
             solution, seconds = _timed(
-                lambda: planner.goal_values(reward, valid, goal, solver=solver, start=start, **settings), repeats)
+                lambda: values.goal_values(reward, valid, goal, solver=solver, start=start, **settings), repeats)
             runs[label] = (solution, seconds)
         reference = np.asarray(runs["jacobi"][0].values)
         finite = np.isfinite(reference)

@@ -95,7 +95,7 @@ def _epoch(prepared, params, static, opt_state, optimiser, settings, config, rng
     the new state and the epoch's record."""
     import numpy as np
 
-    from deepirl.navigation.planner import check_solution
+    from deepirl.navigation.values import check_solution
     from deepirl.navigation.batches import count_goals, goal_batch_arrays, goal_batches
     from deepirl.navigation.devices import place_step, step_goals
     from deepirl.navigation.likelihood import train_step
@@ -200,7 +200,8 @@ def _yardstick(dataset, prepared, config, limit: int, start) -> dict:
     from deepirl.mdp import float_dtype
     from deepirl.navigation.network import trainable, weight_decay
     from deepirl.navigation.paths import path_counts
-    from deepirl.navigation.planner import check_solution, goal_log_likelihood_and_status
+    from deepirl.navigation.planner import goal_log_likelihood_and_status
+    from deepirl.navigation.values import check_solution
     from deepirl.navigation.train import initial_network
 
     dtype = float_dtype()

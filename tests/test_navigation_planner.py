@@ -14,6 +14,7 @@ import pytest
 from deepirl.errors import DivergedError, InputError
 from deepirl.navigation import paths as W
 from deepirl.navigation import planner as P
+from deepirl.navigation import values as V
 from deepirl.navigation.moves import moves
 
 SHAPE = (6, 7)
@@ -77,7 +78,7 @@ def test_values_match_dense_reference(x64, connectivity, discount):
     for seed in range(3):
         reward, valid, goal = random_map(seed, low=low, high=low + 1.5)
         expected = ref_values(reward, valid, goal, connectivity, discount)
-        sol = P.goal_values(reward, valid, np.array(goal), connectivity=connectivity, discount=discount, tol=1e-12)
+        sol = V.goal_values(reward, valid, np.array(goal), connectivity=connectivity, discount=discount, tol=1e-12)
         assert bool(sol.converged) and not bool(sol.diverged)
         got = np.asarray(sol.values)
         assert got.dtype == np.float64
@@ -106,7 +107,7 @@ def test_values_match_dense_reference(x64, connectivity, discount):
 
 def test_float32_follows_reward_dtype():
     reward, valid, goal = random_map(7)
-    sol = P.goal_values(reward.astype(np.float32), valid, np.array(goal))
+    sol = V.goal_values(reward.astype(np.float32), valid, np.array(goal))
     assert sol.values.dtype == jnp.float32 and bool(sol.converged)
     expected = ref_values(reward, valid, goal, 8, 0.99, tol=1e-10)
     fin = np.isfinite(expected)
@@ -122,7 +123,7 @@ def test_walled_off_cells_stay_minus_inf():
     valid = np.ones((7, 7), bool)
     valid[:, 3] = False  # a wall of invalid cells splits the map
     reward = -np.ones((7, 7))
-    sol = P.goal_values(reward, valid, np.array([2, 1]), discount=0.95)
+    sol = V.goal_values(reward, valid, np.array([2, 1]), discount=0.95)
     v = np.asarray(sol.values)
     assert bool(sol.converged) and not bool(sol.diverged)
     assert np.all(np.isfinite(v[:, :3]))
@@ -244,7 +245,7 @@ def test_likelihood_equals_sum_of_step_log_policies(x64, connectivity, discount)
         paths += W.sample_paths(jax.random.PRNGKey(i), reward, valid, s, goal, 2, max_steps=100, **settings)
     paths = [p for p in paths if tuple(p[-1]) == goal]
     assert len(paths) >= 4
-    sol = P.goal_values(reward, valid, np.array(goal), **settings)
+    sol = V.goal_values(reward, valid, np.array(goal), **settings)
     lp = np.asarray(P.log_policy(reward, sol.values, valid, connectivity=connectivity, discount=discount, goal=goal))
     index = {d: k for k, d in enumerate(moves(connectivity))}
     expected = 0.0
@@ -281,7 +282,7 @@ def test_vmap_over_goals_of_padded_maps():
         lefts[b], entereds[b] = W.path_counts(paths[b], full)
     goal_arr = np.array(goals)
 
-    sols = jax.jit(jax.vmap(lambda r, v, g: P.goal_values(r, v, g, discount=0.95)))(rewards, valids, goal_arr)
+    sols = jax.jit(jax.vmap(lambda r, v, g: V.goal_values(r, v, g, discount=0.95)))(rewards, valids, goal_arr)
 
     def ll(r, v, g, left, entered):
         return P.goal_log_likelihood(r, v, g, left, entered, discount=0.95)
@@ -290,7 +291,7 @@ def test_vmap_over_goals_of_padded_maps():
     grads = jax.jit(jax.vmap(jax.grad(ll)))(rewards, valids, goal_arr, lefts, entereds)
     for b, (h, w) in enumerate(sizes):
         r = rewards[b, :h, :w]
-        one = P.goal_values(r, np.ones((h, w), bool), np.array(goals[b]), discount=0.95)
+        one = V.goal_values(r, np.ones((h, w), bool), np.array(goals[b]), discount=0.95)
         v = np.asarray(sols.values[b])
         np.testing.assert_allclose(v[:h, :w], np.asarray(one.values), rtol=1e-6, atol=1e-5)
         assert np.all(v[~valids[b]] == -np.inf)
@@ -314,11 +315,11 @@ def test_vmap_over_goals_of_padded_maps():
 def test_discount_one_with_small_costs_diverges(connectivity, cost):
     reward = -cost * np.ones((6, 6))
     valid = np.ones((6, 6), bool)
-    sol = P.goal_values(reward, valid, np.array([2, 3]), connectivity=connectivity, discount=1.0)
+    sol = V.goal_values(reward, valid, np.array([2, 3]), connectivity=connectivity, discount=1.0)
     assert bool(sol.diverged) and not bool(sol.converged)
     assert int(sol.sweeps) < 200
     with pytest.raises(DivergedError, match="discount 1"):
-        P.check_solution(sol.converged, sol.diverged, "map 0")
+        V.check_solution(sol.converged, sol.diverged, "map 0")
     left, entered = W.path_counts(np.array([[0, 0], [1, 1], [2, 2], [2, 3]]), (6, 6))
     _, status = P.goal_log_likelihood_and_status(
         reward, valid, np.array([2, 3]), left, entered, connectivity=connectivity, discount=1.0
@@ -349,7 +350,7 @@ def test_divergence_flag_agrees_with_spectral_radius(connectivity):
         goal = tuple(int(x) for x in np.argwhere(valid)[n])
         cost = math.log(connectivity) + rng.uniform(-0.5, 0.15) + rng.uniform(-0.1, 0.1, size=(6, 6))
         rho = spectral_radius(cost, valid, goal, connectivity)
-        sol = P.goal_values(-cost, valid, np.array(goal), connectivity=connectivity, discount=1.0, max_iter=3000)
+        sol = V.goal_values(-cost, valid, np.array(goal), connectivity=connectivity, discount=1.0, max_iter=3000)
         if rho > 1.02:
             assert bool(sol.diverged) and not bool(sol.converged), rho
             seen.add("diverged")
@@ -364,16 +365,16 @@ def test_divergence_flag_agrees_with_spectral_radius(connectivity):
 @pytest.mark.parametrize("connectivity", [4, 8])
 def test_discount_one_with_costs_above_entropy_converges(connectivity):
     reward = -(math.log(connectivity) + 0.2) * np.ones((6, 6))
-    sol = P.goal_values(reward, np.ones((6, 6), bool), np.array([2, 3]), connectivity=connectivity, discount=1.0)
+    sol = V.goal_values(reward, np.ones((6, 6), bool), np.array([2, 3]), connectivity=connectivity, discount=1.0)
     assert bool(sol.converged) and not bool(sol.diverged)
-    assert P.check_solution(sol.converged, sol.diverged, "map 0") is True
+    assert V.check_solution(sol.converged, sol.diverged, "map 0") is True
     # a cap too small: not converged, not diverged, and check_solution raises nothing; fast sweeping
     # rounds the cap up to a whole cycle of four sweeps
     for solver, sweeps in (("jacobi", 2), ("fast-sweeping", 4)):
-        short = P.goal_values(reward, np.ones((6, 6), bool), np.array([2, 3]), connectivity=connectivity, max_iter=2,
+        short = V.goal_values(reward, np.ones((6, 6), bool), np.array([2, 3]), connectivity=connectivity, max_iter=2,
                               solver=solver)
         assert not bool(short.converged) and not bool(short.diverged) and int(short.sweeps) == sweeps
-        assert P.check_solution(short.converged, short.diverged, "map 0") is False
+        assert V.check_solution(short.converged, short.diverged, "map 0") is False
 
 
 # ----------------------------------------------------------------------------------------------
@@ -417,15 +418,15 @@ def test_inputs_are_checked():
     reward, valid = -np.ones((4, 5)), np.ones((4, 5), bool)
     valid[1, 1] = False
     with pytest.raises(InputError, match=r"goal \(4, 0\) is outside the 4x5 map"):
-        P.goal_values(reward, valid, np.array([4, 0]))
+        V.goal_values(reward, valid, np.array([4, 0]))
     with pytest.raises(InputError, match="not a valid cell"):
-        P.goal_values(reward, valid, np.array([1, 1]))
+        V.goal_values(reward, valid, np.array([1, 1]))
     with pytest.raises(InputError, match="valid must have the reward's shape"):
-        P.goal_values(reward, valid[:3], np.array([0, 0]))
+        V.goal_values(reward, valid[:3], np.array([0, 0]))
     with pytest.raises(InputError, match="discount"):
-        P.goal_values(reward, valid, np.array([0, 0]), discount=1.5)
+        V.goal_values(reward, valid, np.array([0, 0]), discount=1.5)
     with pytest.raises(InputError, match="connectivity"):
-        P.goal_values(reward, valid, np.array([0, 0]), connectivity=6)
+        V.goal_values(reward, valid, np.array([0, 0]), connectivity=6)
     with pytest.raises(InputError, match=r"start \(0, 9\)"):
         W.most_likely_path(reward, valid, np.array([0, 9]), np.array([0, 0]))
     with pytest.raises(InputError, match="path step 1"):
@@ -551,7 +552,7 @@ def test_fast_sweeping_gives_the_jacobi_likelihood_and_gradient(x64, connectivit
                 return P.goal_log_likelihood_and_status(r, jnp.asarray(valid), goal, left, entered, solver=solver,
                                                         **settings)
             (value, status), grad = jax.value_and_grad(ll, has_aux=True)(reward)
-            values = P.goal_values(reward, valid, goal, solver=solver, **{k: settings[k] for k in
+            values = V.goal_values(reward, valid, goal, solver=solver, **{k: settings[k] for k in
                                                                           ("connectivity", "discount", "tol", "max_iter")})
             assert bool(status.converged) and bool(values.converged)
             out[solver] = (float(value), np.asarray(grad), np.asarray(values.values), int(status.sweeps))
@@ -575,7 +576,7 @@ def test_fast_sweeping_crosses_a_long_corridor_in_few_sweeps():
         valid = np.zeros((3, length), bool)
         valid[1] = True
         for solver in ("jacobi", "fast-sweeping"):
-            sol = P.goal_values(reward, valid, np.array([1, 0]), discount=1.0, tol=1e-5, solver=solver)
+            sol = V.goal_values(reward, valid, np.array([1, 0]), discount=1.0, tol=1e-5, solver=solver)
             assert bool(sol.converged)
             sweeps[solver, length] = int(sol.sweeps)
     assert sweeps["jacobi", 160] >= 160 > 40 >= sweeps["fast-sweeping", 160] == sweeps["fast-sweeping", 40]
@@ -583,7 +584,7 @@ def test_fast_sweeping_crosses_a_long_corridor_in_few_sweeps():
 
 def test_solver_is_checked():
     with pytest.raises(InputError, match="solver must be one of"):
-        P.goal_values(-np.ones((3, 3)), np.ones((3, 3), bool), np.array([0, 0]), solver="newton")
+        V.goal_values(-np.ones((3, 3)), np.ones((3, 3), bool), np.array([0, 0]), solver="newton")
 
 
 def test_sweep_views_are_undone_and_keep_the_move_set():

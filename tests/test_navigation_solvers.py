@@ -14,6 +14,7 @@ import pytest
 from deepirl.errors import InputError
 from deepirl.navigation import paths as W
 from deepirl.navigation import planner as P
+from deepirl.navigation import values as V
 from deepirl.navigation.config import NavigationConfig, starts_from_wandering
 from deepirl.navigation.moves import moves
 
@@ -60,7 +61,7 @@ def test_wander_values_match_dense_reference(x64, connectivity, solver):
     shape = (7, 9)
     valid = _walled(rng, shape)
     reward = -rng.uniform(0.5, 3.0, shape)
-    sol = P.wander_values(reward, valid, connectivity=connectivity, discount=0.9, tol=1e-11, solver=solver)
+    sol = V.wander_values(reward, valid, connectivity=connectivity, discount=0.9, tol=1e-11, solver=solver)
     ref = ref_wander(reward, valid, connectivity, 0.9)
     assert bool(sol.converged)
     np.testing.assert_array_equal(np.isfinite(np.asarray(sol.values)), np.isfinite(ref))
@@ -91,10 +92,10 @@ def test_start_from_wandering_gives_the_cold_values_likelihood_and_gradient(x64,
         left, entered = W.path_counts(cells, shape, connectivity=connectivity)
         goal = jnp.asarray(cells[-1])
         settings = dict(connectivity=connectivity, discount=discount, tol=1e-10, max_iter=50_000, solver=solver)
-        start = P.wander_values(reward, valid_j, **settings).values
+        start = V.wander_values(reward, valid_j, **settings).values
         out = {}
         for name, begin in (("cold", None), ("wander", start)):
-            values = P.goal_values(reward, valid_j, goal, start=begin, **settings)
+            values = V.goal_values(reward, valid_j, goal, start=begin, **settings)
 
             def ll(r, begin=begin):
                 return P.goal_log_likelihood_and_status(r, valid_j, goal, left, entered, start=begin,
@@ -121,8 +122,8 @@ def test_start_from_wandering_saves_sweeps_beyond_the_horizon():
     valid[1] = True
     goal = np.array([1, 0])
     settings = dict(discount=0.99, tol=1e-5, max_iter=20_000, solver="fast-sweeping")
-    cold = P.goal_values(reward, valid, goal, **settings)
-    warm = P.goal_values(reward, valid, goal, start=P.wander_values(reward, valid, **settings).values, **settings)
+    cold = V.goal_values(reward, valid, goal, **settings)
+    warm = V.goal_values(reward, valid, goal, start=V.wander_values(reward, valid, **settings).values, **settings)
     assert bool(cold.converged) and bool(warm.converged)
     assert int(warm.sweeps) * 1.8 <= int(cold.sweeps)
     # both within the stopping rule's bound of the fixed point: (tol + 8 ulps) gamma / (1 - gamma)
@@ -134,11 +135,11 @@ def test_start_from_wandering_saves_sweeps_beyond_the_horizon():
 def test_wandering_needs_a_discount_below_one():
     reward, valid = -np.full((4, 4), 3.0), np.ones((4, 4), bool)
     with pytest.raises(InputError, match="discount below 1"):
-        P.wander_values(reward, valid, discount=1.0)
+        V.wander_values(reward, valid, discount=1.0)
     with pytest.raises(InputError, match="discount below 1"):
-        P.goal_values(reward, valid, np.array([0, 0]), discount=1.0, start=np.zeros((4, 4)))
+        V.goal_values(reward, valid, np.array([0, 0]), discount=1.0, start=np.zeros((4, 4)))
     with pytest.raises(InputError, match="start must have the reward's shape"):
-        P.goal_values(reward, valid, np.array([0, 0]), discount=0.9, start=np.zeros((3, 4)))
+        V.goal_values(reward, valid, np.array([0, 0]), discount=0.9, start=np.zeros((3, 4)))
 
 
 def test_solve_start_setting_and_its_auto_rule():

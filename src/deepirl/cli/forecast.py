@@ -54,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
     from ..navigation.maps import load_map
     from ..navigation.figures import path_figure
     from ..navigation.paths import most_likely_path
-    from ..navigation.planner import check_solution, expected_visitation
+    from ..navigation.planner import expected_visitation
+    from ..navigation.values import check_solution
     from .files import save_array
     from .own_data import base_arguments, is_navigation_model, load_navigation_model, model_cell
 

@@ -25,7 +25,8 @@ from .evaluate import evaluate_dataset, path_scores
 from .example import town_dataset
 from .network import load_cost_network, save_cost_network
 from .paths import modified_hausdorff, most_likely_path, sample_paths
-from .planner import expected_visitation, goal_values
+from .planner import expected_visitation
+from .values import goal_values
 from .config import NavigationConfig
 from .train import NavigationResult, fit_navigation
 

@@ -22,7 +22,8 @@ import numpy as np
 
 from ..errors import InputError
 from .moves import check_connectivity, moves
-from .planner import check_cell, goal_policy
+from .map_checks import check_cell
+from .planner import goal_policy
 
 __all__ = [
     "path_counts", "batch_counts", "follow_policy", "sample_from_policy", "most_likely_path", "sample_paths",
