@@ -8,12 +8,8 @@ import numpy as np
 import pytest
 
 from deepirl.errors import InputError
-from deepirl.navigation.data import (
-    Dataset,
-    DemoPath,
-    dataset_from_arrays,
-    fill_line,
-)
+from deepirl.navigation.data import Dataset, dataset_from_arrays
+from deepirl.navigation.demo_paths import DemoPath, fill_line
 from deepirl.navigation.datadir import load_dataset, write_dataset
 from deepirl.navigation.maps import load_map, map_transform, xy_to_cell
 from deepirl.navigation.moves import are_neighbours

@@ -22,7 +22,7 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["check_int", "check_real", "check_bool", "check_key", "set_frozen", "resolve_config", "positive_int_text", "yes_no_text", "listed",
-           "RECORDED_WHEN_SET", "config_record", "short_repr", "integer_indices", "INDEX_MAX"]
+           "RECORDED_WHEN_SET", "config_record", "plural", "short_repr", "integer_indices", "INDEX_MAX"]
 
 #: States, actions and cells are stored as int32: the largest index an input may hold.
 INDEX_MAX = int(np.iinfo(np.int32).max)
@@ -58,6 +58,11 @@ def listed(names: Any, limit: int = 5) -> str:
     if len(names) > limit:
         shown += f", ... ({len(names)} in all)"
     return shown or "none"
+
+
+def plural(n: int, word: str) -> str:
+    """``"1 map"``, ``"2 maps"``: a count and its noun, for messages."""
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
 def yes_no_text(text: str) -> bool:

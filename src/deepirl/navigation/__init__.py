@@ -18,7 +18,8 @@ The names a user needs are here::
     cost = result.network(data.maps["street"])              # [H, W], >= 0; the reward is -cost
 """
 
-from .data import Dataset, DemoPath, dataset_from_arrays
+from .data import Dataset, dataset_from_arrays
+from .demo_paths import DemoPath
 from .datadir import load_dataset, write_dataset
 from .maps import load_map
 from .evaluate import evaluate_dataset, path_scores

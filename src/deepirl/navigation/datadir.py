@@ -42,8 +42,9 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..validation import listed
-from .data import Dataset, DemoPath, check_cells, plural, zero_repairs
+from ..validation import listed, plural
+from .data import Dataset
+from .demo_paths import DemoPath, check_cells, zero_repairs
 from .maps import MAP_SUFFIXES, MapFile, read_map_file, world_matrix
 from .moves import check_connectivity
 from .transforms import TRANSFORM_SUFFIX, check_cell, world_to_pixel
