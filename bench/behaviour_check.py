@@ -35,8 +35,9 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-#: JSON fields whose values differ from run to run without any change of behaviour.
-VOLATILE_KEYS = {"seconds", "elapsed", "elapsed_seconds", "started", "finished", "created", "time", "timestamp",
+#: JSON fields whose values differ from run to run without any change of behaviour (and any whose
+#: name holds "seconds").
+VOLATILE_KEYS = {"elapsed", "elapsed_seconds", "started", "finished", "created", "time", "timestamp",
                  "wall_seconds", "cell_seconds", "hostname", "host", "python", "out", "data", "val", "model",
                  "path", "directory", "argv", "pid", "versions"}
 SECONDS = re.compile(r"\d+(\.\d+)?\s*(s|min|ms)\b|\d+:\d\d(:\d\d)?|\d+(\.\d+)?(s|it)/(it|s)")
@@ -44,9 +45,13 @@ SECONDS = re.compile(r"\d+(\.\d+)?\s*(s|min|ms)\b|\d+:\d\d(:\d\d)?|\d+(\.\d+)?(s
 METHODS = {"deepirl": "continuous", "maxent": "continuous", "gpirl": "continuous", "npbfirl": "discrete"}
 
 
+def _volatile(key: str) -> bool:
+    return key in VOLATILE_KEYS or "seconds" in key  # seconds, seconds_total, search_seconds, ...
+
+
 def _strip(value):
     if isinstance(value, dict):
-        return {k: _strip(v) for k, v in sorted(value.items()) if k not in VOLATILE_KEYS}
+        return {k: _strip(v) for k, v in sorted(value.items()) if not _volatile(k)}
     if isinstance(value, list):
         return [_strip(v) for v in value]
     return value

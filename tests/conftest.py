@@ -1,6 +1,11 @@
-"""Shared fixtures: float64 mode and seeded random MDPs with their dense NumPy oracles."""
+"""Shared fixtures: float64 mode and seeded random MDPs with their dense NumPy oracles; one
+compilation cache for the whole test run."""
 
 from __future__ import annotations
+
+import os
+import shutil
+import tempfile
 
 import jax
 import numpy as np
@@ -46,6 +51,28 @@ def random_cases(terminal: bool = False):
             rng = np.random.default_rng(1000 * shape_index + seed)
             p, discount, term = random_dense_mdp(rng, num_states, num_actions, terminal=terminal)
             yield rng, p, discount, term
+
+
+#: The environment variable naming the run's compilation cache (JAX reads it when imported).
+CACHE_VARIABLE = "JAX_COMPILATION_CACHE_DIR"
+
+
+def pytest_configure(config):
+    """One persistent compilation cache for the run, in a fresh temporary directory: the test workers
+    and the command-line tests' subprocesses inherit its name, so a program one process compiled is
+    loaded by the others instead of compiled again (compiling is most of a small fit's time). Fresh
+    each run, so every run's time is that of a clean machine."""
+    if CACHE_VARIABLE not in os.environ:  # the first process of the run: workers inherit the variable
+        os.environ[CACHE_VARIABLE] = tempfile.mkdtemp(prefix="deepirl-tests-jax-cache-")
+        config._deepirl_cache_owner = True
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+    jax.config.update("jax_compilation_cache_dir", os.environ[CACHE_VARIABLE])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
+
+
+def pytest_unconfigure(config):
+    if getattr(config, "_deepirl_cache_owner", False):
+        shutil.rmtree(os.environ.pop(CACHE_VARIABLE), ignore_errors=True)
 
 
 #: Mappings above which the compiled programs are dropped between modules (a quarter of the limit).

@@ -267,7 +267,7 @@ def test_grid_rows_in_numpy_match_grid_transitions(determinism):
         np.testing.assert_allclose(_move_probabilities(tabular, states, actions, targets), dense, atol=1e-6)
 
 
-class _OwnDynamicsGrid(deepirl.mdp.GridMDP):
+class _OwnDynamicsGrid(deepirl.grid.GridMDP):
     """A subclass that redefines ``transitions``: validate must call it, not a copy."""
 
     def transitions(self, states, actions):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import deepirl
-from deepirl.mdp import GRID_ACTIONS
+from deepirl.grid import GRID_ACTIONS
 
 from . import oracles
 from .conftest import random_dense_mdp
@@ -97,7 +97,7 @@ def test_transitions_of_pairs_are_the_rows_of_the_table(height, width):
 
 
 def test_vmap_over_grids_of_one_shape():
-    grids = jax.vmap(lambda d: deepirl.mdp.GridMDP(3, 3, determinism=d))(jnp.array([0.5, 0.7, 1.0]))
+    grids = jax.vmap(lambda d: deepirl.grid.GridMDP(3, 3, determinism=d))(jnp.array([0.5, 0.7, 1.0]))
     values = jax.vmap(lambda g: jnp.stack(g.backup(jnp.arange(9.0)), 1))(grids)
     assert values.shape == (3, 9, 5)
 

@@ -19,12 +19,12 @@ from deepirl.planning import VISITATION_TOL
 TIGHT = 1e-9  # below float32's resolution: the solve stops at the dtype's last bits
 
 
-def _policy(grid: deepirl.mdp.GridMDP) -> jax.Array:
+def _policy(grid: deepirl.grid.GridMDP) -> jax.Array:
     reward = jax.random.normal(jax.random.key(grid.height), (grid.num_states,))
     return deepirl.soft_value_iteration(grid, reward).policy
 
 
-def _start_terms(grid: deepirl.mdp.GridMDP, policy: jax.Array) -> dict[str, jax.Array]:
+def _start_terms(grid: deepirl.grid.GridMDP, policy: jax.Array) -> dict[str, jax.Array]:
     """A uniform start distribution, a point start, and the trainer's demonstration-derived term."""
     demos = deepirl.sample_demonstrations(grid, policy, 64, 8, key=jax.random.key(1))
     return {

@@ -2,7 +2,7 @@
 
 The names a user needs are exported here (the README lists them); everything else lives in its
 submodule — reward networks in :mod:`deepirl.rewards`, solver result types and the other planners in
-:mod:`deepirl.planning`, the MDP classes in :mod:`deepirl.mdp`, the baselines' configs and results in
+:mod:`deepirl.planning`, the MDP classes in :mod:`deepirl.mdp` and :mod:`deepirl.grid`, the baselines' configs and results in
 :mod:`deepirl.baselines`, the benchmark classes in :mod:`deepirl.benchmarks`, the method registry in
 :mod:`deepirl.methods` (docs/architecture.md). Conventions (axes, state indexing, action order,
 reward, discount, stopping rules) are fixed in docs/conventions.md.
@@ -21,7 +21,7 @@ from .errors import NotBetterThanConstantWarning as NotBetterThanConstantWarning
 from .maxent import maxent_gradient as maxent_gradient
 from .maxent import maxent_log_likelihood as maxent_log_likelihood
 from .mdp import TabularMDP as TabularMDP
-from .mdp import grid_mdp as grid_mdp
+from .grid import grid_mdp as grid_mdp
 from .metrics import expected_value_difference as expected_value_difference
 from .planning import soft_value_iteration as soft_value_iteration
 from .planning import state_visitation as state_visitation

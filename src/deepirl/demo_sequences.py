@@ -16,7 +16,7 @@ import jax
 import numpy as np
 
 from .errors import InputError
-from .mdp import GridMDP
+from .grid import GridMDP
 from .validation import integer_indices, short_repr
 
 if TYPE_CHECKING:  # the class is passed in (cls): demos imports this module, not the other way round

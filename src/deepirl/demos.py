@@ -30,7 +30,8 @@ import numpy as np
 
 from . import demo_sequences
 from .errors import InputError
-from .mdp import GRID_ACTIONS, MDP, GridMDP, TabularMDP, is_concrete
+from .mdp import MDP, TabularMDP, is_concrete
+from .grid import GRID_ACTIONS, GridMDP
 from .validation import INDEX_MAX, integer_indices, short_repr
 
 __all__ = ["Demonstrations"]
@@ -176,7 +177,7 @@ class Demonstrations(eqx.Module):
 
         ``states[t]`` is a state index and ``actions[t]`` the action taken there (integers, or
         integer-valued numbers such as ``2.0``; ``1.5``, NaN, negative values and bools are errors
-        naming the trajectory and step). With ``grid`` (a :class:`~deepirl.mdp.GridMDP`) a trajectory's
+        naming the trajectory and step). With ``grid`` (a :class:`~deepirl.grid.GridMDP`) a trajectory's
         states may instead be ``(row, col)`` cells, converted to ``s = row * width + col`` after
         checking ``0 <= row < height`` and ``0 <= col < width``: a column past the edge is an error,
         never a wrap into the next row. Without ``grid``, cells are an error that says to pass it.
@@ -191,7 +192,7 @@ class Demonstrations(eqx.Module):
     def from_paths(cls, grid: GridMDP, paths: Sequence[Any]) -> "Demonstrations":
         """From paths on ``grid``: each a sequence of ``(row, col)`` cells visited in order.
 
-        The action of step ``t`` is the grid action (:data:`~deepirl.mdp.GRID_ACTIONS`) whose intended
+        The action of step ``t`` is the grid action (:data:`~deepirl.grid.GRID_ACTIONS`) whose intended
         move goes from cell ``t`` to cell ``t + 1``: *stay* if they are equal, else *down*, *right*,
         *up* or *left*; cells that are not 4-connected neighbours are an error naming the path and
         step. The last cell of a path has no action and is not a pair: a path of ``L`` cells gives a

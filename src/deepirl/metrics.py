@@ -21,7 +21,8 @@ import numpy as np
 
 from .demos import Demonstrations
 from .errors import InputError
-from .mdp import MDP, GridMDP
+from .mdp import MDP
+from .grid import GridMDP
 from .planning import policy_evaluation, soft_value_iteration, value_iteration
 
 __all__ = [

@@ -12,7 +12,8 @@ import numpy as np
 
 from .demos import Demonstrations
 from .errors import InputError
-from .mdp import MDP, GridMDP, is_concrete, float_dtype
+from .mdp import MDP, is_concrete, float_dtype
+from .grid import GridMDP
 
 __all__ = ["Problem"]
 
@@ -21,7 +22,7 @@ class Problem(eqx.Module):
     """What every IRL method learns from: an MDP, per-state features and demonstrations.
 
     ``features`` is ``[S, D]`` (one row per state, in state order) or a map ``[H, W, D]``. On a
-    :class:`~deepirl.mdp.GridMDP` a map must have the grid's shape exactly, ``(height, width, D)``: a
+    :class:`~deepirl.grid.GridMDP` a map must have the grid's shape exactly, ``(height, width, D)``: a
     transposed ``[W, H, D]`` array is refused even though it has as many cells. On other MDPs a map
     is read row-major (``H * W = S``). Integer and boolean features are converted to the float dtype
     (:func:`deepirl.mdp.float_dtype`); non-finite features are refused, naming the first bad entry.

@@ -21,7 +21,8 @@ import numpy as np
 from .validation import check_key
 from .demos import Demonstrations
 from .errors import InputError
-from .mdp import MDP, GridMDP
+from .mdp import MDP
+from .grid import GridMDP
 from .planning import soft_value_iteration, value_iteration
 from .planning.common import check_policy
 

@@ -14,7 +14,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InputError
-from ..mdp import MDP, GridMDP, is_concrete
+from ..mdp import MDP, is_concrete
+from ..grid import GridMDP
 from ..planning.common import working_dtype
 
 __all__ = ["as_state_features", "design_matrix"]

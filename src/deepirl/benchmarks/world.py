@@ -16,14 +16,14 @@ import equinox as eqx
 import jax
 
 from ..errors import InputError
-from ..mdp import GridMDP, grid_mdp
+from ..grid import GridMDP, grid_mdp
 from ..validation import check_key
 
 __all__ = ["GridWorld", "as_key"]
 
 
 class GridWorld(eqx.Module):
-    """A benchmark instance: ``mdp`` (a :class:`~deepirl.mdp.GridMDP`), ``reward_map [H, W]`` and features.
+    """A benchmark instance: ``mdp`` (a :class:`~deepirl.grid.GridMDP`), ``reward_map [H, W]`` and features.
 
     Subclasses name their feature kinds in ``feature_kinds`` and implement :meth:`_features`.
     """
