@@ -10,9 +10,9 @@ Importing this package needs neither Gymnasium nor seals (``pip install 'deepirl
 functions that use Gymnasium import it when called, and imitation is never imported.
 """
 
-from .gymnasium import ImportedMDP as ImportedMDP
+from .imported import ImportedMDP as ImportedMDP
 from .gymnasium import mdp_from_gymnasium as mdp_from_gymnasium
-from .gymnasium import mdp_from_seals as mdp_from_seals
+from .seals import mdp_from_seals as mdp_from_seals
 from .imitation import demonstrations_from_trajectories as demonstrations_from_trajectories
 from .imitation import final_states as final_states
 from .imitation import rollout_demonstrations as rollout_demonstrations

@@ -1,18 +1,6 @@
-"""MDPs from Gymnasium toy-text environments and seals tabular models, as :class:`ImportedMDP`.
-
-Both sources describe a finite MDP exactly — Gymnasium's toy-text environments (FrozenLake,
-CliffWalking, Taxi) as a transition table ``env.unwrapped.P``, seals' ``TabularModelPOMDP`` /
-``TabularModelMDP`` as dense matrices — so an import is a change of conventions, not an
-approximation. The conventions that differ (docs/interop.md):
-
-* **terminal states.** Gymnasium flags *transitions* ``terminated``; deepirl marks *states* terminal
-  (absorbing, value 0, their reward never collected). A state is terminal when entering it ends the
-  episode; its row in the table is replaced by self-loops, since no action is ever taken there.
-  seals models have no terminal states: their episodes end after ``horizon`` steps.
-* **rewards.** The sources reward a transition ``R(s, a, s')``; deepirl collects a state reward
-  ``r(s)`` in ``s`` before acting. The two agree only when ``R(s, a, s')`` depends on ``s`` alone, so
-  :attr:`ImportedMDP.reward` is set then and ``None`` otherwise; :attr:`ImportedMDP.transition_reward`
-  always keeps the source's reward.
+"""MDPs from Gymnasium toy-text environments (FrozenLake, CliffWalking, Taxi): the transition table
+``env.unwrapped.P`` read exactly, its terminal transitions turned into terminal states (the
+conventions: :mod:`deepirl.interop.imported`, docs/interop.md).
 
 Gymnasium is imported inside the functions that need it, never by ``import deepirl``.
 """
@@ -27,141 +15,23 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ..mdp import ROW_SUM_TOL, TabularMDP
+from .imported import (
+    ImportedMDP,
+    build_mdp,
+    check_rows_sum_to_one,
+    checked_horizon,
+    checked_start,
+    discrete_size,
+    env_name,
+    import_gymnasium,
+    state_reward,
+)
 
-__all__ = ["ImportedMDP", "mdp_from_gymnasium", "mdp_from_seals"]
+__all__ = ["mdp_from_gymnasium"]
 
 #: Attributes a toy-text environment keeps its start distribution in (Gymnasium 0.26 to 1.x; gym's
 #: older ``DiscreteEnv`` called it ``isd``).
 START_ATTRIBUTES = ("initial_state_distrib", "isd")
-
-#: Two rewards of one state closer than this (relative to their size) count as equal.
-REWARD_TOL = 1e-9
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class ImportedMDP:
-    """An MDP imported from another library, with what deepirl's :class:`TabularMDP` cannot hold.
-
-    Attributes:
-        mdp: the dynamics, start distribution, terminal states and discount.
-        features: ``[S, D]`` float64 state features: one-hot, or a seals POMDP's observation matrix.
-        reward: ``[S]`` state reward ``r(s)`` in deepirl's convention (collected in ``s`` before
-            acting; 0 at terminal states), for evaluating a learned reward; ``None`` when the
-            source's reward is not a function of the state it is collected in.
-        transition_reward: ``[S, A, S]`` expected reward of each transition ``s -a-> s'`` as the
-            source defines it (0 where the transition is impossible and out of terminal states).
-        horizon: the episode length limit, or ``None`` for none known.
-        name: the source's id (``env.spec.id``) or class name, for messages and reports.
-    """
-
-    mdp: TabularMDP
-    features: np.ndarray
-    reward: np.ndarray | None
-    transition_reward: np.ndarray
-    horizon: int | None
-    name: str
-
-
-# --- shared helpers -------------------------------------------------------------------------------
-
-
-def import_gymnasium(caller: str) -> Any:
-    """The ``gymnasium`` module, or an :class:`InputError` saying how to install it."""
-    try:
-        import gymnasium
-    except ImportError:
-        raise InputError(f"{caller} needs Gymnasium: pip install 'deepirl[gym]'") from None
-    return gymnasium
-
-
-def discrete_size(gymnasium: Any, space: Any, what: str, name: str) -> int:
-    """The number of elements of a ``Discrete`` space starting at 0; anything else is an error.
-
-    Observations and actions become state and action indices as they are, so a space must be
-    ``Discrete(n)`` with ``start=0``.
-    """
-    if not isinstance(space, gymnasium.spaces.Discrete):
-        raise InputError(
-            f"{name}: the {what} space is {space!r} of type {type(space).__name__}, not Discrete: deepirl "
-            f"needs a tabular environment, whose {what}s are indices 0..n-1"
-        )
-    if int(space.start) != 0:
-        raise InputError(
-            f"{name}: the {what} space {space!r} starts at {int(space.start)}; deepirl needs {what}s "
-            "numbered from 0"
-        )
-    return int(space.n)
-
-
-def env_name(env: Any) -> str:
-    """``env.spec.id`` when the environment was made from the registry, else its class name."""
-    spec = getattr(env, "spec", None)
-    if getattr(spec, "id", None):
-        return str(spec.id)
-    return type(getattr(env, "unwrapped", env)).__name__
-
-
-def _checked_horizon(horizon: Any, name: str) -> int | None:
-    if horizon is None:
-        return None
-    if isinstance(horizon, (bool, np.bool_)) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
-        raise InputError(f"{name}: horizon must be a positive number of steps or None, got {horizon!r}")
-    return int(horizon)
-
-
-def _state_reward(transitions: np.ndarray, transition_reward: np.ndarray, terminal: np.ndarray) -> np.ndarray | None:
-    """``r(s)`` when every possible transition out of each non-terminal ``s`` pays the same reward.
-
-    deepirl collects ``r(s)`` in ``s`` before acting, so ``R(s, a, s') = r(s)`` for all possible
-    ``(a, s')`` is the one case where the returns agree step by step. A reward for *entering*
-    ``s'`` (FrozenLake's goal) has no such form: ``E[R | s, a]`` depends on the action, and shifting
-    it onto ``s'`` would put it on terminal states, whose reward deepirl never collects.
-    """
-    possible = transitions > 0
-    reward = np.zeros(transitions.shape[0])
-    for s in np.flatnonzero(~terminal):
-        values = transition_reward[s][possible[s]]
-        if np.any(np.abs(values - values[0]) > REWARD_TOL * max(1.0, abs(values[0]))):
-            return None
-        reward[s] = values[0]
-    return reward
-
-
-def _build_mdp(
-    transitions: np.ndarray, *, discount: float, start: np.ndarray, terminal: np.ndarray, name: str, why_none: str
-) -> TabularMDP:
-    """The :class:`TabularMDP`, with the discount-1 refusal phrased for an imported environment."""
-    if float(discount) == 1.0 and not terminal.any():
-        raise InputError(
-            f"{name}: a discount of 1 needs terminal states, and this MDP has none ({why_none}); deepirl's "
-            "infinite-horizon solvers need a discount below 1 (e.g. discount=0.99); a finite horizon takes its own "
-            "discount, which may be 1 (TrainConfig(horizon=..., horizon_discount=1.0))"
-        )
-    return TabularMDP.from_dense(transitions, discount=discount, start=start, terminal=terminal)
-
-
-def _checked_start(start: Any, num_states: int, name: str, attribute: str) -> np.ndarray:
-    try:
-        start = np.asarray(start, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}: {attribute} is not an array of probabilities, got {type(start).__name__}") from None
-    if start.shape != (num_states,):
-        raise InputError(f"{name}: {attribute} has shape {start.shape}, expected ({num_states},), one probability per state")
-    if not np.all(np.isfinite(start)) or np.any(start < 0) or abs(start.sum() - 1.0) > ROW_SUM_TOL:
-        raise InputError(f"{name}: {attribute} is not a probability distribution (non-negative, summing to 1): {start}")
-    return start
-
-
-def _check_rows_sum_to_one(row_sums: np.ndarray, name: str, table: str) -> None:
-    bad = np.abs(row_sums - 1.0) > ROW_SUM_TOL
-    if bad.any():
-        s, a = (int(j) for j in np.argwhere(bad)[0])
-        more = f" ({int(bad.sum())} state-action pairs in all)" if bad.sum() > 1 else ""
-        raise InputError(
-            f"{name}: the transition probabilities of (s={s}, a={a}) in {table} sum to {row_sums[s, a]:.9g}, "
-            f"not 1{more}"
-        )
 
 
 # --- Gymnasium toy-text tables --------------------------------------------------------------------
@@ -272,7 +142,7 @@ def _start_distribution(env: Any, num_states: int, name: str) -> np.ndarray:
     for attribute in START_ATTRIBUTES:
         start = getattr(env, attribute, None)
         if start is not None:
-            return _checked_start(start, num_states, name, attribute)
+            return checked_start(start, num_states, name, attribute)
     raise InputError(
         f"{name}: found no start distribution (looked for {' and '.join(START_ATTRIBUTES)} on env.unwrapped); "
         "deepirl needs the distribution over the states episodes begin in"
@@ -329,7 +199,7 @@ def mdp_from_gymnasium(env: Any, *, discount: float = 0.99, horizon: int | None 
     index = (entries.state, entries.action, entries.next_state)
     transitions = np.zeros((num_states, num_actions, num_states))
     np.add.at(transitions, index, entries.prob)
-    _check_rows_sum_to_one(transitions.sum(axis=2), name, "the table P")
+    check_rows_sum_to_one(transitions.sum(axis=2), name, "the table P")
     reward_mass = np.zeros_like(transitions)
     np.add.at(reward_mass, index, entries.prob * entries.reward)
     transition_reward = np.divide(reward_mass, transitions, out=np.zeros_like(transitions), where=transitions > 0)
@@ -339,98 +209,15 @@ def mdp_from_gymnasium(env: Any, *, discount: float = 0.99, horizon: int | None 
     transitions[terminal, :, np.flatnonzero(terminal)] = 1.0  # per terminal state t: P[t, :, t] = 1
     transition_reward[terminal] = 0.0
 
-    mdp = _build_mdp(
+    mdp = build_mdp(
         transitions, discount=discount, start=start, terminal=terminal, name=name, why_none="no transition ends an episode"
     )
     spec_horizon = getattr(getattr(env, "spec", None), "max_episode_steps", None)
     return ImportedMDP(
         mdp=mdp,
         features=np.eye(num_states),
-        reward=_state_reward(transitions, transition_reward, terminal),
+        reward=state_reward(transitions, transition_reward, terminal),
         transition_reward=transition_reward,
-        horizon=_checked_horizon(horizon if horizon is not None else spec_horizon, name),
+        horizon=checked_horizon(horizon if horizon is not None else spec_horizon, name),
         name=name,
-    )
-
-
-# --- seals tabular models -------------------------------------------------------------------------
-
-
-def _seals_model(env: Any) -> Any:
-    """The seals model behind ``env`` (itself or ``env.unwrapped``), or an error saying what was expected."""
-    for candidate in (env, getattr(env, "unwrapped", None)):
-        if candidate is not None and getattr(candidate, "transition_matrix", None) is not None:
-            return candidate
-    hint = "; for a toy-text environment with a transition table P use mdp_from_gymnasium" if hasattr(
-        getattr(env, "unwrapped", env), "P"
-    ) else ""
-    raise InputError(
-        "mdp_from_seals expects a seals TabularModelPOMDP or TabularModelMDP (with transition_matrix [S, A, S], "
-        f"reward_matrix and initial_state_dist) or a Gymnasium wrapper around one; got {type(env).__name__}, "
-        f"which has no transition_matrix{hint}"
-    )
-
-
-def _seals_transition_reward(reward_matrix: Any, shape: tuple[int, int, int], name: str) -> np.ndarray:
-    """seals' reward of shape ``[S]``, ``[S, A]`` or ``[S, A, S]`` broadcast to ``[S, A, S]``."""
-    reward = np.asarray(reward_matrix, dtype=np.float64)
-    if reward.ndim not in (1, 2, 3) or reward.shape != shape[: reward.ndim]:
-        raise InputError(f"{name}: reward_matrix has shape {reward.shape}, expected {shape[:1]}, {shape[:2]} or {shape}")
-    if not np.all(np.isfinite(reward)):
-        raise InputError(f"{name}: reward_matrix holds a non-finite value")
-    return np.broadcast_to(reward.reshape(reward.shape + (1,) * (3 - reward.ndim)), shape).copy()
-
-
-def mdp_from_seals(env: Any, *, discount: float = 0.99) -> ImportedMDP:
-    """The MDP of a seals ``TabularModelPOMDP`` or ``TabularModelMDP`` (or a wrapper around one).
-
-    seals keeps the model as matrices: ``transition_matrix [S, A, S]``, ``reward_matrix`` of shape
-    ``[S]``, ``[S, A]`` or ``[S, A, S]`` (a reward ``R(s, a, s')`` for the transition out of ``s``),
-    ``initial_state_dist [S]`` and ``horizon``; a POMDP also has ``observation_matrix [S, D]``, the
-    observation of each state, which becomes :attr:`ImportedMDP.features` (one-hot for an MDP).
-
-    :attr:`ImportedMDP.reward` is ``reward_matrix`` when it is 1-D — seals then collects ``R(s)`` on
-    leaving ``s``, exactly deepirl's ``r(s)`` — and when it is ``[S, A]`` or ``[S, A, S]`` but does
-    not vary with ``a`` or ``s'``; otherwise ``None``. :attr:`ImportedMDP.transition_reward` is the
-    reward broadcast to ``[S, A, S]``.
-
-    seals models have **no terminal states**: an episode ends after ``horizon`` steps (reported by
-    the environment as ``terminated``, though nothing is absorbing). deepirl's :class:`TabularMDP`
-    is infinite-horizon and accepts a discount of 1 only with terminal states, so ``discount=1.0``
-    is refused with a message that says so. The finite-horizon objective takes its own discount
-    (``TrainConfig(horizon=H, horizon_discount=1.0)``, :func:`deepirl.mce.mce_log_likelihood`'s
-    ``discount``), so imitation's default of 1 is used there, with :attr:`ImportedMDP.horizon`.
-    """
-    base = _seals_model(env)
-    name = env_name(env)
-    transitions = np.asarray(base.transition_matrix, dtype=np.float64)
-    if transitions.ndim != 3 or transitions.shape[0] != transitions.shape[2]:
-        raise InputError(f"{name}: transition_matrix has shape {transitions.shape}, expected [S, A, S]")
-    if not np.all(np.isfinite(transitions)) or np.any(transitions < 0):
-        s, a, s2 = (int(j) for j in np.argwhere(~np.isfinite(transitions) | (transitions < 0))[0])
-        raise InputError(f"{name}: transition_matrix[{s}, {a}, {s2}] is {transitions[s, a, s2]}: must be finite and >= 0")
-    _check_rows_sum_to_one(transitions.sum(axis=2), name, "transition_matrix")
-    num_states = transitions.shape[0]
-    transition_reward = _seals_transition_reward(base.reward_matrix, transitions.shape, name)
-    start = getattr(base, "initial_state_dist", None)
-    if start is None:
-        raise InputError(f"{name}: the model has no initial_state_dist; deepirl needs the start distribution")
-    start = _checked_start(start, num_states, name, "initial_state_dist")
-    terminal = np.zeros(num_states, bool)
-
-    observations = getattr(base, "observation_matrix", None)
-    if observations is None:
-        features = np.eye(num_states)
-    else:
-        features = np.asarray(observations, dtype=np.float64)
-        if features.ndim != 2 or features.shape[0] != num_states:
-            raise InputError(f"{name}: observation_matrix has shape {features.shape}, expected [S={num_states}, D]")
-
-    horizon = _checked_horizon(getattr(base, "horizon", None), name)
-    why_none = f"its episodes end after horizon={horizon} steps" if horizon is not None else "nor a horizon"
-    mdp = _build_mdp(transitions, discount=discount, start=start, terminal=terminal, name=name, why_none=why_none)
-    reward_matrix = np.asarray(base.reward_matrix, dtype=np.float64)
-    reward = reward_matrix.copy() if reward_matrix.ndim == 1 else _state_reward(transitions, transition_reward, terminal)
-    return ImportedMDP(
-        mdp=mdp, features=features, reward=reward, transition_reward=transition_reward, horizon=horizon, name=name
     )

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..demos import Demonstrations
 from ..errors import InputError
-from .gymnasium import discrete_size, env_name, import_gymnasium
+from .imported import discrete_size, env_name, import_gymnasium
 
 __all__ = ["demonstrations_from_trajectories", "final_states", "rollout_demonstrations"]
 
