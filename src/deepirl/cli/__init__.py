@@ -7,8 +7,8 @@ build a world, sample demonstrations, fit, score on the training and transfer wo
 (``deepirl evaluate``: a saved model scored on a benchmark world), :mod:`.reproduce`
 (``deepirl reproduce``: the paper's experiments, :mod:`deepirl.reproduce`), :mod:`.town` (``deepirl
 town``: the example dataset of own maps and paths) and :mod:`.forecast` (``deepirl forecast``: a
-cost model's forecast from a start to a goal); :mod:`.own_data` holds the ``--data``/``--map`` modes
-of train, evaluate and predict. What several commands
+cost model's forecast from a start to a goal); :mod:`.own_data` holds ``train --data`` and
+:mod:`.cost_model` the ``--data``/``--map`` modes of evaluate and predict. What several commands
 share: :mod:`.arguments` (the parser, the world options, ``--out`` and ``--cpu-threads``),
 :mod:`.files` (reading and writing user files), :mod:`.run_directory` (a train run's ``run.json``
 and ``--overwrite``, and the record comparison ``deepirl world`` uses too) and :mod:`.reporting`

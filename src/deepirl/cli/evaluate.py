@@ -69,7 +69,7 @@ def _evaluation_kind(args: argparse.Namespace, metadata: dict[str, Any], world: 
 def run(args: argparse.Namespace) -> int:
     from ..metrics import score_reward
     from ..saved import load_model, predict, read_model_info
-    from .own_data import evaluate_data, is_navigation_model
+    from .cost_model import evaluate_data, is_navigation_model
 
     if args.data is not None:
         return evaluate_data(args)

@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     from ..navigation.planner import expected_visitation
     from ..navigation.values import check_solution
     from .files import save_array
-    from .own_data import base_arguments, is_navigation_model, load_navigation_model, model_cell
+    from .cost_model import base_arguments, is_navigation_model, load_navigation_model, model_cell
 
     if not is_navigation_model(args.model):
         raise InputError(f"{args.model} is not a cost model of deepirl train --data")

@@ -53,7 +53,7 @@ def add_parser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..saved import load_model, predict
-    from .own_data import is_navigation_model, predict_map
+    from .cost_model import is_navigation_model, predict_map
 
     if args.map is not None:
         return predict_map(args)
