@@ -22,7 +22,8 @@ import deepirl.saved
 from deepirl.cli import main
 from deepirl.cli.files import load_array
 from deepirl.cli.reporting import reported_warnings
-from deepirl.cli.train import _config_lines, _over_demos, convergence_warning
+from deepirl.cli.train import _config_lines, convergence_warning
+from deepirl.cli.train_defaults import _over_demos
 from deepirl.errors import DeepIRLWarning, InputError
 from deepirl.methods import FitSummary
 from deepirl.rewards import LinearReward

@@ -22,10 +22,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +37,7 @@ from .arguments import (
     select_grid,
 )
 from .own_data import add_data_arguments, train_on_data
+from .train_defaults import defaults_text, show_value
 from .files import read_json, save_world_arrays, write_record
 from .reporting import reported_warnings
 from .run_directory import RUN_DIRECTORIES, RUN_FILES, prepare_run_directory, resume_note, write_manifest
@@ -55,87 +54,6 @@ def method_options() -> dict[str, tuple[Option, tuple[str, ...]]]:
             first, takers = options.get(option.dest, (option, ()))
             options[option.dest] = (first, (*takers, method))
     return options
-
-
-# --- the defaults --help shows: read from the configs the methods use, never written out here -------
-
-#: Demonstration counts probed exactly; between them a change is located by bisection. A default
-#: that changed and changed back between two probes would be missed (none does: docs/deepirl.md).
-_PROBES = (1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024)
-
-
-@functools.lru_cache(maxsize=None)
-def _method_defaults(method: str, kind: str, demos: int) -> dict[str, Any] | None:
-    """:func:`deepirl.methods.default_configs`, or None where the method refuses the feature kind."""
-    from ..methods import default_configs
-
-    try:
-        return default_configs(method, kind, demos)
-    except InputError:
-        return None
-
-
-def _feature_kinds() -> tuple[str, ...]:
-    """Every feature kind of the benchmark world classes, in the order they name them."""
-    from ..benchmarks.world import GridWorld
-
-    kinds: dict[str, None] = {}
-    classes = list(GridWorld.__subclasses__())
-    while classes:
-        cls = classes.pop(0)
-        kinds.update(dict.fromkeys(cls.feature_kinds))
-        classes.extend(cls.__subclasses__())
-    return tuple(kinds)
-
-
-def _show(value: Any) -> str:
-    """A config value as the command line spells it: ``64 64``, ``0.003``, ``None``."""
-    if isinstance(value, (tuple, list)):
-        return " ".join(_show(v) for v in value)
-    if isinstance(value, float):
-        return f"{value:g}"
-    return str(value)
-
-
-def _first_change(value: Callable[[int], Any], low: int, high: int, values: dict[int, Any]) -> int:
-    """The first N in (low, high] where ``value(N)`` differs from ``value(low)``; ``values`` caches."""
-    while high - low > 1:
-        middle = (low + high) // 2
-        if middle not in values:
-            values[middle] = value(middle)
-        low, high = (middle, high) if values[middle] == values[low] else (low, middle)
-    return high
-
-
-def _over_demos(value: Callable[[int], Any]) -> str:
-    """``0.003 (0.002 from N = 128)``: a default as a function of the number of demonstrations N."""
-    values = {n: value(n) for n in _PROBES}
-    changes = []
-    for low, high in zip(_PROBES, _PROBES[1:]):
-        while values[low] != values[high]:
-            low = _first_change(value, low, high, values)
-            changes.append(f"{_show(values[low])} from N = {low}")
-    first = _show(values[_PROBES[0]])
-    return f"{first} ({', '.join(changes)})" if changes else first
-
-
-def defaults_text(method: str, field: Callable[[dict[str, Any]], Any]) -> str:
-    """A method's default for one option per feature kind: ``3000 for continuous, 2000 for discrete,
-    1000 otherwise``, computed from the configs it trains with (``field`` picks the value)."""
-    def text(kind: str) -> str | None:
-        if _method_defaults(method, kind, 1) is None:
-            return None
-        return _over_demos(lambda n: field(_method_defaults(method, kind, n)))
-
-    otherwise = text("")  # a kind no method special-cases: the config classes' defaults
-    groups: dict[str, list[str]] = {}
-    for kind in _feature_kinds():
-        described = text(kind)
-        if described is not None and described != otherwise:
-            groups.setdefault(described, []).append(kind)
-    if not groups:
-        return f"{otherwise}"
-    return ", ".join([f"{value} for {' and '.join(kinds)}" for value, kinds in groups.items()] + [f"{otherwise} otherwise"])
 
 
 def _iterations_help() -> str:
@@ -285,7 +203,7 @@ def _run_config(args: argparse.Namespace, world_config: Any, configs: dict[str, 
 def _config_lines(run: dict[str, Any]) -> list[str]:
     """The effective configuration in a few compact lines, every field of every config."""
     def show(value: Any) -> str:  # one token per field: hidden=64,64
-        return ",".join(_show(v) for v in value) if isinstance(value, (tuple, list)) else _show(value)
+        return ",".join(show_value(v) for v in value) if isinstance(value, (tuple, list)) else show_value(value)
 
     def fields(record: dict[str, Any]) -> str:
         return " ".join(f"{name}={show(value)}" for name, value in record.items())
@@ -394,7 +312,7 @@ def run(args: argparse.Namespace) -> int:
             selection_progress=lambda line: print(f"deepirl train: select: {line}", file=sys.stderr, flush=True),
         )
     if result.selection is not None:
-        chosen = ", ".join(f"{k}={_show(v)}" for k, v in result.selection.best.items())
+        chosen = ", ".join(f"{k}={show_value(v)}" for k, v in result.selection.best.items())
         print(f"deepirl train: selected {chosen} by {args.folds}-fold held-out log-likelihood", file=sys.stderr)
     convergence = convergence_warning(args.algo, result.model, result.fit_summary)
     evd_transfer_all = [score["evd"] for score in result.transfer_scores]
