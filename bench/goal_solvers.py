@@ -58,7 +58,8 @@ def measure(side: int, cost_name: str, repeats: int) -> list[dict]:
     import numpy as np
 
     from deepirl.navigation import values
-    from deepirl.navigation.town import TownConfig, make_town, true_cost
+    from deepirl.navigation.town import TownConfig, make_town
+    from deepirl.navigation.terrain import true_cost
 
     town = make_town(TownConfig(height=side, width=side), seed=0)
     cost = true_cost(town.features) if cost_name == "true" else np.full((side, side), float(cost_name))

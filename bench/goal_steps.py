@@ -47,7 +47,7 @@ class TrueCost(eqx.Module):
     table: jax.Array
 
     def __call__(self, features, valid=None):
-        from deepirl.navigation.town import BUILDING, SLOPE_CHANNEL, SLOPE_COST, TERRAINS
+        from deepirl.navigation.terrain import BUILDING, SLOPE_CHANNEL, SLOPE_COST, TERRAINS
 
         features = jnp.asarray(features)
         slope = features[..., SLOPE_CHANNEL] * (1.0 - features[..., BUILDING])
@@ -55,7 +55,7 @@ class TrueCost(eqx.Module):
 
 
 def true_cost_model() -> TrueCost:
-    from deepirl.navigation.town import TERRAINS, TRUE_COST
+    from deepirl.navigation.terrain import TERRAINS, TRUE_COST
 
     return TrueCost(jnp.asarray([TRUE_COST[name] for name in TERRAINS], jnp.float32))
 

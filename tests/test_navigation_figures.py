@@ -20,7 +20,7 @@ from deepirl.navigation.figures import (  # noqa: E402
     path_figure,
     terrain_image,
 )
-from deepirl.navigation.town import TERRAIN_COLOURS, TOWN_CHANNELS  # noqa: E402
+from deepirl.navigation.terrain import TERRAIN_COLOURS, TOWN_CHANNELS  # noqa: E402
 
 H, W = 12, 15
 

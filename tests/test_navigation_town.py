@@ -8,26 +8,11 @@ import numpy as np
 import pytest
 
 from deepirl.errors import InputError
-from deepirl.navigation import town as tw
-from deepirl.navigation.town import (
-    BUILDING,
-    GRASS,
-    PAVEMENT,
-    ROAD,
-    ROUGH,
-    SLOPE_CHANNEL,
-    TERRAIN_COLOURS,
-    TERRAINS,
-    TOWN_CHANNELS,
-    TRUE_COST,
-    Town,
-    TownConfig,
-    make_town,
-    sample_endpoints,
-    terrain_fractions,
-    town_channels_text,
-    true_cost,
+from deepirl.navigation.terrain import (
+    BUILDING, GRASS, PAVEMENT, ROAD, ROUGH, SLOPE_CHANNEL, SLOPE_COST, TERRAIN_COLOURS, TERRAINS, TOWN_CHANNELS, TRUE_COST,
+    town_channels_text, true_cost,
 )
+from deepirl.navigation.town import Town, TownConfig, make_town, sample_endpoints, terrain_fractions
 
 SEEDS = range(6)
 SMALL = TownConfig(height=40, width=52)
@@ -94,7 +79,7 @@ def test_cost_is_positive_and_equals_true_cost_of_features():
         # per cell: the terrain's base cost plus the slope off buildings
         slope = t.features[..., SLOPE_CHANNEL].astype(np.float64)
         base = np.array([TRUE_COST[name] for name in TERRAINS])[t.terrain]
-        expected = base + tw.SLOPE_COST * slope * (t.terrain != BUILDING)
+        expected = base + SLOPE_COST * slope * (t.terrain != BUILDING)
         np.testing.assert_allclose(t.cost, expected, rtol=0, atol=1e-12)
 
 

@@ -17,7 +17,8 @@ from scipy.stats import spearmanr
 from deepirl.errors import InputError
 from deepirl.navigation.data import dataset_from_arrays
 from deepirl.navigation.example import town_dataset
-from deepirl.navigation.town import BUILDING, SLOPE_CHANNEL, SLOPE_COST, TERRAINS, TRUE_COST, TownConfig
+from deepirl.navigation.town import TownConfig
+from deepirl.navigation.terrain import BUILDING, SLOPE_CHANNEL, SLOPE_COST, TERRAINS, TRUE_COST
 from deepirl.navigation.batches import prepare_maps
 from deepirl.navigation.config import NavigationConfig
 from deepirl.navigation.likelihood import ConstantCost, best_constant_cost, negative_log_likelihood

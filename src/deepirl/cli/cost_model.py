@@ -105,7 +105,7 @@ def map_picture(features: Any, channels: Any) -> Any:
     (which :func:`~deepirl.navigation.figures.path_figure` draws in colour when they are an image's:
     :func:`~deepirl.navigation.figures.rgb_image`)."""
     from ..navigation.figures import terrain_image
-    from ..navigation.town import TERRAIN_COLOURS, TERRAINS
+    from ..navigation.terrain import TERRAIN_COLOURS, TERRAINS
 
     if channels is not None and tuple(channels)[:len(TERRAINS)] == TERRAINS:
         return terrain_image(features, TERRAIN_COLOURS)

@@ -21,7 +21,8 @@ from ..validation import check_int
 from .data import Dataset, dataset_from_arrays
 from .moves import check_connectivity
 from .paths import sample_paths
-from .town import TOWN_CHANNELS, Town, TownConfig, make_town, sample_endpoints
+from .town import Town, TownConfig, make_town, sample_endpoints
+from .terrain import TOWN_CHANNELS
 
 __all__ = ["TownDataset", "town_dataset", "map_name"]
 

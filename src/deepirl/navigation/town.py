@@ -21,77 +21,21 @@ Layout of :func:`make_town`:
 Every non-building cell is reachable from every other one under 4-connectivity (the yards ring every
 building), and the road and pavement cells form one 4-connected network.
 
-The **true cost** of a cell (:func:`true_cost`) is a function of the cell's own features only: the
-:data:`TRUE_COST` of its terrain plus :data:`SLOPE_COST` times its slope off buildings. Pedestrians:
-pavement is cheapest, grass next, roads can be crossed but cost, rough ground is slow, buildings are
-effectively (but finitely) impassable.
+The cells' channels, terrains and **true cost** (a function of the cell's own features only) are
+:mod:`deepirl.navigation.terrain`'s.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import numbers
-from collections.abc import Mapping
 
 import numpy as np
 
 from ..errors import InputError
+from .terrain import BUILDING, GRASS, PAVEMENT, ROAD, ROUGH, SLOPE_CHANNEL, TERRAINS, TOWN_CHANNELS, true_cost
 
-__all__ = [
-    "TOWN_CHANNELS",
-    "TERRAINS",
-    "ROAD",
-    "PAVEMENT",
-    "GRASS",
-    "ROUGH",
-    "BUILDING",
-    "SLOPE_CHANNEL",
-    "TRUE_COST",
-    "SLOPE_COST",
-    "TERRAIN_COLOURS",
-    "TownConfig",
-    "Town",
-    "make_town",
-    "true_cost",
-    "sample_endpoints",
-    "terrain_fractions",
-    "town_channels_text",
-]
-
-#: The feature channels of a town map, in order: five one-hot terrain channels (exactly one is 1 in
-#: every cell), then the continuous slope in ``[0, 1]``.
-TOWN_CHANNELS: tuple[str, ...] = ("road", "pavement", "grass", "rough", "building", "slope")
-#: The terrain kinds; :attr:`Town.terrain` holds the index into this tuple.
-TERRAINS: tuple[str, ...] = TOWN_CHANNELS[:5]
-ROAD, PAVEMENT, GRASS, ROUGH, BUILDING = range(5)
-#: Index of the slope channel in :attr:`Town.features`.
-SLOPE_CHANNEL = 5
-
-#: The base true cost of one cell of each terrain (for a pedestrian). Every passable cost is well
-#: above the entropy of the moves (log 8 = 2.08): with discount gamma a walker L moves from its goal
-#: heads for it only while c L < (c - log 8) / (1 - gamma), about L < 65 moves for c = 6 and gamma =
-#: 0.99 (docs/own-data.md, "Discount and distance"); cheaper cells would make distant walkers wander.
-TRUE_COST: Mapping[str, float] = {
-    "road": 9.0,  # crossing allowed, but costly
-    "pavement": 6.0,  # cheapest
-    "grass": 7.0,
-    "rough": 12.0,
-    "building": 40.0,  # effectively impassable, but finite
-}
-#: Added cost per unit of slope on every non-building cell.
-SLOPE_COST = 4.0
-
-#: An RGB colour (0..255) per terrain, in :data:`TERRAINS` order, for figures.
-TERRAIN_COLOURS: tuple[tuple[int, int, int], ...] = (
-    (95, 95, 100),  # road: asphalt grey
-    (205, 200, 185),  # pavement: pale stone
-    (110, 175, 80),  # grass: green
-    (160, 130, 75),  # rough: brown
-    (170, 75, 60),  # building: brick red
-)
-
-_COST_TABLE = np.array([TRUE_COST[name] for name in TERRAINS], dtype=np.float64)
-
+__all__ = ["TownConfig", "Town", "make_town", "sample_endpoints", "terrain_fractions"]
 
 @dataclasses.dataclass(frozen=True)
 class TownConfig:
@@ -357,21 +301,6 @@ def make_town(config: TownConfig | None = None, seed: int = 0) -> Town:
     return Town(features=features, terrain=terrain, cost=cost, passable=passable, config=config, seed=seed)
 
 
-def true_cost(features) -> np.ndarray:
-    """The true cost ``[..., H, W]`` of town ``features`` ``[..., H, W, 6]`` (the :data:`TOWN_CHANNELS`).
-
-    Per cell: ``sum_k TRUE_COST[k] * features[k]`` over the terrain channels, plus
-    ``SLOPE_COST * slope * (1 - building)``; a function of the cell's own features alone. float64.
-    """
-    f = np.asarray(features, dtype=np.float64)
-    if f.ndim < 1 or f.shape[-1] != len(TOWN_CHANNELS):
-        raise InputError(f"town features must have {len(TOWN_CHANNELS)} channels {TOWN_CHANNELS} last, got shape {f.shape}")
-    if not np.all(np.isfinite(f)):
-        raise InputError("town features must be finite")
-    base = f[..., :SLOPE_CHANNEL] @ _COST_TABLE
-    return base + SLOPE_COST * f[..., SLOPE_CHANNEL] * (1.0 - f[..., BUILDING])
-
-
 def sample_endpoints(
     town: Town, num: int, seed: int, *, min_distance: float | None = None
 ) -> list[tuple[tuple[int, int], tuple[int, int]]]:
@@ -422,8 +351,3 @@ def terrain_fractions(town: Town) -> dict[str, float]:
     """The fraction of the town's cells of each terrain, by name."""
     counts = np.bincount(town.terrain.ravel(), minlength=len(TERRAINS))
     return {name: float(counts[k]) / town.terrain.size for k, name in enumerate(TERRAINS)}
-
-
-def town_channels_text() -> str:
-    """The channel names as the lines of a ``channels.txt`` (one name per line, in feature order)."""
-    return "".join(f"{name}\n" for name in TOWN_CHANNELS)
