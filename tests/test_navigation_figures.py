@@ -18,8 +18,8 @@ from deepirl.navigation.figures import (  # noqa: E402
     cost_maps_figure,
     nll_curve_figure,
     path_figure,
-    terrain_image,
 )
+from deepirl.navigation.map_images import terrain_image  # noqa: E402
 from deepirl.navigation.terrain import TERRAIN_COLOURS, TOWN_CHANNELS  # noqa: E402
 
 H, W = 12, 15

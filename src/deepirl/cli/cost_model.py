@@ -103,8 +103,8 @@ def evaluate_data(args: argparse.Namespace) -> int:
 def map_picture(features: Any, channels: Any) -> Any:
     """What a figure shows as the map: the terrain colours when the channels are the town's, else the features
     (which :func:`~deepirl.navigation.figures.path_figure` draws in colour when they are an image's:
-    :func:`~deepirl.navigation.figures.rgb_image`)."""
-    from ..navigation.figures import terrain_image
+    :func:`~deepirl.navigation.map_images.rgb_image`)."""
+    from ..navigation.map_images import terrain_image
     from ..navigation.terrain import TERRAIN_COLOURS, TERRAINS
 
     if channels is not None and tuple(channels)[:len(TERRAINS)] == TERRAINS:
