@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from deepirl.cli import main
-from deepirl.navigation.network import load_cost_network
+from deepirl.navigation.saved_network import load_cost_network
 
 QUICK = ["--epochs", "2", "--batch", "2"]
 

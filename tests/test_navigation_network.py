@@ -13,21 +13,17 @@ import pytest
 from deepirl.errors import InputError
 from deepirl.navigation.network import (
     KINDS,
-    SPEC_FILE,
-    WEIGHTS_FILE,
     ConvCost,
     LinearCost,
     MLPCost,
     build_cost_network,
-    channel_statistics,
     cost_network_from_spec,
-    load_cost_network,
-    pad_map,
-    read_cost_network_info,
-    save_cost_network,
     trainable,
     weight_decay,
 )
+from deepirl.navigation.network_inputs import channel_statistics, pad_map
+from deepirl.navigation.saved_network import SPEC_FILE, load_cost_network, read_cost_network_info, save_cost_network
+from deepirl.storage import WEIGHTS_FILE
 
 C = 3
 HIDDEN = (8, 8)  # two 3×3 layers for the conv network: receptive field 5

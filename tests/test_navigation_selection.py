@@ -21,7 +21,7 @@ from deepirl.cli.own_data import DATA_RUN_FILES
 from deepirl.errors import InputError
 from deepirl.navigation import train as train_module
 from deepirl.navigation.data import dataset_from_arrays
-from deepirl.navigation.network import read_cost_network_info
+from deepirl.navigation.saved_network import read_cost_network_info
 from deepirl.navigation.selection import navigation_candidates, navigation_folds, select_navigation
 from deepirl.navigation.config import NavigationConfig
 from deepirl.navigation.likelihood import ConstantCost

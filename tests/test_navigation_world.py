@@ -334,7 +334,8 @@ def test_predict_map_pools_as_the_sibling_transform_says(tmp_path, capsys):
     from PIL import Image
 
     from deepirl.cli import main
-    from deepirl.navigation.network import build_cost_network, save_cost_network
+    from deepirl.navigation.network import build_cost_network
+    from deepirl.navigation.saved_network import save_cost_network
 
     network = build_cost_network("linear", 3, mean=np.zeros(3), std=np.ones(3), key=jax.random.PRNGKey(0))
     save_cost_network(network, tmp_path / "model", metadata={"kind": "navigation", "channels": ["r", "g", "b"],
@@ -370,7 +371,8 @@ def test_the_models_cell_size_pools_maps_without_a_transform(tmp_path):
     import jax
 
     from deepirl.cli import main
-    from deepirl.navigation.network import build_cost_network, save_cost_network
+    from deepirl.navigation.network import build_cost_network
+    from deepirl.navigation.saved_network import save_cost_network
 
     network = build_cost_network("linear", 2, mean=np.zeros(2), std=np.ones(2), key=jax.random.PRNGKey(0))
     save_cost_network(network, tmp_path / "model", metadata={"kind": "navigation", "channels": ["a", "b"],

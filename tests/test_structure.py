@@ -166,3 +166,13 @@ def test_no_private_name_is_imported_from_another_module():
     found = [line for module, path in MODULES.items()
              for line in private_imports(module, path.read_text(), path.name == "__init__.py")]
     assert found == []
+
+
+#: The most lines a module may have: about 400 (past that a module has held two ideas every time so
+#: far), with room for a long module doc.
+MAX_MODULE_LINES = 420
+
+
+def test_no_module_is_longer_than_the_bound():
+    long = {module: n for module, path in MODULES.items() if (n := len(path.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert long == {}, f"modules over {MAX_MODULE_LINES} lines (split them by idea): {long}"

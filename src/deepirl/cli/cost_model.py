@@ -20,14 +20,14 @@ __all__ = ["is_navigation_model", "load_navigation_model", "model_cell", "predic
 
 
 def is_navigation_model(directory: Path) -> bool:
-    from ..navigation.network import SPEC_FILE
+    from ..navigation.saved_network import SPEC_FILE
 
     return (Path(directory) / SPEC_FILE).exists()
 
 
 def load_navigation_model(directory: Path) -> tuple[Any, dict[str, Any], Any]:
     """The cost network in ``directory``, its metadata, and the :class:`NavigationConfig` it was trained with."""
-    from ..navigation.network import load_cost_network, read_cost_network_info
+    from ..navigation.saved_network import load_cost_network, read_cost_network_info
     from ..navigation.config import NavigationConfig
 
     network = load_cost_network(directory)

@@ -279,7 +279,7 @@ def _draw_pictures(result: Any, train: Any, validation: Any, pictures: Path) -> 
 
 def train_on_data(args: argparse.Namespace) -> int:
     """``deepirl train --data DIR --out RUN``."""
-    from ..navigation.network import save_cost_network
+    from ..navigation.saved_network import save_cost_network
     from ..navigation.train import fit_navigation
     from ..storage import json_ready, write_json
     from .own_data_select import choose_settings, selection_settings

@@ -24,7 +24,7 @@ from .datadir import load_dataset, write_dataset
 from .maps import load_map
 from .evaluate import evaluate_dataset, path_scores
 from .example import town_dataset
-from .network import load_cost_network, save_cost_network
+from .saved_network import load_cost_network, save_cost_network
 from .paths import modified_hausdorff, most_likely_path, sample_paths
 from .planner import expected_visitation
 from .values import goal_values

@@ -1,6 +1,6 @@
 """The training data of the navigation model, padded into buckets and cut into batches.
 
-Each map is padded (edge replication, :func:`deepirl.navigation.network.pad_map`) to its *bucket*,
+Each map is padded (edge replication, :func:`deepirl.navigation.network_inputs.pad_map`) to its *bucket*,
 both sides rounded up to a multiple of ``bucket``, with a validity mask; its paths are grouped by
 goal, and each goal's paths summed into one pair of sparse count maps (:class:`GoalCounts`), since a
 goal's likelihood reads its paths only through them. A step takes a batch of *goals* from the maps
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from .data import Dataset
-from .network import pad_map
+from .network_inputs import pad_map
 from .paths import path_counts
 
 __all__ = ["GoalCounts", "PreparedMap", "bucket_shape", "prepare_maps", "goal_batches", "goal_batch_arrays",

@@ -24,7 +24,7 @@ from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
 from ..errors import InputError
-from ..figures import new_figure, save_figure
+from ..figures import new_figure
 from .map_images import base_image
 
 __all__ = ["path_figure", "cost_maps_figure", "nll_curve_figure", "draw_paths", "FORECAST_FLOOR"]

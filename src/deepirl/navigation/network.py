@@ -11,7 +11,7 @@ navigation MDP is ``r = −c``. Every network takes one map ``[H, W, C] → [H, 
 * :class:`LinearCost` — ``softplus(w·f + b)``.
 
 Standardisation. Every network first maps features to ``(f − mean) / std`` per channel, with
-``mean`` and ``std`` from :func:`channel_statistics` over the training maps' valid cells. They are
+``mean`` and ``std`` from :func:`~deepirl.navigation.network_inputs.channel_statistics` over the training maps' valid cells. They are
 array leaves (so they are saved with the weights and move through ``jit``), wrapped in
 ``stop_gradient`` when used, and excluded by :func:`trainable` so an optimiser never changes them
 (decoupled weight decay included); :func:`weight_decay` ignores them too.
@@ -22,7 +22,8 @@ after standardisation a 0 means "a cell with the average value of every channel"
 cell would see a ring of fictitious average cells around the map — an obstacle map's edge would
 look cheaper (or dearer) than its interior. Edge replication only repeats values the map has.
 
-Padded batches. Maps of different sizes are stacked into one batch with :func:`pad_map`, which pads
+Padded batches. Maps of different sizes are stacked into one batch with
+:func:`~deepirl.navigation.network_inputs.pad_map`, which pads
 each map at the bottom and right to the batch size by edge replication and returns its ``valid``
 mask. Replicating the *input* is not enough once two 3×3 layers are stacked (receptive field 5):
 the first layer's outputs on the padded rows differ from a replication of its outputs at the edge
@@ -31,7 +32,7 @@ the first layer's outputs on the padded rows differ from a replication of its ou
 3×3 layer (a gather with clipped row and column indices), which is exactly what the unpadded map
 sees: the costs on the valid region are those of the unpadded map (up to float rounding of the
 convolution), whatever the padding holds. The valid region must be the top-left rectangle
-``[:h, :w]`` (what :func:`pad_map` produces); costs outside it are meaningless and must be ignored
+``[:h, :w]`` (what :func:`~deepirl.navigation.network_inputs.pad_map` produces); costs outside it are meaningless and must be ignored
 (moves into them do not exist, :mod:`deepirl.navigation.moves`). The per-cell networks ignore
 ``valid`` apart from checking it.
 
@@ -43,17 +44,14 @@ average). Parameters have the dtype :func:`deepirl.mdp.float_dtype` unless ``dty
 
 Saving. :meth:`spec` describes a network's structure as JSON (kind, hidden, channels, mean, std);
 ``from_spec(spec, dtype)`` rebuilds an untrained network of that structure, into which
-``eqx.tree_deserialise_leaves`` loads the parameters. :func:`save_cost_network` /
-:func:`load_cost_network` do both with a directory holding ``spec.json`` and ``weights.eqx``.
+``eqx.tree_deserialise_leaves`` loads the parameters (:mod:`deepirl.navigation.saved_network`).
 """
 
 from __future__ import annotations
 
 import math
 import numbers
-import os
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import equinox as eqx
@@ -63,8 +61,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..mdp import float_dtype, is_concrete
-from ..rewards import DEFAULT_MIN_STD, matmul_last_axis
-from ..storage import WEIGHTS_FILE, ModuleFormat, load_module, read_description, save_module
+from ..rewards import matmul_last_axis
 
 __all__ = [
     "KINDS",
@@ -74,15 +71,8 @@ __all__ = [
     "CostNetwork",
     "build_cost_network",
     "cost_network_from_spec",
-    "channel_statistics",
-    "pad_map",
     "weight_decay",
     "trainable",
-    "save_cost_network",
-    "load_cost_network",
-    "read_cost_network_info",
-    "SPEC_FILE",
-    "WEIGHTS_FILE",
 ]
 
 #: The network kinds :func:`build_cost_network` builds.
@@ -90,9 +80,6 @@ KINDS = ("conv", "mlp", "linear")
 #: The spatial kernel size of :class:`ConvCost`'s hidden layers.
 KERNEL_SIZE = 3
 
-SPEC_FILE = "spec.json"
-FORMAT = "deepirl-navigation-cost"
-FORMAT_VERSION = 1
 
 
 # --- checks and shared pieces --------------------------------------------------------------------
@@ -250,7 +237,7 @@ class _CostNetwork(eqx.Module):
         """Costs ``[H, W]`` (or ``[B, H, W]``) ``≥ 0`` of features ``[H, W, C]`` (or ``[B, H, W, C]``).
 
         ``valid`` (bool ``[H, W]`` / ``[B, H, W]``, optional) marks each map's valid region in a padded
-        batch (:func:`pad_map`); costs outside it are meaningless.
+        batch (:func:`~deepirl.navigation.network_inputs.pad_map`); costs outside it are meaningless.
         """
         h, valid, single = self._prepare(features, valid)
         cost = jax.nn.softplus(self._pre_activation(h, valid))
@@ -395,7 +382,7 @@ def build_cost_network(kind: str, num_channels: int, *, hidden: Sequence[int] = 
                        key: jax.Array, dtype: Any = None) -> CostNetwork:
     """A fresh cost network of ``kind`` (``"conv"``, ``"mlp"`` or ``"linear"``) for ``num_channels`` channels.
 
-    ``mean`` and ``std`` (``[C]``, usually from :func:`channel_statistics`) standardise the features;
+    ``mean`` and ``std`` (``[C]``, usually from :func:`~deepirl.navigation.network_inputs.channel_statistics`) standardise the features;
     ``hidden`` is ignored for ``"linear"``. ``key`` seeds the initialisation (module docstring).
     """
     if kind not in _CLASSES:
@@ -417,87 +404,6 @@ def cost_network_from_spec(spec: dict[str, Any], dtype: Any = None) -> CostNetwo
     )
 
 
-# --- statistics and padding ----------------------------------------------------------------------
-
-
-def channel_statistics(maps: Any, valid: Any = None, *, min_std: float = DEFAULT_MIN_STD) -> tuple[jax.Array, jax.Array]:
-    """Per-channel ``(mean, std)`` over the valid cells of all ``maps`` (a list of ``[H, W, C]``, sizes may differ).
-
-    ``valid`` is None (every cell counts) or one bool mask ``[H, W]`` (or None) per map. Computed in
-    float64 and returned in :func:`~deepirl.mdp.float_dtype`. A std at or below ``min_std`` (a
-    channel constant over the training cells) becomes 1, so that channel is centred, not divided by 0.
-    """
-    if isinstance(maps, (np.ndarray, jax.Array)) and np.ndim(maps) == 4:
-        maps = list(maps)
-    maps = list(maps)
-    if not maps:
-        raise InputError("channel_statistics needs at least one map")
-    masks = [None] * len(maps) if valid is None else list(valid)
-    if len(masks) != len(maps):
-        raise InputError(f"channel_statistics got {len(maps)} maps but {len(masks)} valid masks")
-    # Accumulated map by map (Chan et al.'s pairwise update of count, mean and squared deviations), so
-    # that memory stays that of one map: concatenating every valid cell in float64 took 1.4 GB on
-    # 2,500 maps of 64×64×6.
-    count, mean, squares = 0, None, None
-    channels = None
-    for index, (features, mask) in enumerate(zip(maps, masks)):
-        features = np.asarray(features, dtype=np.float64)
-        if features.ndim != 3:
-            raise InputError(f"map {index}: expected features [H, W, C], got shape {features.shape}")
-        if channels is None:
-            channels = features.shape[-1]
-            mean, squares = np.zeros(channels), np.zeros(channels)
-        elif features.shape[-1] != channels:
-            raise InputError(f"map {index} has {features.shape[-1]} channels, map 0 has {channels}")
-        if mask is None:
-            chosen = features.reshape(-1, channels)
-        else:
-            mask = np.asarray(mask)
-            if mask.shape != features.shape[:2] or mask.dtype != np.bool_:
-                raise InputError(
-                    f"map {index}: valid must be a bool mask of shape {features.shape[:2]}, "
-                    f"got {mask.dtype} of shape {mask.shape}"
-                )
-            chosen = features[mask]
-        if not np.all(np.isfinite(chosen)):
-            raise InputError(f"map {index}: features are not finite on its valid cells")
-        n = chosen.shape[0]
-        if n == 0:
-            continue
-        map_mean = chosen.mean(axis=0)
-        map_squares = np.sum(np.square(chosen - map_mean), axis=0)
-        total = count + n
-        delta = map_mean - mean
-        mean = mean + delta * (n / total)
-        squares = squares + map_squares + np.square(delta) * (count * n / total)
-        count = total
-    if count == 0:
-        raise InputError("channel_statistics: the maps have no valid cell")
-    std = np.sqrt(squares / count)
-    std = np.where(std > min_std, std, 1.0)
-    return jnp.asarray(mean, float_dtype()), jnp.asarray(std, float_dtype())
-
-
-def pad_map(features: Any, height: int, width: int) -> tuple[jax.Array, jax.Array]:
-    """``features [H, W, C]`` padded to ``[height, width, C]`` at the bottom and right by edge replication.
-
-    Returns ``(padded, valid)`` with ``valid [height, width]`` True on the original ``[:H, :W]``. Pass
-    both to a cost network (stacked with other maps into a batch): its costs on the valid region are
-    those of the unpadded map.
-    """
-    features = jnp.asarray(features)
-    if features.ndim != 3:
-        raise InputError(f"pad_map expects features [H, W, C], got shape {tuple(features.shape)}")
-    rows, cols = int(features.shape[0]), int(features.shape[1])
-    if rows == 0 or cols == 0:
-        raise InputError(f"pad_map: the map has no cells (shape {tuple(features.shape)})")
-    if height < rows or width < cols:
-        raise InputError(f"pad_map: cannot pad a {rows}×{cols} map to a smaller {height}×{width}")
-    padded = jnp.pad(features, ((0, height - rows), (0, width - cols), (0, 0)), mode="edge")
-    valid = (jnp.arange(height)[:, None] < rows) & (jnp.arange(width)[None, :] < cols)
-    return padded, valid
-
-
 # --- training helpers ----------------------------------------------------------------------------
 
 
@@ -510,35 +416,3 @@ def trainable(module: CostNetwork) -> Any:
     """A filter spec for ``eqx.partition`` / ``optax.masked``: True on weights and biases, False on ``mean``/``std``."""
     spec = jax.tree.map(eqx.is_inexact_array, module)
     return eqx.tree_at(lambda m: (m.mean, m.std), spec, (False, False))
-
-
-# --- saving and loading --------------------------------------------------------------------------
-
-
-#: A saved cost network's files (:mod:`deepirl.storage`): ``spec.json`` holds the description.
-COST_NETWORK = ModuleFormat(FORMAT, FORMAT_VERSION, SPEC_FILE, "network", "cost network", "cost network description")
-
-
-def save_cost_network(module: CostNetwork, directory: str | os.PathLike, metadata: dict[str, Any] | None = None) -> Path:
-    """Save ``module`` to ``directory`` (created if missing) as ``spec.json`` and ``weights.eqx``.
-
-    Both files are written atomically; ``spec.json`` holds the description, the dtype, ``metadata``
-    (JSON-serialisable; :func:`read_cost_network_info` returns it) and the SHA-256 of the weights, so
-    a save interrupted between the two files is detected on loading (:mod:`deepirl.storage`).
-    """
-    if not isinstance(module, (ConvCost, MLPCost, LinearCost)):
-        raise InputError(f"cannot save a {type(module).__name__} as a cost network")
-    return save_module(module, directory, COST_NETWORK, structure=module.spec(), dtype=str(module.dtype), metadata=metadata)
-
-
-def read_cost_network_info(directory: str | os.PathLike) -> dict[str, Any]:
-    """The checked contents of a saved cost network's ``spec.json`` (description, dtype, metadata)."""
-    return read_description(directory, COST_NETWORK)
-
-
-def load_cost_network(directory: str | os.PathLike) -> CostNetwork:
-    """The network saved by :func:`save_cost_network` in ``directory``, with bit-identical parameters.
-
-    A missing, corrupted or mismatched file is an :class:`~deepirl.InputError` naming it.
-    """
-    return load_module(directory, COST_NETWORK, cost_network_from_spec)

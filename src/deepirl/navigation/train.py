@@ -37,7 +37,8 @@ from .config import NavigationConfig
 from .data import Dataset
 from .devices import goal_mesh, mesh_size, place_step, replicate, step_goals, unreplicate
 from .likelihood import ConstantCost, best_constant_cost, negative_log_likelihood, tally_solves, train_step
-from .network import CostNetwork, build_cost_network, channel_statistics, trainable
+from .network import CostNetwork, build_cost_network, trainable
+from .network_inputs import channel_statistics
 from .training_progress import TrainingProgress
 
 __all__ = ["NavigationResult", "fit_navigation", "initial_network", "make_optimiser"]
