@@ -17,7 +17,6 @@ from deepirl.errors import DeepIRLWarning, InputError
 from deepirl.rewards import ConvReward, FeatureScaler, LinearReward, MLPReward, StandardisedReward
 from deepirl.saved import (
     FORMAT_VERSION,
-    atomic_write,
     check_features,
     feature_depth,
     load_model,
@@ -25,6 +24,7 @@ from deepirl.saved import (
     read_model_info,
     save_model,
 )
+from deepirl.storage import atomic_write
 
 DEPTH = 3
 
@@ -196,7 +196,7 @@ def test_atomic_write_keeps_the_old_file_when_writing_fails(tmp_path):
 
 
 def test_atomic_write_uses_a_temporary_name_of_its_own_and_names_the_file_on_error(tmp_path, monkeypatch):
-    from deepirl.saved import written_name
+    from deepirl.storage import written_name
 
     seen = []
 

@@ -42,8 +42,6 @@ from .baselines.npbfirl import NPBFIRLResult
 from .errors import DeepIRLWarning, InputError
 from .rewards import ConvReward, FeatureScaler, LinearReward, MLPReward, StandardisedReward
 from .storage import ModuleFormat, load_module, read_description, save_module
-# Re-exported: these were this module's before deepirl.storage held them.
-from .storage import TEMPORARY_SUFFIX, WEIGHTS_FILE, atomic_write, json_ready, write_json, written_name  # noqa: F401
 
 __all__ = [
     "FORMAT",
@@ -56,9 +54,6 @@ __all__ = [
     "check_features",
     "feature_depth",
     "model_from_spec",
-    "atomic_write",
-    "write_json",
-    "json_ready",
 ]
 
 FORMAT = "deepirl-model"
