@@ -114,7 +114,7 @@ def test_grid_visitation_matches_the_general_path_above_the_anderson_limit():
     # 66 x 66 > ANDERSON_MAX_STATES: plain iteration, float32, the grid's stencils against its
     # successor lists (the general push every MDP kind has).
     side = 66
-    assert side * side > deepirl.planning.ANDERSON_MAX_STATES
+    assert side * side > deepirl.planning.fixed_point.ANDERSON_MAX_STATES
     rng = np.random.default_rng(3)
     term = rng.random(side * side) < 0.05
     grid = deepirl.grid_mdp(side, side, determinism=0.8, terminal=term)

@@ -23,15 +23,10 @@ traces them inside its own jitted function (the MaxEnt gradient, NPB-FIRL's like
 
 from __future__ import annotations
 
-# Names imported ``as`` themselves are kept here for existing callers but are not in ``__all__``.
 from ..errors import NotConvergedWarning
 from .common import HardSolution, SoftSolution, Visitation
-from .fixed_point import ANDERSON_MAX_STATES as ANDERSON_MAX_STATES
-from .fixed_point import ANDERSON_MEMORY as ANDERSON_MEMORY
 from .fixed_point import DEFAULT_MAX_ITER, HARD_VALUE_TOL, VALUE_TOL, VISITATION_TOL
-from .fixed_point import RULES as RULES
 from .goal import goal_policy_propagation, goal_soft_value_iteration
-from .values import DEFAULT_MAX_POLICY_ITER as DEFAULT_MAX_POLICY_ITER
 from .values import (
     policy_evaluation,
     policy_iteration,

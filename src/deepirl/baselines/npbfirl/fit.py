@@ -25,7 +25,8 @@ import numpy as np
 from ...validation import resolve_config
 from ...mdp import MDP
 from ...problem import Problem
-from ...planning import DEFAULT_MAX_ITER, DEFAULT_MAX_POLICY_ITER
+from ...planning import DEFAULT_MAX_ITER
+from ...planning.values import DEFAULT_MAX_POLICY_ITER
 from ...planning.common import q_values, working_dtype
 from ...planning.values import solve_policy_evaluation, solve_policy_iteration
 from ...rewards import prepare_features
