@@ -17,10 +17,10 @@ from deepirl.priors import input_relevance_penalty
 from deepirl.rewards import trainable_filter
 from deepirl.protocol import sample_expert_demonstrations
 from deepirl.sampling import demonstration_key
+from deepirl.problem import Problem
 from deepirl.train import (
     ModelConfig,
     OptimiserConfig,
-    Problem,
     TrainConfig,
     fit,
     fit_many,

@@ -42,7 +42,7 @@ def test_one_map_with_many_paths_learns_with_default_settings(one_town):
     assert result.goals_per_step == 16 and result.steps_per_epoch == math.ceil(goals / 16)
     assert result.beats_constant and result.judged_on == "held-out"
     # The learned cost closes much of the gap to the cost the paths were drawn from.
-    from tests.test_navigation_train import TrueTownCost
+    from .test_navigation_train import TrueTownCost
 
     val_maps = prepare_maps(val, 16)
     true = negative_log_likelihood(TrueTownCost(), val_maps, result.config)[0]

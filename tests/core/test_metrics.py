@@ -25,7 +25,7 @@ from deepirl.metrics import (
 from deepirl.protocol import evaluate_transfer, run_seed, transfer_seeds, transfer_worlds
 from deepirl.sampling import sample_demonstrations
 
-from . import oracles
+from .. import oracles
 
 GRID = (4, 5)
 DISCOUNT = 0.9

@@ -217,7 +217,7 @@ def _process_check(process: int, port: int) -> dict:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, os.path.dirname(os.path.dirname(SCRIPT)))  # tests' own imports, run from anywhere
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(SCRIPT))))  # the repository: tests' own imports, run from anywhere
     if sys.argv[1] == "--two-devices":
         print(json.dumps(_two_device_checks()))
     else:

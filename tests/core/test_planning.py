@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 
 import deepirl
 
-from . import oracles
-from .conftest import random_cases, tabular_from_dense
+from .. import oracles
+from ..conftest import random_cases, tabular_from_dense
 
 TIGHT = 1e-12
 ORACLE_ATOL = 1e-8

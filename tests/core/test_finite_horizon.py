@@ -13,7 +13,7 @@ from deepirl import Demonstrations, InputError
 from deepirl.mce import mce_gradient, mce_log_likelihood, mce_statistics
 from deepirl.planning.finite_horizon import finite_horizon_occupancy, finite_horizon_soft_values
 
-from .conftest import random_dense_mdp, tabular_from_dense
+from ..conftest import random_dense_mdp, tabular_from_dense
 
 pytestmark = pytest.mark.usefixtures("x64")
 

@@ -23,7 +23,7 @@ from deepirl.train import ModelConfig, OptimiserConfig, TrainConfig
 
 pytestmark = pytest.mark.usefixtures("x64")
 
-FIXTURE = np.load(Path(__file__).parent / "fixtures" / "imitation_mce.npz")
+FIXTURE = np.load(Path(__file__).parent.parent / "fixtures" / "imitation_mce.npz")
 TOLERANCE = 1e-8
 
 

@@ -10,8 +10,8 @@ import pytest
 import deepirl
 from deepirl.grid import GRID_ACTIONS
 
-from . import oracles
-from .conftest import random_dense_mdp
+from .. import oracles
+from ..conftest import random_dense_mdp
 
 
 def test_from_dense_round_trip():

@@ -9,8 +9,8 @@ import pytest
 
 import deepirl
 
-from . import oracles
-from .conftest import random_cases, tabular_from_dense
+from .. import oracles
+from ..conftest import random_cases, tabular_from_dense
 
 TIGHT = 1e-13
 

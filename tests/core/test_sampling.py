@@ -17,7 +17,7 @@ from deepirl.sampling import (
 )
 from deepirl.protocol import sample_expert_demonstrations
 
-from . import oracles
+from .. import oracles
 
 
 def random_policy(rng, num_states, num_actions):

@@ -1,0 +1,1 @@
+"""The baselines (linear MaxEnt, GPIRL, NPB-FIRL) and the method registry they are entries of."""

@@ -1,0 +1,1 @@
+"""The command line, each command end to end."""

@@ -1,0 +1,1 @@
+"""The library core: MDPs, planners, demonstrations, rewards, training, saved models, metrics, selection."""

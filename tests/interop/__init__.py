@@ -1,0 +1,1 @@
+"""MDPs and demonstrations from Gymnasium, seals and imitation."""

@@ -1,0 +1,1 @@
+"""Own maps and paths: data, planner, networks, training, selection, devices, figures, towns."""
