@@ -145,6 +145,34 @@ def test_no_module_imports_itself_round_a_cycle():
     assert cycles == [], "import cycles: " + "; ".join(" <-> ".join(c) for c in cycles)
 
 
+def reachable(edges: dict[str, set[str]], start: str) -> set[str]:
+    """Every module ``start`` imports, directly or through others."""
+    seen, todo = set(), [start]
+    while todo:
+        for module in edges[todo.pop()] - seen:
+            seen.add(module)
+            todo.append(module)
+    return seen
+
+
+def _is_the_papers_study(module: str) -> bool:
+    return module == "deepirl.protocol" or module.split(".")[:2] in (["deepirl", "benchmarks"], ["deepirl", "reproduce"])
+
+
+#: Modules below the paper's study (every module of the own-data package too): they reach no benchmark
+#: world, protocol or sweep module, even lazily.
+BELOW_THE_STUDY = ("deepirl.metrics", "deepirl.sampling", "deepirl.train.loop",
+                   *(module for module in MODULES if module.split(".")[:2] == ["deepirl", "navigation"]))
+
+
+def test_the_layers_below_the_study_reach_no_benchmark_protocol_or_sweep_module():
+    edges = import_edges()
+    assert reachable({"a": {"b"}, "b": {"c"}, "c": set()}, "a") == {"b", "c"}
+    assert _is_the_papers_study("deepirl.benchmarks.objectworld") and not _is_the_papers_study("deepirl.metrics")
+    reached = {module: sorted(filter(_is_the_papers_study, reachable(edges, module))) for module in BELOW_THE_STUDY}
+    assert reached == {module: [] for module in BELOW_THE_STUDY}
+
+
 def private_imports(module: str, source: str, is_package: bool = False) -> list[str]:
     """``"module imports other._name"`` for each private name ``module`` imports from a deepirl module."""
     found = []

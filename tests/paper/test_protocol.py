@@ -2,21 +2,15 @@
 
 from __future__ import annotations
 
-import ast
 import json
-from pathlib import Path
 
 import pytest
 
-import deepirl.metrics
-import deepirl.sampling
 from deepirl import protocol
 from deepirl.cli import main
 from deepirl.errors import InputError
 from deepirl.reproduce.cells import run_cell
 from deepirl.reproduce.presets import Cell
-
-SOURCE = Path(deepirl.metrics.__file__).parent
 
 
 def test_train_and_a_sweep_cell_of_the_same_settings_give_the_same_scores(tmp_path):
@@ -42,36 +36,3 @@ def test_the_run_of_a_seed_inverts_run_seed():
     for bad in (-1, True, 1.0):
         with pytest.raises(InputError):
             protocol.run_of_seed(bad)
-
-
-def _imported_modules(path: Path, *, module_level_only: bool) -> set[str]:
-    """Every module ``path`` imports (relative imports resolved within deepirl)."""
-    tree = ast.parse(path.read_text())
-    nodes = tree.body if module_level_only else list(ast.walk(tree))
-    names = set()
-    for node in nodes:
-        if isinstance(node, ast.Import):
-            names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            base = "deepirl." * bool(node.level) + (node.module or "")
-            names.add(base)
-            names.update(f"{base}.{alias.name}".replace("..", ".") for alias in node.names)
-    return names
-
-
-def test_metrics_imports_no_benchmark_module_and_sampling_not_the_protocol():
-    metrics = _imported_modules(SOURCE / "metrics.py", module_level_only=False)
-    assert not [name for name in metrics if "benchmarks" in name or "protocol" in name], metrics
-    sampling = _imported_modules(SOURCE / "sampling.py", module_level_only=False)
-    assert not [name for name in sampling if "registry" in name or "protocol" in name], sampling
-
-
-def test_sampling_imports_no_benchmark_module():
-    import ast
-    import pathlib
-
-    import deepirl.sampling
-
-    tree = ast.parse(pathlib.Path(deepirl.sampling.__file__).read_text())
-    modules = [node.module or "" for node in tree.body if isinstance(node, ast.ImportFrom)]
-    assert not [m for m in modules if "benchmarks" in m], modules
