@@ -1,4 +1,6 @@
-"""Figures: a benchmark world, and reward maps side by side (as the paper's Figures 2-4 and 7).
+"""Figures: reward maps side by side (as the paper's Figures 2-4 and 7), and what every figure shares
+(a figure of panels, markers a cell wide, colours, saving). A benchmark world's own drawing is
+:mod:`deepirl.benchmarks.figures`'.
 
 Reward maps are drawn in grey on one colour scale, white high and black low, as in the paper.
 Figures are built with matplotlib's object API and the Agg canvas — no pyplot, no global backend
@@ -7,7 +9,7 @@ state — so they work headless and in parallel workers.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,19 +19,15 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .benchmarks.binaryworld import Binaryworld
-from .benchmarks.objectworld import Objectworld
-from .benchmarks.world import GridWorld
 from .errors import InputError
 
-__all__ = ["draw_reward_map", "draw_world", "world_figure", "reward_maps_figure", "save_figure", "colour_palette", "new_figure"]
+__all__ = ["draw_reward_map", "reward_maps_figure", "save_figure", "colour_palette", "new_figure", "marker_area"]
 
 #: Inches per panel side.
 PANEL_INCHES = 4.0
 #: Marker diameter as a fraction of a cell.
-_MARKER_FRACTION = 0.6
+MARKER_FRACTION = 0.6
 _REWARD_CMAP = "gray"  # white = high, black = low
-_BLUE, _RED = "#1f5fd6", "#d62728"
 
 
 def colour_palette(count: int) -> list[tuple[float, float, float, float]]:
@@ -62,10 +60,10 @@ def _as_map(reward: Any, shape: tuple[int, int] | None, name: str) -> np.ndarray
     return reward
 
 
-def _marker_area(ax: Axes, cells: int) -> float:
-    """Scatter marker area (points²) for a marker ``_MARKER_FRACTION`` of a cell wide."""
+def marker_area(ax: Axes, cells: int) -> float:
+    """Scatter marker area (points²) for a marker :data:`MARKER_FRACTION` of a cell wide, on a map ``cells`` wide."""
     width_points = ax.get_position().width * ax.figure.get_figwidth() * 72.0
-    return (_MARKER_FRACTION * width_points / cells) ** 2
+    return (MARKER_FRACTION * width_points / cells) ** 2
 
 
 def draw_reward_map(ax: Axes, reward_map: Any, *, vmin: float, vmax: float, title: str = "") -> Any:
@@ -76,52 +74,6 @@ def draw_reward_map(ax: Axes, reward_map: Any, *, vmin: float, vmax: float, titl
     if title:
         ax.set_title(title)
     return image
-
-
-def _draw_objects(ax: Axes, world: Objectworld) -> None:
-    """Objects as discs: an outer-colour disc with a smaller inner-colour disc on top (a ring and a centre)."""
-    outer = np.asarray(world.outer_colour)
-    inner = np.asarray(world.inner_colour)
-    rows, cols = np.nonzero(outer >= 0)
-    outer_palette = colour_palette(world.config.num_outer)
-    inner_palette = colour_palette(world.config.num_inner)
-    area = _marker_area(ax, world.width)
-    ax.scatter(cols, rows, s=area, c=[outer_palette[o] for o in outer[rows, cols]], edgecolors="black", linewidths=0.5)
-    ax.scatter(cols, rows, s=area / 3.0, c=[inner_palette[i] for i in inner[rows, cols]], edgecolors="white", linewidths=0.5)
-
-
-def _draw_colours(ax: Axes, world: Binaryworld) -> None:
-    """Each cell's colour as a small dot, blue or red."""
-    blue = np.asarray(world.blue)
-    area = _marker_area(ax, world.width) / 4.0
-    for mask, colour in ((blue, _BLUE), (~blue, _RED)):
-        rows, cols = np.nonzero(mask)
-        ax.scatter(cols, rows, s=area, c=colour, linewidths=0)
-
-
-def _draw_overlay(ax: Axes, world: GridWorld) -> None:
-    """What the world is made of: objects (Objectworld) or cell colours (Binaryworld); else nothing."""
-    if isinstance(world, Objectworld):
-        _draw_objects(ax, world)
-    elif isinstance(world, Binaryworld):
-        _draw_colours(ax, world)
-
-
-def draw_world(ax: Axes, world: GridWorld, *, title: str = "") -> Any:
-    """A world's true reward map with its objects (Objectworld) or cell colours (Binaryworld) on top."""
-    reward = np.asarray(world.reward_map)
-    image = draw_reward_map(ax, reward, vmin=float(reward.min()), vmax=float(reward.max()), title=title)
-    _draw_overlay(ax, world)
-    return image
-
-
-def world_figure(world: GridWorld, *, title: str = "") -> Figure:
-    """One panel: :func:`draw_world` with a colour bar of the reward."""
-    figure = new_figure(1)
-    ax = figure.add_subplot()
-    image = draw_world(ax, world, title=title)
-    figure.colorbar(image, ax=ax, shrink=0.8, label="true reward")
-    return figure
 
 
 def _normalised(reward_map: np.ndarray) -> np.ndarray:
@@ -135,14 +87,15 @@ def reward_maps_figure(
     *,
     normalise: bool = False,
     true_title: str = "ground truth",
-    world: GridWorld | None = None,
+    overlay: Callable[[Axes], None] | None = None,
 ) -> Figure:
     """Ground truth and learned reward maps side by side, on one colour scale (white high, black low).
 
     ``learned`` maps titles to rewards (``[H, W]``, or ``[S]`` row-major), or is a sequence of them
     (titled "learned 1", …). The shared scale spans all maps. MaxEnt IRL identifies a reward only up
     to shift and scale, so ``normalise=True`` first min-max scales every map to [0, 1] — still one
-    scale, now comparing shapes. With ``world``, its objects or colours are drawn on the ground truth.
+    scale, now comparing shapes. ``overlay(ax)`` draws on the ground truth's panel (a benchmark
+    world's objects or colours: :func:`deepirl.benchmarks.figures.world_overlay`).
     """
     truth = _as_map(true_reward, None, "true_reward")
     items = list(learned.items()) if isinstance(learned, Mapping) else [(f"learned {i + 1}", r) for i, r in enumerate(learned)]
@@ -155,8 +108,8 @@ def reward_maps_figure(
     axes = figure.subplots(1, len(maps), squeeze=False)[0]
     for ax, (title, reward_map) in zip(axes, maps):
         image = draw_reward_map(ax, reward_map, vmin=vmin, vmax=vmax, title=title)
-    if world is not None:
-        _draw_overlay(axes[0], world)
+    if overlay is not None:
+        overlay(axes[0])
     figure.colorbar(image, ax=list(axes), shrink=0.8, label="normalised reward" if normalise else "reward")
     return figure
 

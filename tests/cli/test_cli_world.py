@@ -13,7 +13,8 @@ from matplotlib.image import imread
 
 from deepirl.benchmarks import make
 from deepirl.cli import main
-from deepirl.figures import reward_maps_figure, save_figure, world_figure
+from deepirl.benchmarks.figures import world_figure, world_overlay
+from deepirl.figures import reward_maps_figure, save_figure
 
 
 def run(args, capsys):
@@ -108,7 +109,7 @@ def test_reward_maps_share_one_grey_scale(tmp_path):
     world = make("binaryworld", seed=1, size=8)
     truth = np.asarray(world.reward_map)
     learned = {"small": 0.1 * truth, "shifted": truth.reshape(-1) + 20.0}
-    figure = reward_maps_figure(truth, learned, world=world)
+    figure = reward_maps_figure(truth, learned, overlay=world_overlay(world))
     images = [ax.images[0] for ax in figure.axes if ax.images]
     assert [ax.get_title() for ax in figure.axes if ax.images] == ["ground truth", "small", "shifted"]
     assert {im.get_clim() for im in images} == {(float(truth.min()), float(truth.max()) + 20.0)}

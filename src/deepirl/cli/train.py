@@ -229,10 +229,11 @@ def convergence_warning(algo: str, model: Any, fit_summary: FitSummary) -> str |
 
 
 def _reward_figure(world: Any, learned: np.ndarray, title: str) -> Any:
+    from ..benchmarks.figures import world_overlay
     from ..figures import reward_maps_figure
 
     # MaxEnt IRL fixes a reward only up to shift and scale: compare shapes on a [0, 1] scale.
-    figure = reward_maps_figure(world.reward_map, {"learned": learned}, normalise=True, world=world)
+    figure = reward_maps_figure(world.reward_map, {"learned": learned}, normalise=True, overlay=world_overlay(world))
     figure.suptitle(title)
     return figure
 

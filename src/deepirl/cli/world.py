@@ -80,7 +80,8 @@ def _world_differences(out: Path, world: dict[str, Any]) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..figures import save_figure, world_figure
+    from ..benchmarks.figures import world_figure
+    from ..figures import save_figure
     from ..storage import json_ready, write_json
 
     config, world = build_world(args)

@@ -26,6 +26,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..benchmarks import build_world
+from ..benchmarks.figures import world_overlay
 from ..figures import new_figure, reward_maps_figure, save_figure
 from ..methods import get_method, registered
 from ..metrics import protocol_summary
@@ -240,7 +241,7 @@ def reconstruction_figures(store: ResultStore, cells: list[Cell]) -> dict[str, F
     for (env, _, kind, demos, run), group in settings.items():
         world = build_world(group[0].world_config(), seed=group[0].seed)
         learned = {_label(c.method): store.arrays(c)["learned"] for c in group}
-        figure = reward_maps_figure(world.reward_map, learned, normalise=True, world=world)
+        figure = reward_maps_figure(world.reward_map, learned, normalise=True, overlay=world_overlay(world))
         figure.suptitle(f"{env}, {kind} features, N = {demos}, world seed {group[0].seed}")
         figures[f"reconstructions-{env}"] = figure
     return figures
