@@ -11,7 +11,8 @@ the network and are not decayed, so a step can sharpen where the demonstrations 
 cost to the prior. The inner model reads ``D·(K + 1)`` inputs, feature-major: ``z_j`` then its ``K``
 steps, for ``j = 1 … D``. The input-relevance prior (:func:`deepirl.priors.input_relevance_penalty`)
 takes each of them as a group of its own, so the steps the demonstrations do not need are pruned one
-by one (grouping a feature with its steps was measured worse, docs/deepirl.md).
+by one (grouping a feature with its steps was measured worse, docs/results/deepirl-measurements.md,
+"Measured: the input warp, ...").
 
 The warp works on standardised features (its centres start at standard-normal quantiles), so it
 sits inside a :class:`~deepirl.rewards.StandardisedReward`; ``ModelConfig(input_warp=K)`` builds it.

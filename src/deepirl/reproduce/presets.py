@@ -218,7 +218,8 @@ BINARYWORLD_KINDS = ("neighbourhood",)
 #: kernels tied to the grid's symmetries).
 CONV_OPTIONS = (("model", "kind", "conv"), ("model", "hidden", (32, 32, 32, 32)))
 #: 3×3 layers of the spatial network per benchmark, chosen by the held-out log-likelihood of the
-#: protocol's demonstrations (docs/deepirl.md): Binaryworld's reward reads the 3×3 neighbourhood,
+#: protocol's demonstrations (docs/results/deepirl-measurements.md, "Measured: selection, input
+#: relevance, border and symmetry"): Binaryworld's reward reads the 3×3 neighbourhood,
 #: Objectworld's distances up to 3 cells.
 CONV_SPATIAL_LAYERS = {"objectworld": 2, "binaryworld": 1}
 

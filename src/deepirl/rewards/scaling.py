@@ -27,7 +27,7 @@ DEFAULT_MIN_STD = 1e-6
 
 #: Element-wise transforms a :class:`FeatureScaler` may apply before standardising.
 #: ``log1p`` — ``log(1 + f)``, for non-negative distances: it spreads the short distances a reward
-#: usually depends on (measured on continuous Objectworld, docs/deepirl.md).
+#: usually depends on (measured on continuous Objectworld, docs/results/deepirl-measurements.md).
 FEATURE_TRANSFORMS = ("identity", "log1p")
 
 

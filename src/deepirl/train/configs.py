@@ -53,7 +53,7 @@ class ModelConfig:
       model (issue 4's calibration: raw continuous distances gave 1.2–1.6× higher EVD).
     * ``feature_transform``: ``"identity"`` or ``"log1p"`` — ``log(1 + f)`` before standardising
       (needs ``standardise``), for distances: measured on continuous Objectworld it lowers the EVD
-      (docs/deepirl.md).
+      (docs/results/deepirl-measurements.md, "Continuous Objectworld").
     * ``spatial_layers`` (conv only): how many of the layers are 3×3 convolutions, from the first
       (2, the paper's; the rest are 1×1).
     * ``border`` (conv only): what the network reads beyond the map — ``"zeros"`` (every layer

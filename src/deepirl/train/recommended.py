@@ -1,6 +1,6 @@
 """The settings measured best for each benchmark feature kind: :func:`recommended_configs`.
 
-Each constant is a measured choice with where it was measured (docs/deepirl.md has the tables).
+Each constant is a measured choice with where it was measured (docs/results/deepirl-measurements.md has the tables).
 Tables by N list ``(smallest N it applies from, value)``, largest first; the features' depth D,
 where known, adjusts the warp, the warmups and the discrete prior's floor.
 """
@@ -20,7 +20,8 @@ __all__ = [
 ]
 
 
-#: Settings chosen by held-out log-likelihood of the demonstrations (docs/deepirl.md, issue 17): the
+#: Settings chosen by held-out log-likelihood of the demonstrations (issue 17; docs/results/
+#: deepirl-measurements.md, "Measured: selection, input relevance, border and symmetry"): the
 #: input-relevance strength ρ of continuous Objectworld features, by the smallest N it applies from.
 CONTINUOUS_INPUT_PENALTY = ((128, 0.03), (64, 0.03), (1, 0.1))
 #: AdaGrad's learning rate on continuous Objectworld features, chosen the same way, by the smallest N
@@ -39,7 +40,7 @@ CONTINUOUS_ONE_STEP_FROM_FEATURES = 8
 #: With many continuous features, both warmups of the input penalty side by side
 #: (OptimiserConfig.input_penalty_warmup), the higher objective kept: from this many features on.
 #: Chosen per colour count at N = 32 by the objective reached and the held-out likelihood (a pair
-#: of fits from one initialisation; docs/deepirl.md, fifth pass): taken at every measured depth
+#: of fits from one initialisation; docs/results/deepirl-measurements.md, fifth pass): taken at every measured depth
 #: from here on; at 12 features the held-out likelihood lost.
 CONTINUOUS_WARMUPS_FROM_FEATURES = 16
 CONTINUOUS_WARMUPS = (0, 300)
@@ -96,7 +97,7 @@ def discrete_input_penalty(num_demonstrations: int, num_features: int | None = N
 def recommended_configs(
     feature_kind: str, num_demonstrations: int, num_features: int | None = None,
 ) -> tuple[ModelConfig, OptimiserConfig, TrainConfig]:
-    """The measured best settings for a benchmark feature kind (docs/deepirl.md has the tables);
+    """The measured best settings for a benchmark feature kind (docs/results/deepirl-measurements.md has the tables);
     ``num_features``, the features' depth D where known, sets the warp and the input penalty's
     warmups of continuous features and the input penalty's floor of discrete ones (``None``: the benchmark's default depth).
 
