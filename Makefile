@@ -44,7 +44,7 @@ bench-navigation: install
 
 # Planning on a 32x32 grid with solver timings: the foundation at a glance.
 demo: install
-	$(PY) -m deepirl.demo
+	$(PY) bench/demo_planners.py
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info

@@ -9,7 +9,7 @@ for a network: each feature ``z_j`` is joined by ``K`` soft steps
 ``σ((z_j − c_jk) / (w_min + exp(ℓ_jk)))`` whose centres ``c`` and log-widths ``ℓ`` are trained with
 the network and are not decayed, so a step can sharpen where the demonstrations call for it at no
 cost to the prior. The inner model reads ``D·(K + 1)`` inputs, feature-major: ``z_j`` then its ``K``
-steps, for ``j = 1 … D``. The input-relevance prior (:func:`deepirl.priors.input_relevance_penalty`)
+steps, for ``j = 1 … D``. The input-relevance prior (:func:`deepirl.penalties.input_relevance_penalty`)
 takes each of them as a group of its own, so the steps the demonstrations do not need are pruned one
 by one (grouping a feature with its steps was measured worse, docs/results/deepirl-measurements.md,
 "Measured: the input warp, ...").

@@ -19,7 +19,7 @@ from deepirl.rewards import (
     StandardisedReward,
     trainable_filter,
 )
-from deepirl.priors import input_relevance_penalty, weight_decay_penalty, weight_layer_count
+from deepirl.penalties import input_relevance_penalty, weight_decay_penalty, weight_layer_count
 
 DEPTH = 3
 HEIGHT, WIDTH = 7, 9  # not square, so a swapped H/W would show

@@ -13,7 +13,7 @@ import pytest
 import deepirl
 from deepirl.maxent import maxent_statistics
 from deepirl.metrics import expected_value_difference
-from deepirl.priors import input_relevance_penalty
+from deepirl.penalties import input_relevance_penalty
 from deepirl.rewards import trainable_filter
 from deepirl.protocol import sample_expert_demonstrations
 from deepirl.sampling import demonstration_key

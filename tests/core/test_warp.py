@@ -10,7 +10,7 @@ import pytest
 from scipy.stats import norm
 
 import deepirl
-from deepirl.priors import input_relevance_penalty, weight_decay_penalty, weight_layer_count
+from deepirl.penalties import input_relevance_penalty, weight_decay_penalty, weight_layer_count
 from deepirl.protocol import sample_expert_demonstrations
 from deepirl.rewards import LinearReward, MLPReward, StandardisedReward, trainable_filter
 from deepirl.sampling import demonstration_key

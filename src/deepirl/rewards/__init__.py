@@ -14,7 +14,7 @@ cast to the model's dtype.
 * :class:`FeatureScaler`, :class:`StandardisedReward` — feature standardisation (after an optional
   ``log1p`` transform) inside the model.
 * :func:`trainable_filter` — the leaves an optimiser may update (not the scaler's statistics). The
-  training priors on these models' weights live in :mod:`deepirl.priors`.
+  the penalties on these models' weights (the training prior) live in :mod:`deepirl.penalties`.
 
 Modules: :mod:`~deepirl.rewards.layers` (checks, initialisation, the layer stack),
 :mod:`~deepirl.rewards.networks` (the three networks), :mod:`~deepirl.rewards.scaling`

@@ -19,7 +19,7 @@ import optax
 from ..errors import InputError
 from ..mce import MCE_STARTS
 from ..planning import DEFAULT_MAX_ITER, VALUE_TOL, VISITATION_TOL
-from ..priors import weight_layer_count
+from ..penalties import weight_layer_count
 from ..rewards import (
     CONV_BORDERS,
     FEATURE_TRANSFORMS,
@@ -129,7 +129,7 @@ class OptimiserConfig:
     * ``weight_decay``: λ of the prior ``L_θ = −λ ½ Σ w²`` over weights (not biases); 1e-2
       (calibration, N ≤ 64).
     * ``input_penalty``: ρ of the input-relevance prior ``−ρ Σ_j ‖W₁[j]‖``, a group lasso over the
-      first layer's weights per input feature (:func:`deepirl.priors.input_relevance_penalty`);
+      first layer's weights per input feature (:func:`deepirl.penalties.input_relevance_penalty`);
       0 (off). Added to ``L_θ``; for many features of which few matter (distractors).
     * ``input_penalty_warmup``: iterations over which ``input_penalty`` ramps linearly from 0 to ρ
       (iteration ``t`` of a run uses ``ρ·min(1, t / K)``); 0 (off: ρ from the first step). Early in
@@ -177,7 +177,7 @@ class OptimiserConfig:
         return warmup if isinstance(warmup, tuple) else (warmup,)
 
     def layer_scales(self, model: RewardModel) -> jax.Array | None:
-        """``layer_decay`` as the ``[L]`` array :func:`deepirl.priors.weight_decay_penalty` takes, checked
+        """``layer_decay`` as the ``[L]`` array :func:`deepirl.penalties.weight_decay_penalty` takes, checked
         against ``model``'s weight arrays; ``None`` when every layer is decayed alike."""
         if not self.layer_decay:
             return None

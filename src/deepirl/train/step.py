@@ -30,7 +30,7 @@ from ..maxent import MaxEntStatistics, solve_maxent, maxent_statistics
 from ..mce import MCEStatistics, mce_statistics, solve_mce
 from ..mdp import MDP
 from ..problem import Problem
-from ..priors import input_relevance_penalty, weight_decay_penalty
+from ..penalties import input_relevance_penalty, weight_decay_penalty
 from ..rewards import RewardModel, trainable_filter
 from .configs import OptimiserConfig, TrainConfig, build_optimiser
 

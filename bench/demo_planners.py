@@ -1,4 +1,4 @@
-"""`make demo`: plan on a 32 x 32 grid world and print what each solver costs.
+"""`make demo`: plan on a 32 x 32 grid world and print what each solver costs (a script, not part of the library).
 
 A first look at the foundation: soft value iteration, hard value iteration, visitation and one
 MaxEnt gradient, on a random reward, with timings after compilation.

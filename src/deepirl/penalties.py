@@ -1,4 +1,4 @@
-"""Training priors on a reward model's weights: the prior ``L_θ`` of Algorithm 1.
+"""The penalties on a reward model's weights, from which the trainer builds the prior ``L_θ`` of Algorithm 1.
 
 The trainer ascends ``L_D + L_θ`` with ``L_θ = −λ ½ Σ w² − ρ Σ_j ‖W₁[j]‖`` (train/step.py); the terms
 are taken over weight matrices and kernels only — biases and :class:`~deepirl.rewards.FeatureScaler`
