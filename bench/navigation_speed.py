@@ -198,7 +198,8 @@ def _yardstick(dataset, prepared, config, limit: int, start) -> dict:
     import optax
 
     from deepirl.mdp import float_dtype
-    from deepirl.navigation.network import trainable, weight_decay
+    from deepirl.navigation.network import trainable
+    from deepirl.penalties import weight_decay_penalty
     from deepirl.navigation.paths import path_counts
     from deepirl.navigation.planner import goal_log_likelihood_and_status
     from deepirl.navigation.values import check_solution
@@ -222,7 +223,7 @@ def _yardstick(dataset, prepared, config, limit: int, start) -> dict:
         reward = -network(features, valid)[0]
         ll, status = goal_log_likelihood_and_status(reward, valid[0], goal, left, entered, **settings)
         nll = -ll / jnp.maximum(moves, 1.0)
-        return nll + decay * weight_decay(network), (nll, status)
+        return nll + decay * weight_decay_penalty(network), (nll, status)
 
     @eqx.filter_jit
     def path_step(params, static, opt_state, optimiser, features, valid, goal, left, entered, moves):

@@ -19,10 +19,10 @@ from deepirl.navigation.network import (
     build_cost_network,
     cost_network_from_spec,
     trainable,
-    weight_decay,
 )
 from deepirl.navigation.network_inputs import channel_statistics, pad_map
 from deepirl.navigation.saved_network import SPEC_FILE, load_cost_network, read_cost_network_info, save_cost_network
+from deepirl.penalties import weight_decay_penalty
 from deepirl.storage import WEIGHTS_FILE
 
 C = 3
@@ -258,12 +258,12 @@ def test_gradient_reaches_every_parameter_but_not_the_statistics(kind):
 def test_weight_decay_counts_weights_only():
     network = _perturbed(_network("conv", mean=np.array([5.0, 5.0, 5.0])))
     expected = 0.5 * sum(float(jnp.sum(w**2)) for w in network.weights)
-    assert abs(float(weight_decay(network)) - expected) < 1e-4 * expected
+    assert abs(float(weight_decay_penalty(network)) - expected) < 1e-4 * expected
     # Biases and statistics do not count.
     moved = eqx.tree_at(lambda m: (m.biases, m.mean), network, (tuple(b + 3.0 for b in network.biases), jnp.ones(C)))
-    assert float(weight_decay(moved)) == float(weight_decay(network))
+    assert float(weight_decay_penalty(moved)) == float(weight_decay_penalty(network))
     doubled = eqx.tree_at(lambda m: m.weights, network, tuple(2 * w for w in network.weights))
-    assert abs(float(weight_decay(doubled)) - 4 * expected) < 1e-4 * expected
+    assert abs(float(weight_decay_penalty(doubled)) - 4 * expected) < 1e-4 * expected
 
 
 def test_input_checks():

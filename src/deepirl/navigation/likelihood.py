@@ -36,7 +36,8 @@ from .batches import PreparedMap, count_goals, goal_batch_arrays, goal_batches
 from .config import NavigationConfig, starts_from_wandering
 from .devices import GOAL_AXIS, GOAL_KEYS, place_step, step_goals
 from .minimise import brent_minimum
-from .network import CostNetwork, weight_decay
+from ..penalties import weight_decay_penalty
+from .network import CostNetwork
 from .planner import LikelihoodStatus, goal_log_likelihood_and_status
 from .values import check_solution, wander_values
 
@@ -104,7 +105,7 @@ def _objective(params, static, arrays, settings, mode, decay):
     network = eqx.combine(params, static)
     ll, status = _batch_log_likelihood(network, arrays, settings, mode)
     nll = -ll / jnp.maximum(arrays["moves"], 1.0)
-    return nll + decay * weight_decay(network), (nll, status)
+    return nll + decay * weight_decay_penalty(network), (nll, status)
 
 
 def _sharded_log_likelihood(params, static, arrays, settings, mode, mesh, gradient: bool):
@@ -148,7 +149,7 @@ def _sharded_step_gradient(params, static, arrays, settings, mode, mesh, decay):
     value and gradient, the log-likelihood part summed over devices)."""
     ll, ll_grads, status = _sharded_log_likelihood(params, static, arrays, settings, mode, mesh, gradient=True)
     scale = 1.0 / jnp.maximum(arrays["moves"], 1.0)
-    decay_grads = jax.grad(lambda p: decay * weight_decay(eqx.combine(p, static)))(params)
+    decay_grads = jax.grad(lambda p: decay * weight_decay_penalty(eqx.combine(p, static)))(params)
     grads = jax.tree_util.tree_map(lambda g, d: -g * scale + d, ll_grads, decay_grads)
     return -ll * scale, grads, status
 

@@ -14,7 +14,7 @@ Standardisation. Every network first maps features to ``(f − mean) / std`` per
 ``mean`` and ``std`` from :func:`~deepirl.navigation.network_inputs.channel_statistics` over the training maps' valid cells. They are
 array leaves (so they are saved with the weights and move through ``jit``), wrapped in
 ``stop_gradient`` when used, and excluded by :func:`trainable` so an optimiser never changes them
-(decoupled weight decay included); :func:`weight_decay` ignores them too.
+(decoupled weight decay included); :func:`~deepirl.penalties.weight_decay_penalty` ignores them too.
 
 Borders. Each 3×3 layer pads its input by replicating the edge cells (``jnp.pad(..., mode="edge")``)
 and then runs a ``'VALID'`` convolution. Zero padding would invent a feature value at the border:
@@ -71,7 +71,6 @@ __all__ = [
     "CostNetwork",
     "build_cost_network",
     "cost_network_from_spec",
-    "weight_decay",
     "trainable",
 ]
 
@@ -247,7 +246,7 @@ class _CostNetwork(eqx.Module):
         raise NotImplementedError
 
     def weight_arrays(self) -> tuple[jax.Array, ...]:
-        """The arrays :func:`weight_decay` penalises: weights and kernels, not biases or statistics."""
+        """The arrays :func:`~deepirl.penalties.weight_decay_penalty` penalises: weights and kernels, not biases or statistics."""
         return self.weights
 
     def spec(self) -> dict[str, Any]:
@@ -405,11 +404,6 @@ def cost_network_from_spec(spec: dict[str, Any], dtype: Any = None) -> CostNetwo
 
 
 # --- training helpers ----------------------------------------------------------------------------
-
-
-def weight_decay(module: CostNetwork) -> jax.Array:
-    """``½ Σ w²`` over the weight matrices and kernels — not the biases, not the statistics."""
-    return 0.5 * sum(jnp.sum(jnp.square(w)) for w in module.weight_arrays())
 
 
 def trainable(module: CostNetwork) -> Any:
