@@ -312,6 +312,18 @@ def dataset_from_arrays(
     ``maps`` maps names to features ``[H, W, C]`` (or ``[H, W]``); ``paths`` is an iterable of
     ``(map_name, cells)`` (named ``"0"``, ``"1"``, ...) or a mapping ``name -> (map_name, cells)``;
     ``cells`` are integer ``(row, col)`` ``[n, 2]``, start first, goal last.
+
+    Args:
+        maps: map name -> features ``[H, W, C]`` or ``[H, W]``; non-empty.
+        paths: ``(map_name, cells)`` pairs, or a mapping path name -> ``(map_name, cells)``.
+        channels: the C channel names; None: ``"channel 0"``, ``"channel 1"``, ...
+        connectivity: 8 or 4, the moves consecutive cells must be one of.
+        fill_gaps: fill a step between non-neighbouring cells with the straight line between them,
+            instead of raising :class:`~deepirl.InputError`.
+        drop_repeats: drop a cell equal to the one before it, instead of raising.
+
+    Returns:
+        The checked :class:`Dataset`, its repairs counted in :attr:`Dataset.repairs`.
     """
     connectivity = check_connectivity(connectivity)
     if not isinstance(maps, Mapping) or not maps:

@@ -304,6 +304,17 @@ def load_dataset(
     files (or world x, y), taken to the cells of the pooled grid. Maps are ordered by name, paths as
     they first appear in paths.csv. Problems raise :class:`~deepirl.InputError` naming the file and, for
     paths.csv, the line (the header is line 1).
+
+    Args:
+        directory: the data directory (a path).
+        connectivity: 8 or 4, the moves consecutive cells of a path must be one of.
+        fill_gaps: fill a step between non-neighbouring cells with the straight line between them,
+            instead of raising.
+        drop_repeats: drop a cell equal to the one before it, instead of raising.
+        cell: the cell size in pixels (a positive int); None: each map's transform file's, else 1.
+
+    Returns:
+        The checked :class:`Dataset`, its repairs counted in :attr:`Dataset.repairs`.
     """
     connectivity = check_connectivity(connectivity)
     if cell is not None:

@@ -31,7 +31,21 @@ __all__ = ["path_scores", "evaluate_dataset"]
 
 def path_scores(cost_model: Any, dataset: Dataset, config: NavigationConfig, *, samples: int = 16,
                 seed: int = 0) -> dict[str, Any]:
-    """NLL per move and the modified Hausdorff distances of ``cost_model`` on ``dataset``'s paths."""
+    """NLL per move and the modified Hausdorff distances of ``cost_model`` on ``dataset``'s paths.
+
+    Args:
+        cost_model: callable taking features ``[H, W, C]`` to costs ``[H, W]`` (a cost network or
+            :class:`~deepirl.navigation.likelihood.ConstantCost`); the reward is ``-cost``.
+        dataset: the maps and the paths scored.
+        config: the solve settings (``connectivity``, ``discount``, ``tol``, ``max_iter``, ``bucket``, ...).
+        samples: paths sampled from the policy per demonstrated path.
+        seed: the seed of the ``jax.random`` key of the samples.
+
+    Returns:
+        A dict: ``nll_per_move`` (float), ``moves`` and ``paths`` (ints), ``hausdorff_most_likely`` and
+        ``hausdorff_sampled`` (cells, averaged over the paths), ``most_likely_reached_goal`` (fraction)
+        and ``converged`` (bool: every likelihood solve met its tolerance).
+    """
     nll, moves, converged = negative_log_likelihood(cost_model, prepare_maps(dataset, config.bucket), config)
     settings = {"connectivity": config.connectivity, "discount": config.discount, "tol": config.tol,
                 "max_iter": config.max_iter}
@@ -65,7 +79,17 @@ def path_scores(cost_model: Any, dataset: Dataset, config: NavigationConfig, *, 
 
 def evaluate_dataset(network: Any, constant_cost: float, dataset: Dataset, config: NavigationConfig, *,
                      samples: int = 16, seed: int = 0) -> dict[str, Any]:
-    """:func:`path_scores` of the learned ``network`` and of the constant ``constant_cost``, side by side."""
+    """:func:`path_scores` of the learned ``network`` and of the constant ``constant_cost``, side by side.
+
+    Args:
+        network: the learned cost network (its ``dtype`` is the constant's).
+        constant_cost: the constant cost per cell compared with (e.g. ``NavigationResult.constant_cost``).
+        dataset, config, samples, seed: as for :func:`path_scores`.
+
+    Returns:
+        ``{"learned": scores, "constant": {"cost": constant_cost, **scores}, "samples": samples}``,
+        each ``scores`` a :func:`path_scores` dict.
+    """
     constant = ConstantCost(jnp.asarray(constant_cost, network.dtype))
     return {
         "learned": path_scores(network, dataset, config, samples=samples, seed=seed),

@@ -54,7 +54,20 @@ def town_dataset(
     discount: float = 0.99,
     tries: int = 5,
 ) -> TownDataset:
-    """``num_maps`` towns with ``paths_per_map`` demonstrated paths each, reproducible from ``seed``."""
+    """``num_maps`` towns with ``paths_per_map`` demonstrated paths each, reproducible from ``seed``.
+
+    Args:
+        num_maps: the number of towns (maps ``town000``, ``town001``, ...), at least 1.
+        paths_per_map: start-goal pairs drawn per town (paths ``NAME-0``, ``NAME-1``, ...), at least 1.
+        seed: town ``i`` is ``make_town(config, seed + i)``; also seeds its pairs and the samples.
+        config: the towns' :class:`~deepirl.navigation.town.TownConfig`; None: the default.
+        connectivity: 8 or 4, the moves of the sampled paths.
+        discount: gamma of the soft values the paths are sampled from.
+        tries: samples drawn per pair before it is dropped, at least 1.
+
+    Returns:
+        The :class:`TownDataset`: the dataset, the towns by map name, and the number of dropped pairs.
+    """
     num_maps = check_int("num_maps", num_maps, 1)
     paths_per_map = check_int("paths_per_map", paths_per_map, 1)
     tries = check_int("tries", tries, 1)

@@ -154,7 +154,20 @@ def most_likely_path(
     max_iter: int = 10_000,
     max_steps: int | None = None,
 ):
-    """:func:`follow_policy` on the goal-conditioned policy of ``reward``: ``(cells, reached_goal)``."""
+    """:func:`follow_policy` on the goal-conditioned policy of ``reward``: ``(cells, reached_goal)``.
+
+    Args:
+        reward: float ``[H, W]``, ``-cost``, collected in the cell left.
+        valid: bool ``[H, W]``, the cells inside the map.
+        start, goal: cells ``(row, col)``, valid.
+        connectivity: 8 or 4 neighbours per move.
+        discount: gamma of the soft values, in (0, 1].
+        tol, max_iter: the value solve's tolerance (nats) and sweep cap.
+        max_steps: the most moves walked; None: ``4 (H + W)``.
+
+    Returns:
+        ``(cells, reached_goal)``: int ``[n, 2]`` cells, ``start`` first, and whether the last is ``goal``.
+    """
     log_pi, start = _policy_from(reward, valid, start, goal, connectivity, discount, tol, max_iter)
     return follow_policy(log_pi, start, goal, connectivity=connectivity, max_steps=max_steps)
 
@@ -173,7 +186,18 @@ def sample_paths(
     max_iter: int = 10_000,
     max_steps: int | None = None,
 ):
-    """:func:`sample_from_policy` on the goal-conditioned policy of ``reward``."""
+    """:func:`sample_from_policy` on the goal-conditioned policy of ``reward``.
+
+    Args:
+        key: a ``jax.random`` key (the same key gives the same paths).
+        reward, valid, start, goal: as for :func:`most_likely_path`.
+        num: the number of paths, >= 0.
+        connectivity, discount, tol, max_iter, max_steps: as for :func:`most_likely_path`.
+
+    Returns:
+        A list of ``num`` int ``[n_i, 2]`` arrays of cells, each ``start`` first, ending at ``goal``, at a
+        cell with no move, or after ``max_steps`` moves.
+    """
     if int(num) < 0:
         raise InputError(f"num must be a non-negative number of paths, got {num!r}")
     log_pi, start = _policy_from(reward, valid, start, goal, connectivity, discount, tol, max_iter)
@@ -181,7 +205,14 @@ def sample_paths(
 
 
 def modified_hausdorff(a, b) -> float:
-    """Dubuisson & Jain (1994): ``max(mean_a min_b |a - b|, mean_b min_a |a - b|)``, Euclidean in cells."""
+    """Dubuisson & Jain (1994): ``max(mean_a min_b |a - b|, mean_b min_a |a - b|)``, Euclidean in cells.
+
+    Args:
+        a, b: the two paths' cells ``(row, col)``, ``[n, 2]`` and ``[m, 2]``, non-empty.
+
+    Returns:
+        The distance in cells, a float.
+    """
     a = np.asarray(a, float)
     b = np.asarray(b, float)
     for name, x in (("a", a), ("b", b)):

@@ -204,7 +204,18 @@ def expected_visitation(
     propagated with discount 1 (they count visits, whatever the planning discount), the goal
     absorbing. Returns ``(visits [H, W], status)`` with ``status`` a :class:`LikelihoodStatus` of the
     value solve whose ``converged`` also requires the propagation to have converged. Normalise
-    (divide by the sum) for display."""
+    (divide by the sum) for display.
+
+    Args:
+        reward: float ``[H, W]``, ``-cost``, collected in the cell left.
+        valid: bool ``[H, W]``, the cells inside the map.
+        start, goal: cells ``(row, col)``, valid.
+        connectivity: 8 or 4 neighbours per move.
+        discount: gamma of the values, in (0, 1].
+        tol, max_iter: the value solve's tolerance (nats) and sweep cap (also the propagation's push cap).
+        visitation_tol: the propagation's stopping rule (relative mass; module doc).
+        solver: ``fast-sweeping``, ``jacobi`` or ``auto`` (:func:`~deepirl.navigation.values.resolve_solver`).
+    """
     connectivity = check_connectivity(connectivity)
     discount, tol, max_iter = check_solve_settings(discount, tol, max_iter)
     check_solve_settings(1.0, visitation_tol, max_iter, "visitation_tol")

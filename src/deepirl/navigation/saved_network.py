@@ -30,6 +30,14 @@ def save_cost_network(module: CostNetwork, directory: str | os.PathLike, metadat
     Both files are written atomically; ``spec.json`` holds the description, the dtype, ``metadata``
     (JSON-serialisable; :func:`read_cost_network_info` returns it) and the SHA-256 of the weights, so
     a save interrupted between the two files is detected on loading (:mod:`deepirl.storage`).
+
+    Args:
+        module: a :class:`ConvCost`, :class:`MLPCost` or :class:`LinearCost`.
+        directory: where to save (a path).
+        metadata: JSON-serialisable extra information, or None.
+
+    Returns:
+        The directory, as a :class:`~pathlib.Path`.
     """
     if not isinstance(module, (ConvCost, MLPCost, LinearCost)):
         raise InputError(f"cannot save a {type(module).__name__} as a cost network")

@@ -52,6 +52,17 @@ class NavigationResult:
     paths when there are none), ``constant_nll`` the best constant cost's on the same paths, and
     ``beats_constant`` whether the first is below the second: a fit that is not is flagged
     (:class:`~deepirl.NotBetterThanConstantWarning`), since a user would do better with no learning.
+
+    Attributes:
+        network: the returned :class:`CostNetwork` (costs ``[H, W]`` >= 0 of features ``[H, W, C]``).
+        config: the :class:`NavigationConfig` the fit ran with.
+        stopped_early: whether ``patience`` epochs without a better held-out NLL ended the fit.
+        constant_train_nll, constant_val_nll: the best constant cost's NLL per move on the training
+            and the held-out paths (None without held-out paths).
+        train_moves, val_moves: the moves of the training and the held-out paths (0 without them).
+        seconds: the fit's wall-clock time.
+        goals_per_step, steps_per_epoch, warmup_steps: the batch size, steps an epoch and warmup the
+            fit used, defaults resolved.
     """
 
     network: CostNetwork
@@ -180,6 +191,17 @@ def fit_navigation(
     single-device program; 0 or ``"all"``: every local device; more than there are is an
     :class:`~deepirl.InputError`). Hardware, not model: the trained network is the same up to the
     order of floating-point sums (:mod:`deepirl.navigation.devices`), so it is no config field.
+
+    Args:
+        train: the training :class:`Dataset`; its ``connectivity`` must be ``config.connectivity``.
+        validation: the held-out :class:`Dataset` (same channels, with paths), or None.
+        config: the settings.
+        progress: True shows progress on stderr, False hides it, None shows it on a terminal only.
+        checkpoint_dir: the directory to save and resume the fit's state in, or None (no checkpoints).
+        devices: as above.
+
+    Returns:
+        The :class:`NavigationResult`.
     """
     if not isinstance(config, NavigationConfig):
         raise InputError(f"config must be a NavigationConfig, got {type(config).__name__}")

@@ -294,7 +294,20 @@ def goal_values(
 ) -> GoalSolution:
     """Soft values of reaching ``goal`` (``[2]`` ints, may be traced) on the map; see the module doc.
     ``solver``: ``fast-sweeping``, ``jacobi`` or ``auto`` (:func:`resolve_solver`); ``start``: the
-    map's :func:`wander_values` (``discount < 1``; the same values, in fewer sweeps)."""
+    map's :func:`wander_values` (``discount < 1``; the same values, in fewer sweeps).
+
+    Args:
+        reward: float ``[H, W]``, ``-cost``, collected in the cell left.
+        valid: bool ``[H, W]``, the cells inside the map.
+        goal: the goal cell ``(row, col)``, valid.
+        connectivity: 8 or 4 neighbours per move.
+        discount: gamma, in (0, 1].
+        tol, max_iter: the stopping rule's tolerance (nats) and the sweep cap (module doc).
+        solver, start: as above; ``start`` float ``[H, W]`` or None (a cold start from ``-inf``).
+
+    Returns:
+        The :class:`GoalSolution`.
+    """
     connectivity = check_connectivity(connectivity)
     discount, tol, max_iter = check_solve_settings(discount, tol, max_iter)
     reward, valid = check_map(reward, valid)
