@@ -17,7 +17,7 @@ the Python that runs this script:
 
 Every file written is fingerprinted by the SHA-256 of its bytes, a Parquet table by that of its
 contents (the file's footer names the version of the library that wrote it); JSON files first lose the fields
-that hold wall-clock times or paths of this run (:data:`VOLATILE_KEYS`), and text printed on stdout is
+that hold wall-clock times or the host (:data:`VOLATILE_KEYS`) and the work directory's name, and text printed on stdout is
 fingerprinted line by line with its numbers of seconds masked. ``--compare`` names every file that
 differs, is missing or is new, and exits with status 1 if any does.
 """
@@ -36,10 +36,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 #: JSON fields whose values differ from run to run without any change of behaviour (and any whose
-#: name holds "seconds").
-VOLATILE_KEYS = {"elapsed", "elapsed_seconds", "started", "finished", "created", "time", "timestamp",
-                 "wall_seconds", "cell_seconds", "hostname", "host", "python", "out", "data", "val", "model",
-                 "path", "directory", "argv", "pid", "versions"}
+#: name holds "seconds"). Paths are not among them: the commands run inside the work directory on
+#: relative paths, and the work directory's own name is replaced before hashing.
+VOLATILE_KEYS = {"elapsed", "started", "finished", "created", "time", "timestamp", "hostname", "host", "python",
+                 "pid", "versions"}
 SECONDS = re.compile(r"\d+(\.\d+)?\s*(s|min|ms)\b|\d+:\d\d(:\d\d)?|\d+(\.\d+)?(s|it)/(it|s)")
 #: Every built-in method and the feature kind it is run on (NPB-FIRL takes binary features only).
 METHODS = {"deepirl": "continuous", "maxent": "continuous", "gpirl": "continuous", "npbfirl": "discrete"}
@@ -57,7 +57,7 @@ def _strip(value):
     return value
 
 
-def fingerprint(path: Path) -> str:
+def fingerprint(path: Path, work: Path) -> str:
     if path.suffix == ".parquet":  # the table, not the file: its footer names the writing library's version
         import pyarrow.parquet as pq
 
@@ -65,7 +65,7 @@ def fingerprint(path: Path) -> str:
         return hashlib.sha256(json.dumps(table, sort_keys=True, default=repr).encode()).hexdigest()
     if path.suffix == ".json":
         try:
-            data = json.loads(path.read_text())
+            data = json.loads(path.read_text().replace(str(work), "<work>"))
         except (UnicodeDecodeError, json.JSONDecodeError):
             pass
         else:
@@ -124,7 +124,7 @@ def run_all(work: Path) -> dict[str, str]:
         sys.exit(f"deepirl reproduce all computed cells of the committed sweep:\n{printed['reproduce all']}")
     prints = {f"stdout: {name}": hashlib.sha256(masked_lines(text.replace(str(work), "<work>")).encode()).hexdigest()
               for name, text in printed.items()}
-    files = {str(p.relative_to(work)): fingerprint(p) for p in sorted(work.rglob("*")) if p.is_file()}
+    files = {str(p.relative_to(work)): fingerprint(p, work) for p in sorted(work.rglob("*")) if p.is_file()}
     return {**files, **prints}
 
 
