@@ -29,12 +29,13 @@ import numpy as np
 
 import deepirl
 from deepirl import runtime
-from deepirl.methods import default_configs, fit_method
+from deepirl.methods import fit_method
 from deepirl.metrics import expected_value_difference
-from deepirl.protocol import evaluate_transfer, run_demonstrations, run_seed, world_of_seed
+from deepirl.paper.protocol import evaluate_transfer, run_demonstrations, run_seed, world_of_seed
 from deepirl.saved import predict
 from deepirl.selection import apply_overrides, candidate_grid, select_configs
-from deepirl.validation import config_record
+from deepirl.paper.records import config_record
+from deepirl.paper.recommended import study_configs
 
 
 def _value(text: str):
@@ -73,7 +74,7 @@ def one_run(run: int, args, base: dict, candidates: list[dict]) -> dict:
     demos = run_demonstrations(world, seed, args.demos)
     problem = deepirl.Problem(world.mdp, world.features(args.features), demos)
     depth = int(problem.features.shape[-1])
-    configs = apply_overrides(default_configs("deepirl", args.features, args.demos, seed=seed, num_features=depth), base)
+    configs = apply_overrides(study_configs("deepirl", args.features, args.demos, seed=seed, num_features=depth), base)
     per_candidate = []
     for overrides in candidates:
         t0 = time.perf_counter()
@@ -146,7 +147,7 @@ def main() -> None:
         record = one_run(run, args, base, candidates)
         runs.append(record)
         out["configs_of_run_1"] = {k: config_record(v) for k, v in
-                                   apply_overrides(default_configs("deepirl", args.features, args.demos, num_features=record["num_features"]), base).items()}
+                                   apply_overrides(study_configs("deepirl", args.features, args.demos, num_features=record["num_features"]), base).items()}
         out["summary"] = _summary(sorted(runs, key=lambda r: r["run"]), candidates)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(out, indent=1, default=str))

@@ -22,7 +22,7 @@ import numpy as np
 
 import deepirl
 from deepirl.metrics import expected_value_difference, protocol_summary
-from deepirl.protocol import evaluate_transfer, run_seed, sample_expert_demonstrations
+from deepirl.paper.protocol import evaluate_transfer, run_seed, sample_expert_demonstrations
 from deepirl.sampling import demonstration_key
 
 #: name -> (env, features, N, learning rate, weight decay, standardise, published reference)

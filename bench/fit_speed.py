@@ -3,7 +3,7 @@
 Run: ``python bench/fit_speed.py [--features continuous discrete] [--worlds 5] [--demos 64] [--cpu-threads 1|all]``.
 
 For each feature kind the script fits world seeds 0 … W−1 one after another in one process with the
-recommended configs (``deepirl.train.recommended_configs``) fixed at 1000 iterations and early
+recommended configs (``deepirl.paper.recommended.recommended_configs``) fixed at 1000 iterations and early
 stopping off, so every fit runs the same number of steps. The first fit compiles the training
 step; the rest reuse it (the step takes the problem as an argument), so their median is the time
 "after compilation". The first fit's time is printed beside it. ``--cpu-threads 1`` (default, what
@@ -22,10 +22,11 @@ from pathlib import Path
 
 import deepirl
 from deepirl import runtime
-from deepirl.protocol import sample_expert_demonstrations
+from deepirl.paper.protocol import sample_expert_demonstrations
 from deepirl.sampling import demonstration_key
 from deepirl.problem import Problem
-from deepirl.train import fit, recommended_configs
+from deepirl.paper.recommended import recommended_configs
+from deepirl.train import fit
 
 ITERATIONS = 1000
 

@@ -25,7 +25,7 @@ import numpy as np
 import deepirl
 from deepirl.baselines import LinearMaxEntConfig, fit_linear_maxent
 from deepirl.metrics import expected_value_difference, protocol_summary
-from deepirl.protocol import evaluate_transfer, run_seed, sample_expert_demonstrations
+from deepirl.paper.protocol import evaluate_transfer, run_seed, sample_expert_demonstrations
 from deepirl.sampling import demonstration_key
 from deepirl.problem import Problem
 

@@ -2,7 +2,7 @@
 
 Run: ``python bench/results_tables.py docs/results/full/results.csv demos|spatial|distractors``
 prints Markdown tables — per setting and split, one row per method, ours as mean ± s.e. (SPEC §2.6,
-``deepirl.reproduce.report.summarise``) with the published value in brackets where SPEC §10 has
+``deepirl.paper.reproduce.report.summarise``) with the published value in brackets where SPEC §10 has
 one ([GP11] Fig. 1 and 2 for Objectworld, [DGP] Fig. 6 for Binaryworld); a setting with fewer than
 8 finished runs says how many. Not part of the test suite.
 """
@@ -10,7 +10,7 @@ import csv
 import math
 import sys
 
-from deepirl.reproduce.report import summarise
+from deepirl.paper.reproduce.report import summarise
 
 def read_rows(path):
     rows = list(csv.DictReader(open(path)))

@@ -20,7 +20,7 @@ For every setting, side by side in one process:
   tolerance, the restart, the final tight run), cold: its shapes depend on n_u, so every setting
   compiles anew and the time includes that.
 * **DeepIRL**: the warm time of one Algorithm 1 iteration, from ``deepirl.fit`` with the recommended
-  configs for discrete features (:func:`deepirl.train.recommended_configs`: MLP (64, 64), AdaGrad
+  configs for discrete features (:func:`deepirl.paper.recommended.recommended_configs`: MLP (64, 64), AdaGrad
   lr 0.01): the jitted 50-iteration chunk that ``deepirl.fit`` runs, compiled once, warm, median of
   5 chunks after a first one; with ``--full-fits`` also the whole recommended fit (2000 iterations),
   which reuses that compiled chunk.
@@ -49,10 +49,11 @@ import numpy as np
 
 import deepirl
 from deepirl.baselines.gpirl import GPIRLConfig, fit_gpirl, fit_keys, gpirl_objective, inducing_states, initial_params
-from deepirl.protocol import sample_expert_demonstrations
+from deepirl.paper.protocol import sample_expert_demonstrations
 from deepirl.sampling import demonstration_key
 from deepirl.problem import Problem
-from deepirl.train import fit, recommended_configs, run_steps, step_settings
+from deepirl.paper.recommended import recommended_configs
+from deepirl.train import fit, run_steps, step_settings
 from deepirl.train.step import start_run
 
 FEATURES = "discrete"

@@ -14,9 +14,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from deepirl.reproduce.presets import FULL
-from deepirl.reproduce.report import write_report
-from deepirl.reproduce.store import ResultStore
+from deepirl.paper.reproduce.presets import FULL
+from deepirl.paper.reproduce.report import write_report
+from deepirl.paper.reproduce.store import ResultStore
 
 ROOT = Path(__file__).resolve().parent.parent
 SWEEP = ROOT / "docs" / "results" / "full"

@@ -155,22 +155,26 @@ def reachable(edges: dict[str, set[str]], start: str) -> set[str]:
     return seen
 
 
-def _is_the_papers_study(module: str) -> bool:
-    return module == "deepirl.protocol" or module.split(".")[:2] in (["deepirl", "benchmarks"], ["deepirl", "reproduce"])
+def is_the_papers_study(module: str) -> bool:
+    return module.split(".")[:2] == ["deepirl", "paper"]
 
 
-#: Modules below the paper's study (every module of the own-data package too): they reach no benchmark
-#: world, protocol or sweep module, even lazily.
-BELOW_THE_STUDY = ("deepirl.metrics", "deepirl.sampling", "deepirl.train.loop",
-                   *(module for module in MODULES if module.split(".")[:2] == ["deepirl", "navigation"]))
+def is_above_the_library(module: str) -> bool:
+    """The command line and the top-level package's exports, which sit above the library and the study."""
+    return module == "deepirl" or module.split(".")[:2] == ["deepirl", "cli"]
 
 
-def test_the_layers_below_the_study_reach_no_benchmark_protocol_or_sweep_module():
+def test_the_library_never_imports_the_papers_study():
+    """Every module but the study, the command line and the top-level exports (the own-data package,
+    the trainer, the methods, the planners ...) reaches no ``deepirl.paper`` module, even lazily."""
     edges = import_edges()
     assert reachable({"a": {"b"}, "b": {"c"}, "c": set()}, "a") == {"b", "c"}
-    assert _is_the_papers_study("deepirl.benchmarks.objectworld") and not _is_the_papers_study("deepirl.metrics")
-    reached = {module: sorted(filter(_is_the_papers_study, reachable(edges, module))) for module in BELOW_THE_STUDY}
-    assert reached == {module: [] for module in BELOW_THE_STUDY}
+    assert is_the_papers_study("deepirl.paper.benchmarks.objectworld") and not is_the_papers_study("deepirl.metrics")
+    assert is_above_the_library("deepirl.cli.train") and not is_above_the_library("deepirl.methods")
+    library = [module for module in MODULES if not (is_the_papers_study(module) or is_above_the_library(module))]
+    assert {"deepirl.methods", "deepirl.saved", "deepirl.selection", "deepirl.train.loop", "deepirl.navigation.train"} <= set(library)
+    reached = {module: sorted(filter(is_the_papers_study, reachable(edges, module))) for module in library}
+    assert reached == {module: [] for module in library}
 
 
 def private_imports(module: str, source: str, is_package: bool = False) -> list[str]:

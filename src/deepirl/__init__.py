@@ -3,7 +3,7 @@
 The names a user needs are exported here (the README lists them); everything else lives in its
 submodule — reward networks in :mod:`deepirl.rewards`, solver result types and the other planners in
 :mod:`deepirl.planning`, the MDP classes in :mod:`deepirl.mdp` and :mod:`deepirl.grid`, the baselines' configs and results in
-:mod:`deepirl.baselines`, the benchmark classes in :mod:`deepirl.benchmarks`, the method registry in
+:mod:`deepirl.baselines`, the benchmark classes in :mod:`deepirl.paper.benchmarks`, the method registry in
 :mod:`deepirl.methods` (docs/architecture.md). Conventions (axes, state indexing, action order,
 reward, discount, stopping rules) are fixed in docs/conventions.md.
 """
@@ -11,7 +11,7 @@ reward, discount, stopping rules) are fixed in docs/conventions.md.
 from .baselines import fit_gpirl as fit_gpirl
 from .baselines import fit_linear_maxent as fit_linear_maxent
 from .baselines import fit_npbfirl as fit_npbfirl
-from .benchmarks import make as make
+from .paper.benchmarks import make as make
 from .demos import Demonstrations as Demonstrations
 from .errors import DeepIRLWarning as DeepIRLWarning
 from .errors import DivergedError as DivergedError

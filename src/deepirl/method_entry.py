@@ -51,7 +51,7 @@ class Option:
 
     ``arguments`` are :meth:`argparse.ArgumentParser.add_argument`'s further keywords (``type``,
     ``choices``, ``nargs``, ``action``, ``const``, ``metavar``); ``help`` is completed by the default
-    the method trains with, ``default_of(configs)`` read from its default configs per feature kind
+    the method trains with, ``default_of(configs)`` read from the configs it trains with per feature kind
     and N (``deepirl train --help`` computes it, never writes it out). The entry's ``apply_options``
     puts the given value into the configs.
     """
@@ -77,9 +77,8 @@ class MethodEntry:
 
     * ``name`` — what ``--algo``, ``--methods`` and a sweep cell call it; ``label`` — its name in
       figures and tables; ``description`` — its entry in ``deepirl train --algo``'s help.
-    * ``config_types`` — the frozen dataclasses of its configs; ``default_configs(feature_kind, N, *,
-      seed, num_features)`` returns ``{name: config}`` (``num_features``: the features' depth D, or None
-      where unknown) (and raises :class:`InputError` for a feature kind it refuses).
+    * ``config_types`` — the frozen dataclasses of its configs; ``default_configs(*, seed)`` returns
+      ``{name: config}``, its defaults with its RNG seeded by ``seed``.
     * ``fit(problem, configs, *, checkpoint_dir, progress)`` — ``(reward model, FitSummary)`` for a
       :class:`deepirl.Problem`; the model is callable on features and one of ``model_types``, whose classes have
       ``spec()`` and ``from_spec(spec, dtype)`` for :mod:`deepirl.saved`.

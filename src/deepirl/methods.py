@@ -1,17 +1,15 @@
 """The method registry: every IRL method behind one interface, in the image of the benchmark registry.
 
-A method is a :class:`MethodEntry`: its name and label, its config types, ``default_configs(feature_kind,
-N, *, seed, num_features)``, the features it needs, ``fit`` (world → reward model and a summary), the model classes
+A method is a :class:`MethodEntry`: its name and label, its config types, ``default_configs(*, seed)``,
+the features it needs, ``fit`` (world → reward model and a summary), the model classes
 it saves (each with ``spec()`` / ``from_spec()``, read by :mod:`deepirl.saved`), and what the command
 line and the sweeps need to know of it (``--iterations``'s field and unit, its options, its
 convergence note, whether it trains on one thread). ``deepirl train``, ``deepirl predict`` and
 ``deepirl reproduce`` read the registry, so adding a method is one module and one :func:`register`:
 
-* :func:`default_configs` — the configs a method uses for a feature kind and a number of
-  demonstrations (DeepIRL: :func:`deepirl.train.recommended_configs`; the baselines: their config
-  classes with the pairings of the IRL toolkit), with the method's RNG seeded by ``seed``; the
-  features' depth ``num_features`` where the caller knows it (DeepIRL's warp of continuous features
-  and input penalty of discrete ones depend on it).
+* :func:`default_configs` — a method's configs at their class defaults, with its RNG seeded by
+  ``seed`` (the settings the paper's study tuned per benchmark feature kind and N are
+  :func:`deepirl.paper.recommended.study_configs`, read from a table).
 * :func:`fit_method` — fits those configs on a :class:`deepirl.Problem` and returns the learned
   reward model (anything :func:`deepirl.saved.predict` and :func:`deepirl.saved.save_model` accept)
   with a :class:`FitSummary` of how the fit ended, the same fields for every method.
@@ -94,23 +92,15 @@ def model_classes() -> dict[str, type]:
     return {cls.__name__: cls for entry in _REGISTRY.values() for cls in entry.model_types}
 
 
-def default_configs(
-    method: str, feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None,
-) -> dict[str, Any]:
-    """The named configs of ``method`` for this setting, as ``{name: frozen dataclass}``.
-
-    ``num_features`` is the depth D of the features the method will train on, where known (a
-    benchmark world's :func:`deepirl.benchmarks.feature_depth`): DeepIRL warps each of 4 continuous
-    features with 8 steps but each of 8 or more with one (:func:`deepirl.train.recommended.continuous_input_warp`),
-    trains 16 or more continuous features with and without the input penalty's warmup side by side
-    (:func:`deepirl.train.recommended.continuous_input_penalty_warmup`), and gives 496 or more discrete
-    features a stronger input penalty
-    (:func:`deepirl.train.recommended.discrete_input_penalty`).
+def default_configs(method: str, *, seed: int = 0) -> dict[str, Any]:
+    """The named configs of ``method`` at its class defaults, its RNG seeded by ``seed``, as ``{name:
+    frozen dataclass}``. (The settings the paper's study tuned per benchmark feature kind are
+    :func:`deepirl.paper.recommended.study_configs`.)
 
     DeepIRL's three configs are called ``model``, ``optimiser`` and ``train``; each baseline has one,
     called by the method's name. Replace fields with :func:`dataclasses.replace` before fitting.
     """
-    return get_method(method).default_configs(feature_kind, num_demos, seed=seed, num_features=num_features)
+    return get_method(method).default_configs(seed=seed)
 
 
 def fit_method(
@@ -177,22 +167,15 @@ def _npbfirl_note(summary: FitSummary, model: Any) -> str | None:
     return "policy-iteration solves of the MCMC chain did not converge (check --discount)"
 
 
-def _maxent_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None) -> dict[str, Any]:
+def _maxent_configs(*, seed: int = 0) -> dict[str, Any]:
     return {"maxent": LinearMaxEntConfig(seed=seed)}
 
 
-def _gpirl_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None) -> dict[str, Any]:
-    # The toolkit pairs continuous features with the warped kernel, discrete with plain ARD (SPEC §2.3).
-    return {"gpirl": GPIRLConfig(warp=feature_kind == "continuous", seed=seed)}
+def _gpirl_configs(*, seed: int = 0) -> dict[str, Any]:
+    return {"gpirl": GPIRLConfig(seed=seed)}
 
 
-def _npbfirl_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None) -> dict[str, Any]:
-    # Conjunctions of atomic binary features (SPEC §8.1): the toolkit runs FIRL on discrete features only.
-    if feature_kind == "continuous":
-        raise InputError(
-            "npbfirl needs binary features (conjunctions of 0/1 features, SPEC 8.1); "
-            "use --features discrete on objectworld or neighbourhood on binaryworld, not continuous"
-        )
+def _npbfirl_configs(*, seed: int = 0) -> dict[str, Any]:
     return {"npbfirl": NPBFIRLConfig(seed=seed)}
 
 

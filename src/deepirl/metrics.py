@@ -1,6 +1,6 @@
 """Scoring a learned reward against the truth (SPEC §5), and the protocol's aggregation (SPEC §2.6).
 
-The transfer worlds of a run live with the rest of the protocol, in :mod:`deepirl.protocol`.
+The transfer worlds of a run live with the rest of the protocol, in :mod:`deepirl.paper.protocol`.
 
 Two *test models* (SPEC §5): ``standard`` — greedy policies from hard value iteration, ties to the
 lowest action (``stay``), the model of every published EVD plot; ``soft`` — the soft-optimal

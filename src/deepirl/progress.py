@@ -7,7 +7,7 @@
 * :class:`FitProgress` is an iterative fit's bar — iterations done of all, log-likelihood,
   objective and seconds — shown on a terminal only unless told otherwise (``deepirl.fit``,
   ``deepirl.train.fit_many``, ``deepirl.fit_npbfirl``). The sweep's progress
-  (:class:`deepirl.reproduce.executors.Progress`) is built from the same pieces.
+  (:class:`deepirl.paper.reproduce.executors.Progress`) is built from the same pieces.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Sampling demonstrations from a policy, and the expert's policy (SPEC §2.5).
 
 The benchmarks' expert demonstrations (``sample_expert_demonstrations``) are part of the protocol,
-:mod:`deepirl.protocol`, which builds them from this module's parts.
+:mod:`deepirl.paper.protocol`, which builds them from this module's parts.
 
 Each trajectory starts in a state drawn from the MDP's start distribution (uniform on the
 benchmarks); each step records ``(s_t, a_t)`` with ``a_t ~ π(·|s_t)`` — the *intended* action —

@@ -34,7 +34,7 @@ from .demos import Demonstrations
 from .errors import InputError
 from .problem import Problem
 from .storage import json_ready, write_json
-from .validation import check_int, config_record
+from .validation import check_int
 
 __all__ = ["SelectionResult", "candidate_grid", "apply_overrides", "trajectory_folds", "select_configs"]
 
@@ -152,7 +152,7 @@ def select_configs(
     resolved = [apply_overrides(configs, c) for c in candidates]  # every override checked before any fit
     splits = trajectory_folds(problem.demos, folds, seed)
     identity = json_ready({"method": method, "folds": int(folds), "seed": int(seed),
-                           "configs": {name: config_record(c) for name, c in configs.items() if dataclasses.is_dataclass(c)},
+                           "configs": {name: dataclasses.asdict(c) for name, c in configs.items() if dataclasses.is_dataclass(c)},
                            "demonstrations": _demonstrations_digest(problem.demos)})
     stored = _stored_rows(record_path, identity)
     table = []

@@ -2,8 +2,7 @@
 
 Each check returns the value normalised (``int``, ``float``, ``bool``) or raises
 :class:`~deepirl.InputError` naming the field; :func:`set_frozen` stores the normalised value on a
-frozen dataclass from its ``__post_init__``; :func:`check_key` checks a JAX PRNG key argument;
-:func:`config_record` is what identifies a config in stored records. :func:`integer_indices` checks
+frozen dataclass from its ``__post_init__``; :func:`check_key` checks a JAX PRNG key argument. :func:`integer_indices` checks
 arrays of indices given by a user (states, actions, cells) and :func:`short_repr` quotes a bad value in
 a message.
 """
@@ -11,7 +10,6 @@ a message.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import numbers
 from typing import Any
 
@@ -22,25 +20,10 @@ import numpy as np
 from .errors import InputError
 
 __all__ = ["check_int", "check_real", "check_bool", "check_key", "set_frozen", "resolve_config", "positive_int_text", "yes_no_text", "listed",
-           "RECORDED_WHEN_SET", "config_record", "plural", "short_repr", "integer_indices", "INDEX_MAX"]
+           "plural", "short_repr", "integer_indices", "INDEX_MAX"]
 
 #: States, actions and cells are stored as int32: the largest index an input may hold.
 INDEX_MAX = int(np.iinfo(np.int32).max)
-
-
-RECORDED_WHEN_SET = {"recorded_when_set": True}
-"""Field metadata of an option added after results were stored: :func:`config_record` leaves it out
-at its default, so the stored results of runs that do not use it keep their fingerprints."""
-
-
-def config_record(config: Any) -> dict[str, Any]:
-    """``dataclasses.asdict(config)`` less the :data:`RECORDED_WHEN_SET` fields left at their defaults:
-    what identifies a config in run records and the sweep's fingerprints."""
-    record = dataclasses.asdict(config)
-    for field in dataclasses.fields(config):
-        if field.metadata.get("recorded_when_set") and getattr(config, field.name) == field.default:
-            del record[field.name]
-    return record
 
 
 def resolve_config(config: Any, config_type: type) -> Any:

@@ -27,7 +27,7 @@ from deepirl.sampling import (
     expert_policy,
     sample_demonstrations,
 )
-from deepirl.protocol import sample_expert_demonstrations
+from deepirl.paper.protocol import sample_expert_demonstrations
 from deepirl.problem import Problem
 
 NOISE = 1e-2  # 2σ², SPEC §7.1

@@ -15,12 +15,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import deepirl.reproduce.command as reproduce_command
+import deepirl.paper.reproduce.command as reproduce_command
 from deepirl import methods
 from deepirl.cli import main
 from deepirl.errors import InputError
 from deepirl.methods import FitSummary, MethodEntry, Option, get_method, register, registered, unregister
-from deepirl.reproduce import Profile
+from deepirl.paper.reproduce import Profile
 from deepirl.saved import load_model, read_model_info
 
 # --- the toy method: one module's worth ---------------------------------------------------------------
@@ -56,7 +56,7 @@ class ToyReward(eqx.Module):
         return cls(jnp.zeros(int(spec["in_features"]), dtype))
 
 
-def toy_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None) -> dict[str, Any]:
+def toy_configs(*, seed: int = 0) -> dict[str, Any]:
     return {"toy": ToyConfig(seed=seed)}
 
 

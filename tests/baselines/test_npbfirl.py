@@ -22,7 +22,8 @@ from deepirl.baselines.npbfirl import (
     selector_log_prior,
 )
 from deepirl.cli import main
-from deepirl.methods import default_configs, fit_method
+from deepirl.methods import fit_method
+from deepirl.paper.recommended import study_configs
 from deepirl.metrics import expected_value_difference, reward_correlation
 from deepirl.saved import load_model, predict, save_model
 from deepirl.sampling import expert_policy, sample_demonstrations
@@ -240,8 +241,8 @@ def test_bad_inputs_raise_value_errors_naming_the_problem(conjunction_fit):
 
 def test_registry_and_command_line(tmp_path, capsys):
     with pytest.raises(ValueError, match="npbfirl needs binary features"):
-        default_configs("npbfirl", "continuous", 8)
-    configs = default_configs("npbfirl", "discrete", 8, seed=3)
+        study_configs("npbfirl", "continuous", 8)
+    configs = study_configs("npbfirl", "discrete", 8, seed=3)
     assert configs == {"npbfirl": NPBFIRLConfig(seed=3)}
     world = deepirl.make("binaryworld", seed=0, size=6)
     demos = sample_demonstrations(world.mdp, expert_policy(world.mdp, world.true_reward), 8, 8, key=jax.random.key(1))

@@ -28,7 +28,8 @@ from deepirl.errors import DeepIRLWarning, InputError
 from deepirl.methods import FitSummary
 from deepirl.rewards import LinearReward
 from deepirl.saved import load_model, predict, save_model
-from deepirl.train import ModelConfig, OptimiserConfig, TrainConfig, recommended_configs
+from deepirl.paper.recommended import recommended_configs
+from deepirl.train import ModelConfig, OptimiserConfig, TrainConfig
 
 DEPTH = 4  # objectworld's continuous features with C = 2 colours
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from deepirl.benchmarks import make
+from deepirl.paper.benchmarks import make
 from deepirl.cli import main
 from deepirl.metrics import score_reward
-from deepirl.protocol import sample_expert_demonstrations, transfer_seeds
+from deepirl.paper.protocol import sample_expert_demonstrations, transfer_seeds
 from deepirl.saved import load_model, predict, read_model_info
 from deepirl.sampling import demonstration_key
 

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from deepirl.benchmarks import make
+from deepirl.paper.benchmarks import make
 from deepirl.cli import main
-from deepirl.benchmarks.figures import world_figure, world_overlay
+from deepirl.paper.benchmarks.figures import world_figure, world_overlay
 from deepirl.figures import reward_maps_figure, save_figure
 
 

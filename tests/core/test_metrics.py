@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import deepirl
-from deepirl.benchmarks import ObjectworldConfig, make
+from deepirl.paper.benchmarks import ObjectworldConfig, make
 from deepirl.metrics import (
     RewardScores,
     expected_value_difference,
@@ -22,7 +22,7 @@ from deepirl.metrics import (
     reward_correlation,
     score_reward,
 )
-from deepirl.protocol import evaluate_transfer, run_seed, transfer_seeds, transfer_worlds
+from deepirl.paper.protocol import evaluate_transfer, run_seed, transfer_seeds, transfer_worlds
 from deepirl.sampling import sample_demonstrations
 
 from .. import oracles

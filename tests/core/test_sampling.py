@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 import deepirl
-from deepirl.benchmarks import make
+from deepirl.paper.benchmarks import make
 from deepirl.sampling import (
     DEFAULT_LENGTH,
     demonstration_key,
     expert_policy,
     sample_demonstrations,
 )
-from deepirl.protocol import sample_expert_demonstrations
+from deepirl.paper.protocol import sample_expert_demonstrations
 
 from .. import oracles
 

@@ -9,8 +9,8 @@ import pytest
 
 import deepirl
 from deepirl.cli import main
-from deepirl.methods import default_configs
-from deepirl.protocol import run_demonstrations
+from deepirl.paper.protocol import run_demonstrations
+from deepirl.paper.recommended import study_configs
 from deepirl.selection import apply_overrides, candidate_grid, select_configs, trajectory_folds
 
 
@@ -21,7 +21,7 @@ def _problem(n: int = 24, seed: int = 1):
 
 
 def _configs(iterations: int = 60):
-    configs = default_configs("deepirl", "continuous", 24, seed=0)
+    configs = study_configs("deepirl", "continuous", 24, seed=0)
     return apply_overrides(configs, {"iterations": iterations, "hidden": (8, 8)})
 
 

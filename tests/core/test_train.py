@@ -15,7 +15,7 @@ from deepirl.maxent import maxent_statistics
 from deepirl.metrics import expected_value_difference
 from deepirl.penalties import input_relevance_penalty
 from deepirl.rewards import trainable_filter
-from deepirl.protocol import sample_expert_demonstrations
+from deepirl.paper.protocol import sample_expert_demonstrations
 from deepirl.sampling import demonstration_key
 from deepirl.problem import Problem
 from deepirl.train import (
@@ -218,13 +218,7 @@ def test_layer_decay_must_have_one_scale_per_weight_array():
     assert OptimiserConfig(layer_decay=[1, 0.5]).layer_decay == (1.0, 0.5)
 
 
-def test_an_option_added_later_leaves_records_of_configs_without_it_unchanged():
-    from deepirl.validation import config_record
-
-    assert "input_penalty" not in config_record(OptimiserConfig())
-    assert config_record(OptimiserConfig(input_penalty=0.1))["input_penalty"] == 0.1
-    assert set(config_record(OptimiserConfig())) == {"name", "learning_rate", "weight_decay"}
-    assert config_record(OptimiserConfig(layer_decay=(1, 1, 0.1)))["layer_decay"] == (1.0, 1.0, 0.1)
+def test_the_input_penalty_must_be_non_negative():
     with pytest.raises(ValueError, match="input_penalty must be >= 0"):
         OptimiserConfig(input_penalty=-1.0)
 
@@ -347,83 +341,3 @@ def test_log1p_transform_is_built_into_the_model_and_needs_standardisation():
         ModelConfig(standardise=False, feature_transform="log1p")
     with pytest.raises(ValueError, match="unknown feature_transform 'sqrt'"):
         ModelConfig(feature_transform="sqrt")
-
-
-def test_recommended_configs_follow_the_measurements():
-    from deepirl.train import recommended_configs
-
-    model, opt, train = recommended_configs("discrete", 128)
-    assert not model.standardise and opt.learning_rate == 0.03 and opt.weight_decay == 1e-3
-    assert recommended_configs("discrete", 64)[1].learning_rate == 0.02
-    assert recommended_configs("discrete", 32)[1].learning_rate == 0.01
-    assert recommended_configs("continuous", 128)[1].learning_rate == 0.6
-    assert train.iterations == 2000
-    assert recommended_configs("discrete", 64)[1].weight_decay == 1e-2
-    assert opt.input_penalty == 0.03 and recommended_configs("discrete", 64)[1].input_penalty == 0.03
-    assert recommended_configs("discrete", 32)[1].input_penalty == 0.03
-    assert recommended_configs("discrete", 16)[1].input_penalty == 0.1 and recommended_configs("discrete", 4)[1].input_penalty == 0.1
-    model, opt, train = recommended_configs("continuous", 64)
-    assert model == ModelConfig(feature_transform="log1p", input_warp=8) and opt.weight_decay == 3e-3 and train.iterations == 3000
-    assert opt.learning_rate == 0.6 and recommended_configs("continuous", 32)[1].learning_rate == 0.3
-    assert recommended_configs("continuous", 16)[0].input_warp == 8 and recommended_configs("continuous", 8)[0].input_warp == 0
-    assert opt.layer_decay == ()
-    assert opt.input_penalty == 0.03 and recommended_configs("continuous", 32)[1].input_penalty == 0.1
-    assert recommended_configs("continuous", 128)[1].weight_decay == 1e-3
-    model = recommended_configs("raw", 128)[0]
-    assert model.kind == "conv" and model.border == "outside" and model.symmetric and model.spatial_layers == 2
-    assert recommended_configs("neighbourhood", 64) == (ModelConfig(), OptimiserConfig(), TrainConfig())
-    with pytest.raises(ValueError, match="num_demonstrations must be positive"):
-        recommended_configs("continuous", 0)
-
-
-def test_recommended_discrete_input_penalty_is_stronger_from_496_features():
-    from deepirl.train import recommended_configs
-
-    for n, few in ((16, 0.1), (32, 0.03), (64, 0.03), (128, 0.03)):
-        assert recommended_configs("discrete", n, 124)[1].input_penalty == few
-        assert recommended_configs("discrete", n, None)[1].input_penalty == few  # unknown: the benchmark's 124
-        assert recommended_configs("discrete", n, 248)[1].input_penalty == few
-        assert recommended_configs("discrete", n, 495)[1].input_penalty == few
-        assert recommended_configs("discrete", n, 496)[1].input_penalty == 0.1
-        assert recommended_configs("discrete", n, 744)[1].input_penalty == 0.1
-    # Everything else is the same as with few features.
-    few, many = recommended_configs("discrete", 32, 124), recommended_configs("discrete", 32, 744)
-    assert many[0] == few[0] and many[2] == few[2]
-    assert many[1] == dataclasses.replace(few[1], input_penalty=0.1)
-
-
-def test_recommended_warmups_side_by_side_from_many_continuous_features():
-    from deepirl.train import recommended_configs
-    from deepirl.train.recommended import CONTINUOUS_WARMUPS, CONTINUOUS_WARMUPS_FROM_FEATURES
-
-    assert CONTINUOUS_WARMUPS == (0, 300) and CONTINUOUS_WARMUPS_FROM_FEATURES == 16
-    for n in (4, 32, 128):
-        assert recommended_configs("continuous", n, None)[1].input_penalty_warmup == 0  # the benchmark's 4
-        assert recommended_configs("continuous", n, 15)[1].input_penalty_warmup == 0
-        assert recommended_configs("continuous", n, 16)[1].warmups == (0, 300)
-        assert recommended_configs("continuous", n, 24)[1].warmups == (0, 300)
-    few, many = recommended_configs("continuous", 32, 15), recommended_configs("continuous", 32, 16)
-    assert many[0] == few[0] and many[2] == few[2]
-    assert many[1] == dataclasses.replace(few[1], input_penalty_warmup=(0, 300))
-    assert recommended_configs("discrete", 32, 744)[1].input_penalty_warmup == 0
-
-
-def test_recommended_warp_is_one_step_per_feature_from_eight_features():
-    from deepirl.train import recommended_configs
-    from deepirl.train.recommended import CONTINUOUS_ONE_STEP_FROM_FEATURES
-
-    assert CONTINUOUS_ONE_STEP_FROM_FEATURES == 8
-    for n in (16, 32, 128):
-        assert recommended_configs("continuous", n, 4)[0].input_warp == 8
-        assert recommended_configs("continuous", n, None)[0].input_warp == 8  # unknown: the benchmark's 4
-        assert recommended_configs("continuous", n, 7)[0].input_warp == 8
-        assert recommended_configs("continuous", n, 8)[0].input_warp == 1
-        assert recommended_configs("continuous", n, 24)[0].input_warp == 1
-    # Where the plain network was chosen, many features change nothing; nor do they for other kinds.
-    assert recommended_configs("continuous", 8, 24)[0].input_warp == 0
-    assert recommended_configs("discrete", 32, 744)[0] == recommended_configs("discrete", 32)[0]
-    # Everything but the warp (and the warmups, below) is the same as with few features.
-    few, many = recommended_configs("continuous", 32, 4), recommended_configs("continuous", 32, 8)
-    assert dataclasses.replace(many[0], input_warp=8) == few[0] and many[1:] == few[1:]
-    with pytest.raises(ValueError, match="num_features must be positive, got 0"):
-        recommended_configs("continuous", 32, 0)

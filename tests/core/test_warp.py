@@ -11,7 +11,7 @@ from scipy.stats import norm
 
 import deepirl
 from deepirl.penalties import input_relevance_penalty, weight_decay_penalty, weight_layer_count
-from deepirl.protocol import sample_expert_demonstrations
+from deepirl.paper.protocol import sample_expert_demonstrations
 from deepirl.rewards import LinearReward, MLPReward, StandardisedReward, trainable_filter
 from deepirl.sampling import demonstration_key
 from deepirl.saved import load_model, predict, save_model
@@ -104,9 +104,6 @@ def test_model_config_builds_it_and_refuses_what_it_cannot_go_with():
         ModelConfig(standardise=False, input_warp=2)
     with pytest.raises(ValueError, match="input_warp must"):
         ModelConfig(input_warp=-1)
-    from deepirl.validation import config_record
-
-    assert "input_warp" not in config_record(ModelConfig()) and config_record(ModelConfig(input_warp=8))["input_warp"] == 8
 
 
 def test_a_warped_model_saves_and_loads(tmp_path):

@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import deepirl
-from deepirl.benchmarks import (
+from deepirl.paper.benchmarks import (
     Binaryworld,
     BinaryworldConfig,
     ContractViolation,
@@ -29,7 +29,7 @@ from deepirl.benchmarks import (
     registered,
     world_config,
 )
-from deepirl.benchmarks.contract import CHECKS
+from deepirl.paper.benchmarks.contract import CHECKS
 
 SEEDS = st.integers(0, 2**31 - 1)
 
@@ -125,8 +125,8 @@ def test_registry_builds_with_overrides_and_seed():
         (lambda: make_objectworld(key=3), "pass seed=3"),
         (lambda: make_binaryworld(ObjectworldConfig(), key=jax.random.key(0)), "config must be of type BinaryworldConfig"),
         (lambda: make("objectworld", seed=0).features("neighbourhood"), "no feature kind 'neighbourhood'"),
-        (lambda: deepirl.benchmarks.register("objectworld", ObjectworldConfig, make_objectworld), "already registered"),
-        (lambda: deepirl.benchmarks.register("x", NotADataclass, make_objectworld), "frozen dataclass"),
+        (lambda: deepirl.paper.benchmarks.register("objectworld", ObjectworldConfig, make_objectworld), "already registered"),
+        (lambda: deepirl.paper.benchmarks.register("x", NotADataclass, make_objectworld), "frozen dataclass"),
     ],
 )
 def test_registry_and_builders_reject_bad_input(call, message):
@@ -286,7 +286,7 @@ def test_objectworld_more_colours_only_add_distractors():
 @pytest.mark.parametrize("env, overrides", [("objectworld", {}), ("objectworld", {"colours": 5, "inner_colours": 3}),
                                              ("binaryworld", {})])
 def test_feature_depth_is_the_built_worlds(env, overrides):
-    from deepirl.benchmarks import feature_depth, world_config
+    from deepirl.paper.benchmarks import feature_depth, world_config
 
     config = world_config(env, **overrides)
     world = make(env, seed=1, **overrides)
@@ -368,7 +368,7 @@ def test_a_seed_names_the_same_world_in_x64_mode(name):
 def test_the_package_docstring_example_runs():
     import doctest
 
-    import deepirl.benchmarks
+    import deepirl.paper.benchmarks
 
-    outcome = doctest.testmod(deepirl.benchmarks)
+    outcome = doctest.testmod(deepirl.paper.benchmarks)
     assert outcome.attempted >= 3 and outcome.failed == 0

@@ -1,4 +1,4 @@
-"""The protocol run (deepirl.protocol): one pipeline for `deepirl train` and the sweep's cells."""
+"""The protocol run (deepirl.paper.protocol): one pipeline for `deepirl train` and the sweep's cells."""
 
 from __future__ import annotations
 
@@ -6,11 +6,11 @@ import json
 
 import pytest
 
-from deepirl import protocol
+from deepirl.paper import protocol
 from deepirl.cli import main
 from deepirl.errors import InputError
-from deepirl.reproduce.cells import run_cell
-from deepirl.reproduce.presets import Cell
+from deepirl.paper.reproduce.cells import run_cell
+from deepirl.paper.reproduce.presets import Cell
 
 
 def test_train_and_a_sweep_cell_of_the_same_settings_give_the_same_scores(tmp_path):

@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-import deepirl.protocol as protocol_module
+import deepirl.paper.protocol as protocol_module
 from deepirl.metrics import protocol_summary
-from deepirl.protocol import transfer_seeds
-from deepirl.reproduce import FULL, QUICK, PRESETS, Cell, Profile, RayExecutor, ResultStore, main, preset_cells, run_sweep, write_report
-from deepirl.reproduce.cells import SCORE_NAMES
-from deepirl.reproduce.executors import LocalExecutor, Progress
-from deepirl.reproduce.presets import get_preset
-from deepirl.reproduce.report import COLUMNS
+from deepirl.paper.protocol import transfer_seeds
+from deepirl.paper.reproduce import FULL, QUICK, PRESETS, Cell, Profile, RayExecutor, ResultStore, main, preset_cells, run_sweep, write_report
+from deepirl.paper.reproduce.cells import SCORE_NAMES
+from deepirl.paper.reproduce.executors import LocalExecutor, Progress
+from deepirl.paper.reproduce.presets import get_preset
+from deepirl.paper.reproduce.report import COLUMNS
 
 # 8x8 worlds, few iterations: every cell is seconds, mostly compilation.
 TINY = Profile(
@@ -109,7 +109,7 @@ def test_full_profile_is_the_papers_protocol():
 
 
 def test_colour_sweep_warps_each_feature_once_by_the_features_depth():
-    from deepirl.reproduce.cells import cell_configs
+    from deepirl.paper.reproduce.cells import cell_configs
 
     cells = [c for c in preset_cells(["distractors"], FULL) if c.method == "deepirl" and c.run == 1]
     warps = {(c.features, dict(c.world).get("colours", 2)): cell_configs(c)["model"].input_warp for c in cells}
@@ -286,7 +286,7 @@ def test_local_executor_refuses_a_bad_worker_count():
 
 
 def test_means_table_orders_colours_numerically():
-    from deepirl.reproduce.report import means_table
+    from deepirl.paper.reproduce.report import means_table
 
     def rows(colours):
         common = {"env": "objectworld", "colours": colours, "features": "continuous", "method": "deepirl", "model": "mlp",

@@ -12,14 +12,14 @@ import shutil
 import numpy as np
 import pytest
 
-import deepirl.reproduce.cells as cells_module
-import deepirl.reproduce.executors as executors_module
+import deepirl.paper.reproduce.cells as cells_module
+import deepirl.paper.reproduce.executors as executors_module
 from deepirl.errors import InputError
-from deepirl.protocol import transfer_seeds
-from deepirl.reproduce import QUICK, Cell, Profile, ResultStore, main, preset_cells, run_sweep, write_report
-from deepirl.reproduce.cells import SCORE_NAMES, cell_fingerprint, run_cell_safely
-from deepirl.reproduce.executors import LocalExecutor, Progress, SweepInterrupted
-from deepirl.reproduce.store import MANIFEST
+from deepirl.paper.protocol import transfer_seeds
+from deepirl.paper.reproduce import QUICK, Cell, Profile, ResultStore, main, preset_cells, run_sweep, write_report
+from deepirl.paper.reproduce.cells import SCORE_NAMES, cell_fingerprint, run_cell_safely
+from deepirl.paper.reproduce.executors import LocalExecutor, Progress, SweepInterrupted
+from deepirl.paper.reproduce.store import MANIFEST
 
 TINY = Profile(
     "tiny", runs=2, demos=(8,), colours=(2,), world=(("size", 8),), changes=("8x8 worlds: a test profile",),
@@ -186,7 +186,7 @@ def test_the_command_prints_a_line_per_cell_off_a_terminal(tmp_path, capsys, stu
     def run_sweep(*args, **kwargs):
         return executors_module.run_sweep(*args, **{**kwargs, "interval": 0})
 
-    monkeypatch.setattr("deepirl.reproduce.command.run_sweep", run_sweep)
+    monkeypatch.setattr("deepirl.paper.reproduce.command.run_sweep", run_sweep)
     assert main([*args, str(tmp_path / "every")]) == 0
     captured = capsys.readouterr()
     err = captured.err.splitlines()

@@ -5,7 +5,7 @@ One module per command, each with its ``add_parser(subparsers)`` and its user do
 build a world, sample demonstrations, fit, score on the training and transfer worlds, save),
 :mod:`.predict` (``deepirl predict``: a saved model applied to a feature file), :mod:`.evaluate`
 (``deepirl evaluate``: a saved model scored on a benchmark world), :mod:`.reproduce`
-(``deepirl reproduce``: the paper's experiments, :mod:`deepirl.reproduce`), :mod:`.town` (``deepirl
+(``deepirl reproduce``: the paper's experiments, :mod:`deepirl.paper.reproduce`), :mod:`.town` (``deepirl
 town``: the example dataset of own maps and paths) and :mod:`.forecast` (``deepirl forecast``: a
 cost model's forecast from a start to a goal); :mod:`.own_data` holds ``train --data`` and
 :mod:`.cost_model` the ``--data``/``--map`` modes of evaluate and predict. What several commands

@@ -44,7 +44,7 @@ def _option_type(hint: Any) -> Any:
 
 def _world_options() -> dict[str, tuple[Any, dict[str, Any]]]:
     """Every config field of every registered benchmark: ``{field: (type, {benchmark: default})}``."""
-    from ..benchmarks import get_benchmark, registered
+    from ..paper.benchmarks import get_benchmark, registered
 
     options: dict[str, tuple[Any, dict[str, Any]]] = {}
     for name in registered():
@@ -80,7 +80,7 @@ def add_world_arguments(parser: argparse.ArgumentParser, *, feature_help: str, f
     """``--env``, ``--seed``, ``--features`` and the world options (train and evaluate). ``--env`` and
     ``--seed`` (and ``--features`` where ``features_required``) are required of benchmark runs, which
     :func:`require_world_arguments` checks: the same commands also take ``--data`` instead."""
-    from ..benchmarks import registered
+    from ..paper.benchmarks import registered
 
     parser.add_argument("--env", default=None, choices=registered(), help="the benchmark (required without --data)")
     parser.add_argument("--seed", default=None, type=int, help=seed_help)
@@ -100,7 +100,7 @@ def require_world_arguments(args: argparse.Namespace, *also: str) -> None:
 
 def _world_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The world options given on the command line; one that the chosen benchmark lacks is an error."""
-    from ..benchmarks import get_benchmark
+    from ..paper.benchmarks import get_benchmark
 
     fields = {f.name for f in dataclasses.fields(get_benchmark(args.env).config_type)}
     overrides = {}
@@ -116,7 +116,7 @@ def _world_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 def build_world(args: argparse.Namespace) -> tuple[Any, Any]:
     """The benchmark config and world of ``--env``, ``--seed`` and the world options."""
-    from ..benchmarks import make, world_config
+    from ..paper.benchmarks import make, world_config
 
     config = world_config(args.env, **_world_overrides(args))
     return config, make(args.env, seed=args.seed, **dataclasses.asdict(config))

@@ -1,8 +1,8 @@
 """``deepirl reproduce``: the paper's experiments as a resumable sweep.
 
 ``deepirl reproduce PRESET|all --out DIR [--quick] [--executor local|ray]`` runs the paper's
-experiments as a resumable sweep (:mod:`deepirl.reproduce`, docs/reproduce.md); its parser and its
-code live in :mod:`deepirl.reproduce.command`.
+experiments as a resumable sweep (:mod:`deepirl.paper.reproduce`, docs/reproduce.md); its parser and its
+code live in :mod:`deepirl.paper.reproduce.command`.
 """
 
 from __future__ import annotations
@@ -11,6 +11,6 @@ from typing import Any
 
 
 def add_parser(subparsers: Any) -> None:
-    from ..reproduce import add_parser as add_reproduce_parser
+    from ..paper.reproduce import add_parser as add_reproduce_parser
 
     add_reproduce_parser(subparsers)

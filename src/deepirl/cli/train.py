@@ -5,11 +5,11 @@ world of the seed, samples N expert demonstrations (``demonstration_key(seed)``)
 (``--algo deepirl``: :func:`deepirl.fit`; ``--algo maxent``: the linear-MaxEnt baseline;
 ``--algo gpirl``: GPIRL; ``--algo npbfirl``: NPB-FIRL, binary features only), scores it on
 the world and on the run's four transfer worlds (SPEC §2.6: run = seed + 1) — the protocol run of
-:func:`deepirl.protocol.run_protocol`, which the sweep's cells share — and writes
+:func:`deepirl.paper.protocol.run_protocol`, which the sweep's cells share — and writes
 ``DIR/run.json`` (the effective configuration, before any work), ``DIR/metrics.json`` (last), the
 saved model ``DIR/model/`` (:mod:`deepirl.saved`), ``DIR/world.npz`` (as ``deepirl world`` writes
 it), ``DIR/demos.npz`` (states, actions, mask) and ``DIR/reward.png``. Trainer options left out take
-the measured recommendation for the feature kind (:func:`deepirl.train.recommended_configs`);
+the measured recommendation for the feature kind (:func:`deepirl.paper.recommended.study_configs`);
 ``--help`` shows those defaults, computed from it, and every run prints its configuration on stderr.
 A rerun into the same DIR compares configurations with ``run.json``: the same run resumes from its
 checkpoint (or, complete, is reported without training), a different one is refused unless
@@ -31,7 +31,8 @@ import numpy as np
 
 from ..errors import InputError
 from ..methods import METHODS, FitSummary, Option, get_method, registered
-from ..validation import config_record, positive_int_text
+from ..paper.records import config_record
+from ..validation import positive_int_text
 from .arguments import (
     UsageError, add_world_arguments, build_world, check_out_is_directory, output_directory, require_world_arguments,
     select_grid,
@@ -113,7 +114,7 @@ def add_parser(subparsers: Any) -> None:
         if takers not in groups:
             title = f"{' and '.join(takers)} only"
             if "deepirl" in takers:
-                title += " (defaults: deepirl.train.recommended_configs, by feature kind and N)"
+                title += " (defaults: deepirl.paper.recommended.study_configs, by feature kind and N)"
             groups[takers] = parser.add_argument_group(title)
         text = option.help
         if option.default_of is not None:
@@ -173,11 +174,11 @@ def _candidates(args: argparse.Namespace, configs: dict[str, Any]) -> list[dict[
 
 def _algorithm_configs(args: argparse.Namespace, num_features: int | None = None) -> dict[str, Any]:
     """The configs of the chosen algorithm, built (and so checked) before any work is done: the
-    method's defaults for the feature kind and its depth (:func:`deepirl.methods.default_configs`),
+    study's configs for the feature kind and its depth (:func:`deepirl.paper.recommended.study_configs`),
     with the options given on the command line replacing their fields."""
-    from ..methods import default_configs
+    from ..paper.recommended import study_configs
 
-    configs = default_configs(args.algo, args.features, args.demos, seed=args.seed, num_features=num_features)
+    configs = study_configs(args.algo, args.features, args.demos, seed=args.seed, num_features=num_features)
     entry = get_method(args.algo)
     for dest, (option, takers) in method_options().items():
         if args.algo not in takers and getattr(args, dest, None) is not None:
@@ -229,7 +230,7 @@ def convergence_warning(algo: str, model: Any, fit_summary: FitSummary) -> str |
 
 
 def _reward_figure(world: Any, learned: np.ndarray, title: str) -> Any:
-    from ..benchmarks.figures import world_overlay
+    from ..paper.benchmarks.figures import world_overlay
     from ..figures import reward_maps_figure
 
     # MaxEnt IRL fixes a reward only up to shift and scale: compare shapes on a [0, 1] scale.
@@ -276,7 +277,7 @@ def _report_complete(out: Path) -> int:
 
 def run(args: argparse.Namespace) -> int:
     from ..figures import save_figure
-    from ..protocol import run_protocol
+    from ..paper.protocol import run_protocol
     from ..saved import save_model
     from ..storage import atomic_write
 

@@ -9,9 +9,9 @@ import functools
 from collections.abc import Callable
 from typing import Any
 
-from ..benchmarks.world import GridWorld
+from ..paper.benchmarks.world import GridWorld
 from ..errors import InputError
-from ..methods import default_configs
+from ..paper.recommended import study_configs
 
 __all__ = ["defaults_text", "show_value"]
 
@@ -23,9 +23,9 @@ _PROBES = (1, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024)
 
 @functools.lru_cache(maxsize=None)
 def _method_defaults(method: str, kind: str, demos: int) -> dict[str, Any] | None:
-    """:func:`deepirl.methods.default_configs`, or None where the method refuses the feature kind."""
+    """:func:`deepirl.paper.recommended.study_configs`, or None where the method refuses the feature kind."""
     try:
-        return default_configs(method, kind, demos)
+        return study_configs(method, kind, demos)
     except InputError:
         return None
 

@@ -27,7 +27,7 @@ WORLD_FILES = ("world.npz", "world.png", "world.json")
 
 
 def add_parser(subparsers: Any) -> None:
-    from ..benchmarks import registered
+    from ..paper.benchmarks import registered
 
     parser = subparsers.add_parser(
         "world",
@@ -80,7 +80,7 @@ def _world_differences(out: Path, world: dict[str, Any]) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..benchmarks.figures import world_figure
+    from ..paper.benchmarks.figures import world_figure
     from ..figures import save_figure
     from ..storage import json_ready, write_json
 

@@ -53,7 +53,7 @@ import numpy as np
 
 from ..errors import DivergedError, InputError
 from ..storage import json_ready, write_json
-from ..validation import check_int, check_real, config_record
+from ..validation import check_int, check_real
 from .checkpoints import dataset_digest
 from .data import Dataset
 
@@ -336,7 +336,7 @@ def select_navigation(
     fold_by, splits = navigation_folds(dataset, folds, seed)
     fold_moves = [sum(p.num_moves for p in held.paths) for _, held in splits]
     identity = json_ready({"data": dataset_digest(dataset), "grid": values, "folds": folds, "fold_by": fold_by,
-                           "seed": seed, "val_fraction": val_fraction, "base": config_record(base_config)})
+                           "seed": seed, "val_fraction": val_fraction, "base": dataclasses.asdict(base_config)})
     path = None if record_path is None else Path(record_path)
     cells = _read_cells(path, identity, overwrite) if path is not None else {}
 

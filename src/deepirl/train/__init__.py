@@ -11,8 +11,9 @@ under ``jax.vmap`` and the best (highest final objective) is kept.
 
 One idea a module:
 
-* :mod:`.configs` — :class:`ModelConfig`, :class:`OptimiserConfig`, :class:`TrainConfig` and
-  :func:`recommended_configs`;
+* :mod:`.configs` — :class:`ModelConfig`, :class:`OptimiserConfig` and :class:`TrainConfig` (the
+  settings the paper's study tuned per benchmark feature kind are
+  :func:`deepirl.paper.recommended.recommended_configs`);
 * :mod:`.step` — the pure step (:func:`train_step`), its compiled chunks (:func:`run_steps`) and a
   run's first state and fixed data;
 * :mod:`.loop` — :func:`fit`, :func:`fit_many` and :class:`FitResult`: the host loop, early stopping,
@@ -26,7 +27,6 @@ progress bar in :mod:`deepirl.progress`.
 from .configs import ModelConfig as ModelConfig
 from .configs import OptimiserConfig as OptimiserConfig
 from .configs import TrainConfig as TrainConfig
-from .recommended import recommended_configs as recommended_configs
 from .loop import FitResult as FitResult
 from .loop import fit as fit
 from .loop import fit_many as fit_many
@@ -46,5 +46,4 @@ __all__ = [
     "FitResult",
     "fit",
     "fit_many",
-    "recommended_configs",
 ]

@@ -2,8 +2,8 @@
 
 :class:`ModelConfig` (which reward network), :class:`OptimiserConfig` (the optimiser and the
 weight-decay prior) and :class:`TrainConfig` (how long and how carefully); the settings measured
-best for each benchmark feature kind are :mod:`deepirl.train.recommended`'s. Their class names, fields, defaults and reprs are part of the sweep's settings
-fingerprint (:func:`deepirl.reproduce.cells.cell_fingerprint`) and of a checkpoint's.
+best for each benchmark feature kind are :mod:`deepirl.paper.recommended`'s. Their class names, fields, defaults and reprs are part of the sweep's settings
+fingerprint (:func:`deepirl.paper.reproduce.cells.cell_fingerprint`) and of a checkpoint's.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from ..rewards import (
     RewardModel,
     StandardisedReward,
 )
-from ..validation import RECORDED_WHEN_SET, check_bool, check_int, check_real
+from ..validation import check_bool, check_int, check_real
 from ..warp import InputWarp
 
 
@@ -70,10 +70,10 @@ class ModelConfig:
     hidden: tuple[int, ...] = (64, 64)
     standardise: bool = True
     feature_transform: str = "identity"
-    spatial_layers: int = dataclasses.field(default=2, metadata=RECORDED_WHEN_SET)
-    border: str = dataclasses.field(default="zeros", metadata=RECORDED_WHEN_SET)
-    symmetric: bool = dataclasses.field(default=False, metadata=RECORDED_WHEN_SET)
-    input_warp: int = dataclasses.field(default=0, metadata=RECORDED_WHEN_SET)
+    spatial_layers: int = 2
+    border: str = "zeros"
+    symmetric: bool = False
+    input_warp: int = 0
 
     def __post_init__(self):
         if self.kind not in ("mlp", "linear", "conv"):
@@ -150,9 +150,9 @@ class OptimiserConfig:
     name: str = "adagrad"
     learning_rate: float = 0.1
     weight_decay: float = 1e-2
-    input_penalty: float = dataclasses.field(default=0.0, metadata=RECORDED_WHEN_SET)
-    layer_decay: tuple[float, ...] = dataclasses.field(default=(), metadata=RECORDED_WHEN_SET)
-    input_penalty_warmup: int | tuple[int, ...] = dataclasses.field(default=0, metadata=RECORDED_WHEN_SET)
+    input_penalty: float = 0.0
+    layer_decay: tuple[float, ...] = ()
+    input_penalty_warmup: int | tuple[int, ...] = 0
 
     def __post_init__(self):
         factory = getattr(optax, self.name, None)
@@ -246,9 +246,9 @@ class TrainConfig:
     chunk: int = 50
     checkpoint_every: int = 200
     seed: int = 0
-    horizon: int | None = dataclasses.field(default=None, metadata=RECORDED_WHEN_SET)
-    horizon_start: str = dataclasses.field(default="demonstrations", metadata=RECORDED_WHEN_SET)
-    horizon_discount: float | None = dataclasses.field(default=None, metadata=RECORDED_WHEN_SET)
+    horizon: int | None = None
+    horizon_start: str = "demonstrations"
+    horizon_discount: float | None = None
 
     def __post_init__(self):
         if self.horizon is not None:

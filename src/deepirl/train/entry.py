@@ -19,7 +19,6 @@ from ..rewards import CONV_BORDERS, FEATURE_TRANSFORMS, ConvReward, LinearReward
 from ..validation import positive_int_text, yes_no_text
 from ..warp import InputWarp
 from .configs import WARP_KINDS, ModelConfig, OptimiserConfig, TrainConfig
-from .recommended import recommended_configs
 from .loop import fit
 
 __all__ = ["deepirl_entry"]
@@ -36,9 +35,8 @@ def deepirl_entry() -> MethodEntry:
     )
 
 
-def _default_configs(feature_kind: str, num_demos: int, *, seed: int = 0, num_features: int | None = None) -> dict[str, Any]:
-    model, optimiser, train = recommended_configs(feature_kind, num_demos, num_features)
-    return {"model": model, "optimiser": optimiser, "train": dataclasses.replace(train, seed=seed)}
+def _default_configs(*, seed: int = 0) -> dict[str, Any]:
+    return {"model": ModelConfig(), "optimiser": OptimiserConfig(), "train": TrainConfig(seed=seed)}
 
 
 def _fit(problem, configs, *, checkpoint_dir=None, progress=None):
@@ -103,7 +101,7 @@ def _default_warp(model: Any, given: Mapping[str, Any], standardise: bool) -> in
 
 def _conv_fields(model: Any, given: Mapping[str, Any]) -> dict[str, Any]:
     """The conv-only fields: as given, else the defaults' — which a non-conv ``--model`` leaves out
-    (the recommended configs of raw features are a convolutional network's)."""
+    (the study's configs of raw features are a convolutional network's)."""
     kind = _given(given, "model", model.kind)
     names = ("spatial_layers", "border", "symmetric")
     if kind == "conv":

@@ -1,4 +1,4 @@
-"""One cell of a sweep: the protocol run of ``deepirl train`` (:func:`deepirl.protocol.run_protocol`), without files.
+"""One cell of a sweep: the protocol run of ``deepirl train`` (:func:`deepirl.paper.protocol.run_protocol`), without files.
 
 :func:`run_cell` is a pure function of the cell: the method's default configs seeded with the
 cell's seed (as ``deepirl train --seed``) with the cell's options applied, then the protocol run on
@@ -16,13 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
+from ...errors import InputError
 from ..benchmarks import feature_depth
-from ..methods import default_configs
 from ..protocol import TRANSFER_WORLDS, run_protocol, world_of_seed
-from ..storage import json_ready
-from ..validation import config_record
-from ..sampling import DEFAULT_LENGTH
+from ..recommended import study_configs
+from ...storage import json_ready
+from ..records import config_record
+from ...sampling import DEFAULT_LENGTH
 from .presets import Cell, digest
 
 __all__ = ["cell_configs", "cell_fingerprint", "run_cell", "run_cell_safely", "SCORE_NAMES"]
@@ -34,10 +34,10 @@ EXPERT = "soft"
 
 
 def cell_configs(cell: Cell) -> dict[str, Any]:
-    """The method's default configs for the cell's setting (its world's feature depth included) with the
-    cell's options applied."""
+    """The method's study configs for the cell's setting (:func:`deepirl.paper.recommended.study_configs`;
+    its world's feature depth included) with the cell's options applied."""
     depth = feature_depth(cell.world_config(), cell.features)
-    configs = default_configs(cell.method, cell.features, cell.demos, seed=cell.seed, num_features=depth)
+    configs = study_configs(cell.method, cell.features, cell.demos, seed=cell.seed, num_features=depth)
     for name, field, value in cell.options:
         if name not in configs:
             raise InputError(f"cell {cell.id}: {cell.method} has no config {name!r}; configs: {', '.join(configs)}")

@@ -19,8 +19,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ..mdp import float_dtype
-from ..validation import check_bool, check_int, check_key, check_real, resolve_config, set_frozen
+from ...mdp import float_dtype
+from ...validation import check_bool, check_int, check_key, check_real, resolve_config, set_frozen
 from .world import GridWorld, square_grid
 
 __all__ = ["BinaryworldConfig", "Binaryworld", "make_binaryworld", "NEIGHBOURHOOD_OFFSETS"]

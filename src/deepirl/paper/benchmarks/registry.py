@@ -2,7 +2,7 @@
 
 A benchmark is a frozen config dataclass plus a builder ``build(config, *, key) -> GridWorld``.
 Later code refers to benchmarks by name; users add their own with :func:`register` and check them
-with :func:`deepirl.benchmarks.contract.check_benchmark`.
+with :func:`deepirl.paper.benchmarks.contract.check_benchmark`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Any
 import jax
 
 from .world import GridWorld, as_key
-from ..errors import InputError
+from ...errors import InputError
 
 __all__ = ["BenchmarkEntry", "register", "registered", "get_benchmark", "world_config", "build_world", "make", "feature_depth"]
 

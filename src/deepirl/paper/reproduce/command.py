@@ -5,7 +5,7 @@ Errors a user can cause (an unknown preset, a directory of another profile or a 
 a stored result of other settings) raise :class:`~deepirl.errors.InputError` (a ``ValueError``)
 with a message naming the file and what is wrong, before any cell runs. Progress goes to stderr
 while the sweep runs: a bar on a terminal, a line per finished cell elsewhere
-(:class:`~deepirl.reproduce.executors.Progress`). An interrupt exits with status 130 and says what
+(:class:`~deepirl.paper.reproduce.executors.Progress`). An interrupt exits with status 130 and says what
 is stored; a rerun resumes.
 """
 
@@ -22,7 +22,7 @@ from .executors import EXECUTORS, LocalExecutor, RayExecutor, SweepInterrupted, 
 from .presets import FULL, PRESETS, QUICK, check_methods, get_preset, preset_cells
 from .report import write_report
 from .store import CORRUPT_SUFFIX, ResultStore
-from ..errors import DeepIRLError, InputError
+from ...errors import DeepIRLError, InputError
 
 __all__ = ["add_parser", "run", "main", "build_parser"]
 

@@ -25,8 +25,8 @@ from typing import Any
 import jax
 
 from ..benchmarks import get_benchmark, world_config
-from ..errors import InputError
-from ..methods import get_method, registered
+from ...errors import InputError
+from ...methods import get_method, registered
 from ..protocol import run_seed
 
 __all__ = ["Cell", "Profile", "Preset", "FULL", "QUICK", "PROFILES", "PRESETS", "get_preset", "preset_cells", "applicable"]
@@ -77,7 +77,7 @@ class Cell:
     * ``world`` — benchmark config overrides, e.g. ``(("colours", 4),)``; values equal to the
       benchmark's default are dropped, so equal worlds give equal ids.
     * ``options`` — ``(config name, field, value)`` replacements of the method's default configs
-      (:func:`deepirl.methods.default_configs`), e.g. ``("model", "kind", "conv")``.
+      (:func:`deepirl.paper.recommended.study_configs`), e.g. ``("model", "kind", "conv")``.
     """
 
     method: str
@@ -214,7 +214,7 @@ COMPARED = ("deepirl", "gpirl", "maxent", "npbfirl")
 OBJECTWORLD_KINDS = ("continuous", "discrete")
 BINARYWORLD_KINDS = ("neighbourhood",)
 #: The paper's spatial network (§4.3): five layers, 3×3 convolutions in the first two (widths: ours);
-#: the rest of its settings are recommended_configs("raw", N)'s (the outside read as empty cells,
+#: the rest of its settings are study_configs("deepirl", "raw", N)'s (the outside read as empty cells,
 #: kernels tied to the grid's symmetries).
 CONV_OPTIONS = (("model", "kind", "conv"), ("model", "hidden", (32, 32, 32, 32)))
 #: 3×3 layers of the spatial network per benchmark, chosen by the held-out log-likelihood of the
@@ -316,7 +316,7 @@ DISTRACTOR_DEMOS = 32
 
 def _distractors(profile: Profile) -> list[Cell]:
     return [
-        # DeepIRL's warp follows the 2C features' depth by itself (recommended_configs).
+        # DeepIRL's warp follows the 2C features' depth by itself (study_configs).
         _cell(profile, method, "objectworld", kind, DISTRACTOR_DEMOS, run, world=(("colours", c),))
         for kind in OBJECTWORLD_KINDS
         for method in compared()

@@ -6,7 +6,7 @@ its inverse) with N demonstrations of the benchmark's expert drawn from ``demons
 learned reward on the training world and on the run's transfer worlds — new worlds of the same config
 with seeds ``1000·r + t``, t = 1..4 (:func:`transfer_seeds`, :func:`evaluate_transfer`).
 :func:`run_protocol` does all of it and returns one :class:`ProtocolResult`; ``deepirl train``
-(:mod:`deepirl.cli.train`) writes it to files, a sweep cell (:mod:`deepirl.reproduce.cells`) stores
+(:mod:`deepirl.cli.train`) writes it to files, a sweep cell (:mod:`deepirl.paper.reproduce.cells`) stores
 it as its record. This module sits above the benchmarks, the methods and the metrics: the lower
 layers (``sampling``, ``metrics``) import none of them.
 """
@@ -25,12 +25,12 @@ import numpy as np
 
 from .benchmarks.registry import build_world
 from .benchmarks.world import GridWorld
-from .demos import Demonstrations
-from .errors import InputError
-from .methods import FitSummary, fit_method
-from .problem import Problem
-from .metrics import RewardScores, held_out_log_likelihood, score_reward
-from .sampling import DEFAULT_LENGTH, DEFAULT_RANDOM_ACTION_PROB, demonstration_key, expert_policy, sample_demonstrations
+from ..demos import Demonstrations
+from ..errors import InputError
+from ..methods import FitSummary, fit_method
+from ..problem import Problem
+from ..metrics import RewardScores, held_out_log_likelihood, score_reward
+from ..sampling import DEFAULT_LENGTH, DEFAULT_RANDOM_ACTION_PROB, demonstration_key, expert_policy, sample_demonstrations
 
 __all__ = [
     "TRANSFER_WORLDS",
@@ -201,8 +201,8 @@ def run_protocol(
     ``selection_progress`` gets a line per candidate; the table is written to ``selection_record``
     when given, so an interrupted selection resumes), then fit the choice on all of them.
     """
-    from .saved import predict
-    from .selection import select_configs
+    from ..saved import predict
+    from ..selection import select_configs
 
     demos = run_demonstrations(world, seed, num_demos, expert=expert)
     fit_started = time.perf_counter()

@@ -15,9 +15,9 @@ from typing import Any, ClassVar
 import equinox as eqx
 import jax
 
-from ..errors import InputError
-from ..grid import GridMDP, grid_mdp
-from ..validation import check_key
+from ...errors import InputError
+from ...grid import GridMDP, grid_mdp
+from ...validation import check_key
 
 __all__ = ["GridWorld", "as_key"]
 

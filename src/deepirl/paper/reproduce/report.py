@@ -27,10 +27,10 @@ from matplotlib.figure import Figure
 
 from ..benchmarks import build_world
 from ..benchmarks.figures import world_overlay
-from ..figures import new_figure, reward_maps_figure, save_figure
-from ..methods import get_method, registered
-from ..metrics import protocol_summary
-from ..storage import atomic_write
+from ...figures import new_figure, reward_maps_figure, save_figure
+from ...methods import get_method, registered
+from ...metrics import protocol_summary
+from ...storage import atomic_write
 from .cells import SCORE_NAMES
 from .presets import COMPARED, DISTRACTOR_DEMOS, Cell, Profile, get_preset
 from .store import ResultStore

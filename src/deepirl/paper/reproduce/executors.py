@@ -1,6 +1,6 @@
 """Running a sweep's pending cells: on this machine, or as Ray tasks.
 
-An executor maps :func:`~deepirl.reproduce.cells.run_cell_safely` over cells and hands each result
+An executor maps :func:`~deepirl.paper.reproduce.cells.run_cell_safely` over cells and hands each result
 to a callback the moment it arrives; :func:`run_sweep` stores it there, so whatever finished is on
 disk even if the sweep is stopped. Results are computed by the same function either way, so the
 executor changes where a cell runs, never what it computes.
@@ -23,12 +23,12 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, Protocol, TextIO
 
-from .. import runtime
-from ..progress import StatusLine, duration, gauge, is_terminal
+from ... import runtime
+from ...progress import StatusLine, duration, gauge, is_terminal
 from .cells import run_cell_safely
 from .presets import Cell
 from .store import ResultStore
-from ..errors import InputError
+from ...errors import InputError
 
 __all__ = ["Executor", "LocalExecutor", "RayExecutor", "Progress", "run_sweep", "SweepOutcome", "SweepInterrupted", "EXECUTORS"]
 

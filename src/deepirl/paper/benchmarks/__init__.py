@@ -1,6 +1,6 @@
 """Grid benchmarks — Objectworld (SPEC §2) and Binaryworld (SPEC §3) — and their registry.
 
->>> from deepirl.benchmarks import make
+>>> from deepirl.paper.benchmarks import make
 >>> world = make("objectworld", seed=0, size=16)
 >>> world.features("discrete").shape
 (16, 16, 60)

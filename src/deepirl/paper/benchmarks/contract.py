@@ -19,9 +19,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import InputError
-from ..mdp import ROW_SUM_TOL
-from ..grid import GridMDP
+from ...errors import InputError
+from ...mdp import ROW_SUM_TOL
+from ...grid import GridMDP
 from .registry import BenchmarkEntry, get_benchmark
 from .world import GridWorld
 

@@ -12,7 +12,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from ..figures import colour_palette, draw_reward_map, marker_area, new_figure
+from ...figures import colour_palette, draw_reward_map, marker_area, new_figure
 from .binaryworld import Binaryworld
 from .objectworld import Objectworld
 from .world import GridWorld

@@ -5,7 +5,7 @@ Layout of ``DIR``:
 * ``sweep.json`` — the manifest: the profile the directory was started with and the presets run
   into it. One directory holds one profile; a second profile's cells would mix two protocols in one
   report, so :meth:`ResultStore.open` refuses it with an error naming both.
-* ``cells/<id>.json`` — a cell's record (:func:`deepirl.reproduce.cells.run_cell`), status ``done``
+* ``cells/<id>.json`` — a cell's record (:func:`deepirl.paper.reproduce.cells.run_cell`), status ``done``
   or ``failed`` (with the error). Only ``done`` counts as finished; a failed cell is retried.
 * ``cells/<id>.npz`` — the learned and true reward maps of a finished cell's training world,
   written before its JSON, so a JSON marked ``done`` always has its maps.
@@ -34,9 +34,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError
+from ...errors import InputError
 from ..protocol import transfer_seeds
-from ..storage import atomic_write
+from ...storage import atomic_write
 from .cells import SCORE_NAMES, cell_fingerprint
 from .presets import PRESETS, Cell, Profile
 
@@ -346,7 +346,7 @@ class ResultStore:
         return [cell for cell in cells if not self.is_done(cell)]
 
     def write(self, cell: Cell, result: dict[str, Any]) -> Path:
-        """Store a result of :func:`~deepirl.reproduce.cells.run_cell_safely`: maps first, then the record.
+        """Store a result of :func:`~deepirl.paper.reproduce.cells.run_cell_safely`: maps first, then the record.
 
         A failed result never replaces a finished one.
         """
