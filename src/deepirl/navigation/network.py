@@ -36,9 +36,14 @@ convolution), whatever the padding holds. The valid region must be the top-left 
 (moves into them do not exist, :mod:`deepirl.navigation.moves`). The per-cell networks ignore
 ``valid`` apart from checking it.
 
-Initialisation (as :mod:`deepirl.rewards`): weights are normal with variance ``2 / fan_in`` (He) in
-layers followed by a ReLU and ``1 / fan_in`` (LeCun) in the output layer and in
-:class:`LinearCost`; ``fan_in`` of a ``k×k`` convolution is ``k·k·C_in``. Biases start at zero, so a
+Layers. The networks are the reward networks' layers (:mod:`deepirl.rewards.layers`: the ReLU stack
+and its output layer, the edge-replicated convolution, the checks) with a softplus head.
+
+Initialisation (the rule of :func:`deepirl.rewards.layers.initial_weight_scale`): weights are normal
+with variance ``2 / fan_in`` (He) in layers followed by a ReLU and ``1 / fan_in`` (LeCun) in the
+output layer and in :class:`LinearCost`; ``fan_in`` of a ``k×k`` convolution is ``k·k·C_in``. Each
+layer draws from its own key (split from ``key``), where the reward networks make one draw: a saved
+network's weights and its training history depend on the draw, so each family keeps its own. Biases start at zero, so a
 fresh network's costs are ``softplus`` of a roughly unit-variance pre-activation (about 0.7 on
 average). Parameters have the dtype :func:`deepirl.mdp.float_dtype` unless ``dtype`` is given.
 
@@ -49,8 +54,6 @@ Saving. :meth:`spec` describes a network's structure as JSON (kind, hidden, chan
 
 from __future__ import annotations
 
-import math
-import numbers
 from collections.abc import Sequence
 from typing import Any
 
@@ -61,7 +64,15 @@ import numpy as np
 
 from ..errors import InputError
 from ..mdp import float_dtype, is_concrete
-from ..rewards import matmul_last_axis
+from ..rewards.layers import (
+    apply_layers,
+    check_positive_ints,
+    conv_valid_batch,
+    edge_pad,
+    edge_pad_from,
+    initial_weight_scale,
+    output_layer,
+)
 
 __all__ = [
     "KINDS",
@@ -84,18 +95,8 @@ KERNEL_SIZE = 3
 # --- checks and shared pieces --------------------------------------------------------------------
 
 
-def _positive_ints(name: str, values: Any) -> tuple[int, ...]:
-    try:
-        values = tuple(values)
-    except TypeError:
-        raise InputError(f"{name} must be a sequence of positive integers, got {values!r}") from None
-    if not all(isinstance(v, numbers.Integral) and not isinstance(v, bool) and v > 0 for v in values):
-        raise InputError(f"{name} must be positive integers, got {values}")
-    return tuple(int(v) for v in values)
-
-
 def _channels(num_channels: Any) -> int:
-    (channels,) = _positive_ints("num_channels", (num_channels,))
+    (channels,) = check_positive_ints("num_channels", (num_channels,))
     return channels
 
 
@@ -113,12 +114,8 @@ def _statistic(name: str, value: Any, channels: int, dtype: Any) -> jax.Array:
 def _init_weights(key: jax.Array, shapes: Sequence[tuple[int, ...]], dtype: Any) -> tuple[jax.Array, ...]:
     """Normal weights of the given shapes (last axis = fan-out): He for all but the last, LeCun for it."""
     keys = jax.random.split(key, len(shapes))
-    weights = []
-    for i, (k, shape) in enumerate(zip(keys, shapes)):
-        gain = 1.0 if i == len(shapes) - 1 else 2.0
-        fan_in = math.prod(shape[:-1])
-        weights.append(math.sqrt(gain / fan_in) * jax.random.normal(k, shape, dtype))
-    return tuple(weights)
+    return tuple(initial_weight_scale(shape, i == len(shapes) - 1) * jax.random.normal(k, shape, dtype)
+                 for i, (k, shape) in enumerate(zip(keys, shapes)))
 
 
 def _check_valid(valid: Any, shape: tuple[int, ...], rectangle: bool) -> jax.Array:
@@ -144,30 +141,6 @@ def _check_valid(valid: Any, shape: tuple[int, ...], rectangle: bool) -> jax.Arr
                         "of the padded map, as pad_map makes it"
                     )
     return valid
-
-
-def _edge_pad(h: jax.Array, pad: int) -> jax.Array:
-    """``h [B, H, W, C]`` padded by ``pad`` cells on each side, replicating the edge."""
-    return jnp.pad(h, ((0, 0), (pad, pad), (pad, pad), (0, 0)), mode="edge")
-
-
-def _edge_pad_from(h: jax.Array, heights: jax.Array, widths: jax.Array, pad: int) -> jax.Array:
-    """``h [B, H, W, C]`` padded by ``pad`` on each side as if map ``b`` ended at ``heights[b] × widths[b]``.
-
-    Row ``i`` of the result is row ``clip(i − pad, 0, heights[b] − 1)`` of the map (and likewise for
-    columns): the valid region's edge is replicated over the padding, whatever the padding held.
-    """
-    _, height, width, _ = h.shape
-    rows = jnp.clip(jnp.arange(-pad, height + pad)[None, :], 0, heights[:, None] - 1)  # [B, H + 2p]
-    cols = jnp.clip(jnp.arange(-pad, width + pad)[None, :], 0, widths[:, None] - 1)  # [B, W + 2p]
-    return jax.vmap(lambda x, r, c: x[r][:, c])(h, rows, cols)
-
-
-def _conv_valid(h: jax.Array, kernel: jax.Array) -> jax.Array:
-    """A ``'VALID'`` convolution of ``h [B, H + k − 1, W + k − 1, C_in]`` with ``kernel [k, k, C_in, C_out]``."""
-    return jax.lax.conv_general_dilated(
-        h, kernel, window_strides=(1, 1), padding="VALID", dimension_numbers=("NHWC", "HWIO", "NHWC")
-    )
 
 
 # --- the networks --------------------------------------------------------------------------------
@@ -268,12 +241,6 @@ class _CostNetwork(eqx.Module):
         return network
 
 
-def _mlp_pre_activation(h: jax.Array, weights: Sequence[jax.Array], biases: Sequence[jax.Array]) -> jax.Array:
-    for weight, bias in zip(weights[:-1], biases[:-1]):
-        h = jax.nn.relu(matmul_last_axis(h, weight) + bias)
-    return matmul_last_axis(h, weights[-1])[..., 0] + biases[-1][0]
-
-
 #: On the CPU, :class:`ConvCost` runs a batch of maps of at least this many cells one map at a time.
 ONE_MAP_AT_A_TIME_CELLS = 32 * 32
 
@@ -289,7 +256,7 @@ class ConvCost(_CostNetwork):
     def __init__(self, num_channels: int, hidden: Sequence[int] = (32, 32), *, mean: Any, std: Any,
                  key: jax.Array, dtype: Any = None):
         channels = _channels(num_channels)
-        hidden = _positive_ints("hidden", hidden)
+        hidden = check_positive_ints("hidden", hidden)
         if not hidden:
             raise InputError("a ConvCost needs at least one hidden (3×3) layer; use kind 'linear' for none")
         dtype = float_dtype() if dtype is None else dtype
@@ -325,9 +292,9 @@ class ConvCost(_CostNetwork):
             heights = jnp.sum(valid[:, :, 0], axis=1)
             widths = jnp.sum(valid[:, 0, :], axis=1)
         for kernel, bias in zip(self.weights[:-1], self.biases[:-1]):
-            padded = _edge_pad(h, pad) if valid is None else _edge_pad_from(h, heights, widths, pad)
-            h = jax.nn.relu(_conv_valid(padded, kernel) + bias)
-        return matmul_last_axis(h, self.weights[-1])[..., 0] + self.biases[-1][0]
+            padded = edge_pad(h, pad) if valid is None else edge_pad_from(h, heights, widths, pad)
+            h = jax.nn.relu(conv_valid_batch(padded, kernel) + bias)
+        return output_layer(h, self.weights[-1], self.biases[-1])
 
 
 class MLPCost(_CostNetwork):
@@ -340,7 +307,7 @@ class MLPCost(_CostNetwork):
     def __init__(self, num_channels: int, hidden: Sequence[int] = (32, 32), *, mean: Any, std: Any,
                  key: jax.Array, dtype: Any = None):
         channels = _channels(num_channels)
-        hidden = _positive_ints("hidden", hidden)
+        hidden = check_positive_ints("hidden", hidden)
         dtype = float_dtype() if dtype is None else dtype
         widths = (channels, *hidden, 1)
         shapes = [(widths[i], widths[i + 1]) for i in range(len(widths) - 1)]
@@ -351,7 +318,7 @@ class MLPCost(_CostNetwork):
         self.kind = "mlp"
 
     def _pre_activation(self, h: jax.Array, valid: jax.Array | None) -> jax.Array:
-        return _mlp_pre_activation(h, self.weights, self.biases)
+        return apply_layers(h, self.weights, self.biases)
 
 
 class LinearCost(_CostNetwork):
@@ -370,7 +337,7 @@ class LinearCost(_CostNetwork):
         self.kind = "linear"
 
     def _pre_activation(self, h: jax.Array, valid: jax.Array | None) -> jax.Array:
-        return _mlp_pre_activation(h, self.weights, self.biases)
+        return apply_layers(h, self.weights, self.biases)
 
 
 CostNetwork = ConvCost | MLPCost | LinearCost

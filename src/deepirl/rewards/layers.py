@@ -1,9 +1,13 @@
-"""The shared pieces of the reward networks: input checks, initialisation, the ReLU layer stack.
+"""The layers of every network of the library, the reward networks (:mod:`deepirl.rewards.networks`)
+and the own-data cost networks (:mod:`deepirl.navigation.network`): input checks, the initialisation
+rule, the ReLU layer stack and its output layer, and the edge-replicated convolution of the cost
+networks.
 
-On the CPU a ``k×k`` convolution is a sum of ``k²`` shifted matmuls (faster there than XLA's
-convolution, and without an im2col copy); elsewhere it is ``lax.conv_general_dilated``. 1×1 layers
-are plain matmuls over the last axis. Used by :mod:`deepirl.rewards.networks`;
-:func:`matmul_last_axis` by the navigation cost networks too.
+On the CPU a same-padded ``k×k`` convolution of the reward networks is a sum of ``k²`` shifted
+matmuls (faster there than XLA's convolution inside the trainer's loop, and without an im2col copy);
+elsewhere it is ``lax.conv_general_dilated``. The cost networks' edge-replicated convolution is XLA's
+everywhere (measured for batches of maps outside a loop, :mod:`deepirl.navigation.network`). 1×1 layers
+are plain matmuls over the last axis.
 """
 
 from __future__ import annotations
@@ -24,7 +28,10 @@ _SHAPE_NAMES = {2: "[S, D]", 3: "[H, W, D]"}
 
 def check_positive_ints(name: str, values: Sequence[int]) -> tuple[int, ...]:
     """``values`` as a tuple of ints, or an :class:`InputError` naming ``name`` if any is not a positive integer."""
-    values = tuple(values)
+    try:
+        values = tuple(values)
+    except TypeError:
+        raise InputError(f"{name} must be a sequence of positive integers, got {values!r}") from None
     # bool is an Integral too, but True as a width is surely a mistake.
     if not all(isinstance(v, numbers.Integral) and not isinstance(v, bool) and v > 0 for v in values):
         raise InputError(f"{name} must be positive integers, got {values}")
@@ -54,6 +61,14 @@ def _weight_shape(kernel_size: int, fan_in: int, fan_out: int) -> tuple[int, ...
     return (kernel_size, kernel_size, fan_in, fan_out)  # HWIO
 
 
+def initial_weight_scale(shape: Sequence[int], is_output: bool) -> float:
+    """The standard deviation of a layer's initial weights of ``shape`` (last axis the fan-out):
+    ``sqrt(gain / fan_in)``, gain 2 (He) where a ReLU follows and 1 (LeCun) for the output layer;
+    ``fan_in`` of a ``k×k`` kernel is ``k·k·D_in``."""
+    gain = 1.0 if is_output else 2.0
+    return math.sqrt(gain / math.prod(shape[:-1]))
+
+
 def init_layers(
     key: jax.Array, widths: Sequence[int], kernel_sizes: Sequence[int], dtype: Any
 ) -> tuple[tuple[jax.Array, ...], tuple[jax.Array, ...]]:
@@ -70,9 +85,7 @@ def init_layers(
     last = len(shapes) - 1
     weights = []
     for i, (shape, offset, size) in enumerate(zip(shapes, offsets, sizes)):
-        gain = 2.0 if i < last else 1.0
-        fan_in = math.prod(shape[:-1])  # k·k·D_in for a k×k kernel
-        weights.append(math.sqrt(gain / fan_in) * normals[offset : offset + size].reshape(shape))
+        weights.append(initial_weight_scale(shape, i == last) * normals[offset : offset + size].reshape(shape))
     biases = tuple(jnp.zeros((width,), dtype) for width in widths[1:])
     return tuple(weights), biases
 
@@ -140,13 +153,42 @@ def _apply_layer(h: jax.Array, weight: jax.Array, bias: jax.Array, padding: str 
     return out[0] + bias
 
 
+def output_layer(h: jax.Array, weight: jax.Array, bias: jax.Array, padding: str = "SAME") -> jax.Array:
+    """The last layer of a stack: one output channel, no activation, the channel axis dropped."""
+    return _apply_layer(h, weight, bias, padding)[..., 0]
+
+
 def apply_layers(
     h: jax.Array, weights: Sequence[jax.Array], biases: Sequence[jax.Array], padding: str = "SAME"
 ) -> jax.Array:
     """ReLU between layers, none after the last, whose single output channel is dropped."""
     for weight, bias in zip(weights[:-1], biases[:-1]):
         h = jax.nn.relu(_apply_layer(h, weight, bias, padding))
-    return _apply_layer(h, weights[-1], biases[-1], padding)[..., 0]
+    return output_layer(h, weights[-1], biases[-1], padding)
+
+
+def edge_pad(h: jax.Array, pad: int) -> jax.Array:
+    """``h [B, H, W, C]`` padded by ``pad`` cells on each side, replicating the edge."""
+    return jnp.pad(h, ((0, 0), (pad, pad), (pad, pad), (0, 0)), mode="edge")
+
+
+def edge_pad_from(h: jax.Array, heights: jax.Array, widths: jax.Array, pad: int) -> jax.Array:
+    """``h [B, H, W, C]`` padded by ``pad`` on each side as if map ``b`` ended at ``heights[b] × widths[b]``.
+
+    Row ``i`` of the result is row ``clip(i − pad, 0, heights[b] − 1)`` of the map (and likewise for
+    columns): the valid region's edge is replicated over the padding, whatever the padding held.
+    """
+    _, height, width, _ = h.shape
+    rows = jnp.clip(jnp.arange(-pad, height + pad)[None, :], 0, heights[:, None] - 1)  # [B, H + 2p]
+    cols = jnp.clip(jnp.arange(-pad, width + pad)[None, :], 0, widths[:, None] - 1)  # [B, W + 2p]
+    return jax.vmap(lambda x, r, c: x[r][:, c])(h, rows, cols)
+
+
+def conv_valid_batch(h: jax.Array, kernel: jax.Array) -> jax.Array:
+    """XLA's ``'VALID'`` convolution of a batch ``h [B, H + k − 1, W + k − 1, C_in]`` with ``kernel [k, k, C_in, C_out]``."""
+    return jax.lax.conv_general_dilated(
+        h, kernel, window_strides=(1, 1), padding="VALID", dimension_numbers=("NHWC", "HWIO", "NHWC")
+    )
 
 
 #: States per block when a per-state network runs on the CPU (:func:`apply_per_state`).
