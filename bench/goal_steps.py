@@ -94,7 +94,7 @@ def run(shape: str, setting: str, seed: int) -> dict:
     from deepirl.navigation.batches import prepare_maps
     from deepirl.navigation.config import NavigationConfig
     from deepirl.navigation.likelihood import ConstantCost, negative_log_likelihood
-    from deepirl.navigation.train import fit_navigation
+    from deepirl.navigation.fit import fit_navigation
 
     data, test, towns = datasets(shape, seed)
     train, val, unit = data.hold_out(0.2, seed=seed)

@@ -17,7 +17,7 @@ asked; the tables give the paths actually trained on.
 
 The measured quantity is the seconds of one training epoch with the default ``NavigationConfig``
 (conv network (32, 32), 16 goals per step, bucket 16, adam with its warmup). The epoch is the loop of
-:func:`deepirl.navigation.train.fit_navigation`, run here with the same functions in the same order:
+:func:`deepirl.navigation.fit.fit_navigation`, run here with the same functions in the same order:
 ``prepare_maps`` once, ``best_constant_cost`` once (the fit's starting cost; timed on its own as
 ``constant_cost_s`` and excluded from the epochs), ``initial_network`` with that cost, then per
 epoch ``goal_batches`` shuffled by the config's seed and per batch ``goal_batch_arrays``, ``train_step``,
@@ -154,7 +154,7 @@ def _train_epochs(dataset, epochs: int, goal_solves: str | None = None, value_st
     from deepirl.navigation.config import NavigationConfig
     from deepirl.navigation.devices import goal_mesh, replicate, unreplicate
     from deepirl.navigation.likelihood import best_constant_cost
-    from deepirl.navigation.train import initial_network, make_optimiser
+    from deepirl.navigation.fit import initial_network, make_optimiser
 
     mesh = goal_mesh(devices)
     chosen = {"goal_solves": goal_solves, "value_stop": value_stop, "discount": discount}
@@ -203,7 +203,7 @@ def _yardstick(dataset, prepared, config, limit: int, start) -> dict:
     from deepirl.navigation.paths import path_counts
     from deepirl.navigation.planner import goal_log_likelihood_and_status
     from deepirl.navigation.values import check_solution
-    from deepirl.navigation.train import initial_network
+    from deepirl.navigation.fit import initial_network
 
     dtype = float_dtype()
     # one path, one goal, one map per call: nothing to share a map's wandering values with
@@ -368,7 +368,7 @@ def run_check() -> dict:
     from deepirl.navigation.example import town_dataset
     from deepirl.navigation.town import TownConfig
     from deepirl.navigation.config import NavigationConfig
-    from deepirl.navigation.train import fit_navigation
+    from deepirl.navigation.fit import fit_navigation
 
     dataset = town_dataset(12, PATHS_PER_MAP, seed=0, config=TownConfig(height=32, width=32)).dataset
     _, _, _, history, _ = _train_epochs(dataset, 3)

@@ -3,7 +3,7 @@
 Run: ``taskset -c 1 python bench/startup_phases.py DATA [--epochs 1] [--val-fraction 0.2]``, DATA a
 dataset directory (e.g. ``deepirl town --out DATA --maps 25 --paths 4 --size 512``).
 
-It runs :func:`deepirl.navigation.train.fit_navigation` as the CLI does (the dataset loaded with
+It runs :func:`deepirl.navigation.fit.fit_navigation` as the CLI does (the dataset loaded with
 ``load_dataset``, held-out maps by ``hold_out(val_fraction, seed)``, the default
 ``NavigationConfig`` with ``epochs``) and records the wall-clock time of every progress event the
 fit reports — each evaluation of the best-constant search, each "compiling" notice, each step and

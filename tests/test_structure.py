@@ -172,7 +172,7 @@ def test_the_library_never_imports_the_papers_study():
     assert is_the_papers_study("deepirl.paper.benchmarks.objectworld") and not is_the_papers_study("deepirl.metrics")
     assert is_above_the_library("deepirl.cli.train") and not is_above_the_library("deepirl.methods")
     library = [module for module in MODULES if not (is_the_papers_study(module) or is_above_the_library(module))]
-    assert {"deepirl.methods", "deepirl.saved", "deepirl.selection", "deepirl.train.loop", "deepirl.navigation.train"} <= set(library)
+    assert {"deepirl.methods", "deepirl.saved", "deepirl.selection", "deepirl.train.loop", "deepirl.navigation.fit"} <= set(library)
     reached = {module: sorted(filter(is_the_papers_study, reachable(edges, module))) for module in library}
     assert reached == {module: [] for module in library}
 

@@ -1,6 +1,6 @@
 """Figures: reward maps side by side (as the paper's Figures 2-4 and 7), and what every figure shares
 (a figure of panels, markers a cell wide, colours, saving). A benchmark world's own drawing is
-:mod:`deepirl.paper.benchmarks.figures`'.
+:mod:`deepirl.paper.benchmarks.world_figures`'.
 
 Reward maps are drawn in grey on one colour scale, white high and black low, as in the paper.
 Figures are built with matplotlib's object API and the Agg canvas — no pyplot, no global backend
@@ -95,7 +95,7 @@ def reward_maps_figure(
     (titled "learned 1", …). The shared scale spans all maps. MaxEnt IRL identifies a reward only up
     to shift and scale, so ``normalise=True`` first min-max scales every map to [0, 1] — still one
     scale, now comparing shapes. ``overlay(ax)`` draws on the ground truth's panel (a benchmark
-    world's objects or colours: :func:`deepirl.paper.benchmarks.figures.world_overlay`).
+    world's objects or colours: :func:`deepirl.paper.benchmarks.world_figures.world_overlay`).
     """
     truth = _as_map(true_reward, None, "true_reward")
     items = list(learned.items()) if isinstance(learned, Mapping) else [(f"learned {i + 1}", r) for i, r in enumerate(learned)]

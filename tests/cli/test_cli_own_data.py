@@ -269,7 +269,7 @@ def test_a_run_is_its_data_edited_paths_or_maps_are_refused(image_run, tmp_path,
 
     from PIL import Image
 
-    from deepirl.navigation import figures
+    from deepirl.navigation import cost_figures as figures
 
     shutil.copytree(image_run[0].parent, tmp_path / "root")
     monkeypatch.chdir(tmp_path / "root")
@@ -319,7 +319,7 @@ def test_a_run_is_its_data_edited_paths_or_maps_are_refused(image_run, tmp_path,
 def test_predict_and_forecast_draw_image_maps_in_colour_and_the_true_goal(image_run, tmp_path, monkeypatch, capsys):
     import matplotlib.image
 
-    from deepirl.navigation import figures
+    from deepirl.navigation import cost_figures as figures
 
     data, run, _ = image_run
     shown = []

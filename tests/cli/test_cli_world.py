@@ -13,7 +13,7 @@ from matplotlib.image import imread
 
 from deepirl.paper.benchmarks import make
 from deepirl.cli import main
-from deepirl.paper.benchmarks.figures import world_figure, world_overlay
+from deepirl.paper.benchmarks.world_figures import world_figure, world_overlay
 from deepirl.figures import reward_maps_figure, save_figure
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import deepirl
-from deepirl.train.checkpoints import model_fingerprint
+from deepirl.train.run_checkpoints import model_fingerprint
 
 GRID = deepirl.grid_mdp(6, 6)
 

@@ -75,7 +75,7 @@ def test_one_device_is_no_mesh_and_too_many_is_an_input_error_naming_both():
     for bad in (-1, 1.5, "two", True):
         with pytest.raises(InputError, match="devices must be"):
             device_count(bad)
-    from deepirl.navigation.train import fit_navigation
+    from deepirl.navigation.fit import fit_navigation
 
     with pytest.raises(InputError, match=rf"devices = {local + 1}"):  # before any work
         fit_navigation(tiny_dataset(), devices=local + 1)
@@ -116,7 +116,7 @@ def test_cli_devices_and_distributed_flags(tmp_path, capsys):
 def _reference_fit() -> dict:
     """The 1-device float64 fit, in this process (computed while the other interpreters run)."""
     from deepirl.navigation.config import NavigationConfig
-    from deepirl.navigation.train import fit_navigation
+    from deepirl.navigation.fit import fit_navigation
 
     with jax.enable_x64(True):
         result = fit_navigation(tiny_dataset(), None, NavigationConfig(**FIT), progress=False)
@@ -182,7 +182,7 @@ def _two_device_checks() -> dict:
     from deepirl.navigation.config import NavigationConfig
     from deepirl.navigation.devices import place_step
     from deepirl.navigation.likelihood import _evaluate_batch, negative_log_likelihood
-    from deepirl.navigation.train import fit_navigation, initial_network
+    from deepirl.navigation.fit import fit_navigation, initial_network
 
     assert jax.local_device_count() == 2
     config = NavigationConfig(**FIT)
@@ -208,7 +208,7 @@ def _two_device_checks() -> dict:
 def _process_check(process: int, port: int) -> dict:
     from deepirl.navigation.config import NavigationConfig
     from deepirl.navigation.devices import initialize_distributed
-    from deepirl.navigation.train import fit_navigation
+    from deepirl.navigation.fit import fit_navigation
 
     initialize_distributed(f"localhost:{port},2,{process}")
     with jax.enable_x64(True):

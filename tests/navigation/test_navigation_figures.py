@@ -13,7 +13,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from deepirl.errors import InputError  # noqa: E402
 from deepirl.figures import save_figure  # noqa: E402
-from deepirl.navigation.figures import (  # noqa: E402
+from deepirl.navigation.cost_figures import (  # noqa: E402
     FORECAST_FLOOR,
     cost_maps_figure,
     nll_curve_figure,

@@ -22,7 +22,7 @@ from deepirl.navigation.example import town_dataset
 from deepirl.navigation.town import TownConfig
 from deepirl.navigation.config import NavigationConfig
 from deepirl.navigation.likelihood import ConstantCost, negative_log_likelihood
-from deepirl.navigation.train import fit_navigation, make_optimiser
+from deepirl.navigation.fit import fit_navigation, make_optimiser
 
 
 @pytest.fixture(scope="module")

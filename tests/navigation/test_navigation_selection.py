@@ -19,7 +19,7 @@ import pytest
 from deepirl.cli import main
 from deepirl.cli.own_data import DATA_RUN_FILES
 from deepirl.errors import InputError
-from deepirl.navigation import train as train_module
+from deepirl.navigation import fit as fit_module
 from deepirl.navigation.data import dataset_from_arrays
 from deepirl.navigation.saved_network import read_cost_network_info
 from deepirl.navigation.selection import navigation_candidates, navigation_folds, select_navigation
@@ -114,13 +114,13 @@ def test_folds_are_paths_when_maps_are_fewer_than_folds():
 def test_the_score_fold_never_reaches_the_fit_or_its_early_stopping(monkeypatch):
     """Real fits (one candidate, 2 folds of one epoch), each recording the paths it is given."""
     data = tiny_dataset(5, 2)
-    real, seen = train_module.fit_navigation, []
+    real, seen = fit_module.fit_navigation, []
 
     def recording(train, validation=None, config=None, **options):
         seen.append((names(train), set() if validation is None else names(validation)))
         return real(train, validation, config, **options)
 
-    monkeypatch.setattr(train_module, "fit_navigation", recording)
+    monkeypatch.setattr(fit_module, "fit_navigation", recording)
     result = select_navigation(data, dataclasses.replace(QUICK, model="linear"), {"lr": [0.01]}, folds=2, seed=0)
     _, splits = navigation_folds(data, 2, seed=0)
     assert len(seen) == 2 and result.fold_by == "maps"
@@ -132,7 +132,7 @@ def test_the_score_fold_never_reaches_the_fit_or_its_early_stopping(monkeypatch)
     assert all(0 < nll < math.inf for nll in row["fold_nll"] + row["constant_fold_nll"]) and row["best_epochs"] == [1, 1]
 
     fake = FakeFit({0.01: 3.0})
-    monkeypatch.setattr(train_module, "fit_navigation", fake)
+    monkeypatch.setattr(fit_module, "fit_navigation", fake)
     select_navigation(data, QUICK, {"lr": [0.01]}, folds=2, val_fraction=0)
     assert len(fake.calls) == 2 and all(not stopping for _, stopping, _ in fake.calls)  # the config's epochs
     select_navigation(tiny_dataset(1, 4), QUICK, {"lr": [0.01]}, folds=2)  # one map: folds and hold-outs of paths
@@ -142,7 +142,7 @@ def test_the_score_fold_never_reaches_the_fit_or_its_early_stopping(monkeypatch)
 
 def test_the_least_mean_is_chosen_and_the_table_is_recorded(monkeypatch):
     data = tiny_dataset(4, 2)
-    monkeypatch.setattr(train_module, "fit_navigation", FakeFit({0.01: 40.0, 0.02: 3.0, 0.03: 0.2, 0.04: 3.0}))
+    monkeypatch.setattr(fit_module, "fit_navigation", FakeFit({0.01: 40.0, 0.02: 3.0, 0.03: 0.2, 0.04: 3.0}))
     lines = []
     result = select_navigation(data, QUICK, {"lr": [0.01, 0.02, 0.03, 0.04], "weight_decay": [0.0]}, folds=2,
                                progress=lines.append)
@@ -164,12 +164,12 @@ def test_a_selection_resumes_from_its_record_and_refuses_another(monkeypatch, tm
     data = tiny_dataset(4, 2)
     record = tmp_path / "selection.json"
     grid = {"lr": [0.01, 0.1]}
-    monkeypatch.setattr(train_module, "fit_navigation", FakeFit({0.01: 3.0, 0.1: 5.0}, stop_after=3))
+    monkeypatch.setattr(fit_module, "fit_navigation", FakeFit({0.01: 3.0, 0.1: 5.0}, stop_after=3))
     with pytest.raises(KeyboardInterrupt):  # interrupted during the fourth cell
         select_navigation(data, QUICK, grid, folds=2, record_path=record)
     assert sorted(json.loads(record.read_text())["cells"]) == ["0/1", "0/2", "1/1"]
     fake = FakeFit({0.01: 3.0, 0.1: 5.0})
-    monkeypatch.setattr(train_module, "fit_navigation", fake)
+    monkeypatch.setattr(fit_module, "fit_navigation", fake)
     lines = []
     first = select_navigation(data, QUICK, grid, folds=2, record_path=record, progress=lines.append)
     assert len(fake.calls) == 1 and sum("stored" in line for line in lines) == 3  # only the missing cell is fitted
@@ -218,7 +218,7 @@ def write_data(directory: Path, dataset) -> Path:
 
 def test_train_data_select_writes_the_selection_and_trains_the_choice(tmp_path, capsys, monkeypatch):
     """The selection's fits faked (known scores), the chosen setting trained for real."""
-    fake, real, final = FakeFit({0.01: 3.0, 0.05: 40.0}), train_module.fit_navigation, []
+    fake, real, final = FakeFit({0.01: 3.0, 0.05: 40.0}), fit_module.fit_navigation, []
 
     def fit(train, validation=None, config=None, *, progress=None, checkpoint_dir=None, devices=None):
         if checkpoint_dir is None:  # a selection cell
@@ -226,7 +226,7 @@ def test_train_data_select_writes_the_selection_and_trains_the_choice(tmp_path, 
         final.append((names(train), names(validation), config))
         return real(train, validation, config, progress=progress, checkpoint_dir=checkpoint_dir)
 
-    monkeypatch.setattr(train_module, "fit_navigation", fit)
+    monkeypatch.setattr(fit_module, "fit_navigation", fit)
     data = write_data(tmp_path / "data", tiny_dataset(4, 3))
     run = tmp_path / "run"
     command = ["train", "--data", str(data), "--out", str(run), "--epochs", "1", "--model", "linear", "--batch", "4",

@@ -159,7 +159,7 @@ def test_a_step_gives_the_same_likelihood_from_either_start():
     from deepirl.navigation.example import town_dataset
     from deepirl.navigation.likelihood import negative_log_likelihood
     from deepirl.navigation.town import TownConfig
-    from deepirl.navigation.train import initial_network
+    from deepirl.navigation.fit import initial_network
 
     # 5 maps of one goal in one step: 6 map slots, one of them padding, whose wandering solve is
     # skipped (the goals solved one after another, the CPU's default)

@@ -22,7 +22,7 @@ from deepirl.navigation.terrain import BUILDING, SLOPE_CHANNEL, SLOPE_COST, TERR
 from deepirl.navigation.batches import prepare_maps
 from deepirl.navigation.config import NavigationConfig
 from deepirl.navigation.likelihood import ConstantCost, best_constant_cost, negative_log_likelihood
-from deepirl.navigation.train import fit_navigation
+from deepirl.navigation.fit import fit_navigation
 
 
 class TrueTownCost(eqx.Module):
@@ -182,7 +182,7 @@ def test_an_interrupted_fit_resumes_to_the_same_result(towns, tmp_path):
     features = next(iter(val.maps.values()))
     np.testing.assert_array_equal(np.asarray(resumed.network(features)), np.asarray(whole.network(features)))
     # Another fit's checkpoint is refused, not overwritten.
-    with pytest.raises(InputError, match="checkpoint of another fit"):
+    with pytest.raises(InputError, match="checkpoint of another run"):
         fit_navigation(train, val, dataclasses.replace(config, learning_rate=0.02), progress=False, checkpoint_dir=directory)
 
 

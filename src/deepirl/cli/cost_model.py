@@ -62,7 +62,7 @@ def predict_map(args: argparse.Namespace) -> int:
     replaced = save_array(args.out, reward)
     print(f"reward (= -cost) {tuple(reward.shape)} in [{reward.min():.4g}, {reward.max():.4g}] -> {args.out}{replaced_note(replaced)}")
     if args.png is not None:
-        from ..navigation.figures import path_figure
+        from ..navigation.cost_figures import path_figure
 
         save_figure(path_figure(-reward, **base_arguments(features, metadata.get("channels")), title=str(args.map)), args.png)
         print(f"cost map picture -> {args.png}")
@@ -72,7 +72,7 @@ def predict_map(args: argparse.Namespace) -> int:
 def evaluate_data(args: argparse.Namespace) -> int:
     """``deepirl evaluate --model RUN/model --data DIR2 [--out M.json]``."""
     from ..navigation.datadir import load_dataset
-    from ..navigation.evaluate import evaluate_dataset
+    from ..navigation.scores import evaluate_dataset
     from .files import replaced_note
 
     if not is_navigation_model(args.model):
@@ -102,7 +102,7 @@ def evaluate_data(args: argparse.Namespace) -> int:
 
 def map_picture(features: Any, channels: Any) -> Any:
     """What a figure shows as the map: the terrain colours when the channels are the town's, else the features
-    (which :func:`~deepirl.navigation.figures.path_figure` draws in colour when they are an image's:
+    (which :func:`~deepirl.navigation.cost_figures.path_figure` draws in colour when they are an image's:
     :func:`~deepirl.navigation.map_images.rgb_image`)."""
     from ..navigation.map_images import terrain_image
     from ..navigation.terrain import TERRAIN_COLOURS, TERRAINS

@@ -4,7 +4,7 @@
 (EVD standard and soft, misprediction, correlation), with the feature kind it was trained on unless
 ``--features`` says otherwise; ``--out`` also writes the scores as JSON. ``deepirl evaluate --model
 RUN/model --data DIR2`` scores a cost model of ``deepirl train --data`` on DIR2's paths
-(:mod:`deepirl.navigation.evaluate`).
+(:mod:`deepirl.navigation.scores`).
 """
 
 from __future__ import annotations

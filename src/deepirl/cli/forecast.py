@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ..figures import save_figure
     from ..navigation.maps import load_map
-    from ..navigation.figures import path_figure
+    from ..navigation.cost_figures import path_figure
     from ..navigation.paths import most_likely_path
     from ..navigation.planner import expected_visitation
     from ..navigation.values import check_solution

@@ -3,7 +3,7 @@
 
 ``deepirl train --data DIR --out RUN`` loads DIR (the own-data format, :mod:`deepirl.navigation.datadir`),
 holds out whole maps (``--val-fraction``, or ``--val DIR2``), fits the goal-conditioned cost model
-(:func:`deepirl.navigation.train.fit_navigation`; held-out NLL drives early stopping) and writes
+(:func:`deepirl.navigation.fit.fit_navigation`; held-out NLL drives early stopping) and writes
 ``RUN/run.json`` (first: the settings, and sha256 digests of the maps and of the paths read, so a
 rerun on edited data is refused rather than reported as done), ``RUN/model/`` (the cost network and
 what it was trained with), ``RUN/pictures/`` (the NLL curve; cost map, demonstrated path, most likely
@@ -185,7 +185,7 @@ def _unused_maps_note(dataset: Any, where: str, use: str) -> str | None:
 def data_digests(dataset: Any) -> dict[str, str]:
     """The sha256 digests of a dataset's maps and of its paths (as read, after repairs), which ``run.json``
     records: a run is its data, not only the directory it was read from."""
-    from ..navigation.checkpoints import dataset_digest
+    from ..navigation.fit_checkpoints import dataset_digest
 
     return {part: dataset_digest(dataset, part) for part in ("maps", "paths")}
 
@@ -250,7 +250,7 @@ def _draw_pictures(result: Any, train: Any, validation: Any, pictures: Path) -> 
     import jax.numpy as jnp
 
     from ..figures import save_figure
-    from ..navigation import figures
+    from ..navigation import cost_figures as figures
     from ..navigation.paths import most_likely_path
     from ..navigation.planner import expected_visitation
 
@@ -280,7 +280,7 @@ def _draw_pictures(result: Any, train: Any, validation: Any, pictures: Path) -> 
 def train_on_data(args: argparse.Namespace) -> int:
     """``deepirl train --data DIR --out RUN``."""
     from ..navigation.saved_network import save_cost_network
-    from ..navigation.train import fit_navigation
+    from ..navigation.fit import fit_navigation
     from ..storage import json_ready, write_json
     from .own_data_select import choose_settings, selection_settings
     from .reporting import reported_warnings
@@ -322,7 +322,7 @@ def train_on_data(args: argparse.Namespace) -> int:
         print(_summary_line(metrics, args.out))
         return 0
     if state == "unfinished":
-        from ..navigation.checkpoints import CHECKPOINT_RECORD
+        from ..checkpoints import CHECKPOINT_RECORD
 
         record = args.out / "checkpoint" / CHECKPOINT_RECORD
         done = len(read_json(record, what="checkpoint record").get("history", [])) if record.exists() else 0

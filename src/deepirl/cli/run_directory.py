@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ..checkpoints import CHECKPOINT_RECORD, CHECKPOINT_STATE
 from ..errors import InputError
 from .files import read_json
 
@@ -23,7 +24,7 @@ RUN_MANIFEST = "run.json"
 MANIFEST_FORMAT = "deepirl-run"
 #: Files deepirl train writes at the top of DIR, and its directories with the files in them.
 RUN_FILES = (RUN_MANIFEST, "metrics.json", "world.npz", "demos.npz", "reward.png", "selection.json")
-RUN_DIRECTORIES = {"model": ("model.json", "weights.eqx"), "checkpoint": ("checkpoint.json", "checkpoint.eqx")}
+RUN_DIRECTORIES = {"model": ("model.json", "weights.eqx"), "checkpoint": (CHECKPOINT_RECORD, CHECKPOINT_STATE)}
 #: What a complete run holds besides metrics.json, which is written last.
 _COMPLETE_RUN = ("model/model.json", "model/weights.eqx", "world.npz", "demos.npz", "reward.png")
 
@@ -162,10 +163,10 @@ def write_manifest(out: Path, config: dict[str, Any]) -> None:
 
 
 def checkpoint_history(directory: Path) -> dict[str, list] | None:
-    """The per-iteration history in a deepirl checkpoint (``deepirl.train.checkpoints.write_checkpoint``), or None when
+    """The per-iteration history in a deepirl checkpoint (:mod:`deepirl.checkpoints`), or None when
     there is no complete checkpoint (fit then starts from iteration 0)."""
-    meta = directory / "checkpoint.json"
-    if not (meta.is_file() and (directory / "checkpoint.eqx").is_file()):
+    meta = directory / CHECKPOINT_RECORD
+    if not (meta.is_file() and (directory / CHECKPOINT_STATE).is_file()):
         return None
     hint = "; pass --overwrite to start the run again"
     record = read_json(meta, what="deepirl checkpoint", hint=hint)

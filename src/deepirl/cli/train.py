@@ -230,7 +230,7 @@ def convergence_warning(algo: str, model: Any, fit_summary: FitSummary) -> str |
 
 
 def _reward_figure(world: Any, learned: np.ndarray, title: str) -> Any:
-    from ..paper.benchmarks.figures import world_overlay
+    from ..paper.benchmarks.world_figures import world_overlay
     from ..figures import reward_maps_figure
 
     # MaxEnt IRL fixes a reward only up to shift and scale: compare shapes on a [0, 1] scale.

@@ -80,7 +80,7 @@ def _world_differences(out: Path, world: dict[str, Any]) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..paper.benchmarks.figures import world_figure
+    from ..paper.benchmarks.world_figures import world_figure
     from ..figures import save_figure
     from ..storage import json_ready, write_json
 

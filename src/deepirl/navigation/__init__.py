@@ -5,8 +5,8 @@ conditioned soft value iteration, the policy, expected visitation, the paths' li
 gradient), :mod:`.paths` (count maps; most likely and sampled paths; the modified Hausdorff
 distance), :mod:`.maps` (map files), :mod:`.data` (the Dataset and its checks; building one from
 Python) and :mod:`.datadir` (the DATA/ directory: maps/, paths.csv, channels.txt), :mod:`.network`
-(cost networks c >= 0), :mod:`.batches` (buckets and batches), :mod:`.train` (the fit),
-:mod:`.checkpoints`, :mod:`.evaluate` (the scores), :mod:`.figures`, :mod:`.town` and :mod:`.example`
+(cost networks c >= 0), :mod:`.batches` (buckets and batches), :mod:`.fit` (the fit),
+:mod:`.fit_checkpoints`, :mod:`.scores`, :mod:`.cost_figures`, :mod:`.town` and :mod:`.example`
 (the synthetic towns that ship).
 
 The names a user needs are here::
@@ -22,14 +22,14 @@ from .data import Dataset, dataset_from_arrays
 from .demo_paths import DemoPath
 from .datadir import load_dataset, write_dataset
 from .maps import load_map
-from .evaluate import evaluate_dataset, path_scores
+from .scores import evaluate_dataset, path_scores
 from .example import town_dataset
 from .saved_network import load_cost_network, save_cost_network
 from .paths import modified_hausdorff, most_likely_path, sample_paths
 from .planner import expected_visitation
 from .values import goal_values
 from .config import NavigationConfig
-from .train import NavigationResult, fit_navigation
+from .fit import NavigationResult, fit_navigation
 
 __all__ = [
     "Dataset", "DemoPath", "dataset_from_arrays", "load_dataset", "load_map", "write_dataset",

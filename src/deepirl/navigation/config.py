@@ -1,4 +1,4 @@
-"""The settings of :func:`deepirl.navigation.train.fit_navigation` (the ``deepirl train --data`` options)
+"""The settings of :func:`deepirl.navigation.fit.fit_navigation` (the ``deepirl train --data`` options)
 and the defaults that depend on the data's size (goals per step, the learning-rate warmup)."""
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """What a user's map looks like as a picture: a colour image when its features are one (named
 ``red``/``green``/``blue`` channels, or an image file's 3 or 4 channels), the terrain colours of
 one-hot terrain channels, or else its channel 0 in grey (:func:`base_image`, the map panel of
-:func:`deepirl.navigation.figures.path_figure`).
+:func:`deepirl.navigation.cost_figures.path_figure`).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@
 * :func:`follow_policy` / :func:`sample_from_policy` walk a policy ``log_pi [K, H, W]``
   (:func:`deepirl.navigation.planner.goal_policy`); :func:`most_likely_path` and :func:`sample_paths`
   solve for the policy first. One policy serves both walks, so a caller that needs both (the
-  scores of :mod:`deepirl.navigation.evaluate`) solves once.
+  scores of :mod:`deepirl.navigation.scores`) solves once.
 * :func:`modified_hausdorff` — the distance between two paths (Dubuisson & Jain 1994).
 
 Cells are ``(row, col)``, row 0 the top row; a path is an int ``[n, 2]`` array, start first. A walk

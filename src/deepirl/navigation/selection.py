@@ -54,7 +54,7 @@ import numpy as np
 from ..errors import DivergedError, InputError
 from ..storage import json_ready, write_json
 from ..validation import check_int, check_real
-from .checkpoints import dataset_digest
+from .fit_checkpoints import dataset_digest
 from .data import Dataset
 
 __all__ = ["NavigationSelection", "navigation_grid", "navigation_candidates", "navigation_folds", "select_navigation",
@@ -252,14 +252,14 @@ def _describe(candidate: Mapping[str, Any]) -> str:
 def _fit_cell(train: Dataset, held: Dataset, config: Any, val_fraction: float, seed: int, fold: int,
               devices: int | str | None = None) -> dict[str, Any]:
     """Fit on the training folds (early stopping on a part of them) and score the held-out fold, each
-    step's goals spread over ``devices`` (:func:`~deepirl.navigation.train.fit_navigation`)."""
+    step's goals spread over ``devices`` (:func:`~deepirl.navigation.fit.fit_navigation`)."""
     import jax.numpy as jnp
 
     from ..mdp import float_dtype
     from .batches import prepare_maps
     from .devices import goal_mesh
     from .likelihood import ConstantCost, negative_log_likelihood
-    from .train import fit_navigation
+    from .fit import fit_navigation
 
     started = time.perf_counter()
     fit, val, held_out_by = _hold_out(train, val_fraction, seed, fold)
@@ -323,7 +323,7 @@ def select_navigation(
     per (candidate, fold) cell; ``record_path``: the JSON record the cells are written to, one by one,
     and resumed from; ``overwrite``: start afresh over another selection's record there. The chosen
     candidate is not refitted here: train ``result.config`` on all the data. ``devices``: what every
-    fit's steps are spread over (:func:`~deepirl.navigation.train.fit_navigation`); not part of the
+    fit's steps are spread over (:func:`~deepirl.navigation.fit.fit_navigation`); not part of the
     record's identity, since it changes the fits only by float rounding.
     """
     from ..selection import candidate_grid

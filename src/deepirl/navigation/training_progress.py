@@ -1,4 +1,4 @@
-"""The progress of :func:`deepirl.navigation.train.fit_navigation` on stderr, phase by phase.
+"""The progress of :func:`deepirl.navigation.fit.fit_navigation` on stderr, phase by phase.
 
 Every phase that can take longer than a few seconds says so: the best-constant search (evaluation
 k of n), the first step of each new bucket shape (which compiles), the epochs (step k of n, the

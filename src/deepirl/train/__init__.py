@@ -18,7 +18,7 @@ One idea a module:
   run's first state and fixed data;
 * :mod:`.loop` — :func:`fit`, :func:`fit_many` and :class:`FitResult`: the host loop, early stopping,
   divergence and non-convergence;
-* :mod:`.checkpoints` — what identifies a run, and its checkpoint written and read back.
+* :mod:`.run_checkpoints` — what identifies a run, and its checkpoint (:mod:`deepirl.checkpoints`) written and read back.
 
 :class:`~deepirl.problem.Problem` (what a fit is given) lives in :mod:`deepirl.problem` and the
 progress bar in :mod:`deepirl.progress`.

@@ -29,7 +29,7 @@ from ..mdp import MDP
 from ..problem import Problem
 from ..progress import FitProgress
 from ..rewards import RewardModel
-from .checkpoints import model_fingerprint, read_checkpoint, run_fingerprint, write_checkpoint
+from .run_checkpoints import model_fingerprint, read_run_checkpoint, run_fingerprint, write_run_checkpoint
 from .configs import ModelConfig, OptimiserConfig, TrainConfig
 from .step import RECORDED, StepData, StepSettings, TrainState, initial_keys, members, run_steps, start_run, step_settings
 
@@ -92,10 +92,10 @@ def fit(
     if directory is not None:
         template = build(problem.features, key=initial_keys(config.seed, config.restarts)[0])
         fingerprint = run_fingerprint(problem, model_fingerprint(model, template), optimiser, config)
-        restored = read_checkpoint(directory, state, fingerprint)
+        restored = read_run_checkpoint(directory, state, fingerprint)
         if restored is not None:
             state, history = restored
-        checkpoint = functools.partial(write_checkpoint, directory, fingerprint=fingerprint)
+        checkpoint = functools.partial(write_run_checkpoint, directory, fingerprint=fingerprint)
     resumed_from = len(history["objective"])
 
     # fit_many's host loop, on one problem without the world axis: fit_many's compiled step on a batch

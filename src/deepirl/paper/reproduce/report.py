@@ -26,7 +26,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..benchmarks import build_world
-from ..benchmarks.figures import world_overlay
+from ..benchmarks.world_figures import world_overlay
 from ...figures import new_figure, reward_maps_figure, save_figure
 from ...methods import get_method, registered
 from ...metrics import protocol_summary

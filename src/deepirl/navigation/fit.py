@@ -32,7 +32,7 @@ import optax
 from ..errors import InputError, NotBetterThanConstantWarning, NotConvergedWarning
 from ..mdp import float_dtype
 from .batches import PreparedMap, count_goals, goal_batch_arrays, goal_batches, prepare_maps
-from .checkpoints import fit_fingerprint, read_fit_checkpoint, write_fit_checkpoint
+from .fit_checkpoints import fit_fingerprint, read_fit_checkpoint, write_fit_checkpoint
 from .config import NavigationConfig
 from .data import Dataset
 from .devices import goal_mesh, mesh_size, place_step, replicate, step_goals, unreplicate
@@ -184,7 +184,7 @@ def fit_navigation(
     change; diverging solves raise :class:`~deepirl.DivergedError`; a returned network that is not
     better than the best constant cost issues :class:`~deepirl.NotBetterThanConstantWarning`.
     With ``checkpoint_dir`` the fit saves its state after every epoch and, started again on the same
-    data and settings, resumes from there (:mod:`deepirl.navigation.checkpoints`); the result is the
+    data and settings, resumes from there (:mod:`deepirl.navigation.fit_checkpoints`); the result is the
     one an uninterrupted fit gives.
 
     ``devices``: how many local JAX devices a step's goals are split over (None or 1: one, the

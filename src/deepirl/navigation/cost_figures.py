@@ -300,7 +300,7 @@ def nll_curve_figure(
     """NLL per move against epoch: "train" and, where recorded, "held-out" (``val_nll``).
 
     ``history`` is the training record, one mapping per epoch with ``"epoch"``, ``"train_nll"`` and
-    optionally ``"val_nll"`` (as :class:`~deepirl.navigation.train` keeps). The best constant cost's
+    optionally ``"val_nll"`` (as :class:`~deepirl.navigation.fit` keeps). The best constant cost's
     NLL is drawn as dashed horizontal lines ("constant cost (train)", "constant cost (held-out)") in
     the colour of its curve; the epoch of least held-out NLL is marked with a star and a dotted line
     ("best held-out (epoch N)").

@@ -1,7 +1,7 @@
 """A DeepIRL run's checkpoints: what identifies a run, and its state and history written and read back.
 
-A checkpoint directory holds ``checkpoint.eqx`` (the :class:`~deepirl.train.step.TrainState`,
-serialised by Equinox) and ``checkpoint.json`` (the run's fingerprint and per-iteration history).
+A checkpoint (:mod:`deepirl.checkpoints`) holds the :class:`~deepirl.train.step.TrainState` and a
+record of the run's fingerprint and per-iteration history.
 A checkpoint resumes only the run that wrote it: :func:`run_fingerprint` digests the model, the
 optimiser, the training settings (less ``iterations`` and ``checkpoint_every``), the features and
 the demonstrations.
@@ -12,21 +12,20 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 from collections.abc import Callable
 from pathlib import Path
 
-import equinox as eqx
 import jax
 import numpy as np
 
+from ..checkpoints import read_checkpoint, write_checkpoint
 from ..errors import InputError
 from ..problem import Problem
 from ..rewards import RewardModel
 from .configs import ModelConfig, OptimiserConfig, TrainConfig
 from .step import RECORDED, TrainState
 
-__all__ = ["model_fingerprint", "run_fingerprint", "write_checkpoint", "read_checkpoint"]
+__all__ = ["model_fingerprint", "run_fingerprint", "write_run_checkpoint", "read_run_checkpoint"]
 
 
 def model_fingerprint(model: ModelConfig | Callable[..., RewardModel], template: RewardModel) -> str:
@@ -70,38 +69,19 @@ def run_fingerprint(problem: Problem, model: str, opt: OptimiserConfig, cfg: Tra
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
 
 
-def write_checkpoint(directory: Path, state: TrainState, history: dict, fingerprint: str) -> None:
-    """Write ``state`` and ``history`` under ``fingerprint``, replacing the last checkpoint whole."""
-    directory.mkdir(parents=True, exist_ok=True)
-    tmp_state = directory / "checkpoint.eqx.tmp"
-    eqx.tree_serialise_leaves(tmp_state, state)
-    tmp_meta = directory / "checkpoint.json.tmp"
-    tmp_meta.write_text(json.dumps({"fingerprint": fingerprint, "history": history}))
-    # State first, then the metadata that vouches for it: a crash in between leaves an old pair.
-    os.replace(tmp_state, directory / "checkpoint.eqx")
-    os.replace(tmp_meta, directory / "checkpoint.json")
+def write_run_checkpoint(directory: Path, state: TrainState, history: dict, fingerprint: str) -> None:
+    """Write ``state`` and ``history`` under ``fingerprint`` (:func:`deepirl.checkpoints.write_checkpoint`)."""
+    write_checkpoint(directory, state, {"fingerprint": fingerprint, "history": history})
 
 
-def read_checkpoint(directory: Path, like: TrainState, fingerprint: str) -> tuple[TrainState, dict] | None:
+def read_run_checkpoint(directory: Path, like: TrainState, fingerprint: str) -> tuple[TrainState, dict] | None:
     """The checkpoint's (state shaped ``like``, history); None when there is none; InputError when it is
-    another run's, damaged or incomplete."""
-    meta_path, state_path = directory / "checkpoint.json", directory / "checkpoint.eqx"
-    if not (meta_path.exists() and state_path.exists()):
+    another run's, damaged or incomplete (:func:`deepirl.checkpoints.read_checkpoint`)."""
+    restored = read_checkpoint(directory, like, fingerprint)
+    if restored is None:
         return None
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise InputError(f"checkpoint metadata {meta_path} is not valid JSON ({error}); remove the checkpoint") from None
-    if not isinstance(meta, dict) or meta.get("fingerprint") != fingerprint:
-        raise InputError(
-            f"checkpoint in {directory} belongs to a different run (other data or configuration); "
-            "remove it or choose another directory"
-        )
-    history = meta.get("history")
+    state, record = restored
+    history = record.get("history")
     if not isinstance(history, dict) or any(not isinstance(history.get(name), list) for name in RECORDED):
         raise InputError(f"checkpoint in {directory} has no complete history (written by another version?); remove it")
-    try:
-        state = eqx.tree_deserialise_leaves(state_path, like)
-    except Exception as error:  # truncated or foreign file: never resume from half a state
-        raise InputError(f"checkpoint state {state_path} cannot be read ({type(error).__name__}: {error}); remove it") from None
     return state, history
