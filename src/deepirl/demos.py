@@ -110,6 +110,17 @@ class Demonstrations(eqx.Module):
     so a mask may also leave gaps (an unobserved step): only moves between two consecutive in-mask
     steps are checked against the dynamics. Construction checks shapes, dtypes (integers) and signs;
     :meth:`validate` checks indices and moves against an MDP.
+
+    Args:
+        states: state indices ``[N, T]``, an integer dtype (stored as int32); in-mask entries in ``0..2**31-1``.
+        actions: the action taken in each state, integers of the same shape and range.
+        mask: booleans ``[N, T]``, True where the pair belongs to its trajectory; None: all True.
+            Entries outside the mask are padding and are not checked.
+
+    Raises:
+        InputError: a shape other than ``[N, T]`` (or unequal shapes), ragged input, a non-integer
+            ``states`` / ``actions`` dtype, a non-boolean ``mask``, or (when concrete) an in-mask index
+            that is negative or too large for int32.
     """
 
     states: jax.Array

@@ -235,5 +235,20 @@ def grid_mdp(
     """A ``height x width`` grid world (SPEC §1); defaults are the benchmarks' d = 0.7, γ = 0.9.
 
     States are row-major, ``s = row * width + col``; actions follow :data:`GRID_ACTIONS`.
+
+    Args:
+        height: the number of rows, at least 1.
+        width: the number of columns, at least 1.
+        determinism: the probability in ``[0, 1]`` of the intended move; each other move has ``(1 - d) / 4``.
+        discount: γ in ``[0, 1)``; 1 is allowed only with terminal states.
+        start: the start distribution ``[S]`` (non-negative, summing to 1 within 1e-6); None: uniform.
+        terminal: which states are terminal, booleans ``[S]``; None: none.
+
+    Returns:
+        The :class:`~deepirl.grid.GridMDP`.
+
+    Raises:
+        InputError: a size below 1, or (when the values are concrete) a determinism, discount or start
+            distribution out of range, or a ``start`` or ``terminal`` that is not ``[S]``.
     """
     return GridMDP(height, width, determinism=determinism, discount=discount, start=start, terminal=terminal)

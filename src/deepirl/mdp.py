@@ -177,6 +177,19 @@ class TabularMDP(MDP):
 
     ``P(s' | s, a) = sum_k probs[s, a, k] * [successors[s, a, k] == s']``. Entries with probability 0
     are padding. Build with :meth:`from_dense` or :meth:`from_transitions`.
+
+    Args:
+        successors: successor states ``[S, A, K]``, integers (stored as int32) in ``0..S-1`` where the
+            probability is positive (a padding entry's successor is not checked).
+        probs: their probabilities ``[S, A, K]`` (the float dtype), finite, ``>= 0``, each ``(s, a)`` row
+            summing to 1 within 1e-6.
+        discount: γ in ``[0, 1)``; 1 is allowed only with terminal states.
+        start: the start distribution ``[S]`` (non-negative, summing to 1 within 1e-6); None: uniform.
+        terminal: which states are terminal, booleans ``[S]``; None: none.
+
+    Raises:
+        InputError: ``successors`` and ``probs`` are not both ``[S, A, K]``, or (when concrete) ``S`` or ``A``
+            is 0 or an entry above is out of range.
     """
 
     successors: jax.Array

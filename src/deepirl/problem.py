@@ -26,6 +26,15 @@ class Problem(eqx.Module):
     transposed ``[W, H, D]`` array is refused even though it has as many cells. On other MDPs a map
     is read row-major (``H * W = S``). Integer and boolean features are converted to the float dtype
     (:func:`deepirl.mdp.float_dtype`); non-finite features are refused, naming the first bad entry.
+
+    Args:
+        mdp: the MDP (a :class:`~deepirl.grid.GridMDP` or :class:`~deepirl.TabularMDP`).
+        features: real features ``[S, D]`` or a map ``[H, W, D]``, ``D >= 1``, stored as given (not reshaped).
+        demos: the :class:`~deepirl.Demonstrations`, checked by ``demos.validate(mdp)``.
+
+    Raises:
+        InputError: features of the wrong shape, dtype or values, or demonstrations impossible under ``mdp``
+            (an index out of range, an action in a terminal state, a move of probability 0, no pairs).
     """
 
     mdp: MDP

@@ -147,6 +147,22 @@ def sample_demonstrations(
     Starts are drawn from ``start [S]`` (default ``mdp.start``, uniform on the benchmarks).
     Actions are the intended ones; next states follow the MDP's transitions. Same key, same
     demonstrations. Steps from a terminal state on are masked out.
+
+    Args:
+        mdp: the MDP whose transitions the trajectories follow.
+        policy: ``π(a|s)`` ``[S, A]``, finite, non-negative, rows summing to 1 (within 1e-5).
+        num_trajectories: N, a positive integer.
+        length: T, the number of (state, action) steps recorded per trajectory, a positive integer.
+        key: a JAX PRNG key (``jax.random.key(0)``, or a raw ``uint32[2]`` key), not an integer seed.
+        start: the start distribution ``[S]``; None: ``mdp.start``. Only its shape is checked.
+
+    Returns:
+        :class:`~deepirl.Demonstrations` with ``states`` / ``actions`` int32 ``[N, T]`` and ``mask [N, T]``,
+        False from a trajectory's first terminal state on (True everywhere without terminal states).
+
+    Raises:
+        InputError: ``key`` is not a PRNG key, ``num_trajectories`` or ``length`` is not a positive integer,
+            ``policy`` is not a policy ``[S, A]``, or ``start`` is not ``[S]``.
     """
     check_key(key)
     for name, value in (("num_trajectories", num_trajectories), ("length", length)):

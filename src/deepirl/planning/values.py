@@ -78,6 +78,22 @@ def soft_value_iteration(
     ``init_v`` (a warm start), until ``max_s |ΔV| <= tol`` — absolute, in nats (the values are
     log-sums at temperature 1); then ``max|V - V*| <= tol γ / (1 - γ)``. Terminal states keep ``V = 0``.
     Returns ``SoftSolution(v, q, log_policy, iterations, converged)`` with ``π = exp(Q - V)``.
+
+    Args:
+        mdp: the MDP (its ``discount``, ``terminal`` and transitions are used; ``start`` is not).
+        reward: the state reward ``[S]``, finite. Computed in its dtype promoted with the discount's.
+        tol: the stopping tolerance on ``max_s |ΔV|`` of one sweep, absolute, in nats.
+        max_iter: the cap on sweeps (a Python int, static under ``jit``).
+        init_v: the values ``[S]`` to start from, finite; None: ``V = 0``.
+
+    Returns:
+        :class:`~deepirl.planning.SoftSolution`: ``v [S]``, ``q [S, A]``, ``log_policy [S, A]``, ``iterations``
+        (int32 scalar: sweeps) and ``converged`` (bool scalar); ``.policy`` is ``exp(log_policy)``. A terminal
+        state has ``v = 0``, ``q = -log A`` and the uniform policy. Stopping at ``max_iter`` gives
+        ``converged`` False and, called eagerly, a :class:`~deepirl.NotConvergedWarning`.
+
+    Raises:
+        InputError: ``reward`` or ``init_v`` is not ``[S]`` or (when concrete) not finite.
     """
     reward = jnp.asarray(reward)
     check_reward(mdp, reward)
@@ -119,6 +135,21 @@ def value_iteration(
 
     The greedy action is the first maximiser of ``Q(s, ·)``: ties go to the lowest action index,
     which is ``stay`` on grids. Terminal states keep ``V = 0`` (their action is irrelevant).
+
+    Args:
+        mdp: the MDP (its ``discount``, ``terminal`` and transitions are used; ``start`` is not).
+        reward: the state reward ``[S]``, finite. Computed in its dtype promoted with the discount's.
+        tol: the stopping tolerance, relative: a sweep's ``max|ΔV|`` against ``max|V|``.
+        max_iter: the cap on sweeps (a Python int, static under ``jit``).
+
+    Returns:
+        :class:`~deepirl.planning.HardSolution`: ``v [S]``, ``q [S, A]``, the greedy ``actions [S]`` (int32),
+        ``iterations`` (int32 scalar: sweeps) and ``converged`` (bool scalar); ``.policy`` is the one-hot
+        ``[S, A]`` greedy policy. Stopping at ``max_iter`` gives ``converged`` False and, called eagerly, a
+        :class:`~deepirl.NotConvergedWarning`.
+
+    Raises:
+        InputError: ``reward`` is not ``[S]`` or (when concrete) not finite.
     """
     reward = jnp.asarray(reward)
     check_reward(mdp, reward)

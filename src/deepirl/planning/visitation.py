@@ -60,6 +60,24 @@ def state_visitation(
     γ-contraction in that norm; tested from 8×8 to 1024×1024). Mass reaching a terminal state leaves
     the MDP (D = 0 there).
     For a distribution ``init`` and no terminal states, ``Σ D = Σ init / (1 - γ)``.
+
+    Args:
+        mdp: the MDP (its ``discount``, ``terminal`` and transitions are used; ``start`` is not: pass
+            ``mdp.start`` as ``init`` for the visitation from the start distribution).
+        policy: ``π(a|s)`` ``[S, A]``, finite, non-negative, rows summing to 1 (within 1e-5).
+        init: the initial term ``[S]``, finite; any sign.
+        tol: the stopping tolerance, relative to the mass: a sweep's ``Σ|ΔD|`` against ``Σ|D|``.
+        max_iter: the cap on sweeps (a Python int, static under ``jit``).
+        init_d: the visitation ``[S]`` to start from (a warm start), finite; None: ``init``.
+
+    Returns:
+        :class:`~deepirl.planning.Visitation`: ``d [S]`` (0 at terminal states), ``iterations`` (int32
+        scalar: sweeps) and ``converged`` (bool scalar). Computed in the dtype of ``policy`` and ``init``
+        promoted with the discount's. Stopping at ``max_iter`` gives ``converged`` False and, called eagerly,
+        a :class:`~deepirl.NotConvergedWarning`.
+
+    Raises:
+        InputError: ``policy``, ``init`` or ``init_d`` has the wrong shape or (when concrete) bad values.
     """
     policy = jnp.asarray(policy)
     init = jnp.asarray(init)

@@ -95,6 +95,20 @@ def make(name: str, *, key: Any = None, seed: int | None = None, **overrides: An
 
     ``make("objectworld", seed=3, colours=4)`` is ``make_objectworld(ObjectworldConfig(colours=4),
     key=jax.random.key(3))``.
+
+    Args:
+        name: a registered benchmark: ``"objectworld"``, ``"binaryworld"`` or one added by :func:`register`.
+        key: a JAX PRNG key to draw the world with.
+        seed: a non-negative integer; the key is then ``jax.random.key(seed)``.
+        **overrides: fields of the benchmark's config dataclass (e.g. ``size``, ``colours``); the rest default.
+
+    Returns:
+        The benchmark's :class:`GridWorld`: ``mdp`` (a grid MDP), ``reward_map [H, W]``, ``true_reward [S]``
+        and ``features(kind) [H, W, D]``.
+
+    Raises:
+        InputError: an unknown name or config field, not exactly one of ``key`` and ``seed``, a bad key or
+            seed, or a value the config refuses.
     """
     entry = get_benchmark(name)
     return entry.build(entry.config(**overrides), key=as_key(key=key, seed=seed))
