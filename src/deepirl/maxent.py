@@ -162,6 +162,27 @@ def maxent_gradient(
     (relative to its total mass ``Σ|D|``): docs/conventions.md, "Stopping rules".
     ``init_v`` / ``init_d`` warm-start soft value iteration and the visitation solve (pass the
     previous step's ``.v`` / ``.visitation``); defaults are ``V = 0`` and ``D = μ_D``.
+
+    Args:
+        mdp: the MDP (discount, terminal states and transitions).
+        reward: the state reward ``[S]``, finite; computed in its dtype promoted with the discount's.
+        demos: the :class:`~deepirl.Demonstrations`, checked by ``demos.validate(mdp)``; only in-mask pairs count.
+        tol: soft value iteration's tolerance on a sweep's ``max|ΔV|``, absolute, in nats.
+        visitation_tol: the visitation's tolerance on a sweep's ``Σ|ΔD|``, relative to ``Σ|D|``.
+        max_iter: the cap on sweeps of each of the two solves (a Python int, static).
+        init_v: soft values ``[S]`` to start from; None: 0.
+        init_d: a visitation ``[S]`` to start from; None: the demonstrated state counts ``μ_D``.
+
+    Returns:
+        :class:`MaxEntGradient`: ``log_likelihood`` (scalar ``Σ_{s,a} μ_D(s,a) log π_r(a|s)``), ``grad [S]``
+        (``μ_D - D``), ``v [S]`` and ``visitation [S]`` (the solutions, warm starts for the next call),
+        ``value_sweeps`` / ``visitation_sweeps`` (int32 scalars; ``.iterations`` is their maximum) and
+        ``converged`` (bool: both solves met their tolerance; if not, called eagerly, a
+        :class:`~deepirl.NotConvergedWarning`).
+
+    Raises:
+        InputError: ``reward``, ``init_v`` or ``init_d`` is not ``[S]`` or not finite, or ``demos`` is not
+            possible under ``mdp`` or holds no pair (values are checked only when concrete, not under ``jit``).
     """
     reward, stats, init_v, init_d = _prepare(mdp, reward, demos, init_v, init_d)
     result = _maxent_gradient_jit(mdp, reward, stats, init_v, init_d, tol, max_iter, visitation_tol)
@@ -209,6 +230,23 @@ def maxent_log_likelihood(
     value iteration and one visitation solve); the MDP and the demonstrations get zero cotangents.
     Only first derivatives are defined. ``init_v`` / ``init_d`` warm-start the two solves; ``tol``
     and ``visitation_tol`` are as in :func:`maxent_gradient`.
+
+    Args:
+        mdp: the MDP (discount, terminal states and transitions).
+        reward: the state reward ``[S]``, finite; computed in its dtype promoted with the discount's.
+        demos: the :class:`~deepirl.Demonstrations`, checked by ``demos.validate(mdp)``; only in-mask pairs count.
+        tol: soft value iteration's tolerance on a sweep's ``max|ΔV|``, absolute, in nats (static).
+        visitation_tol: the backward visitation's tolerance on ``Σ|ΔD|``, relative to ``Σ|D|`` (static).
+        max_iter: the cap on sweeps of each solve (a Python int, static).
+        init_v: soft values ``[S]`` to start from; None: 0.
+        init_d: a visitation ``[S]`` for the backward solve to start from; None: the state counts ``μ_D``.
+
+    Returns:
+        The scalar ``L_D`` (summed, not averaged, over the pairs). Whether the solves converged is not
+        reported and no warning is issued: use :func:`maxent_gradient` for that.
+
+    Raises:
+        InputError: as :func:`maxent_gradient`.
     """
     reward, stats, init_v, init_d = _prepare(mdp, reward, demos, init_v, init_d)
     return _log_likelihood_jit(reward, mdp, stats, init_v, init_d, tol, max_iter, visitation_tol)
