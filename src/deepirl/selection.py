@@ -142,6 +142,28 @@ def select_configs(
     with the same method, configs, candidates, folds and seed takes the candidates stored there
     instead of fitting them again (an interrupted selection resumes). Uses the demonstrations only —
     no true reward, no EVD.
+
+    Args:
+        method: a registered method (:func:`deepirl.methods.registered`: ``"deepirl"``, ``"maxent"``,
+            ``"gpirl"``, ``"npbfirl"`` built in).
+        problem: the :class:`~deepirl.Problem`; its demonstrations are split by whole trajectories.
+        configs: the method's configs by name, as :func:`deepirl.methods.default_configs` gives them.
+        candidates: override dicts, ``{"field": value}`` or ``{"config.field": value}`` (a list becomes a tuple).
+        folds: k, at least 2 and at most the number of trajectories.
+        seed: the seed of the trajectories' shuffle into folds (not of the fits, which the configs seed).
+        progress: called with one line of text per candidate; None: silent.
+        record_path: the JSON file of the table, written after every candidate; None: not written.
+
+    Returns:
+        The :class:`SelectionResult`: ``best`` (the winner's overrides), ``configs`` (with them applied),
+        ``table`` (per candidate in the order given: ``overrides``, ``fold_log_likelihood``, ``mean``,
+        ``stderr``, ``seconds``), ``folds`` and ``seed``. A candidate that gives some held-out pair
+        probability 0 scores ``mean = -inf``.
+
+    Raises:
+        InputError: no candidates, an override naming no field (or a field of two configs) or a value its
+            config refuses, ``folds`` below 2 or above the number of trajectories, an unknown method, an
+            unreadable ``record_path``, or every candidate scoring ``-inf``.
     """
     from .methods import fit_method
     from .saved import predict

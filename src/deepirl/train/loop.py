@@ -81,6 +81,29 @@ def fit(
     ``solver_converged`` False and issue one :class:`~deepirl.NotConvergedWarning` at the end;
     solves that diverge (NaN, or values growing without bound) stop training with a
     :class:`~deepirl.DivergedError` naming the iteration and the likely cause.
+
+    Args:
+        problem: the :class:`~deepirl.Problem` (MDP, features, demonstrations) to learn from.
+        model: a :class:`ModelConfig`, or a builder ``(features, *, key) -> eqx.Module`` whose module maps
+            ``problem.features`` to rewards ``[S]`` (or ``features.shape[:-1]``).
+        optimiser: the optimiser and the weight-decay prior.
+        config: iterations, objective, early stopping, restarts, solver tolerances, chunk and seed.
+        checkpoint_dir: the directory to save the run's state in and resume it from; None: no checkpoints.
+        progress: True shows progress on stderr, False hides it, None shows it on a terminal only.
+
+    Returns:
+        The :class:`FitResult`: ``model`` (the winning member's best parameters), ``objective`` (its highest
+        ``L_D`` per ``config.objective`` plus ``L_θ``), ``log_likelihood`` (``L_D`` summed over the pairs, at
+        the iteration of that objective), ``iterations`` (run in all, restored ones included),
+        ``stopped_early``, ``seconds`` (this call's training loop), ``history`` (the winner's per-iteration
+        ``objective``, ``log_likelihood`` and ``sweeps`` lists), ``all_objectives`` (every member's best),
+        ``solver_converged``, ``unconverged_iterations`` and ``resumed_from``.
+
+    Raises:
+        InputError: a builder that returns no callable Equinox module with trainable arrays, or one whose
+            rewards have the wrong shape; ``layer_decay`` not matching the model; a ``checkpoint_dir`` holding
+            a damaged checkpoint or another run's (other settings or data).
+        DivergedError: the solves diverged.
     """
     build = model.build if isinstance(model, ModelConfig) else model
     state, data = start_run(problem, build, optimiser, config, config.seed)
