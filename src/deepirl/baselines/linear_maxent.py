@@ -250,6 +250,20 @@ def fit_linear_maxent(problem: Problem, config: LinearMaxEntConfig | None = None
 
     ``problem`` (:class:`deepirl.Problem`) holds the MDP, the features (``[S, D]`` or, on a grid,
     ``[H, W, D]``) and the demonstrations. The same config and problem give the same result. Runs in the features' floating dtype.
+
+    Args:
+        problem: the :class:`~deepirl.Problem`; its features are ``[S, D]``, or ``[H, W, D]`` on a grid only.
+        config: the :class:`LinearMaxEntConfig`; None: its defaults.
+
+    Returns:
+        The :class:`LinearMaxEntResult`: ``weights [D']`` (``D' = D + 1`` with the constant column, last),
+        ``iterations`` (L-BFGS iterations, an int32 scalar), ``objective`` (the final ``J``), ``gradient_norm``
+        (``Σ|∇J|`` there) and ``converged`` (bool: the L-BFGS tests only; the inner solves' convergence is
+        not reported); ``result.reward(features)`` is ``F w``.
+
+    Raises:
+        InputError: ``config`` is not a :class:`LinearMaxEntConfig`, or the features are not ``[S, D]`` or
+            the grid's ``[H, W, D]`` (a map on a non-grid MDP is refused here).
     """
     config = resolve_config(config, LinearMaxEntConfig)
     mdp, features, demos = problem.mdp, problem.features, problem.demos

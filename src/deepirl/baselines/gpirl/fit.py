@@ -319,6 +319,22 @@ def fit_gpirl(problem: Problem, config: GPIRLConfig | None = None) -> GPIRLResul
 
     ``problem`` (:class:`deepirl.Problem`) holds the MDP, the features (``[S, D]`` or, on a grid,
     ``[H, W, D]``) and the demonstrations. The same config and problem give the same result. Runs in the features' floating dtype.
+
+    Args:
+        problem: the :class:`~deepirl.Problem`; its features are ``[S, D]``, or ``[H, W, D]`` on a grid only.
+        config: the :class:`GPIRLConfig`; None: its defaults.
+
+    Returns:
+        The :class:`GPIRLResult`: ``inducing_features [n_u, D]`` and ``inducing_states [n_u]`` (int32; ``n_u``
+        is ``S`` for ``"all"``, else the distinct demonstrated states, topped up to ``min(num_inducing, S)``),
+        ``params`` (``u [n_u]``, ``log_lambda [D]``, ``log_beta`` and, warped, ``log_scale`` /
+        ``log_centre`` / ``log_noise [D]``), ``iterations`` (L-BFGS iterations of all runs), ``objective``
+        and ``gradient_norm`` (``Σ|∇J|``) of the final run, ``converged`` (its L-BFGS tests; the inner solves'
+        convergence is not reported) and ``fallback``; ``result.reward(features)`` is the transferred reward.
+
+    Raises:
+        InputError: ``config`` is not a :class:`GPIRLConfig`, or the features are not ``[S, D]`` or the
+            grid's ``[H, W, D]`` (a map on a non-grid MDP is refused here).
     """
     config = resolve_config(config, GPIRLConfig)
     mdp, features, demos = problem.mdp, problem.features, problem.demos

@@ -231,6 +231,20 @@ def fit_npbfirl(problem: Problem, config: NPBFIRLConfig | None = None) -> NPBFIR
 
     ``problem.features`` must be binary (``[S, D]``, or ``[H, W, D]`` on a grid); a constant column is
     appended. The same config and problem give the same result. Runs in the features' floating dtype.
+
+    Args:
+        problem: the :class:`~deepirl.Problem`; its features are 0/1, ``[S, D]`` or ``[H, W, D]`` on a grid only.
+        config: the :class:`NPBFIRLConfig` (its ``progress`` shows a bar on stderr); None: its defaults.
+
+    Returns:
+        The :class:`NPBFIRLResult`: the kept samples (``max_iterations - burn_in`` after burn-in for
+        ``"mean"``, the one MAP sample of them for ``"map"``), padded to ``K_max`` composites, the chain's
+        history over its ``1 + max_iterations`` states, ``objective``, ``iterations``, ``evaluations``
+        and ``converged``; ``result.reward(features)`` averages the samples' rewards.
+
+    Raises:
+        InputError: ``config`` is not an :class:`NPBFIRLConfig`, a feature is not 0 or 1, or the features
+            are not ``[S, D]`` or the grid's ``[H, W, D]``.
     """
     from ...progress import FitProgress  # the progress bar of deepirl.fit
 
