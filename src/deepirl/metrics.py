@@ -81,6 +81,19 @@ def expected_value_difference(mdp: MDP, true_reward: Any, learned_reward: Any, *
     ``π*`` and ``π̂`` are the test model's optimal policies for the true and the learned reward.
     ``model="standard"`` (greedy policies) is the published metric; ``"soft"`` the toolkit's
     linear-MDP variant. A learned reward equal to the true one scores exactly 0.
+
+    Args:
+        mdp: the MDP both rewards are for; its ``start`` is not used (the mean is over all states).
+        true_reward: the true reward ``[S]`` (on a grid also a map ``[H, W]`` or ``[H, W, 1]``), finite.
+        learned_reward: the learned reward, in the same layouts; only its optimal policy matters.
+        model: ``"standard"`` (greedy policies of value iteration) or ``"soft"`` (soft value iteration's).
+
+    Returns:
+        A scalar JAX array: the mean over states of the two policies' value difference, both evaluated
+        exactly (policy evaluation to 1e-10, relative) under ``true_reward``; terminal states count as 0.
+
+    Raises:
+        InputError: a reward of another shape or (when concrete) not finite, or an unknown ``model``.
     """
     true_reward = _state_reward(mdp, true_reward, "true_reward")
     optimal = optimal_policy(mdp, true_reward, model=model)

@@ -120,6 +120,18 @@ def save_model(model: SavedModel, directory: str | os.PathLike, *, metadata: dic
     """Save ``model`` to ``directory`` (created if missing): ``model.json`` and ``weights.eqx``.
 
     ``metadata`` must be JSON-serialisable; it is stored as is and returned by :func:`read_model_info`.
+
+    Args:
+        model: a saveable model (:data:`SavedModel`: a reward network or a baseline's result).
+        directory: the directory to write, created with its parents if missing; its two files are replaced.
+        metadata: a JSON-serialisable dict stored with the model; None: ``{}``.
+
+    Returns:
+        ``directory`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        InputError: a model of no saveable class, metadata that is not JSON-serialisable (nothing is written
+            then), a ``directory`` that exists and is not a directory, or a file that cannot be written.
     """
     return save_module(model, directory, MODEL, structure=_describe(model), dtype=_model_dtype(model), metadata=metadata)
 
@@ -130,7 +142,18 @@ def read_model_info(directory: str | os.PathLike) -> dict[str, Any]:
 
 
 def load_model(directory: str | os.PathLike) -> SavedModel:
-    """The model saved in ``directory`` by :func:`save_model`, with bit-identical parameters."""
+    """The model saved in ``directory`` by :func:`save_model`, with bit-identical parameters.
+
+    Args:
+        directory: a directory written by :func:`save_model`.
+
+    Returns:
+        The model, of the class it was saved as, in the dtype it was saved in.
+
+    Raises:
+        InputError: a missing directory or file, a ``model.json`` that is not valid JSON of this format and
+            version or describes no known model, or ``weights.eqx`` not matching it (SHA-256 or array shapes).
+    """
     return load_module(directory, MODEL, _skeleton)
 
 
@@ -224,6 +247,18 @@ def predict(model: SavedModel, features: Any, *, name: str = "features") -> np.n
     The features are checked by :func:`check_features` (errors start with ``name``). A reward that is
     not finite all the same (finite features too large for the network) is an :class:`InputError`
     naming its first cell, never a NaN in the result.
+
+    Args:
+        model: a trained or loaded model (:data:`SavedModel`).
+        features: real features ``[H, W, D]`` or ``[S, D]``; integer and boolean ones are converted to the
+            model's dtype with a :class:`~deepirl.DeepIRLWarning`.
+        name: what the features are called at the start of an error message (a file name, say).
+
+    Returns:
+        The reward as a NumPy array ``[H, W]`` or ``[S]`` in the model's dtype, finite.
+
+    Raises:
+        InputError: features refused by :func:`check_features`, or a reward that is not finite.
     """
     features = check_features(model, features, name=name)
     reward = np.asarray(model(jnp.asarray(features)))
