@@ -94,7 +94,7 @@ def fit(
     Returns:
         The :class:`FitResult`: ``model`` (the winning member's best parameters), ``objective`` (its highest
         ``L_D`` per ``config.objective`` plus ``L_θ``), ``log_likelihood`` (``L_D`` summed over the pairs, at
-        the iteration of that objective), ``iterations`` (run in all, restored ones included),
+        the recorded iteration of highest objective), ``iterations`` (the length of ``history``, restored included),
         ``stopped_early``, ``seconds`` (this call's training loop), ``history`` (the winner's per-iteration
         ``objective``, ``log_likelihood`` and ``sweeps`` lists), ``all_objectives`` (every member's best),
         ``solver_converged``, ``unconverged_iterations`` and ``resumed_from``.
