@@ -69,7 +69,7 @@ def test_train_writes_a_run_and_reports_it(town_run, capsys):
     assert main(["train", "--data", str(data), "--out", str(run), "--val-fraction", "0.25", *QUICK]) == 0
     assert "already holds this run, complete" in capsys.readouterr().err
     assert main(["train", "--data", str(data), "--out", str(run), "--val-fraction", "0.25", "--epochs", "3", "--batch", "2"]) == 1
-    assert "holds another run (navigation.epochs: 2 there, 3 here" in capsys.readouterr().err
+    assert "holds a different run (navigation.epochs: 2 there, 3 here" in capsys.readouterr().err
 
 
 def test_predict_evaluate_and_forecast_read_the_model(town_run, tmp_path, capsys):

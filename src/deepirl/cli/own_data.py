@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -26,11 +25,13 @@ import numpy as np
 from ..errors import InputError
 from .files import read_json, write_record
 from .cost_model import base_arguments
-from .run_directory import config_differences
+from .run_directory import RunLayout, config_differences, prepare_run_directory
 
-#: Files and directories ``deepirl train --data`` writes in RUN (``--overwrite`` deletes these only).
+#: Files ``deepirl train --data`` writes at the top of RUN.
 DATA_RUN_FILES = ("run.json", "metrics.json", "selection.json")
-DATA_RUN_DIRECTORIES = ("model", "pictures", "checkpoint")
+#: What ``deepirl train --data`` writes in RUN (``--overwrite`` deletes these only): those files, and
+#: every file in model/, pictures/ and checkpoint/.
+DATA_RUN = RunLayout(DATA_RUN_FILES, {"model": None, "pictures": None, "checkpoint": None})
 #: Held-out maps drawn in RUN/pictures.
 PICTURED_MAPS = 3
 #: The options ``deepirl train --data`` reads, by dest, and the NavigationConfig field each sets.
@@ -209,35 +210,31 @@ def _data_changes(out: Path, earlier: dict[str, Any], run_config: dict[str, Any]
     return None
 
 
-def _prepare_out(out: Path, run_config: dict[str, Any], overwrite: bool) -> str:
-    """``"new"`` or ``"complete"`` (the same run, finished); another run, a run on other data (its
-    digests differ) or other files are refused."""
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out} exists and is not a directory")
-    if not out.exists() or not any(out.iterdir()):
-        return "new"
-    ours = [out / name for name in DATA_RUN_FILES + DATA_RUN_DIRECTORIES if (out / name).exists()]
-    others = [path.name for path in out.iterdir() if path not in ours]
-    if overwrite:
-        for path in ours:
-            shutil.rmtree(path) if path.is_dir() else path.unlink()
-        return "new"
-    if others:
-        raise InputError(f"--out {out} holds other files ({', '.join(sorted(others)[:3])}); choose another --out")
+def _recorded_run(out: Path) -> tuple[dict[str, Any], Path] | None:
+    """The configuration RUN/run.json records (the run's settings and its data's digests), or None."""
     manifest = out / "run.json"
-    if manifest.exists():
-        earlier = read_json(manifest, what="deepirl run record", hint="; pass --overwrite to replace the earlier run")
+    if not manifest.is_file():
+        return None
+    record = read_json(manifest, what="deepirl run record", hint="; pass --overwrite to replace the earlier run")
+    if not isinstance(record, dict):
+        raise InputError(f"{manifest} is not a deepirl run record (not a JSON object); pass --overwrite to replace the earlier run")
+    return record, manifest
+
+
+def prepare_data_run(out: Path, run_config: dict[str, Any], overwrite: bool) -> str:
+    """``"new"``, ``"unfinished"`` or ``"complete"`` (:func:`~deepirl.cli.run_directory.prepare_run_directory`
+    with this run's layout); another run, a run on other data (its digests differ) or other files are refused."""
+    def refusal(earlier: dict[str, Any], path: Path) -> str | None:
         changed = _data_changes(out, earlier, run_config)
         if changed:
-            raise InputError(changed)
+            return changed
         differences = config_differences({k: v for k, v in earlier.items() if k != "digests"},
                                          {k: v for k, v in run_config.items() if k != "digests"})
         if differences:
-            raise InputError(f"--out {out} holds another run ({differences}); pass --overwrite to replace it, or choose another --out")
-        if (out / "metrics.json").exists():
-            return "complete"
-        return "unfinished"  # the same run, interrupted: it resumes from its checkpoint
-    return "new"
+            return f"--out {out} holds a different run ({differences}; from {path}); pass --overwrite to replace it, or choose another --out"
+        return None
+
+    return prepare_run_directory(out, run_config, overwrite=overwrite, layout=DATA_RUN, earlier_config=_recorded_run, refusal=refusal)
 
 
 def _picture_maps(validation: Any, train: Any) -> tuple[Any, str]:
@@ -315,7 +312,7 @@ def train_on_data(args: argparse.Namespace) -> int:
     if selecting is not None:
         run_config["select"] = selecting
     run_config = json_ready(run_config)
-    state = _prepare_out(args.out, run_config, args.overwrite)
+    state = prepare_data_run(args.out, run_config, args.overwrite)
     if state == "complete":
         metrics = read_json(args.out / "metrics.json", what="deepirl metrics record")
         print(f"deepirl train: {args.out} already holds this run, complete; not training again (--overwrite retrains)", file=sys.stderr)

@@ -1,18 +1,21 @@
-"""The output directory of a train run: its ``run.json`` manifest, resuming and ``--overwrite``.
+"""The output directory of a train run, on a benchmark world (``--env``) or on own data (``--data``):
+its ``run.json`` manifest, resuming and ``--overwrite``.
 
 DIR/run.json (written before training) records the run's full configuration. A rerun compares its
-own with it: the same run resumes (deepirl: from the checkpoint) or, complete, is not repeated; a
-different one is refused, so the files of two runs never mix. --overwrite first deletes what
-deepirl train writes (and only that: a user's other files are kept). ``deepirl world`` compares its
-world.json the same way (:func:`config_differences`).
+own with it: the same run resumes (from the checkpoint) or, complete, is not repeated; a different
+one is refused, so the files of two runs never mix. --overwrite first deletes what deepirl train
+writes (and only that: a user's other files are kept). What a run writes is its :class:`RunLayout`
+(:data:`TRAIN_RUN` here; the own-data run's in :mod:`deepirl.cli.own_data`). ``deepirl world``
+compares its world.json the same way (:func:`config_differences`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import typing
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +32,21 @@ RUN_DIRECTORIES = {"model": ("model.json", "weights.eqx"), "checkpoint": (CHECKP
 _COMPLETE_RUN = ("model/model.json", "model/weights.eqx", "world.npz", "demos.npz", "reward.png")
 
 
+@dataclasses.dataclass(frozen=True)
+class RunLayout:
+    """What one kind of run writes in its directory: ``files`` at the top, ``directories`` (each with
+    the names of the files in it that the run writes, or None where every file in it is the run's),
+    and what a ``complete`` run holds besides metrics.json, which it writes last."""
+
+    files: tuple[str, ...]
+    directories: Mapping[str, tuple[str, ...] | None]
+    complete: tuple[str, ...] = ()
+
+
+#: ``deepirl train`` on a benchmark world.
+TRAIN_RUN = RunLayout(RUN_FILES, RUN_DIRECTORIES, _COMPLETE_RUN)
+
+
 def _written_by_train(name: str, names: Sequence[str]) -> bool:
     from ..storage import written_name
 
@@ -36,27 +54,28 @@ def _written_by_train(name: str, names: Sequence[str]) -> bool:
     return name in names or written_name(name) in names
 
 
-def scan_run_directory(out: Path) -> tuple[list[Path], list[Path]]:
+def scan_run_directory(out: Path, layout: RunLayout = TRAIN_RUN) -> tuple[list[Path], list[Path]]:
     """The files in ``out`` that deepirl train writes, and every other entry (a user's, or a name of
     ours with the wrong kind, such as a file called ``model``)."""
     ours: list[Path] = []
     others: list[Path] = []
     for entry in sorted(out.iterdir()):
-        inner_names = RUN_DIRECTORIES.get(entry.name)
-        if inner_names is not None and entry.is_dir() and not entry.is_symlink():
+        if entry.name in layout.directories and entry.is_dir() and not entry.is_symlink():
+            inner_names = layout.directories[entry.name]
             for inner in sorted(entry.iterdir()):
-                (ours if inner.is_file() and _written_by_train(inner.name, inner_names) else others).append(inner)
-        elif entry.is_file() and _written_by_train(entry.name, RUN_FILES):
+                written = inner.is_file() and (inner_names is None or _written_by_train(inner.name, inner_names))
+                (ours if written else others).append(inner)
+        elif entry.is_file() and _written_by_train(entry.name, layout.files):
             ours.append(entry)
         else:
             others.append(entry)
     return ours, others
 
 
-def _remove_run_files(out: Path, ours: list[Path]) -> None:
+def _remove_run_files(out: Path, ours: list[Path], layout: RunLayout) -> None:
     for path in ours:
         path.unlink()
-    for name in RUN_DIRECTORIES:
+    for name in layout.directories:
         directory = out / name
         if directory.is_dir() and not any(directory.iterdir()):
             directory.rmdir()
@@ -111,23 +130,35 @@ def _refuse(out: Path, why: str, remedy: str = "pass --overwrite to replace it")
     raise InputError(f"--out {out} {why}; {remedy}, or choose another --out")
 
 
-def prepare_run_directory(out: Path, config: dict[str, Any], *, overwrite: bool) -> str:
+def prepare_run_directory(
+    out: Path, config: dict[str, Any], *, overwrite: bool, layout: RunLayout = TRAIN_RUN,
+    earlier_config: Callable[[Path], tuple[Any, Path] | None] | None = None,
+    refusal: Callable[[Any, Path], str | None] | None = None,
+) -> str:
     """What ``out`` holds for a run of ``config``: ``"new"`` (nothing of a run: missing, empty, or
     just emptied by ``overwrite``), ``"unfinished"`` (this run, interrupted) or ``"complete"``.
-    Another run, other files or a damaged record are refused with an InputError."""
+    Another run, other files or a damaged record are refused with an InputError.
+
+    ``layout`` is what the run writes; ``earlier_config(out)`` reads the earlier run's configuration
+    and the file it came from (None: none recorded; default: a ``run.json`` manifest, else an older
+    deepirl's records); ``refusal(earlier, path)`` is the message refusing an earlier run that is not
+    this one, or None (default: the fields of ``config`` that differ).
+    """
     from ..storage import json_ready
 
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} exists and is not a directory")
     if not out.is_dir():
         return "new"
-    ours, others = scan_run_directory(out)
-    clashes = [path for path in others if path.parent == out and (path.name in RUN_FILES or path.name in RUN_DIRECTORIES)]
+    ours, others = scan_run_directory(out, layout)
+    clashes = [path for path in others if path.parent == out and (path.name in layout.files or path.name in layout.directories)]
     if clashes:  # e.g. a file called model: the run could not write there, --overwrite or not
         raise InputError(
-            f"--out {out}: {clashes[0]} is not the {'directory' if clashes[0].name in RUN_DIRECTORIES else 'file'} "
+            f"--out {out}: {clashes[0]} is not the {'directory' if clashes[0].name in layout.directories else 'file'} "
             "deepirl train writes there; move it away, or choose another --out"
         )
     if overwrite:
-        _remove_run_files(out, ours)
+        _remove_run_files(out, ours, layout)
         if others:
             names = ", ".join(str(path.relative_to(out)) for path in others)
             print(f"deepirl train: --overwrite kept files deepirl train does not write: {names}", file=sys.stderr)
@@ -141,15 +172,20 @@ def prepare_run_directory(out: Path, config: dict[str, Any], *, overwrite: bool)
         )
     if not ours:
         return "new"
-    earlier = _earlier_config(out)
+    earlier = (earlier_config or _earlier_config)(out)
     if earlier is None:
         _refuse(out, f"holds files of an earlier run whose configuration is unknown (no {RUN_MANIFEST})")
-    changes = config_differences(earlier[0], json_ready(config))
-    if changes:
-        _refuse(out, f"holds a different run ({changes}; from {earlier[1]})")
+    if refusal is not None:
+        message = refusal(*earlier)
+        if message:
+            raise InputError(message)
+    else:
+        changes = config_differences(earlier[0], json_ready(config))
+        if changes:
+            _refuse(out, f"holds a different run ({changes}; from {earlier[1]})")
     if not (out / "metrics.json").is_file():
         return "unfinished"
-    missing = [name for name in _COMPLETE_RUN if not (out / name).is_file()]
+    missing = [name for name in layout.complete if not (out / name).is_file()]
     if missing:
         _refuse(out, f"holds a complete run with files missing ({', '.join(missing)})")
     return "complete"
