@@ -11,7 +11,7 @@ corner and near an edge. Each solve runs to the default stopping rule (``tol`` 1
 
 * ``jacobi``, cold (from ``-inf``) — the solver before issue 28;
 * ``fast-sweeping``, cold;
-* ``fast-sweeping``, started from the map's wandering values (``values.wander_values``, solved
+* ``fast-sweeping``, started from the map's wandering values (``value_solves.wander_values``, solved
   once per map and timed on its own: a training step solves it once per map for all its goals).
 
 Reported: the median seconds of ``repeats`` timed calls after one compiling call, the sweeps, and
@@ -57,7 +57,7 @@ def measure(side: int, cost_name: str, repeats: int) -> list[dict]:
     import jax.numpy as jnp
     import numpy as np
 
-    from deepirl.navigation import values
+    from deepirl.navigation import value_solves as values
     from deepirl.navigation.town import TownConfig, make_town
     from deepirl.navigation.terrain import true_cost
 

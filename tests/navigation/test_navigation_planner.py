@@ -14,7 +14,7 @@ import pytest
 from deepirl.errors import DivergedError, InputError
 from deepirl.navigation import paths as W
 from deepirl.navigation import planner as P
-from deepirl.navigation import values as V
+from deepirl.navigation import value_solves as V
 from deepirl.navigation.moves import moves
 
 SHAPE = (6, 7)

@@ -1,4 +1,4 @@
-"""Choosing the navigation settings by K-fold held-out NLL per move (deepirl.navigation.selection) and
+"""Choosing the navigation settings by K-fold held-out NLL per move (deepirl.navigation.fit_selection) and
 ``deepirl train --data --select FIELD=V1,V2 --folds K``: folds of whole maps or of paths, a score fold
 that never reaches the fit or its early stopping, the least mean chosen, a resumable record, and the
 command line."""
@@ -22,7 +22,7 @@ from deepirl.errors import InputError
 from deepirl.navigation import fit as fit_module
 from deepirl.navigation.data import dataset_from_arrays
 from deepirl.navigation.saved_network import read_cost_network_info
-from deepirl.navigation.selection import navigation_candidates, navigation_folds, select_navigation
+from deepirl.navigation.fit_selection import navigation_candidates, navigation_folds, select_navigation
 from deepirl.navigation.config import NavigationConfig
 from deepirl.navigation.likelihood import ConstantCost
 

@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from ..navigation.cost_figures import path_figure
     from ..navigation.paths import most_likely_path
     from ..navigation.planner import expected_visitation
-    from ..navigation.values import check_solution
+    from ..navigation.value_solves import check_solution
     from .files import save_array
     from .cost_model import base_arguments, is_navigation_model, load_navigation_model, model_cell
 

@@ -2,7 +2,7 @@
 
 With ``--select`` the run first chooses among the candidates (every combination of the ``--select``
 values, NavigationConfig fields; ``lr`` is ``learning_rate``) by K-fold held-out NLL per move on the
-training part of the data (:func:`deepirl.navigation.selection.select_navigation`) — everything but
+training part of the data (:func:`deepirl.navigation.fit_selection.select_navigation`) — everything but
 ``--val`` or the ``--val-fraction`` maps, which stay unseen until the chosen setting's own early
 stopping; each fold's fit early-stops on ``--val-fraction`` of its own training folds (with
 ``--val-fraction 0`` it trains ``--epochs``, as the run does) — prints the table on stderr, records every finished
@@ -32,7 +32,7 @@ DEFAULT_FOLDS = 4
 def selection_settings(args: argparse.Namespace, config: Any) -> dict[str, Any] | None:
     """``{"folds": K, "grid": {field: values}}`` of ``--select`` / ``--folds``, every value checked against
     ``config`` before the data is loaded (what run.json records as ``select``); None without ``--select``."""
-    from ..navigation.selection import navigation_grid
+    from ..navigation.fit_selection import navigation_grid
 
     if not args.select:
         if args.folds is not None:
@@ -49,7 +49,7 @@ def choose_settings(args: argparse.Namespace, train: Any, config: Any,
                     settings: dict[str, Any] | None) -> tuple[Any, dict[str, Any] | None]:
     """``(config to train, metrics' selection)``: ``config`` and None without ``--select``; else the
     selection on ``train`` (RUN/selection.json), its table printed on stderr, and the chosen config."""
-    from ..navigation.selection import select_navigation
+    from ..navigation.fit_selection import select_navigation
 
     if settings is None:
         return config, None

@@ -27,7 +27,7 @@ from .example import town_dataset
 from .saved_network import load_cost_network, save_cost_network
 from .paths import modified_hausdorff, most_likely_path, sample_paths
 from .planner import expected_visitation
-from .values import goal_values
+from .value_solves import goal_values
 from .config import NavigationConfig
 from .fit import NavigationResult, fit_navigation
 

@@ -14,7 +14,7 @@ from ..errors import InputError
 from ..validation import check_int, check_real, set_frozen
 from .moves import check_connectivity
 from .network import KINDS
-from .values import VALUE_STOPS, resolve_solver
+from .value_solves import VALUE_STOPS, resolve_solver
 from .sweeps import SOLVERS
 
 __all__ = ["NavigationConfig", "GOALS_PER_STEP", "WARMUP_EPOCHS", "MIN_WARMUP_STEPS", "MAX_WARMUP_STEPS", "GOAL_SOLVES",
@@ -78,7 +78,7 @@ class NavigationConfig:
     * ``solve_start`` — ``wander``: with ``discount < 1`` each step solves every map's goal-free
       ("wandering") values once and starts its goals' solves from them — cells beyond the discount's
       horizon from a goal are then right from the start, where a cold solve reaches them only at the
-      discount's rate (:func:`deepirl.navigation.values.wander_values`); ``cold``: every solve from
+      discount's rate (:func:`deepirl.navigation.value_solves.wander_values`); ``cold``: every solve from
       ``-inf``; ``auto`` (default): ``wander`` on maps whose longer side exceeds the horizon
       ``1 / (1 - discount)`` cells, where it pays for the extra solve per map, ``cold`` on smaller
       ones. The same values, to the tolerance; with ``discount = 1`` solves start cold.

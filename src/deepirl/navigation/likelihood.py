@@ -39,7 +39,7 @@ from .minimise import brent_minimum
 from ..penalties import weight_decay_penalty
 from .network import CostNetwork
 from .planner import LikelihoodStatus, goal_log_likelihood_and_status
-from .values import check_solution, wander_values
+from .value_solves import check_solution, wander_values
 
 __all__ = ["train_step", "negative_log_likelihood", "SolveTally", "tally_solves", "ConstantCost", "best_constant_cost"]
 
@@ -75,7 +75,7 @@ def _batch_log_likelihood(network: CostNetwork, arrays: dict[str, jax.Array], se
     (:attr:`NavigationConfig.goal_solves`), where an inactive padding goal costs no solve. With
     ``settings["solve_start"]`` resolved to wander (:func:`~deepirl.navigation.config.starts_from_wandering`)
     each map's goal-free values are solved once first and start every solve of its goals
-    (:func:`~deepirl.navigation.values.wander_values`)."""
+    (:func:`~deepirl.navigation.value_solves.wander_values`)."""
     settings = dict(settings)
     wander = starts_from_wandering(settings, max(arrays["valid"].shape[1:]))
     del settings["solve_start"]

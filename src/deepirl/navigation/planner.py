@@ -1,6 +1,6 @@
 """The goal-conditioned soft policy on grid maps, the likelihood of paths and its gradient, and the
 forecast's expected visits (SPEC §14; [DIRL] Algorithm 3). The values they are built on, and the
-model, are :mod:`deepirl.navigation.values`' (its doc: the Bellman equation, the stopping and
+model, are :mod:`deepirl.navigation.value_solves`' (its doc: the Bellman equation, the stopping and
 divergence rules, the wandering start); a policy is ``log pi(a|s) = r(s) + gamma V(next(s, a)) - V(s)``.
 
 Likelihood of the paths of one goal (the key identity)
@@ -30,7 +30,7 @@ Stopping on the paths' cells (``value_stop="paths"``, opt-in)
     the adjoint's mass goes, mostly next to the paths. Cells far from the goal can take hundreds of
     sweeps more to converge (at ``gamma < 1`` they prefer wandering and converge at the rate
     ``gamma``) while barely contributing. This rule stops once no cell changed finiteness and, on two
-    consecutive sweeps, every watched cell (:func:`~deepirl.navigation.values.watch_region`: the paths' cells and their
+    consecutive sweeps, every watched cell (:func:`~deepirl.navigation.value_solves.watch_region`: the paths' cells and their
     neighbours) met the values' tolerance (two: 4-connected grids are bipartite). The values are then
     exact to the tolerance on the watched cells only; the far cells' policy need not sum to one, so
     the gradient's adjoint uses the policy normalised per cell (without it, sums of 1e16 made the
@@ -57,7 +57,7 @@ from ..errors import InputError
 from .moves import check_connectivity, moves
 from .sweeps import mass_push, take
 from .map_checks import check_cell, check_map, check_solve_settings, check_start
-from .values import VALUE_STOPS, goal_mask, resolve_solver, solve_values, watch_region
+from .value_solves import VALUE_STOPS, goal_mask, resolve_solver, solve_values, watch_region
 
 __all__ = [
     "LikelihoodStatus",
@@ -214,7 +214,7 @@ def expected_visitation(
         discount: gamma of the values, in (0, 1].
         tol, max_iter: the value solve's tolerance (nats) and sweep cap (also the propagation's push cap).
         visitation_tol: the propagation's stopping rule (relative mass; module doc).
-        solver: ``fast-sweeping``, ``jacobi`` or ``auto`` (:func:`~deepirl.navigation.values.resolve_solver`).
+        solver: ``fast-sweeping``, ``jacobi`` or ``auto`` (:func:`~deepirl.navigation.value_solves.resolve_solver`).
     """
     connectivity = check_connectivity(connectivity)
     discount, tol, max_iter = check_solve_settings(discount, tol, max_iter)

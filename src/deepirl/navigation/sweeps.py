@@ -65,7 +65,7 @@ __all__ = [
 ]
 
 #: How the planner's loops sweep: ``fast-sweeping`` (Gauss–Seidel in alternating directions) or
-#: ``jacobi``; ``auto`` is resolved by :func:`deepirl.navigation.values.resolve_solver`.
+#: ``jacobi``; ``auto`` is resolved by :func:`deepirl.navigation.value_solves.resolve_solver`.
 SOLVERS = ("auto", "fast-sweeping", "jacobi")
 #: Sweeps in one fast-sweeping cycle (one per direction).
 CYCLE = 4
