@@ -208,3 +208,20 @@ MAX_MODULE_LINES = 420
 def test_no_module_is_longer_than_the_bound():
     long = {module: n for module, path in MODULES.items() if (n := len(path.read_text().splitlines())) > MAX_MODULE_LINES}
     assert long == {}, f"modules over {MAX_MODULE_LINES} lines (split them by idea): {long}"
+
+
+#: Module names that several packages use for the same role, each its package's own: its config
+#: dataclasses, its fit.
+PACKAGE_ROLES = ("config", "fit")
+
+
+def test_no_two_modules_share_a_name_but_a_packages_config_or_fit():
+    """Outside ``cli/`` (one module per command, named after it), a module's name says what it holds:
+    two modules of one name (``train``, ``figures``, ``checkpoints`` in both models, say) are two homes
+    of one idea, or two ideas under one name."""
+    by_name: dict[str, list[str]] = {}
+    for module, path in MODULES.items():
+        if path.name != "__init__.py" and module.split(".")[:2] != ["deepirl", "cli"]:
+            by_name.setdefault(module.rsplit(".", 1)[-1], []).append(module)
+    shared = {name: modules for name, modules in by_name.items() if len(modules) > 1 and name not in PACKAGE_ROLES}
+    assert shared == {}
