@@ -264,7 +264,7 @@ def test_checkpoint_resume_continues_the_same_run(tmp_path):
     assert resumed.iterations == 80
     np.testing.assert_allclose(resumed.history["objective"], full.history["objective"], rtol=1e-5)
     np.testing.assert_allclose(np.asarray(resumed.model(problem.features)), np.asarray(full.model(problem.features)), atol=1e-5)
-    with pytest.raises(ValueError, match="belongs to a different run"):
+    with pytest.raises(ValueError, match="holds the checkpoint of another run"):
         fit(problem, ModelConfig(hidden=(4, 4)), config=TrainConfig(iterations=80), checkpoint_dir=tmp_path, progress=False)
 
 
