@@ -48,7 +48,8 @@ def towns():
 @pytest.fixture(scope="module")
 def fitted(towns):
     train, val = towns.dataset.split(0.25, seed=0)
-    config = NavigationConfig(epochs=20)
+    # The held-out NLL is best by epoch 4 and then wavers: a patience of 2 epochs ends the fit there.
+    config = NavigationConfig(epochs=20, patience=2)
     return train, val, config, fit_navigation(train, val, config, progress=False)
 
 
@@ -79,9 +80,11 @@ def test_training_is_reproducible_and_stops_early(towns):
     config = NavigationConfig(epochs=3, seed=3)
     first, again = (fit_navigation(train, val, config, progress=False) for _ in range(2))
     assert [r["val_nll"] for r in first.history] == [r["val_nll"] for r in again.history]
-    side_by_side = fit_navigation(train, val, dataclasses.replace(config, goal_solves="vmap"), progress=False)
-    one_by_one = fit_navigation(train, val, dataclasses.replace(config, goal_solves="map"), progress=False)
-    np.testing.assert_allclose([r["val_nll"] for r in side_by_side.history], [r["val_nll"] for r in one_by_one.history],
+    # The goals' solves side by side ("vmap") and one by one ("map") give the same fit: `first` ran
+    # the backend's default mode, the other mode is fitted here.
+    other_mode = {"map": "vmap", "vmap": "map"}[config.goal_solve_mode()]
+    other_solves = fit_navigation(train, val, dataclasses.replace(config, goal_solves=other_mode), progress=False)
+    np.testing.assert_allclose([r["val_nll"] for r in other_solves.history], [r["val_nll"] for r in first.history],
                                rtol=1e-4)
     other = fit_navigation(train, val, dataclasses.replace(config, seed=4), progress=False)
     assert other.history[0]["train_nll"] != first.history[0]["train_nll"]
@@ -196,7 +199,9 @@ def test_maps_of_different_sizes_share_buckets_and_train_together():
     assert {item.name: item.valid.shape for item in prepared} == {"a": (32, 32), "b": (32, 32), "c": (32, 32), "d": (16, 16)}
     for item in prepared:  # the padding is outside the map: never valid
         assert item.valid.sum() == np.prod(sizes[item.name])
-    result = fit_navigation(dataset, None, NavigationConfig(epochs=2, batch=2, bucket=16), progress=False)
+    # One step per bucket shape (the default batch holds every goal): a, b and c train in one step.
+    # One small hidden layer: the buckets, not the network, are what is checked.
+    result = fit_navigation(dataset, None, NavigationConfig(epochs=2, bucket=16, hidden=(8,)), progress=False)
     assert len(result.history) == 2 and all(math.isfinite(r["train_nll"]) for r in result.history)
     for name, features in maps.items():  # the network works on each map at its own size
         assert result.network(features).shape == sizes[name]
