@@ -137,7 +137,9 @@ def test_bad_paths_are_refused_naming_file_and_line(tmp_path, capsys, rows, mess
 
 def test_gaps_and_repeats_are_repaired_on_request(tmp_path, capsys):
     rows = [("a", "street", 0, 0), ("a", "street", 0, 0), ("a", "street", 0, 4), ("a", "street", 1, 5)]
-    data = write_user_data(tmp_path / "data", rows)
+    # One 12 x 12 map of 3 channels: the shapes of the PNG maps' run below, whose compiled step it reuses.
+    street = np.random.default_rng(0).random((12, 12, 3)).astype(np.float32)
+    data = write_user_data(tmp_path / "data", rows, maps={"street": street})
     run = tmp_path / "run"
     assert main(["train", "--data", str(data), "--out", str(run), "--val-fraction", "0", "--fill-gaps", "--drop-repeats",
                  *QUICK]) == 0
@@ -189,10 +191,10 @@ def test_geotiff_maps_with_world_coordinates_train_and_predict(tmp_path, capsys)
     (data / "maps").mkdir(parents=True)
     rng = np.random.default_rng(7)
     transform = from_origin(500000.0, 4000000.0, 0.25, 0.25)  # 0.25 m cells, as the authors' driving maps
-    for name in ("north", "south"):
-        with rasterio.open(data / "maps" / f"{name}.tif", "w", driver="GTiff", height=12, width=16, count=2,
+    for name in ("north", "south"):  # 3 bands, padded to 16 x 16 cells: the PNG maps' shapes below
+        with rasterio.open(data / "maps" / f"{name}.tif", "w", driver="GTiff", height=12, width=16, count=3,
                            dtype="float32", crs="EPSG:32630", transform=transform) as dst:
-            dst.write(rng.random((2, 12, 16)).astype(np.float32))
+            dst.write(rng.random((3, 12, 16)).astype(np.float32))
     lines = ["path,map,x,y"]
     for name in ("north", "south"):
         for k in range(3):  # cell (row r, col c) is centred on x = 500000 + 0.25 (c + 0.5), y = 4000000 - 0.25 (r + 0.5)
