@@ -537,8 +537,9 @@ def test_fast_sweeping_gives_the_jacobi_likelihood_and_gradient(x64, connectivit
     gradient within 1e-4 relative L1, on random maps with invalid and unreachable cells; the
     unreachable cells stay -inf under both."""
     rng = np.random.default_rng(connectivity * 10 + int(discount * 100))
+    # One random shape per setting, three random maps of it (one compiled solve per solver and setting).
+    shape = (int(rng.integers(9, 16)), int(rng.integers(12, 20)))
     for _ in range(3):
-        shape = (int(rng.integers(9, 16)), int(rng.integers(12, 20)))
         valid, cells = _walled_map(rng, shape, connectivity)
         low = math.log(connectivity) + 0.3 if discount == 1.0 else 0.3
         reward = -jnp.asarray(rng.uniform(low, low + 4.0, shape))
