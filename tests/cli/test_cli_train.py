@@ -20,6 +20,8 @@ from deepirl.sampling import demonstration_key
 SEED = 1
 SMALL = ["--env", "objectworld", "--seed", str(SEED), "--size", "8"]
 TRAIN = ["train", *SMALL, "--features", "continuous", "--demos", "8", "--iterations", "30", "--hidden", "8", "8"]
+#: A short fit with few demonstrations, the base of the tests of one option each.
+BASE = ["train", *SMALL, "--features", "continuous", "--demos", "4", "--iterations", "3", "--hidden", "4", "4"]
 METRIC_KEYS = {
     "evd_train", "evd_transfer", "evd_transfer_all", "log_likelihood", "log_likelihood_mean",
     "reward_correlation", "seconds", "seconds_total", "train_scores", "transfer_seeds", "transfer_scores",
@@ -92,33 +94,31 @@ def test_train_outputs_rebuild_the_run(trained, tmp_path, capsys):
 
 
 def test_train_prints_a_summary(tmp_path, capsys):
-    status, out, err = run(["train", *SMALL, "--features", "continuous", "--demos", "4", "--iterations", "5",
-                            "--hidden", "4", "--out", tmp_path], capsys)
+    # BASE, the fit that the option tests below vary: their runs share its compiled programs.
+    status, out, err = run([*BASE, "--out", tmp_path], capsys)
     assert status == 0 and config_only(err), err
     assert "EVD train" in out and "transfer" in out and str(tmp_path / "reward.png") in out
 
 
 def test_train_layer_decay(tmp_path, capsys):
-    base = ["train", *SMALL, "--features", "continuous", "--demos", "4", "--iterations", "3", "--hidden", "4", "4"]
-    status, _, err = run([*base, "--layer-decay", "1", "1", "0.1", "--out", tmp_path / "ok"], capsys)
+    status, _, err = run([*BASE, "--layer-decay", "1", "1", "0.1", "--out", tmp_path / "ok"], capsys)
     assert status == 0, err
     assert "weight_decay=0.003 input_penalty=0.1 layer_decay=1,1,0.1" in err
     optimiser = json.loads((tmp_path / "ok" / "metrics.json").read_text())["config"]["optimiser"]
     assert optimiser["layer_decay"] == [1.0, 1.0, 0.1]
-    status, _, err = run([*base, "--layer-decay", "1", "0.1", "--out", tmp_path / "bad"], capsys)
+    status, _, err = run([*BASE, "--layer-decay", "1", "0.1", "--out", tmp_path / "bad"], capsys)
     assert status != 0 and "layer_decay has 2 values" in err and "has 3 weight arrays" in err, err
 
 
 def test_train_input_penalty_warmup(tmp_path, capsys):
-    base = ["train", *SMALL, "--features", "continuous", "--demos", "4", "--iterations", "3", "--hidden", "4", "4"]
-    status, _, err = run([*base, "--input-penalty-warmup", "100", "--out", tmp_path / "ok"], capsys)
+    status, _, err = run([*BASE, "--input-penalty-warmup", "100", "--out", tmp_path / "ok"], capsys)
     assert status == 0, err
     assert "input_penalty_warmup=100" in err
     optimiser = json.loads((tmp_path / "ok" / "metrics.json").read_text())["config"]["optimiser"]
     assert optimiser["input_penalty_warmup"] == 100
-    status, _, err = run([*base, "--input-penalty-warmup", "-5", "--out", tmp_path / "bad"], capsys)
+    status, _, err = run([*BASE, "--input-penalty-warmup", "-5", "--out", tmp_path / "bad"], capsys)
     assert status != 0 and "input_penalty_warmup must be at least 0, got -5" in err, err
-    status, _, err = run([*base, "--input-penalty-warmup", "0", "100", "--out", tmp_path / "both"], capsys)
+    status, _, err = run([*BASE, "--input-penalty-warmup", "0", "100", "--out", tmp_path / "both"], capsys)
     assert status == 0, err
     assert "input_penalty_warmup=0,100" in err
     optimiser = json.loads((tmp_path / "both" / "metrics.json").read_text())["config"]["optimiser"]
@@ -135,11 +135,10 @@ def test_train_warps_by_the_worlds_feature_depth(tmp_path, capsys, colours, step
 
 
 def test_train_input_warp(tmp_path, capsys):
-    base = ["train", *SMALL, "--features", "continuous", "--demos", "4", "--iterations", "3", "--hidden", "4", "4"]
-    status, _, err = run([*base, "--input-warp", "2", "--out", tmp_path / "ok"], capsys)
+    status, _, err = run([*BASE, "--input-warp", "2", "--out", tmp_path / "ok"], capsys)
     assert status == 0, err
     assert json.loads((tmp_path / "ok" / "metrics.json").read_text())["config"]["model"]["input_warp"] == 2
-    status, _, err = run([*base, "--model", "conv", "--input-warp", "2", "--out", tmp_path / "bad"], capsys)
+    status, _, err = run([*BASE, "--model", "conv", "--input-warp", "2", "--out", tmp_path / "bad"], capsys)
     assert status != 0 and "input_warp applies to standardised features of kind 'mlp' or 'linear'" in err, err
 
 
