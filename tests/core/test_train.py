@@ -136,7 +136,7 @@ def test_input_penalty_warmup_counts_iterations_across_chunks():
 def test_several_warmups_train_side_by_side_and_keep_the_best_objective():
     _, problem = _small_problem(n=16)
     model = ModelConfig(hidden=(8, 8))
-    cfg = TrainConfig(iterations=40, chunk=10, patience=0)
+    cfg = TrainConfig(iterations=40, chunk=20, patience=0)  # chunks of 20 as the other fits here: one compiled step
     warm = OptimiserConfig(learning_rate=0.1, input_penalty=0.3)
     alone = [fit(problem, model, dataclasses.replace(warm, input_penalty_warmup=k), cfg, progress=False) for k in (0, 20)]
     both = fit(problem, model, dataclasses.replace(warm, input_penalty_warmup=(0, 20)), cfg, progress=False)
@@ -157,7 +157,7 @@ def test_several_warmups_train_side_by_side_and_keep_the_best_objective():
 
 def test_several_warmups_fit_many_matches_fit():
     problems = [_small_problem(seed, n=16)[1] for seed in (0, 1)]
-    model, cfg = ModelConfig(hidden=(8, 8)), TrainConfig(iterations=30, chunk=10, patience=0)
+    model, cfg = ModelConfig(hidden=(8, 8)), TrainConfig(iterations=40, chunk=20, patience=0)
     optimiser = OptimiserConfig(learning_rate=0.1, input_penalty=0.3, input_penalty_warmup=(0, 15))
     batch = fit_many(problems, model, optimiser, cfg, progress=False)
     for problem, result in zip(problems, batch):
@@ -224,9 +224,11 @@ def test_the_input_penalty_must_be_non_negative():
 
 
 def test_training_a_small_world_end_to_end_lowers_evd():
-    world, problem = _small_problem(size=10, n=48)
+    # The 8x8 world and network of the other fits here, so their compiled chunk of 20 steps serves
+    # (measured: the EVD ends at 0.6 to 1.6 % of the zero reward's on seeds 0 to 3).
+    world, problem = _small_problem(n=48)
     constant = float(expected_value_difference(world.mdp, world.true_reward, jnp.zeros(world.mdp.num_states)))
-    result = fit(problem, ModelConfig(hidden=(16, 16)), OptimiserConfig(), TrainConfig(iterations=300), progress=False)
+    result = fit(problem, ModelConfig(hidden=(8, 8)), OptimiserConfig(), TrainConfig(iterations=300, chunk=20), progress=False)
     learned = result.model(world.features("continuous")).reshape(-1)
     evd = float(expected_value_difference(world.mdp, world.true_reward, learned))
     assert result.solver_converged
