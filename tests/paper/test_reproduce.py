@@ -271,7 +271,9 @@ def _assert_executor_gives_the_in_process_results(sweep, tmp_path, executor):
 
 def test_ray_executor_gives_the_local_results(sweep, tmp_path):
     pytest.importorskip("ray", reason="Ray is an optional extra: pip install 'deepirl[ray]'")
-    _assert_executor_gives_the_in_process_results(sweep, tmp_path, RayExecutor(workers=2))
+    # A local Ray instance of one CPU: the two cells are tasks run one after the other (the second
+    # waits in the executor's queue), in a worker process of Ray's.
+    _assert_executor_gives_the_in_process_results(sweep, tmp_path, RayExecutor(workers=1))
 
 
 def test_local_workers_give_the_in_process_results(sweep, tmp_path):
