@@ -36,12 +36,12 @@ def write_checkpoint(directory: Path, state: Any, record: dict[str, Any]) -> Non
     write_json(directory / CHECKPOINT_RECORD, record)
 
 
-def read_checkpoint(directory: Path, like: Any, fingerprint: str, *, format: str | None = None) -> tuple[Any, dict[str, Any]] | None:
+def read_checkpoint(directory: Path, like: Any, fingerprint: str, *, record_format: str | None = None) -> tuple[Any, dict[str, Any]] | None:
     """The checkpoint's (state shaped ``like``, record), or None when ``directory`` holds none.
 
-    An :class:`~deepirl.InputError` when the record is not readable JSON, is not of ``format`` (its
-    ``"format"`` field, when the trainer writes one), is another run's (its fingerprint differs from
-    ``fingerprint``), or when the state is missing or cannot be read.
+    An :class:`~deepirl.InputError` when the record is not readable JSON, is not of ``record_format``
+    (its ``"format"`` field, for a trainer that writes one), is another run's (its fingerprint differs
+    from ``fingerprint``), or when the state is missing or cannot be read.
     """
     directory = Path(directory)
     record_path, state_path = directory / CHECKPOINT_RECORD, directory / CHECKPOINT_STATE
@@ -52,8 +52,8 @@ def read_checkpoint(directory: Path, like: Any, fingerprint: str, *, format: str
         record = json.loads(record_path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise InputError(f"checkpoint record {record_path} is not valid JSON ({error}); {afresh}") from None
-    if not isinstance(record, dict) or (format is not None and record.get("format") != format):
-        raise InputError(f"{record_path} is not a {format or 'deepirl'} checkpoint record; {afresh}")
+    if not isinstance(record, dict) or (record_format is not None and record.get("format") != record_format):
+        raise InputError(f"{record_path} is not a {record_format or 'deepirl'} checkpoint record; {afresh}")
     if record.get("fingerprint") != fingerprint:
         raise InputError(f"{directory} holds the checkpoint of another run (other settings or data); "
                          "delete it or choose another checkpoint directory")

@@ -20,7 +20,7 @@ def _state(scale: float = 1.0):
 def test_a_checkpoint_reads_back_its_state_and_record(tmp_path):
     assert read_checkpoint(tmp_path / "none", _state(), "abc") is None  # nothing written yet
     write_checkpoint(tmp_path, _state(2.0), {"fingerprint": "abc", "history": [1.5, 2.5], "format": "mine"})
-    state, record = read_checkpoint(tmp_path, _state(), "abc", format="mine")
+    state, record = read_checkpoint(tmp_path, _state(), "abc", record_format="mine")
     np.testing.assert_array_equal(state["weights"], _state(2.0)["weights"])
     assert int(state["step"]) == 7 and record["history"] == [1.5, 2.5]
     write_checkpoint(tmp_path, _state(3.0), {"fingerprint": "abc"})  # the next one replaces it whole
@@ -35,7 +35,7 @@ def test_another_runs_or_a_damaged_checkpoint_is_refused_with_the_file_named(tmp
     with pytest.raises(InputError, match="checkpoint of another run"):
         read_checkpoint(tmp_path, _state(), "xyz")
     with pytest.raises(InputError, match="is not a theirs checkpoint record"):
-        read_checkpoint(tmp_path, _state(), "abc", format="theirs")
+        read_checkpoint(tmp_path, _state(), "abc", record_format="theirs")
     (tmp_path / CHECKPOINT_STATE).write_bytes(b"truncated")
     with pytest.raises(InputError, match=r"checkpoint state .*checkpoint.eqx cannot be read"):
         read_checkpoint(tmp_path, _state(), "abc")

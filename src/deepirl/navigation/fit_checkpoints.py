@@ -73,4 +73,4 @@ def write_fit_checkpoint(directory: Path, state: Any, record: dict[str, Any]) ->
 def read_fit_checkpoint(directory: Path, like: Any, fingerprint: str) -> tuple[Any, dict[str, Any]] | None:
     """The state and record of the checkpoint in ``directory``, or None when there is none; an
     :class:`~deepirl.InputError` when it is another fit's or damaged (:func:`deepirl.checkpoints.read_checkpoint`)."""
-    return read_checkpoint(directory, like, fingerprint, format=CHECKPOINT_FORMAT)
+    return read_checkpoint(directory, like, fingerprint, record_format=CHECKPOINT_FORMAT)
