@@ -30,6 +30,7 @@ import numpy as np
 import optax
 
 from ..errors import InputError, NotBetterThanConstantWarning, NotConvergedWarning
+from ..host_loop import run_rounds, stalled
 from ..mdp import float_dtype
 from .batches import PreparedMap, count_goals, goal_batch_arrays, goal_batches, prepare_maps
 from .fit_checkpoints import fit_fingerprint, read_fit_checkpoint, write_fit_checkpoint
@@ -240,72 +241,22 @@ def fit_navigation(
     params, static = eqx.partition(network, trainable(network))
     opt_state = optimiser.init(params)
     params, opt_state = replicate((params, opt_state), mesh)
-    settings = config.solver_settings()
     dtype = float_dtype()
-    rng = np.random.default_rng(config.seed)
-
-    history: list[dict[str, Any]] = []
-    converged, stopped_early, first_epoch = True, False, 1
+    save_to = None if directory is None else (directory, fingerprint, constant, constant_train)
+    epochs = _Epochs(config, train_maps, val_maps, static, optimiser, goals_per_step, mesh, bar, save_to)
     if restored is not None:
         (params, opt_state, best_params), record = restored
-        params, opt_state, best_params = replicate((params, opt_state, best_params), mesh)
-        history, converged, stopped_early = record["history"], record["converged"], record["stopped_early"]
-        best = (math.inf if record["best_score"] is None else record["best_score"], record["best_epoch"], best_params)
-        initial_val, initial_tally = record.get("initial_val_nll"), record.get("initial_tally", [0, 0])
-        rng.bit_generator.state = record["rng"]
-        first_epoch = len(history) + 1
+        epochs.restore(*replicate((params, opt_state, best_params), mesh), record)
     elif val_maps:  # epoch 0, the untrained network (the constant cost): what every epoch must beat to be returned
         bar.compiling(0, "the held-out evaluation")
         initial_val, _, initial_tally = negative_log_likelihood(eqx.combine(params, static), val_maps, config, tally=True,
                                                                 mesh=mesh)
-        converged &= initial_tally.capped == 0
-        best = (initial_val, 0, params)
+        epochs.start(params, opt_state, initial_val, initial_tally)
     else:
-        initial_val, initial_tally, best = None, (0, 0), (math.inf, 0, params)
-    compiled: set[tuple[int, ...]] = set()
-    for epoch in range(first_epoch, config.epochs + 1):
-        if stopped_early:
-            break
-        epoch_started = time.perf_counter()
-        batches = goal_batches(train_maps, goals_per_step, rng)
-        total, moves, solves, capped = 0.0, 0, 0, 0
-        for step, refs in enumerate(batches, start=1):
-            arrays = goal_batch_arrays(train_maps, refs, step_goals(goals_per_step, mesh), dtype)
-            shape = _step_shape(arrays)
-            if shape not in compiled:
-                compiled.add(shape)
-                spread = f" on {mesh_size(mesh)} devices" if mesh is not None else ""
-                bar.compiling(epoch, f"the training step for {shape[1]}x{shape[2]} maps ({shape[0]} maps, {shape[3]} goals{spread})")
-            params, opt_state, nll, status = train_step(params, static, opt_state, place_step(arrays, mesh), optimiser,
-                                                         settings, config.goal_solve_mode(), config.weight_decay, mesh)
-            counted = tally_solves(status, arrays["active"], f"epoch {epoch}'s value solve")
-            solves, capped = solves + counted.solves, capped + counted.capped
-            total += float(nll) * float(arrays["moves"])
-            moves += int(arrays["moves"])
-            bar.step(epoch, step, len(batches), total / max(moves, 1), history[-1].get("val_nll") if history else None,
-                     epoch_started)
-        converged &= capped == 0
-        current = eqx.combine(params, static)
-        record: dict[str, Any] = {"epoch": epoch, "train_nll": total / max(moves, 1), "solves": solves, "capped": capped}
-        if val_maps:
-            val_nll, _, val_tally = negative_log_likelihood(current, val_maps, config, tally=True, mesh=mesh)
-            converged &= val_tally.capped == 0
-            record.update(val_nll=val_nll, val_solves=val_tally.solves, val_capped=val_tally.capped)
-        record["seconds"] = time.perf_counter() - epoch_started
-        history.append(record)
-        score = record.get("val_nll", record["train_nll"]) if val_maps else -epoch  # no held-out data: the last epoch
-        if score < best[0]:
-            best = (score, epoch, params)
-        elif config.patience and val_maps and epoch - best[1] >= config.patience:
-            stopped_early = True
-        bar.epoch(epoch, record["train_nll"], record.get("val_nll"), record["seconds"], best[1])
-        if directory is not None:
-            write_fit_checkpoint(directory, (params, opt_state, best[2]), {
-                "fingerprint": fingerprint, "history": history, "converged": converged, "stopped_early": stopped_early,
-                "best_score": best[0], "best_epoch": best[1], "rng": rng.bit_generator.state,
-                "constant_cost": constant, "constant_train_nll": constant_train, "initial_val_nll": initial_val,
-                "initial_tally": list(initial_tally),
-            })
+        epochs.start(params, opt_state, None, (0, 0))
+    run_rounds(epochs, save_every=None if directory is None else 1)
+    history, best, converged, stopped_early = epochs.history, epochs.best, epochs.converged, epochs.stopped_early
+    initial_val, initial_tally = epochs.initial_val, epochs.initial_tally
 
     returned = eqx.combine(unreplicate(best[2], mesh), static)
     constant_model = ConstantCost(jnp.asarray(constant, dtype))
@@ -341,3 +292,104 @@ def fit_navigation(
         warmup_steps=warmup, returned_nll=returned_nll, constant_nll=constant_nll, judged_on=judged_on,
         beats_constant=beats, problems=tuple(problems),
     )
+
+
+class _Epochs:
+    """The own-data fit's rounds (:class:`~deepirl.host_loop.Rounds`): an epoch of steps over every goal
+    of the training maps, then the held-out NLL, the best epoch so far and the early-stopping rule.
+
+    :meth:`start` (a new fit: epoch 0's held-out NLL and tally, or None and zeros without held-out
+    maps) or :meth:`restore` (a checkpoint's state and record) sets where the epochs begin.
+    ``save_to``: ``(directory, fingerprint, constant cost, its training NLL)`` of the checkpoint, or None.
+    """
+
+    def __init__(self, config: NavigationConfig, train_maps: list[PreparedMap], val_maps: list[PreparedMap],
+                 static: Any, optimiser: optax.GradientTransformation, goals_per_step: int, mesh: Any,
+                 bar: TrainingProgress, save_to: tuple[Path, str, float, float] | None):
+        self.config, self.train_maps, self.val_maps, self.static = config, train_maps, val_maps, static
+        self.optimiser, self.goals_per_step, self.mesh, self.bar, self.save_to = optimiser, goals_per_step, mesh, bar, save_to
+        self.settings, self.dtype = config.solver_settings(), float_dtype()
+        self.rng = np.random.default_rng(config.seed)
+        self.history: list[dict[str, Any]] = []
+        self.converged, self.stopped_early, self.next_epoch = True, False, 1
+        self.compiled: set[tuple[int, ...]] = set()
+
+    def start(self, params: Any, opt_state: Any, initial_val: float | None, initial_tally: Sequence[int]) -> None:
+        self.params, self.opt_state = params, opt_state
+        self.initial_val, self.initial_tally = initial_val, initial_tally
+        if initial_val is None:
+            self.best = (math.inf, 0, params)
+        else:
+            self.converged &= initial_tally[1] == 0
+            self.best = (initial_val, 0, params)
+        # epoch 0's held-out NLL leads the scores the early stopping compares (lower is better)
+        self.scores = [] if initial_val is None else [-initial_val]
+
+    def restore(self, params: Any, opt_state: Any, best_params: Any, record: dict[str, Any]) -> None:
+        self.params, self.opt_state = params, opt_state
+        self.history, self.converged, self.stopped_early = record["history"], record["converged"], record["stopped_early"]
+        self.best = (math.inf if record["best_score"] is None else record["best_score"], record["best_epoch"], best_params)
+        self.initial_val, self.initial_tally = record.get("initial_val_nll"), record.get("initial_tally", [0, 0])
+        self.rng.bit_generator.state = record["rng"]
+        self.next_epoch = len(self.history) + 1
+        self.scores = ([] if self.initial_val is None else [-self.initial_val]) + [
+            -entry["val_nll"] for entry in self.history if "val_nll" in entry]
+
+    def finished(self) -> bool:
+        return self.stopped_early or self.next_epoch > self.config.epochs
+
+    def run_round(self) -> int:
+        config, epoch = self.config, self.next_epoch
+        epoch_started = time.perf_counter()
+        record = self._train_epoch(epoch, epoch_started)
+        if self.val_maps:
+            val_nll, _, val_tally = negative_log_likelihood(eqx.combine(self.params, self.static), self.val_maps, config,
+                                                            tally=True, mesh=self.mesh)
+            self.converged &= val_tally.capped == 0
+            record.update(val_nll=val_nll, val_solves=val_tally.solves, val_capped=val_tally.capped)
+        record["seconds"] = time.perf_counter() - epoch_started
+        self.history.append(record)
+        if self.val_maps:
+            if record["val_nll"] < self.best[0]:
+                self.best = (record["val_nll"], epoch, self.params)
+            self.scores.append(-record["val_nll"])
+            self.stopped_early = bool(config.patience) and stalled(self.scores, config.patience)
+        else:  # no held-out data: the last epoch is returned
+            self.best = (-epoch, epoch, self.params)
+        self.bar.epoch(epoch, record["train_nll"], record.get("val_nll"), record["seconds"], self.best[1])
+        self.next_epoch += 1
+        return 1
+
+    def _train_epoch(self, epoch: int, epoch_started: float) -> dict[str, Any]:
+        """The steps of one epoch, over every training goal in a new random order; its record so far."""
+        config, mesh = self.config, self.mesh
+        batches = goal_batches(self.train_maps, self.goals_per_step, self.rng)
+        total, moves, solves, capped = 0.0, 0, 0, 0
+        for step, refs in enumerate(batches, start=1):
+            arrays = goal_batch_arrays(self.train_maps, refs, step_goals(self.goals_per_step, mesh), self.dtype)
+            shape = _step_shape(arrays)
+            if shape not in self.compiled:
+                self.compiled.add(shape)
+                spread = f" on {mesh_size(mesh)} devices" if mesh is not None else ""
+                self.bar.compiling(epoch, f"the training step for {shape[1]}x{shape[2]} maps ({shape[0]} maps, "
+                                          f"{shape[3]} goals{spread})")
+            self.params, self.opt_state, nll, status = train_step(
+                self.params, self.static, self.opt_state, place_step(arrays, mesh), self.optimiser, self.settings,
+                config.goal_solve_mode(), config.weight_decay, mesh)
+            counted = tally_solves(status, arrays["active"], f"epoch {epoch}'s value solve")
+            solves, capped = solves + counted.solves, capped + counted.capped
+            total += float(nll) * float(arrays["moves"])
+            moves += int(arrays["moves"])
+            self.bar.step(epoch, step, len(batches), total / max(moves, 1),
+                          self.history[-1].get("val_nll") if self.history else None, epoch_started)
+        self.converged &= capped == 0
+        return {"epoch": epoch, "train_nll": total / max(moves, 1), "solves": solves, "capped": capped}
+
+    def save(self) -> None:
+        directory, fingerprint, constant, constant_train = self.save_to
+        write_fit_checkpoint(directory, (self.params, self.opt_state, self.best[2]), {
+            "fingerprint": fingerprint, "history": self.history, "converged": self.converged,
+            "stopped_early": self.stopped_early, "best_score": self.best[0], "best_epoch": self.best[1],
+            "rng": self.rng.bit_generator.state, "constant_cost": constant, "constant_train_nll": constant_train,
+            "initial_val_nll": self.initial_val, "initial_tally": list(self.initial_tally),
+        })

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import DivergedError, InputError, NotConvergedWarning
+from ..host_loop import run_rounds, stalled
 from ..mdp import MDP
 from ..problem import Problem
 from ..progress import FitProgress
@@ -181,7 +182,7 @@ def fit_many(
     return results
 
 
-# --- the host loop ---------------------------------------------------------------------------------------
+# --- the rounds: chunks of iterations -------------------------------------------------------------------
 
 
 def _train(
@@ -198,7 +199,8 @@ def _train(
     checkpoint: Callable[[TrainState, dict[str, list]], None] | None = None,
     where: Callable[[int], str] | None = None,
 ) -> tuple[TrainState, np.ndarray, float]:
-    """The host loop: chunks of steps until every problem has run its iterations or stopped early.
+    """Chunks of steps until every problem has run its iterations or stopped early (the host loop,
+    :func:`~deepirl.host_loop.run_rounds`, with :class:`_Chunks` as its rounds).
 
     Returns the final state, ``stopped_early [W]`` and the seconds it took.
 
@@ -208,68 +210,76 @@ def _train(
     ``config.iterations`` (a history restored from a checkpoint counts); a problem that stopped keeps
     its state while the others go on. A solve that ran away raises :class:`DivergedError`, prefixed
     with ``where(problem)`` when given. ``checkpoint(state, history)`` (one problem only) is called
-    every ``config.checkpoint_every`` iterations and once at the end.
+    every ``config.checkpoint_every`` iterations and at the end.
     """
-    count = len(histories)
-    assert worlds or count == 1, "without a world axis the loop runs one problem"
-    assert checkpoint is None or count == 1, "checkpoints are written for one problem"
-    chunk = min(config.chunk, config.iterations)
-    active = np.asarray([len(h["objective"]) < config.iterations for h in histories])
-    stopped_early = np.zeros(count, bool)
-
-    bar = FitProgress(count * config.iterations, progress)
+    assert worlds or len(histories) == 1, "without a world axis the loop runs one problem"
+    assert checkpoint is None or len(histories) == 1, "checkpoints are written for one problem"
+    chunks = _Chunks(state, data, settings, config, histories, limits, worlds=worlds, batched=batched,
+                     bar=FitProgress(len(histories) * config.iterations, progress), checkpoint=checkpoint, where=where)
     start = time.perf_counter()
-    since_checkpoint = 0
-    while active.any():
-        mask = jnp.asarray(active) if worlds else None
+    run_rounds(chunks, save_every=None if checkpoint is None else config.checkpoint_every)
+    chunks.bar.close()
+    return chunks.state, chunks.stopped_early, time.perf_counter() - start
+
+
+class _Chunks:
+    """DeepIRL's rounds (:class:`~deepirl.host_loop.Rounds`): one jitted chunk of ``config.chunk``
+    iterations of every active problem, its records appended to their histories, then their checks."""
+
+    def __init__(self, state, data, settings, config, histories, limits, *, worlds, batched, bar, checkpoint, where):
+        self.state, self.data, self.settings, self.config = state, data, settings, config
+        self.histories, self.limits, self.worlds, self.batched = histories, limits, worlds, batched
+        self.bar, self.checkpoint, self.where = bar, checkpoint, where
+        self.chunk = min(config.chunk, config.iterations)
+        self.active = np.asarray([len(h["objective"]) < config.iterations for h in histories])
+        self.stopped_early = np.zeros(len(histories), bool)
+
+    def finished(self) -> bool:
+        return not self.active.any()
+
+    def run_round(self) -> int:
+        histories = self.histories
+        mask = jnp.asarray(self.active) if self.worlds else None
         # Active problems have all run every chunk so far (a checkpoint resumes one problem), so they
         # share the iteration count the chunk starts at.
-        lengths = {len(histories[w]["objective"]) for w in np.flatnonzero(active)}
+        lengths = {len(histories[w]["objective"]) for w in np.flatnonzero(self.active)}
         assert len(lengths) == 1, "the active problems of one loop have run the same iterations"
         first = lengths.pop()
-        state, records = run_steps(state, data, mask, settings, chunk, batched, worlds, jnp.asarray(first, jnp.int32))
+        self.state, records = run_steps(self.state, self.data, mask, self.settings, self.chunk, self.batched,
+                                        self.worlds, jnp.asarray(first, jnp.int32))
         host = {name: np.asarray(getattr(records, name)) for name in RECORDED}  # [chunk, (W), (R)]
-        for w in np.flatnonzero(active):
-            history = histories[w]
-            take = min(chunk, config.iterations - len(history["objective"]))
-            first = len(history["objective"])
-            for name in RECORDED:
-                history[name].extend((host[name][:take, w] if worlds else host[name][:take]).tolist())
-            try:
-                _check_divergence(history, first, limits[w])
-            except DivergedError as error:
-                if where is None:
-                    raise
-                raise DivergedError(f"{where(w)}: {error}") from None
-            since_checkpoint += take
-            if len(history["objective"]) >= config.iterations:
-                active[w] = False
-            elif config.patience and _stalled(history["objective"], config.patience, config.min_improvement):
-                active[w], stopped_early[w] = False, True
-        bar.update(
+        done = 0
+        for w in np.flatnonzero(self.active):
+            done += self._record(w, host)
+        self.bar.update(
             sum(len(h["objective"]) for h in histories),
             float(np.mean([np.max(h["objective"][-1]) for h in histories])),
             float(np.mean([np.max(h["log_likelihood"][-1]) for h in histories])),
         )
-        if checkpoint is not None and since_checkpoint >= config.checkpoint_every:
-            checkpoint(state, histories[0])
-            since_checkpoint = 0
-    bar.close()
-    if checkpoint is not None:
-        checkpoint(state, histories[0])
-    return state, stopped_early, time.perf_counter() - start
+        return done
 
+    def _record(self, w: int, host: dict[str, np.ndarray]) -> int:
+        """Append problem ``w``'s iterations of the chunk to its history, check them, and decide whether it
+        goes on; returns how many iterations it recorded."""
+        history, config = self.histories[w], self.config
+        take = min(self.chunk, config.iterations - len(history["objective"]))
+        first = len(history["objective"])
+        for name in RECORDED:
+            history[name].extend((host[name][:take, w] if self.worlds else host[name][:take]).tolist())
+        try:
+            _check_divergence(history, first, self.limits[w])
+        except DivergedError as error:
+            if self.where is None:
+                raise
+            raise DivergedError(f"{self.where(w)}: {error}") from None
+        if len(history["objective"]) >= config.iterations:
+            self.active[w] = False
+        elif config.patience and stalled(history["objective"], config.patience, config.min_improvement):
+            self.active[w], self.stopped_early[w] = False, True
+        return take
 
-def _stalled(objectives: list, patience: int, min_improvement: float) -> bool:
-    """True when no member's objective rose by more than ``min_improvement`` over ``patience`` steps."""
-    if len(objectives) <= patience:
-        return False
-    values = np.asarray(objectives, dtype=np.float64)
-    if values.ndim == 1:
-        values = values[:, None]
-    before = values[:-patience].max(axis=0)
-    recent = values[-patience:].max(axis=0)
-    return bool(np.all(recent <= before + min_improvement))
+    def save(self) -> None:
+        self.checkpoint(self.state, self.histories[0])
 
 
 def _result(static, state: TrainState, history: dict, batched: bool, stopped_early: bool, seconds: float) -> FitResult:
