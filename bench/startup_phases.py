@@ -16,6 +16,7 @@ Writes ``bench/results/startup_phases.json``.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import time
@@ -37,7 +38,7 @@ def main() -> None:
 
     jax.config.update("jax_platforms", "cpu")
     from deepirl.navigation import NavigationConfig, load_dataset
-    from deepirl.navigation import train as training
+    training = importlib.import_module("deepirl.navigation.fit")
     from deepirl.navigation.training_progress import TrainingProgress
 
     events: list[dict] = []

@@ -4,10 +4,13 @@
   lines, each flushed at once, for a log that is read while it grows.
 * :func:`gauge` draws the ``[####----]`` gauge, :func:`duration` formats elapsed and remaining times,
   :func:`is_terminal` tells whether a stream is a terminal.
-* :class:`FitProgress` is an iterative fit's bar — iterations done of all, log-likelihood,
+* :class:`ProgressLine` is the one progress bar's line: redrawn in place on a terminal; off one (a
+  log, CI) a whole line at most every :data:`LOG_INTERVAL` seconds, plus the last line of each phase.
+* :class:`FitProgress` is an iterative fit's bar on it — iterations done of all, log-likelihood,
   objective and seconds — shown on a terminal only unless told otherwise (``deepirl.fit``,
-  ``deepirl.train.fit_many``, ``deepirl.fit_npbfirl``). The sweep's progress
-  (:class:`deepirl.paper.reproduce.executors.Progress`) is built from the same pieces.
+  ``deepirl.train.fit_many``, ``deepirl.fit_npbfirl``); the own-data fit's phases
+  (:class:`deepirl.navigation.training_progress.TrainingProgress`) are written on the same line. The
+  sweep's progress (:class:`deepirl.paper.reproduce.executors.Progress`) is built from the same pieces.
 """
 
 from __future__ import annotations
@@ -16,9 +19,13 @@ import sys
 import time
 from typing import TextIO
 
-__all__ = ["FitProgress", "StatusLine", "gauge", "duration", "is_terminal"]
+__all__ = ["FitProgress", "ProgressLine", "StatusLine", "gauge", "duration", "is_terminal", "LOG_INTERVAL"]
 
 GAUGE_WIDTH = 24
+#: Seconds between two lines of progress written off a terminal.
+LOG_INTERVAL = 10.0
+#: A redrawn line is padded to this width, so that a shorter one covers a longer one before it.
+LINE_WIDTH = 100
 
 
 def is_terminal(stream: TextIO) -> bool:
@@ -71,28 +78,68 @@ class StatusLine:
         stream.flush()  # a log read while it is written (tail -f, CI) shows each line at once
 
 
-class FitProgress:
-    """An iterative fit's one-line bar on stderr; silent when stderr is not a terminal (logs, CI).
+class ProgressLine:
+    """A progress bar's one line on stderr, shown as :class:`StatusLine` allows on its stream.
 
-    ``enabled`` forces it on (True) or off (False); None shows it on a terminal only. Call
-    :meth:`update` after each chunk of iterations and :meth:`close` at the end.
+    ``enabled``: True shows it, False hides it, None shows it on a terminal only. On a terminal
+    :meth:`show` redraws the line in place; off one (a log, CI) it writes a whole line, flushed, at
+    most every :data:`LOG_INTERVAL` seconds, and always when ``final`` (the last line of a phase), so
+    a long job's log shows that it is alive without growing by a line per step.
+    """
+
+    def __init__(self, enabled: bool | None):
+        self.line = StatusLine()
+        self.terminal = is_terminal(self.line.stream)
+        self.enabled = self.terminal if enabled is None else enabled
+        self.last_logged = -float("inf")
+        self.open = False  # a redrawn line waits for its newline
+
+    def show(self, text: str, *, final: bool = False) -> None:
+        """``text`` as the current state (see the class)."""
+        if not self.enabled:
+            return
+        if self.terminal:
+            self.line.redraw(text.ljust(LINE_WIDTH))
+            self.open = True
+            return
+        now = time.perf_counter()
+        if final or now - self.last_logged >= LOG_INTERVAL:
+            self.line.print(text)
+            self.last_logged = now
+
+    def close(self, text: str | None = None) -> None:
+        """The end: the redrawn line is finished, then ``text`` (e.g. why training stopped) as a last line."""
+        if not self.enabled:
+            return
+        if self.terminal and self.open:
+            self.line.end()
+            self.open = False
+        if text:
+            self.line.print(text)
+
+
+class FitProgress:
+    """An iterative fit's bar: iterations done of all, log-likelihood, objective and seconds.
+
+    ``enabled`` forces it on (True) or off (False); None shows it on a terminal only
+    (:class:`ProgressLine`). Call :meth:`update` after each chunk of iterations and :meth:`close` at the end.
     """
 
     def __init__(self, total: int, enabled: bool | None):
         self.total = total
-        self.enabled = is_terminal(sys.stderr) if enabled is None else enabled
         self.start = time.perf_counter()
-        self._line = StatusLine()
+        self._line = ProgressLine(enabled)
+        self.enabled = self._line.enabled
 
     def update(self, done: int, objective: float, log_likelihood: float) -> None:
         if not self.enabled:
             return
         seconds = time.perf_counter() - self.start
-        self._line.redraw(
+        self._line.show(
             f"{gauge(done, self.total)} {done}/{self.total}  log-likelihood {log_likelihood:.3f}  "
-            f"objective {objective:.4f}  {seconds:.1f} s"
+            f"objective {objective:.4f}  {seconds:.1f} s",
+            final=done >= self.total,
         )
 
     def close(self) -> None:
-        if self.enabled:
-            self._line.end()
+        self._line.close()
