@@ -2,8 +2,9 @@
 
 A step takes a batch of goals drawn across the training maps (:mod:`deepirl.navigation.batches`) and
 minimises their NLL per move plus weight decay (:mod:`deepirl.navigation.likelihood`); an epoch is one
-pass over every goal, so over every training path. Maps of different sizes are padded into buckets,
-so the compiled step is reused for every batch of a bucket shape.
+pass over every goal, so over every training path, and the round of the host loop both trainers
+share (:mod:`deepirl.host_loop`: its checkpoint cadence, its early-stopping rule). Maps of different
+sizes are padded into buckets, so the compiled step is reused for every batch of a bucket shape.
 
 Model selection uses the demonstrations only: held-out maps or paths (``Dataset.hold_out``, or a
 separate validation dataset) drive early stopping after ``patience`` epochs without a better NLL per

@@ -1,8 +1,9 @@
 """The host loop of Algorithm 1: :func:`fit` one problem, :func:`fit_many` several of one shape at once.
 
-Iterations run in jitted chunks (:func:`~deepirl.train.step.run_steps`); between chunks one host
-loop, the same for both, records the history, stops a run that diverged, reports progress, checks
-early stopping and (``fit``) writes checkpoints. Several random initialisations train side by side
+Iterations run in jitted chunks (:func:`~deepirl.train.step.run_steps`), the rounds of the host loop
+both trainers share (:mod:`deepirl.host_loop`): after each chunk the same code for both records the
+history, stops a run that diverged, reports progress, checks early stopping and (``fit``) writes
+checkpoints. Several random initialisations train side by side
 under ``jax.vmap``, each once per input penalty warmup (:func:`~deepirl.train.step.members`), and the
 best (highest final objective) is kept.
 """
