@@ -4,7 +4,7 @@ The names a user needs are exported here (the README lists them); everything els
 submodule — reward networks in :mod:`deepirl.rewards`, solver result types and the other planners in
 :mod:`deepirl.planning`, the MDP classes in :mod:`deepirl.mdp` and :mod:`deepirl.grid`, the baselines' configs and results in
 :mod:`deepirl.baselines`, the benchmark classes in :mod:`deepirl.paper.benchmarks`, the method registry in
-:mod:`deepirl.methods` (docs/architecture.md). Conventions (axes, state indexing, action order,
+:mod:`deepirl.methods`, own maps and paths in :mod:`deepirl.navigation` (docs/architecture.md). Conventions (axes, state indexing, action order,
 reward, discount, stopping rules) are fixed in docs/conventions.md.
 """
 
@@ -36,6 +36,14 @@ from .train import ModelConfig as ModelConfig
 from .train import OptimiserConfig as OptimiserConfig
 from .train import TrainConfig as TrainConfig
 from .train import fit as fit
+
+# The own-data cost networks are saved models beside the reward models: registered here, above both,
+# so that save_model and load_model know them while neither deepirl.saved nor deepirl.navigation
+# imports the other (docs/architecture.md).
+from .navigation.network import COST_NETWORK_CLASSES as _COST_NETWORK_CLASSES
+from .saved import register_model_classes as _register_model_classes
+
+_register_model_classes(*_COST_NETWORK_CLASSES)
 
 __all__ = [
     "make", "grid_mdp", "TabularMDP", "Demonstrations", "sample_demonstrations", "Problem",

@@ -18,10 +18,19 @@ The description is the model's ``spec()``, and ``from_spec(spec, dtype)`` on the
 rebuilds the skeleton. A model that wraps another (standardised inputs, the input warp) describes it
 under the key ``"model"``: the inner model is rebuilt first and handed over, ``from_spec(spec, dtype,
 inner)``, so that no model class needs this module. The saveable classes are the model types of the registered methods
-(:mod:`deepirl.methods`). Built in: :class:`~deepirl.rewards.LinearReward`, :class:`~deepirl.rewards.MLPReward`, :class:`~deepirl.rewards.ConvReward`,
-:class:`~deepirl.rewards.StandardisedReward` around any of them, and the baselines'
+(:mod:`deepirl.methods`) and the classes registered with :func:`register_model_classes`. Built in:
+:class:`~deepirl.rewards.LinearReward`, :class:`~deepirl.rewards.MLPReward`, :class:`~deepirl.rewards.ConvReward`,
+:class:`~deepirl.rewards.StandardisedReward` around any of them, the baselines'
 :class:`~deepirl.baselines.LinearMaxEntResult`, :class:`~deepirl.baselines.GPIRLResult` and
-:class:`~deepirl.baselines.NPBFIRLResult` (its kept samples and chain history).
+:class:`~deepirl.baselines.NPBFIRLResult` (its kept samples and chain history), and the own-data cost
+networks :class:`~deepirl.navigation.network.ConvCost`, :class:`~deepirl.navigation.network.MLPCost` and
+:class:`~deepirl.navigation.network.LinearCost`, which the top-level package registers (neither this
+module nor :mod:`deepirl.navigation` imports the other).
+
+An older deepirl saved cost networks in a format of their own: ``spec.json`` (format
+``"deepirl-navigation-cost"``, version 1, the network's description under ``"network"``) beside the same
+``weights.eqx``. :func:`load_model` and :func:`read_model_info` read such a directory too (its
+``"kind"`` names the class), and :func:`save_model` replaces it.
 """
 
 from __future__ import annotations
@@ -47,6 +56,7 @@ __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
     "SavedModel",
+    "register_model_classes",
     "save_model",
     "load_model",
     "read_model_info",
@@ -61,17 +71,46 @@ FORMAT = "deepirl-model"
 FORMAT_VERSION = 1
 MODEL_FILE = "model.json"
 
+#: The reward models: what :func:`predict` applies (the registered classes, the cost networks, are saved
+#: and loaded alike, and applied to a map by calling them).
 SavedModel = LinearReward | MLPReward | ConvReward | StandardisedReward | LinearMaxEntResult | GPIRLResult | NPBFIRLResult
 
 
 # --- describing a model and rebuilding its skeleton ------------------------------------------------
 
 
+#: The saveable classes that are no method's model type, by name (:func:`register_model_classes`).
+_REGISTERED: dict[str, type] = {}
+
+
+def register_model_classes(*classes: type) -> None:
+    """Make ``classes`` saveable beside the registered methods' model types (:mod:`deepirl.methods`).
+
+    A saved description names its class, so every class needs a name no other saveable class has,
+    ``spec()`` (the JSON description, its ``"class"`` the class's name) and ``from_spec(spec, dtype)``
+    (the skeleton :func:`load_model` reads the weights into). Registering a class again does nothing.
+
+    Args:
+        classes: the classes (the own-data cost networks, registered by :mod:`deepirl`).
+
+    Raises:
+        InputError: a class without ``spec`` and ``from_spec``, or a name another saveable class has.
+    """
+    for cls in classes:
+        if not (callable(getattr(cls, "spec", None)) and callable(getattr(cls, "from_spec", None))):
+            raise InputError(f"model class {cls.__name__} needs spec() and from_spec(spec, dtype)")
+        known = _model_classes().get(cls.__name__)
+        if known is not None and known is not cls:
+            raise InputError(f"a saveable model class named {cls.__name__} is already known ({known.__module__})")
+        _REGISTERED[cls.__name__] = cls
+
+
 def _model_classes() -> dict[str, type]:
-    """The saveable classes by name: the model types of every registered method (:mod:`deepirl.methods`)."""
+    """The saveable classes by name: the model types of every registered method (:mod:`deepirl.methods`),
+    then the classes of :func:`register_model_classes`."""
     from .methods import model_classes
 
-    return model_classes()
+    return {**model_classes(), **_REGISTERED}
 
 
 def _describe(model: Any) -> dict[str, Any]:
@@ -114,15 +153,22 @@ def _model_dtype(model: Any) -> str:
 
 #: The saved model's files (:mod:`deepirl.storage`): ``model.json`` holds the description.
 MODEL = ModuleFormat(FORMAT, FORMAT_VERSION, MODEL_FILE, "model", "model", "deepirl model description")
+#: The cost networks' files of an older deepirl (module doc): ``spec.json``, the description under ``"network"``.
+LEGACY_COST_NETWORK = ModuleFormat("deepirl-navigation-cost", 1, "spec.json", "network", "cost network", "cost network description")
+#: The class each ``"kind"`` of a :data:`LEGACY_COST_NETWORK` description is.
+LEGACY_COST_CLASSES = {"conv": "ConvCost", "mlp": "MLPCost", "linear": "LinearCost"}
 
 
-def save_model(model: SavedModel, directory: str | os.PathLike, *, metadata: dict[str, Any] | None = None) -> Path:
+def save_model(model: Any, directory: str | os.PathLike, *, metadata: dict[str, Any] | None = None) -> Path:
     """Save ``model`` to ``directory`` (created if missing): ``model.json`` and ``weights.eqx``.
 
     ``metadata`` must be JSON-serialisable; it is stored as is and returned by :func:`read_model_info`.
+    A cost network's ``spec.json`` of an older deepirl (module doc) in ``directory`` described the
+    weights this save replaces, and is removed once the new pair is in place.
 
     Args:
-        model: a saveable model (:data:`SavedModel`: a reward network or a baseline's result).
+        model: a saveable model: a reward network or a baseline's result (:data:`SavedModel`), or an
+            own-data cost network (:func:`register_model_classes`).
         directory: the directory to write, created with its parents if missing; its two files are replaced.
         metadata: a JSON-serialisable dict stored with the model; None: ``{}``.
 
@@ -133,28 +179,89 @@ def save_model(model: SavedModel, directory: str | os.PathLike, *, metadata: dic
         InputError: a model of no saveable class, metadata that is not JSON-serialisable (nothing is written
             then), a ``directory`` that exists and is not a directory, or a file that cannot be written.
     """
-    return save_module(model, directory, MODEL, structure=_describe(model), dtype=_model_dtype(model), metadata=metadata)
+    directory = save_module(model, directory, MODEL, structure=_describe(model), dtype=_model_dtype(model), metadata=metadata)
+    if _is_legacy(directory):
+        legacy = directory / LEGACY_COST_NETWORK.description_file
+        try:
+            legacy.unlink()
+        except OSError as error:
+            raise InputError(f"cannot remove {legacy}, which described the weights replaced: {error.strerror or error}") from None
+    return directory
+
+
+def _is_legacy(directory: Path) -> bool:
+    """Whether ``directory`` holds a readable description of :data:`LEGACY_COST_NETWORK`."""
+    try:
+        read_description(directory, LEGACY_COST_NETWORK)
+    except InputError:
+        return False
+    return True
+
+
+def _format_of(directory: str | os.PathLike) -> ModuleFormat:
+    """The format of the directory's saved model: :data:`MODEL` unless only a legacy ``spec.json`` is there."""
+    directory = Path(directory)
+    legacy = directory / LEGACY_COST_NETWORK.description_file
+    return LEGACY_COST_NETWORK if legacy.is_file() and not (directory / MODEL_FILE).exists() else MODEL
+
+
+def _legacy_description(network: Any) -> dict[str, Any]:
+    """A :data:`LEGACY_COST_NETWORK` description as the current format's: its class named from its ``"kind"``."""
+    kind = network.get("kind") if isinstance(network, dict) else None
+    if kind not in LEGACY_COST_CLASSES:
+        raise InputError(f"unknown cost network kind {kind!r}; kinds: {', '.join(LEGACY_COST_CLASSES)}")
+    return {"class": LEGACY_COST_CLASSES[kind], **network}
 
 
 def read_model_info(directory: str | os.PathLike) -> dict[str, Any]:
-    """The checked contents of a saved model's ``model.json`` (format, model description, metadata)."""
-    return read_description(directory, MODEL)
-
-
-def load_model(directory: str | os.PathLike) -> SavedModel:
-    """The model saved in ``directory`` by :func:`save_model`, with bit-identical parameters.
+    """The checked contents of a saved model's description.
 
     Args:
-        directory: a directory written by :func:`save_model`.
+        directory: a directory written by :func:`save_model`, or a cost network's of an older deepirl
+            (``spec.json``, module doc).
 
     Returns:
-        The model, of the class it was saved as, in the dtype it was saved in.
+        The description: ``"format"`` and ``"version"`` as written, ``"model"`` (the model's description,
+        its ``"class"`` the class :func:`load_model` returns), ``"dtype"``, ``"metadata"`` and
+        ``"weights_sha256"``. An older cost network's ``"network"`` is returned as ``"model"``, its
+        class named from its ``"kind"``.
 
     Raises:
-        InputError: a missing directory or file, a ``model.json`` that is not valid JSON of this format and
+        InputError: a missing directory or description, or one that is not valid JSON of a format and
+            version this deepirl reads.
+    """
+    kind = _format_of(directory)
+    record = read_description(directory, kind)
+    if kind is MODEL:
+        return record
+    path = Path(directory) / kind.description_file
+    try:
+        description = _legacy_description(record.pop(kind.structure_key))
+    except InputError as error:
+        raise InputError(f"{path} has an invalid {kind.what} description ({error})") from None
+    return {**record, "model": description}
+
+
+def load_model(directory: str | os.PathLike) -> Any:
+    """The model saved in ``directory`` by :func:`save_model`, with bit-identical parameters.
+
+    A cost network saved by an older deepirl (``spec.json``, module doc) loads too.
+
+    Args:
+        directory: a directory written by :func:`save_model`, or a cost network's of an older deepirl.
+
+    Returns:
+        The model, of the class its description names (a :data:`SavedModel` or a cost network), in the
+        dtype it was saved in.
+
+    Raises:
+        InputError: a missing directory or file, a description that is not valid JSON of this format and
             version or describes no known model, or ``weights.eqx`` not matching it (SHA-256 or array shapes).
     """
-    return load_module(directory, MODEL, _skeleton)
+    kind = _format_of(directory)
+    if kind is MODEL:
+        return load_module(directory, MODEL, _skeleton)
+    return load_module(directory, kind, lambda network, dtype: _skeleton(_legacy_description(network), dtype))
 
 
 # --- prediction ------------------------------------------------------------------------------------
@@ -194,6 +301,8 @@ def check_features(model: SavedModel, features: Any, *, name: str = "features") 
     are converted with a :class:`~deepirl.DeepIRLWarning`: the model computes in floating point, and
     an integer array is as often a wrong file as an intended input.
     """
+    if isinstance(model, tuple(_REGISTERED.values())):  # saveable, not a reward model: a cost network, say
+        raise InputError(f"{name}: predict applies a reward model; a {type(model).__name__} is applied by calling it")
     features = np.asarray(features)
     # Kinds: b bool, i/u integers, f floats. Complex, strings, objects, dates have no meaning here.
     if features.dtype.kind not in "biuf":

@@ -22,6 +22,7 @@ from deepirl.saved import (
     load_model,
     predict,
     read_model_info,
+    register_model_classes,
     save_model,
 )
 from deepirl.storage import atomic_write
@@ -220,6 +221,39 @@ def test_unsupported_model_and_metadata_write_nothing(tmp_path):
     (tmp_path / "file").write_text("x")
     with pytest.raises(ValueError, match="exists and is not a directory"):
         save_model(LinearReward(DEPTH, key=KEY), tmp_path / "file")
+
+
+class _Doubled(eqx.Module):
+    """A saveable class of no method: twice a linear reward."""
+
+    inner: LinearReward
+
+    def spec(self):
+        return {"class": "_Doubled", "in_features": self.inner.in_features}
+
+    @classmethod
+    def from_spec(cls, spec, dtype):
+        return cls(LinearReward(spec["in_features"], key=jax.random.key(0), dtype=dtype))
+
+
+def test_registered_classes_are_saved_and_loaded_beside_the_methods_model_types(tmp_path, monkeypatch):
+    import deepirl.saved
+
+    monkeypatch.setattr(deepirl.saved, "_REGISTERED", dict(deepirl.saved._REGISTERED))  # this test's registrations only
+    model = _Doubled(LinearReward(DEPTH, key=KEY))
+    with pytest.raises(InputError, match="cannot save a _Doubled; saved models are LinearReward, .*, ConvCost, MLPCost or LinearCost"):
+        save_model(model, tmp_path / "m")
+    register_model_classes(_Doubled)
+    register_model_classes(_Doubled)  # again: nothing changes
+    save_model(model, tmp_path / "m")
+    loaded = load_model(tmp_path / "m")
+    assert type(loaded) is _Doubled and read_model_info(tmp_path / "m")["model"] == {"class": "_Doubled", "in_features": DEPTH}
+    np.testing.assert_array_equal(np.asarray(loaded.inner.weights), np.asarray(model.inner.weights))
+    with pytest.raises(InputError, match="model class Linear needs spec\\(\\) and from_spec"):
+        register_model_classes(eqx.nn.Linear)
+    clash = type("MLPReward", (_Doubled,), {})
+    with pytest.raises(InputError, match="a saveable model class named MLPReward is already known \\(deepirl.rewards"):
+        register_model_classes(clash)
 
 
 # --- features that would predict a silent NaN, or not numbers at all ---------------------------------

@@ -21,8 +21,8 @@ from deepirl.navigation.network import (
     trainable,
 )
 from deepirl.navigation.network_inputs import channel_statistics, pad_map
-from deepirl.navigation.saved_network import SPEC_FILE, load_cost_network, read_cost_network_info, save_cost_network
 from deepirl.penalties import weight_decay_penalty
+from deepirl.saved import MODEL_FILE, load_model, read_model_info, save_model
 from deepirl.storage import WEIGHTS_FILE
 
 C = 3
@@ -186,46 +186,56 @@ def test_standardisation_is_applied_first():
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_save_load_round_trip(kind, tmp_path):
+    """A cost network is a saved model like the reward models: model.json names its class."""
     network = _perturbed(_network(kind, mean=np.array([0.5, -1.0, 2.0]), std=np.array([1.5, 2.0, 0.5])))
-    directory = save_cost_network(network, tmp_path / "net", {"trained_on": ["map a"], "steps": 3})
-    assert (directory / SPEC_FILE).is_file() and (directory / WEIGHTS_FILE).is_file()
-    assert sorted(p.name for p in directory.iterdir()) == [SPEC_FILE, WEIGHTS_FILE]  # no temporary left
-    loaded = load_cost_network(directory)
+    directory = save_model(network, tmp_path / "net", metadata={"trained_on": ["map a"], "steps": 3})
+    assert sorted(p.name for p in directory.iterdir()) == [MODEL_FILE, WEIGHTS_FILE]  # no temporary left
+    loaded = load_model(directory)
     assert type(loaded) is type(network) and loaded.spec() == network.spec()
+    for saved_leaf, loaded_leaf in zip(jax.tree.leaves(network), jax.tree.leaves(loaded), strict=True):
+        assert loaded_leaf.dtype == saved_leaf.dtype
+        np.testing.assert_array_equal(np.asarray(loaded_leaf), np.asarray(saved_leaf))
     features = _map((5, 6, C), 6)
     np.testing.assert_array_equal(loaded(features), network(features))
     # A fresh network of the same structure computes something else: the weights were loaded.
     assert not np.allclose(cost_network_from_spec(network.spec())(features), network(features))
-    assert read_cost_network_info(directory)["metadata"] == {"trained_on": ["map a"], "steps": 3}
+    info = read_model_info(directory)
+    assert info["format"] == "deepirl-model" and info["model"] == network.spec()
+    assert info["model"]["class"] == type(network).__name__ and info["dtype"] == "float32"
+    assert info["metadata"] == {"trained_on": ["map a"], "steps": 3}
 
 
 def test_corrupted_or_missing_files_name_the_file(tmp_path):
-    directory = save_cost_network(_network("conv"), tmp_path / "net", {})
-    weights, spec = directory / WEIGHTS_FILE, directory / SPEC_FILE
+    directory = save_model(_network("conv"), tmp_path / "net")
+    weights, spec = directory / WEIGHTS_FILE, directory / MODEL_FILE
     data = weights.read_bytes()
     weights.write_bytes(data[: len(data) // 2])
     with pytest.raises(InputError, match=WEIGHTS_FILE):
-        load_cost_network(directory)
+        load_model(directory)
     weights.unlink()
     with pytest.raises(InputError, match=WEIGHTS_FILE):
-        load_cost_network(directory)
+        load_model(directory)
     weights.write_bytes(data)
-    load_cost_network(directory)  # restored: loads again
+    load_model(directory)  # restored: loads again
+    described = spec.read_text()
+    spec.write_text(described.replace('"kind": "conv"', '"kind": "mlp"'))  # the class and the kind disagree
+    with pytest.raises(InputError, match=f"{MODEL_FILE} has an invalid model description .*MLPCost, not a ConvCost"):
+        load_model(directory)
     spec.write_text("{ not json")
-    with pytest.raises(InputError, match=SPEC_FILE):
-        load_cost_network(directory)
+    with pytest.raises(InputError, match=MODEL_FILE):
+        load_model(directory)
     spec.unlink()
-    with pytest.raises(InputError, match=SPEC_FILE):
-        load_cost_network(directory)
+    with pytest.raises(InputError, match=MODEL_FILE):
+        load_model(directory)
     with pytest.raises(InputError, match="JSON"):
-        save_cost_network(_network("linear"), tmp_path / "other", {"bad": object()})
+        save_model(_network("linear"), tmp_path / "other", metadata={"bad": object()})
 
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_spec_is_json_and_rebuilds_the_structure(kind):
     network = _network(kind, mean=np.array([0.25, 1.0, -3.0]), std=np.array([1.0, 2.0, 3.0]))
     spec = json.loads(json.dumps(network.spec()))
-    assert spec["kind"] == kind and spec["channels"] == C
+    assert spec["class"] == type(network).__name__ and spec["kind"] == kind and spec["channels"] == C
     assert spec["hidden"] == ([] if kind == "linear" else list(HIDDEN))
     np.testing.assert_allclose(spec["mean"], [0.25, 1.0, -3.0])
     rebuilt = type(network).from_spec(spec, jnp.float32)

@@ -47,9 +47,11 @@ network's weights and its training history depend on the draw, so each family ke
 fresh network's costs are ``softplus`` of a roughly unit-variance pre-activation (about 0.7 on
 average). Parameters have the dtype :func:`deepirl.mdp.float_dtype` unless ``dtype`` is given.
 
-Saving. :meth:`spec` describes a network's structure as JSON (kind, hidden, channels, mean, std);
-``from_spec(spec, dtype)`` rebuilds an untrained network of that structure, into which
-``eqx.tree_deserialise_leaves`` loads the parameters (:mod:`deepirl.navigation.saved_network`).
+Saving. :meth:`spec` describes a network's structure as JSON (class, kind, hidden, channels, mean,
+std); ``from_spec(spec, dtype)`` rebuilds an untrained network of that structure, into which
+``eqx.tree_deserialise_leaves`` loads the parameters. The networks are saved models like the reward
+networks (:func:`deepirl.save_model`, :func:`deepirl.load_model`; :data:`COST_NETWORK_CLASSES` are
+registered with :mod:`deepirl.saved` by the top-level package).
 """
 
 from __future__ import annotations
@@ -80,6 +82,7 @@ __all__ = [
     "MLPCost",
     "LinearCost",
     "CostNetwork",
+    "COST_NETWORK_CLASSES",
     "build_cost_network",
     "cost_network_from_spec",
     "trainable",
@@ -225,6 +228,7 @@ class _CostNetwork(eqx.Module):
     def spec(self) -> dict[str, Any]:
         """The JSON description ``from_spec`` rebuilds this network's structure from."""
         return {
+            "class": type(self).__name__,
             "kind": self.kind,
             "hidden": list(self.hidden),
             "channels": self.channels,
@@ -341,6 +345,8 @@ class LinearCost(_CostNetwork):
 
 
 CostNetwork = ConvCost | MLPCost | LinearCost
+#: The cost networks' classes, saveable models of :mod:`deepirl.saved`.
+COST_NETWORK_CLASSES = (ConvCost, MLPCost, LinearCost)
 _CLASSES = {"conv": ConvCost, "mlp": MLPCost, "linear": LinearCost}
 
 
