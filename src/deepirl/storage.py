@@ -1,10 +1,11 @@
 """Files that survive interruption: atomic writes, strict JSON, and saved Equinox modules.
 
-A saved module is a directory of two files, one format for every kind (reward models,
-:mod:`deepirl.saved`; navigation cost networks, :mod:`deepirl.navigation.network`):
+A saved module is a directory of two files (:mod:`deepirl.saved`'s models: reward models and the
+own-data cost networks alike):
 
-* a description (``model.json``, ``spec.json`` …) — the format's name and version, the module's
-  structure (its ``spec()``), its dtype, free-form ``metadata`` and the SHA-256 of the weights;
+* a description (``model.json``; an older deepirl's cost networks had ``spec.json``) — the format's
+  name and version, the module's structure (its ``spec()``), its dtype, free-form ``metadata`` and
+  the SHA-256 of the weights;
 * ``weights.eqx`` — every array leaf, written by ``eqx.tree_serialise_leaves``.
 
 Both files are written to temporary names and moved into place with ``os.replace``, weights

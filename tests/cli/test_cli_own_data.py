@@ -5,13 +5,18 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
 from deepirl.cli import main
-from deepirl.navigation.saved_network import load_cost_network
+from deepirl.rewards import LinearReward
+from deepirl.saved import load_model, read_model_info, save_model
+
+from ..navigation.test_navigation_saved import write_old_format
 
 QUICK = ["--epochs", "2", "--batch", "2"]
 
@@ -74,7 +79,7 @@ def test_train_writes_a_run_and_reports_it(town_run, capsys):
 
 def test_predict_evaluate_and_forecast_read_the_model(town_run, tmp_path, capsys):
     data, run = town_run
-    network = load_cost_network(run / "model")
+    network = load_model(run / "model")
     features = np.load(data / "maps" / "town001.npy")
     out = tmp_path / "reward.npy"
     assert main(["predict", "--model", str(run / "model"), "--map", str(data / "maps" / "town001.npy"),
@@ -114,7 +119,7 @@ def test_a_users_own_map_and_paths_train_with_no_other_flag(tmp_path, capsys):
     assert main(["train", "--data", str(data), "--out", str(run), "--epochs", "2"]) == 0
     out = capsys.readouterr().out
     assert "held-out NLL/move" in out and f"-> {run}/metrics.json" in out
-    assert load_cost_network(run / "model").channels == 3
+    assert load_model(run / "model").channels == 3
 
 
 @pytest.mark.parametrize("rows, message", [
@@ -162,9 +167,20 @@ def test_options_of_the_other_mode_are_refused(town_run, tmp_path, capsys):
     assert "the following arguments are required: --seed, --features, --demos" in capsys.readouterr().err
     assert main(["predict", "--model", str(run / "model"), "--features", str(data / "maps" / "town000.npy"),
                  "--out", str(tmp_path / "r.npy")]) == 1
-    assert "is a cost model of deepirl train --data: pass --map FILE" in capsys.readouterr().err
+    holds = f"{run / 'model'} holds a cost network of deepirl train --data (ConvCost); "
+    assert holds + "--features needs a reward model: pass --map FILE" in capsys.readouterr().err
     assert main(["evaluate", "--model", str(run / "model"), "--env", "objectworld", "--seed", "0"]) == 1
-    assert "pass --data DIR" in capsys.readouterr().err
+    assert holds + "--env needs a reward model: pass --data DIR" in capsys.readouterr().err
+    # A reward model where a cost network is needed: refused naming the directory and what it holds.
+    reward = save_model(LinearReward(6, key=jax.random.key(0)), tmp_path / "reward")
+    town_map = str(data / "maps" / "town000.npy")
+    for command, needed in ((["predict", "--map", town_map, "--out", str(tmp_path / "r.npy")],
+                             "--map needs a cost network of deepirl train --data (use --features)"),
+                            (["evaluate", "--data", str(data)], "--data needs a cost network of deepirl train --data (use --env)"),
+                            (["forecast", "--map", town_map, "--start", "1", "1", "--goal", "5", "5", "--out", str(tmp_path / "f.png")],
+                             "deepirl forecast needs a cost network of deepirl train --data")):
+        assert main([command[0], "--model", str(reward), *command[1:]]) == 1
+        assert f"deepirl: error: {reward} holds a reward model (LinearReward); {needed}" in capsys.readouterr().err
 
 
 def test_an_interrupted_run_resumes_from_its_checkpoint(town_run, tmp_path, capsys):
@@ -181,6 +197,47 @@ def test_an_interrupted_run_resumes_from_its_checkpoint(town_run, tmp_path, caps
     assert [r["val_nll"] for r in again["history"]] == [r["val_nll"] for r in first["history"]]
     assert main([*command, "--overwrite"]) == 0  # --overwrite deletes the checkpoint too and trains afresh
     assert "resuming" not in capsys.readouterr().err
+
+
+def test_a_run_of_an_older_deepirl_is_read_reported_complete_and_resumed(town_run, tmp_path, capsys):
+    """An older deepirl saved the run's cost network as model/spec.json: the same command reports the
+    run complete, predict, evaluate and forecast read its model as they read model.json, and resuming
+    the run replaces spec.json with model.json (the run's own output; nothing else is touched)."""
+    data, run = town_run
+    old = tmp_path / "old-run"
+    shutil.copytree(run, old)
+    network, info = load_model(old / "model"), read_model_info(old / "model")
+    (old / "model" / "model.json").unlink()
+    write_old_format(network, old / "model", info["metadata"])
+    assert (old / "model" / "weights.eqx").read_bytes() == (run / "model" / "weights.eqx").read_bytes()
+    command = ["train", "--data", str(data), "--out", str(old), "--val-fraction", "0.25", *QUICK]
+    capsys.readouterr()
+    assert main(command) == 0
+    assert "already holds this run, complete; not training again" in capsys.readouterr().err
+    assert sorted(p.name for p in (old / "model").iterdir()) == ["spec.json", "weights.eqx"]
+
+    town_map = str(data / "maps" / "town001.npy")
+    written = {}
+    for name, model in (("new", run / "model"), ("old", old / "model")):
+        out = tmp_path / name
+        out.mkdir()
+        assert main(["predict", "--model", str(model), "--map", town_map, "--out", str(out / "r.npy"), "--png", str(out / "r.png")]) == 0
+        assert main(["evaluate", "--model", str(model), "--data", str(data), "--out", str(out / "scores.json")]) == 0
+        assert main(["forecast", "--model", str(model), "--map", town_map, "--start", "1", "1", "--goal", "14", "14",
+                     "--out", str(out / "f.png"), "--npy", str(out / "f.npy")]) == 0
+        printed = capsys.readouterr().out.replace(str(out), "OUT")
+        scores = json.loads((out / "scores.json").read_text())
+        assert scores.pop("model") == str(model)
+        written[name] = (printed, scores, {p.name: p.read_bytes() for p in out.iterdir() if p.name != "scores.json"})
+    assert written["old"] == written["new"]
+
+    (old / "metrics.json").unlink()  # as if stopped after the last epoch, before the end
+    assert main(command) == 0
+    assert "unfinished: resuming after epoch 2" in capsys.readouterr().err
+    assert sorted(p.name for p in (old / "model").iterdir()) == ["model.json", "weights.eqx"]
+    assert (old / "model" / "weights.eqx").read_bytes() == (run / "model" / "weights.eqx").read_bytes()
+    assert read_model_info(old / "model") == read_model_info(run / "model")
+    assert sorted(p.relative_to(old).as_posix() for p in old.rglob("*")) == sorted(p.relative_to(run).as_posix() for p in run.rglob("*"))
 
 
 def test_geotiff_maps_with_world_coordinates_train_and_predict(tmp_path, capsys):

@@ -14,10 +14,10 @@ from deepirl.errors import InputError
 CONFIG = {"data": "DATA", "val": None, "navigation": {"epochs": 2}, "digests": {"data": {"maps": "m" * 64, "paths": "p" * 64}}}
 
 
-def _run(out, config=CONFIG, *, complete=False):
+def _run(out, config=CONFIG, *, complete=False, description="model.json"):
     out.mkdir()
     (out / "run.json").write_text(json.dumps(config))
-    for name in ("model/spec.json", "model/weights.eqx", "pictures/town000.png", "checkpoint/checkpoint.json"):
+    for name in (f"model/{description}", "model/weights.eqx", "pictures/town000.png", "checkpoint/checkpoint.json"):
         (out / name).parent.mkdir(exist_ok=True)
         (out / name).write_text("x")
     if complete:
@@ -38,6 +38,17 @@ def test_an_own_data_run_resumes_completes_or_is_refused_as_another(tmp_path):
     (tmp_path / "c").write_text("a file")
     with pytest.raises(InputError, match="exists and is not a directory"):
         prepare_data_run(tmp_path / "c", CONFIG, False)
+
+
+def test_a_run_of_an_older_deepirl_is_this_runs_files(tmp_path):
+    """An older deepirl wrote model/spec.json where model.json is now: the run's own file, so the run
+    resumes, is complete, or is replaced by --overwrite, as a run of this version is."""
+    assert prepare_data_run(_run(tmp_path / "a", description="spec.json"), CONFIG, False) == "unfinished"
+    out = _run(tmp_path / "b", complete=True, description="spec.json")
+    assert prepare_data_run(out, CONFIG, False) == "complete"
+    ours, others = scan_run_directory(out, DATA_RUN)
+    assert "model/spec.json" in {p.relative_to(out).as_posix() for p in ours} and others == []
+    assert prepare_data_run(out, CONFIG, True) == "new" and not (out / "model").exists()
 
 
 def test_files_the_run_does_not_write_are_refused_and_kept_by_overwrite(tmp_path, capsys):

@@ -21,10 +21,10 @@ from deepirl.cli.own_data import DATA_RUN_FILES
 from deepirl.errors import InputError
 from deepirl.navigation import fit as fit_module
 from deepirl.navigation.data import dataset_from_arrays
-from deepirl.navigation.saved_network import read_cost_network_info
 from deepirl.navigation.fit_selection import navigation_candidates, navigation_folds, select_navigation
 from deepirl.navigation.config import NavigationConfig
 from deepirl.navigation.likelihood import ConstantCost
+from deepirl.saved import read_model_info
 
 SIZE = 12
 QUICK = NavigationConfig(epochs=1, hidden=(4,), patience=0, batch=4)  # 4 goals a step: few compiled shapes
@@ -249,7 +249,7 @@ def test_train_data_select_writes_the_selection_and_trains_the_choice(tmp_path, 
     assert selection["best"] == {"learning_rate": 0.01} and selection["navigation"]["learning_rate"] == 0.01
     assert selection["table"][1]["mean"] < selection["table"][0]["mean"] and selection["fold_by"] == "maps"
     assert json.loads((run / "run.json").read_text())["select"] == {"folds": 2, "grid": {"learning_rate": [0.05, 0.01]}}
-    assert read_cost_network_info(run / "model")["metadata"]["navigation"]["learning_rate"] == 0.01
+    assert read_model_info(run / "model")["metadata"]["navigation"]["learning_rate"] == 0.01
     assert main(command) == 0 and "complete; not training again" in capsys.readouterr().err
     assert len(fake.calls) == 4 and "selection.json" in DATA_RUN_FILES  # --overwrite deletes it with the run
 

@@ -335,11 +335,10 @@ def test_predict_map_pools_as_the_sibling_transform_says(tmp_path, capsys):
 
     from deepirl.cli import main
     from deepirl.navigation.network import build_cost_network
-    from deepirl.navigation.saved_network import save_cost_network
+    from deepirl.saved import save_model
 
     network = build_cost_network("linear", 3, mean=np.zeros(3), std=np.ones(3), key=jax.random.PRNGKey(0))
-    save_cost_network(network, tmp_path / "model", metadata={"kind": "navigation", "channels": ["r", "g", "b"],
-                                                               "navigation": {}})
+    save_model(network, tmp_path / "model", metadata={"kind": "navigation", "channels": ["r", "g", "b"], "navigation": {}})
     Image.fromarray(np.random.default_rng(2).integers(0, 255, (10, 7, 3), dtype=np.uint8)).save(tmp_path / "x.jpg")
     (tmp_path / "x.transform.json").write_text('{"cell": 4}')
     out = tmp_path / "reward.npy"
@@ -372,11 +371,11 @@ def test_the_models_cell_size_pools_maps_without_a_transform(tmp_path):
 
     from deepirl.cli import main
     from deepirl.navigation.network import build_cost_network
-    from deepirl.navigation.saved_network import save_cost_network
+    from deepirl.saved import save_model
 
     network = build_cost_network("linear", 2, mean=np.zeros(2), std=np.ones(2), key=jax.random.PRNGKey(0))
-    save_cost_network(network, tmp_path / "model", metadata={"kind": "navigation", "channels": ["a", "b"],
-                                                               "navigation": {}, "cell": 3})
+    save_model(network, tmp_path / "model", metadata={"kind": "navigation", "channels": ["a", "b"], "navigation": {},
+                                                      "cell": 3})
     np.save(tmp_path / "m.npy", np.random.default_rng(4).random((9, 6, 2)).astype(np.float32))
     out = tmp_path / "reward.npy"
     assert main(["predict", "--model", str(tmp_path / "model"), "--map", str(tmp_path / "m.npy"), "--out", str(out)]) == 0

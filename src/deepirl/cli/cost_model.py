@@ -1,7 +1,7 @@
-"""A saved cost model of ``deepirl train --data`` on the command line: telling it from a benchmark
-model, loading it with the settings it was trained with, ``deepirl predict --map`` and ``deepirl
-evaluate --data``, and what its pictures show as the map (``train --data``'s pictures and
-``deepirl forecast`` use it too).
+"""A saved cost model of ``deepirl train --data`` on the command line: telling it from a reward
+model by the class its description names, loading it with the settings it was trained with,
+``deepirl predict --map`` and ``deepirl evaluate --data``, and what its pictures show as the map
+(``train --data``'s pictures and ``deepirl forecast`` use it too).
 """
 
 from __future__ import annotations
@@ -15,23 +15,54 @@ import numpy as np
 from ..errors import InputError
 from .files import write_record
 
-__all__ = ["is_navigation_model", "load_navigation_model", "model_cell", "predict_map", "evaluate_data", "map_picture",
+__all__ = ["load_saved_model", "load_navigation_model", "model_cell", "predict_map", "evaluate_data", "map_picture",
            "base_arguments"]
 
 
-def is_navigation_model(directory: Path) -> bool:
-    from ..navigation.saved_network import SPEC_FILE
+def load_saved_model(directory: Path, *, cost_network: bool, needed: str) -> tuple[Any, dict[str, Any]]:
+    """The model saved in ``directory`` (:func:`deepirl.saved.load_model`: either kind) and its metadata,
+    refused unless it is a cost network (``cost_network``) or a reward model (not).
 
-    return (Path(directory) / SPEC_FILE).exists()
+    Args:
+        directory: a saved model directory (``--model``).
+        cost_network: whether the command needs a cost network of ``deepirl train --data``, else a reward model.
+        needed: what the refusal says after naming what ``directory`` holds ("--map needs a cost network …").
+
+    Returns:
+        The model and its description's metadata (``{}`` when it holds no JSON object).
+
+    Raises:
+        InputError: what :func:`deepirl.saved.load_model` refuses, or a model of the other kind, naming
+            ``directory`` and the class it holds.
+    """
+    from ..navigation.network import COST_NETWORK_CLASSES
+    from ..saved import load_model, read_model_info
+
+    model = load_model(directory)
+    holds_cost_network = isinstance(model, COST_NETWORK_CLASSES)
+    if holds_cost_network != cost_network:
+        holds = "a cost network of deepirl train --data" if holds_cost_network else "a reward model"
+        raise InputError(f"{directory} holds {holds} ({type(model).__name__}); {needed}")
+    metadata = read_model_info(directory).get("metadata")
+    return model, metadata if isinstance(metadata, dict) else {}  # models saved from Python may carry anything
 
 
-def load_navigation_model(directory: Path) -> tuple[Any, dict[str, Any], Any]:
-    """The cost network in ``directory``, its metadata, and the :class:`NavigationConfig` it was trained with."""
-    from ..navigation.saved_network import load_cost_network, read_cost_network_info
+def load_navigation_model(directory: Path, needed: str) -> tuple[Any, dict[str, Any], Any]:
+    """The cost network in ``directory``, its metadata, and the :class:`NavigationConfig` it was trained with.
+
+    Args:
+        directory: a saved model directory (``--model``), of this deepirl or an older one (``spec.json``).
+        needed: what refusing a reward model says after naming it (:func:`load_saved_model`).
+
+    Returns:
+        The network, its metadata and its training settings.
+
+    Raises:
+        InputError: what :func:`load_saved_model` refuses, or metadata whose settings are not deepirl's.
+    """
     from ..navigation.config import NavigationConfig
 
-    network = load_cost_network(directory)
-    metadata = read_cost_network_info(directory).get("metadata") or {}
+    network, metadata = load_saved_model(directory, cost_network=True, needed=needed)
     settings = dict(metadata.get("navigation") or {})
     if "hidden" in settings:
         settings["hidden"] = tuple(settings["hidden"])
@@ -54,9 +85,7 @@ def predict_map(args: argparse.Namespace) -> int:
     from ..navigation.maps import load_map
     from .files import replaced_note, save_array
 
-    if not is_navigation_model(args.model):
-        raise InputError(f"--map needs a cost model of deepirl train --data; {args.model} is a benchmark model (use --features)")
-    network, metadata, _ = load_navigation_model(args.model)
+    network, metadata, _ = load_navigation_model(args.model, "--map needs a cost network of deepirl train --data (use --features)")
     features = load_map(args.map, model_cell(args.cell, metadata))
     reward = -np.asarray(network(features), np.float64)
     replaced = save_array(args.out, reward)
@@ -75,9 +104,7 @@ def evaluate_data(args: argparse.Namespace) -> int:
     from ..navigation.scores import evaluate_dataset
     from .files import replaced_note
 
-    if not is_navigation_model(args.model):
-        raise InputError(f"--data needs a cost model of deepirl train --data; {args.model} is a benchmark model (use --env)")
-    network, metadata, config = load_navigation_model(args.model)
+    network, metadata, config = load_navigation_model(args.model, "--data needs a cost network of deepirl train --data (use --env)")
     dataset = load_dataset(args.data, connectivity=config.connectivity, fill_gaps=args.fill_gaps, drop_repeats=args.drop_repeats,
                            cell=model_cell(args.cell, metadata))
     if dataset.num_channels != network.channels:

@@ -68,17 +68,13 @@ def _evaluation_kind(args: argparse.Namespace, metadata: dict[str, Any], world: 
 
 def run(args: argparse.Namespace) -> int:
     from ..metrics import score_reward
-    from ..saved import load_model, predict, read_model_info
-    from .cost_model import evaluate_data, is_navigation_model
+    from ..saved import predict
+    from .cost_model import evaluate_data, load_saved_model
 
     if args.data is not None:
         return evaluate_data(args)
     require_world_arguments(args)
-    if is_navigation_model(args.model):
-        raise InputError(f"{args.model} is a cost model of deepirl train --data: pass --data DIR")
-    model = load_model(args.model)
-    metadata = read_model_info(args.model).get("metadata")
-    metadata = metadata if isinstance(metadata, dict) else {}  # models saved from Python may carry anything
+    model, metadata = load_saved_model(args.model, cost_network=False, needed="--env needs a reward model: pass --data DIR")
     config, world = build_world(args)
     kind = _evaluation_kind(args, metadata, world)
     learned = predict(model, world.features(kind), name=f"{args.env} seed {args.seed} {kind!r} features")

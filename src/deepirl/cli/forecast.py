@@ -57,11 +57,9 @@ def run(args: argparse.Namespace) -> int:
     from ..navigation.planner import expected_visitation
     from ..navigation.value_solves import check_solution
     from .files import save_array
-    from .cost_model import base_arguments, is_navigation_model, load_navigation_model, model_cell
+    from .cost_model import base_arguments, load_navigation_model, model_cell
 
-    if not is_navigation_model(args.model):
-        raise InputError(f"{args.model} is not a cost model of deepirl train --data")
-    network, metadata, config = load_navigation_model(args.model)
+    network, metadata, config = load_navigation_model(args.model, "deepirl forecast needs a cost network of deepirl train --data")
     features = load_map(args.map, model_cell(args.cell, metadata))
     cost = np.asarray(network(features))
     start = _check_cell(args.start, cost.shape, "start")

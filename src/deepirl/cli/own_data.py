@@ -6,9 +6,14 @@ holds out whole maps (``--val-fraction``, or ``--val DIR2``), fits the goal-cond
 (:func:`deepirl.navigation.fit.fit_navigation`; held-out NLL drives early stopping) and writes
 ``RUN/run.json`` (first: the settings, and sha256 digests of the maps and of the paths read, so a
 rerun on edited data is refused rather than reported as done), ``RUN/model/`` (the cost network and
-what it was trained with), ``RUN/pictures/`` (the NLL curve; cost map, demonstrated path, most likely
-path and forecast distribution of a few held-out maps) and ``RUN/metrics.json`` (last). The model is what ``deepirl
+what it was trained with: ``model.json`` and ``weights.eqx`` of :func:`deepirl.saved.save_model`),
+``RUN/pictures/`` (the NLL curve; cost map, demonstrated path, most likely path and forecast
+distribution of a few held-out maps) and ``RUN/metrics.json`` (last). The model is what ``deepirl
 predict --map``, ``deepirl evaluate --data`` and ``deepirl forecast`` read.
+
+A run of an older deepirl holds ``RUN/model/spec.json`` (the cost networks' former format) in place of
+``model.json``: the commands read it, the same command reports the run complete or resumes it, and
+the resumed run's save replaces it with ``model.json``.
 """
 
 from __future__ import annotations
@@ -276,8 +281,8 @@ def _draw_pictures(result: Any, train: Any, validation: Any, pictures: Path) -> 
 
 def train_on_data(args: argparse.Namespace) -> int:
     """``deepirl train --data DIR --out RUN``."""
-    from ..navigation.saved_network import save_cost_network
     from ..navigation.fit import fit_navigation
+    from ..saved import save_model
     from ..storage import json_ready, write_json
     from .own_data_select import choose_settings, selection_settings
     from .reporting import reported_warnings
@@ -343,7 +348,7 @@ def train_on_data(args: argparse.Namespace) -> int:
         "kind": "navigation", "channels": list(train.channels), "navigation": dataclasses.asdict(config),
         "constant_cost": result.constant_cost, "data": str(args.data), "cell": args.cell,
     }
-    save_cost_network(result.network, args.out / "model", metadata=json_ready(metadata))
+    save_model(result.network, args.out / "model", metadata=json_ready(metadata))  # replaces an older run's spec.json
     pictures = _draw_pictures(result, train, validation, args.out / "pictures")
     best = (result.history[result.best_epoch - 1] if result.best_epoch else  # epoch 0: the untrained network
             {"train_nll": result.constant_train_nll, "val_nll": result.returned_nll})

@@ -13,7 +13,6 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from ..errors import InputError
 from .arguments import UsageError
 from .files import load_array, replaced_note, save_array
 
@@ -52,8 +51,8 @@ def add_parser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..saved import load_model, predict
-    from .cost_model import is_navigation_model, predict_map
+    from ..saved import predict
+    from .cost_model import load_saved_model, predict_map
 
     if args.map is not None:
         return predict_map(args)
@@ -61,9 +60,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("deepirl predict: --png applies to --map")
     if args.cell is not None:
         raise UsageError("deepirl predict: --cell applies to --map")
-    if is_navigation_model(args.model):
-        raise InputError(f"{args.model} is a cost model of deepirl train --data: pass --map FILE")
-    model = load_model(args.model)
+    model, _ = load_saved_model(args.model, cost_network=False, needed="--features needs a reward model: pass --map FILE")
     reward = predict(model, load_array(args.features), name=args.features)
     replaced = save_array(args.out, reward)
     print(f"reward {tuple(reward.shape)} in [{reward.min():.4g}, {reward.max():.4g}] -> {args.out}{replaced_note(replaced)}")

@@ -11,11 +11,13 @@ Python) and :mod:`.datadir` (the DATA/ directory: maps/, paths.csv, channels.txt
 
 The names a user needs are here::
 
+    import deepirl
     from deepirl import navigation
     data = navigation.load_dataset("DATA")                  # or navigation.dataset_from_arrays(maps, paths)
     train, val = data.split(0.2, seed=0)                    # whole maps held out
     result = navigation.fit_navigation(train, val, navigation.NavigationConfig())
     cost = result.network(data.maps["street"])              # [H, W], >= 0; the reward is -cost
+    deepirl.save_model(result.network, "RUN/model")         # a saved model like the reward models'; deepirl.load_model
 """
 
 from .data import Dataset, dataset_from_arrays
@@ -24,7 +26,6 @@ from .datadir import load_dataset, write_dataset
 from .maps import load_map
 from .scores import evaluate_dataset, path_scores
 from .example import town_dataset
-from .saved_network import load_cost_network, save_cost_network
 from .paths import modified_hausdorff, most_likely_path, sample_paths
 from .planner import expected_visitation
 from .value_solves import goal_values
@@ -34,6 +35,6 @@ from .fit import NavigationResult, fit_navigation
 __all__ = [
     "Dataset", "DemoPath", "dataset_from_arrays", "load_dataset", "load_map", "write_dataset",
     "NavigationConfig", "NavigationResult", "fit_navigation", "evaluate_dataset", "path_scores",
-    "load_cost_network", "save_cost_network", "goal_values", "expected_visitation", "most_likely_path",
+    "goal_values", "expected_visitation", "most_likely_path",
     "sample_paths", "modified_hausdorff", "town_dataset",
 ]
