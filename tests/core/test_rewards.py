@@ -25,8 +25,14 @@ DEPTH = 3
 HEIGHT, WIDTH = 7, 9  # not square, so a swapped H/W would show
 
 
+def _normal(seed: int, shape, dtype=None) -> jax.Array:
+    """Standard normal test inputs drawn by NumPy: no compiled JAX sampler per shape (each costs half a
+    second of compiling); the default float dtype unless ``dtype``."""
+    return jnp.asarray(np.random.default_rng(seed).standard_normal(shape), dtype)
+
+
 def _features(seed: int, shape=(HEIGHT, WIDTH, DEPTH)) -> jax.Array:
-    return jax.random.normal(jax.random.key(seed), shape)
+    return _normal(seed, shape)
 
 
 def _per_state_models(seed: int = 0):
@@ -111,17 +117,19 @@ def test_shifted_matmul_convolution_equals_lax_conv(x64, size, shape):
     """The CPU convolution (k² shifted matmuls) is XLA's same-padded convolution, values and gradients."""
     from deepirl.rewards.layers import _conv_same_by_shifts
 
-    h = jax.random.normal(jax.random.key(size), shape, jnp.float64)
-    kernel = jax.random.normal(jax.random.key(size + 1), (size, size, shape[-1], 4), jnp.float64)
-    weights = jax.random.normal(jax.random.key(size + 2), shape[:2] + (4,), jnp.float64)
+    h = _normal(size, shape, jnp.float64)
+    kernel = _normal(size + 1, (size, size, shape[-1], 4), jnp.float64)
+    weights = _normal(size + 2, shape[:2] + (4,), jnp.float64)
 
     def lax_conv(h, kernel):
         return jax.lax.conv_general_dilated(h[None], kernel, (1, 1), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC"))[0]
 
-    np.testing.assert_allclose(np.asarray(_conv_same_by_shifts(h, kernel)), np.asarray(lax_conv(h, kernel)), atol=1e-12)
+    # Compiled whole, as the trainer runs it (op by op, each of the k² shifts is a program of its own).
+    np.testing.assert_allclose(np.asarray(jax.jit(_conv_same_by_shifts)(h, kernel)), np.asarray(jax.jit(lax_conv)(h, kernel)),
+                               atol=1e-12)
     loss = lambda conv: lambda h, k: jnp.sum(jnp.tanh(conv(h, k)) * weights)  # noqa: E731
-    ours = jax.grad(loss(_conv_same_by_shifts), argnums=(0, 1))(h, kernel)
-    theirs = jax.grad(loss(lax_conv), argnums=(0, 1))(h, kernel)
+    ours = jax.jit(jax.grad(loss(_conv_same_by_shifts), argnums=(0, 1)))(h, kernel)
+    theirs = jax.jit(jax.grad(loss(lax_conv), argnums=(0, 1)))(h, kernel)
     for a, b in zip(ours, theirs):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-12)
 
@@ -199,11 +207,12 @@ def test_mlp_in_blocks_equals_the_whole_map_in_value_and_gradient(x64, monkeypat
     model = MLPReward(DEPTH, hidden=(6, 5), key=jax.random.key(7))
     model = eqx.tree_at(lambda m: m.biases, model, tuple(0.1 * jnp.ones_like(b) for b in model.biases))
     features = _features(8, shape).astype(jnp.float64)
-    weights = jax.random.normal(jax.random.key(9), shape[:-1], jnp.float64)
+    weights = _normal(9, shape[:-1], jnp.float64)
 
     def value_and_grad(block):
         monkeypatch.setattr(rewards, "CPU_STATE_BLOCK", block)
-        return eqx.filter_value_and_grad(lambda m: jnp.sum(jnp.sin(m(features)) * weights))(model)
+        # A new function each time, so it is traced (and reads the block size) afresh.
+        return eqx.filter_jit(eqx.filter_value_and_grad(lambda m: jnp.sum(jnp.sin(m(features)) * weights)))(model)
 
     (whole, whole_grad), (blocked, blocked_grad) = value_and_grad(0), value_and_grad(512)
     np.testing.assert_allclose(blocked, whole, rtol=1e-12)

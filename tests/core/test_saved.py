@@ -30,7 +30,8 @@ DEPTH = 3
 
 
 def _features(shape, seed=0):
-    return np.asarray(jax.random.normal(jax.random.key(seed), shape))
+    """Standard normal features in the default float dtype, drawn by NumPy (no compiled sampler per shape)."""
+    return np.asarray(jnp.asarray(np.random.default_rng(seed).standard_normal(shape)))
 
 
 def _scaler():
