@@ -146,15 +146,22 @@ def test_cholesky_and_eigen_fallback_agree_and_the_fallback_catches_singular_mat
         assert np.all(np.isfinite(np.asarray(singular.matrix))) and np.isfinite(float(singular.log_det))
 
 
+#: The objective's and its gradient's checks: one problem size, the default jitter and one solver
+#: tolerance, so that both compile one objective (per warp) between them.
+OBJECTIVE_DEMOS, OBJECTIVE_TOLERANCE, JITTER = 12, 1e-12, 1e-6
+
+
 @pytest.mark.parametrize("warp", [False, True])
 def test_objective_is_log_likelihood_plus_gp_and_hyperpriors(warp):
     with jax.enable_x64(True):
-        mdp, features, demos = _random_problem(4, 3, 10, seed=2)
+        mdp, features, demos = _random_problem(4, 3, OBJECTIVE_DEMOS, seed=2)
         inducing = features[jnp.asarray([0, 3, 5, 9, 12, 15])]
         params = _random_params(6, 3, seed=3, dtype=jnp.float64, warp=warp)
-        objective = gpirl_objective(mdp, features, inducing, demos, params, jitter=0.0, solver_tolerance=1e-10)
+        objective = gpirl_objective(mdp, features, inducing, demos, params, jitter=JITTER,
+                                    solver_tolerance=OBJECTIVE_TOLERANCE)
         lam, beta, warp_values = np.exp(np.asarray(params.log_lambda)), math.exp(0.7), _warp_values(params)
-        k_uu = _numpy_kernel(inducing, inducing, lam, beta, NOISE, True, warp_values)
+        # K_uu with the jitter on its diagonal, relative to β (the fits' default).
+        k_uu = _numpy_kernel(inducing, inducing, lam, beta, NOISE, True, warp_values) + JITTER * beta * np.eye(6)
         k_ru = _numpy_kernel(features, inducing, lam, beta, NOISE, False, warp_values)
         u = np.asarray(params.u)
         reward = k_ru @ np.linalg.solve(k_uu, u)
@@ -168,10 +175,10 @@ def test_objective_is_log_likelihood_plus_gp_and_hyperpriors(warp):
 @pytest.mark.parametrize("warp", [False, True])
 def test_objective_gradient_matches_central_differences(warp):
     with jax.enable_x64(True):
-        mdp, features, demos = _random_problem(4, 3, 12, seed=4)
+        mdp, features, demos = _random_problem(4, 3, OBJECTIVE_DEMOS, seed=4)
         inducing = features[jnp.asarray([1, 2, 6, 7, 10, 14])]
         params = _random_params(6, 3, seed=5, dtype=jnp.float64, warp=warp)
-        kwargs = {"solver_tolerance": 1e-12}
+        kwargs = {"solver_tolerance": OBJECTIVE_TOLERANCE, "jitter": JITTER}
         objective = gpirl_objective(mdp, features, inducing, demos, params, **kwargs)
         flat, unravel = jax.flatten_util.ravel_pytree(params)
         analytic, _ = jax.flatten_util.ravel_pytree(objective.grad)
@@ -206,10 +213,17 @@ FAST = GPIRLConfig(initialisations=1, max_iterations=200)
 
 
 @pytest.fixture(scope="module")
-def objectworld_fit():
+def objectworld():
+    """An 8×8 Objectworld, its discrete features and 32 demonstrations: the problem of the file's fits,
+    whose shapes (and settings but the iteration counts) they share, so L-BFGS is compiled once."""
     world = deepirl.make("objectworld", seed=0, size=8, placement=0.1)
     demos = sample_expert_demonstrations(world, 32, key=demonstration_key(0))
-    features = world.features("discrete")
+    return world, world.features("discrete"), demos
+
+
+@pytest.fixture(scope="module")
+def objectworld_fit(objectworld):
+    world, features, demos = objectworld
     return world, features, demos, fit_gpirl(Problem(world.mdp, features, demos), FAST)
 
 
@@ -234,12 +248,13 @@ def test_recovers_the_nonlinear_objectworld_reward(objectworld_fit):
     assert float(result.objective) < float(start_value) - 10.0
 
 
-def test_same_seed_same_fit_and_the_seed_sets_the_starts():
-    mdp, features, demos = _random_problem(5, 3, 20, seed=6)
-    config = GPIRLConfig(initialisations=2, max_iterations=5, num_inducing=12)
-    first = fit_gpirl(Problem(mdp, features, demos), config)
-    again = fit_gpirl(Problem(mdp, features, demos), config)
-    other = fit_gpirl(Problem(mdp, features, demos), dataclasses.replace(config, seed=1))
+def test_same_seed_same_fit_and_the_seed_sets_the_starts(objectworld):
+    world, features, demos = objectworld
+    problem = Problem(world.mdp, features, demos)
+    config = GPIRLConfig(initialisations=2, max_iterations=5)
+    first = fit_gpirl(problem, config)
+    again = fit_gpirl(problem, config)
+    other = fit_gpirl(problem, dataclasses.replace(config, seed=1))
     for a, b in zip(jax.tree_util.tree_leaves(first), jax.tree_util.tree_leaves(again)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert not np.array_equal(np.asarray(first.params.u), np.asarray(other.params.u))
@@ -261,9 +276,8 @@ def test_restarts_redraw_only_the_warp_centres():
     assert GPIRLConfig(warp=True, restarts=0).num_restarts == 0
 
 
-def test_warped_kernel_recovers_the_reward_from_continuous_features():
-    world = deepirl.make("objectworld", seed=0, size=8, placement=0.1)
-    demos = sample_expert_demonstrations(world, 32, key=demonstration_key(0))
+def test_warped_kernel_recovers_the_reward_from_continuous_features(objectworld):
+    world, _, demos = objectworld
     features = world.features("continuous")
     config = GPIRLConfig(warp=True, initialisations=1, restarts=1, max_iterations=200)
     result = fit_gpirl(Problem(world.mdp, features, demos), config)
@@ -293,7 +307,7 @@ def test_predicts_on_another_world(objectworld_fit):
 
 
 def test_bad_inputs_raise_clear_errors():
-    mdp, features, demos = _random_problem(4, 3, 4, seed=7)
+    mdp, features, demos = _random_problem(4, 3, OBJECTIVE_DEMOS, seed=7)
     with pytest.raises(ValueError, match="features describe 15 states but the MDP has 16"):
         fit_gpirl(Problem(mdp, features[:15], demos))
     with pytest.raises(ValueError, match="features are nan at state 2, channel 1"):
@@ -333,10 +347,13 @@ def test_config_validation(field, value, message):
         GPIRLConfig(**{field: value})
 
 
-def test_all_states_variant_uses_every_state_as_an_inducing_point():
-    # The determinism test's problem: same shapes, so the compiled run is reused.
-    mdp, features, demos = _random_problem(5, 3, 20, seed=6)
-    result = fit_gpirl(Problem(mdp, features, demos), GPIRLConfig(inducing="all", initialisations=1, max_iterations=3))
-    np.testing.assert_array_equal(np.asarray(result.inducing_states), np.arange(25))
-    np.testing.assert_array_equal(np.asarray(result.inducing_features), np.asarray(features))
-    assert result.params.u.shape == (25,) and int(result.iterations) <= 3 * 3
+def test_all_states_variant_uses_every_state_as_an_inducing_point(objectworld):
+    # The file's problem: every state is as many inducing points as its fits have, so the compiled run
+    # is reused. With a count of 12 the demonstrated states alone would be fewer than all 64.
+    world, features, demos = objectworld
+    assert inducing_states(demos, 64, count=12, key=jax.random.key(0)).size < 64
+    config = GPIRLConfig(inducing="all", num_inducing=12, initialisations=1, max_iterations=3)
+    result = fit_gpirl(Problem(world.mdp, features, demos), config)
+    np.testing.assert_array_equal(np.asarray(result.inducing_states), np.arange(64))
+    np.testing.assert_array_equal(np.asarray(result.inducing_features), np.asarray(features).reshape(64, -1))
+    assert result.params.u.shape == (64,) and int(result.iterations) <= 3 * 3
