@@ -174,9 +174,11 @@ def test_bad_settings_and_data_are_refused():
 
 
 def test_an_interrupted_fit_resumes_to_the_same_result(towns, tmp_path):
-    train, val = towns.dataset.select_maps(list(towns.dataset.maps)[:5]).split(0.4, seed=2)
-    config = NavigationConfig(epochs=4, batch=4)
+    # The reproducibility fit's maps and settings (two steps an epoch), so the two share their programs.
+    train, val = towns.dataset.select_maps(list(towns.dataset.maps)[:6]).split(0.34, seed=1)
+    config = NavigationConfig(epochs=4, seed=3)
     whole = fit_navigation(train, val, config, progress=False)
+    assert whole.steps_per_epoch >= 2  # the resumed epochs shuffle and batch their goals again
     directory = tmp_path / "checkpoint"
     fit_navigation(train, val, dataclasses.replace(config, epochs=2), progress=False, checkpoint_dir=directory)
     resumed = fit_navigation(train, val, config, progress=False, checkpoint_dir=directory)
