@@ -39,11 +39,11 @@ from .train import fit as fit
 
 # The own-data cost networks are saved models beside the reward models: registered here, above both,
 # so that save_model and load_model know them while neither deepirl.saved nor deepirl.navigation
-# imports the other (docs/architecture.md).
-from .navigation.network import COST_NETWORK_CLASSES as _COST_NETWORK_CLASSES
-from .saved import register_model_classes as _register_model_classes
+# imports the other (docs/architecture.md); by name, imported on the first save or load, so that
+# importing deepirl does not import the own-data package.
+from .saved import register_model_module as _register_model_module
 
-_register_model_classes(*_COST_NETWORK_CLASSES)
+_register_model_module("deepirl.navigation.network", "COST_NETWORK_CLASSES")
 
 __all__ = [
     "make", "grid_mdp", "TabularMDP", "Demonstrations", "sample_demonstrations", "Problem",

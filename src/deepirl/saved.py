@@ -24,8 +24,9 @@ inner)``, so that no model class needs this module. The saveable classes are the
 :class:`~deepirl.baselines.LinearMaxEntResult`, :class:`~deepirl.baselines.GPIRLResult` and
 :class:`~deepirl.baselines.NPBFIRLResult` (its kept samples and chain history), and the own-data cost
 networks :class:`~deepirl.navigation.network.ConvCost`, :class:`~deepirl.navigation.network.MLPCost` and
-:class:`~deepirl.navigation.network.LinearCost`, which the top-level package registers (neither this
-module nor :mod:`deepirl.navigation` imports the other).
+:class:`~deepirl.navigation.network.LinearCost`, which the top-level package registers by their module's
+name (:func:`register_model_module`: imported on the first save or load, so neither this module nor
+:mod:`deepirl.navigation` imports the other, and ``import deepirl`` does not load the own-data package).
 
 An older deepirl saved cost networks in a format of their own: ``spec.json`` (format
 ``"deepirl-navigation-cost"``, version 1, the network's description under ``"network"``) beside the same
@@ -35,6 +36,7 @@ An older deepirl saved cost networks in a format of their own: ``spec.json`` (fo
 
 from __future__ import annotations
 
+import importlib
 import os
 import warnings
 from pathlib import Path
@@ -57,6 +59,7 @@ __all__ = [
     "FORMAT_VERSION",
     "SavedModel",
     "register_model_classes",
+    "register_model_module",
     "save_model",
     "load_model",
     "read_model_info",
@@ -105,12 +108,41 @@ def register_model_classes(*classes: type) -> None:
         _REGISTERED[cls.__name__] = cls
 
 
+#: Modules whose saveable classes are registered on the first save or load (:func:`register_model_module`):
+#: module name -> the name of its tuple of classes.
+_PENDING_MODULES: dict[str, str] = {}
+
+
+def register_model_module(module: str, attribute: str) -> None:
+    """Register the classes ``module.attribute`` (a tuple) with :func:`register_model_classes` on the
+    first save or load, not now: ``import deepirl`` names the own-data cost networks this way, so that
+    it does not import the own-data package for them.
+
+    Args:
+        module: the module's full name (``"deepirl.navigation.network"``).
+        attribute: the name of its tuple of saveable classes (``"COST_NETWORK_CLASSES"``).
+    """
+    _PENDING_MODULES[module] = attribute
+
+
+def _registered_classes() -> dict[str, type]:
+    """The classes of :func:`register_model_classes` by name, the pending modules' imported first."""
+    for module in list(_PENDING_MODULES):
+        attribute = _PENDING_MODULES.pop(module)  # first: registering looks the classes up again
+        try:
+            register_model_classes(*getattr(importlib.import_module(module), attribute))
+        except BaseException:
+            _PENDING_MODULES[module] = attribute  # not registered: tried again on the next save or load
+            raise
+    return _REGISTERED
+
+
 def _model_classes() -> dict[str, type]:
     """The saveable classes by name: the model types of every registered method (:mod:`deepirl.methods`),
-    then the classes of :func:`register_model_classes`."""
+    then the classes of :func:`register_model_classes` and :func:`register_model_module`."""
     from .methods import model_classes
 
-    return {**model_classes(), **_REGISTERED}
+    return {**model_classes(), **_registered_classes()}
 
 
 def _describe(model: Any) -> dict[str, Any]:
@@ -301,7 +333,7 @@ def check_features(model: SavedModel, features: Any, *, name: str = "features") 
     are converted with a :class:`~deepirl.DeepIRLWarning`: the model computes in floating point, and
     an integer array is as often a wrong file as an intended input.
     """
-    if isinstance(model, tuple(_REGISTERED.values())):  # saveable, not a reward model: a cost network, say
+    if isinstance(model, tuple(_registered_classes().values())):  # saveable, not a reward model: a cost network, say
         raise InputError(f"{name}: predict applies a reward model; a {type(model).__name__} is applied by calling it")
     features = np.asarray(features)
     # Kinds: b bool, i/u integers, f floats. Complex, strings, objects, dates have no meaning here.

@@ -240,7 +240,9 @@ class _Doubled(eqx.Module):
 def test_registered_classes_are_saved_and_loaded_beside_the_methods_model_types(tmp_path, monkeypatch):
     import deepirl.saved
 
-    monkeypatch.setattr(deepirl.saved, "_REGISTERED", dict(deepirl.saved._REGISTERED))  # this test's registrations only
+    # This test's registrations only: the pending modules too, or registering them here would be undone.
+    monkeypatch.setattr(deepirl.saved, "_REGISTERED", dict(deepirl.saved._REGISTERED))
+    monkeypatch.setattr(deepirl.saved, "_PENDING_MODULES", dict(deepirl.saved._PENDING_MODULES))
     model = _Doubled(LinearReward(DEPTH, key=KEY))
     with pytest.raises(InputError, match="cannot save a _Doubled; saved models are LinearReward, .*, ConvCost, MLPCost or LinearCost"):
         save_model(model, tmp_path / "m")

@@ -6,6 +6,8 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import equinox as eqx
@@ -127,3 +129,16 @@ def test_predict_applies_reward_models_and_says_so_for_a_cost_network():
     with pytest.raises(InputError, match="map.npy: predict applies a reward model; a LinearCost is applied by calling it"):
         predict(_network("linear"), np.ones((4, 4, 3)), name="map.npy")
     assert predict(LinearReward(3, key=jax.random.key(0)), np.ones((4, 4, 3))).shape == (4, 4)
+
+
+def test_import_deepirl_leaves_the_own_data_package_until_a_cost_network_is_loaded():
+    """The cost networks are registered by name: ``import deepirl`` does not import deepirl.navigation,
+    and the first load in a fresh interpreter imports it and gives the saved network."""
+    code = (
+        "import sys, deepirl\n"
+        "before = 'deepirl.navigation' in sys.modules\n"
+        f"network = deepirl.load_model({str(FIXTURE)!r})\n"
+        "print(before, type(network).__module__, type(network).__name__)\n"
+    )
+    completed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert completed.stdout.split() == ["False", "deepirl.navigation.network", "MLPCost"]
