@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import shutil
 
 import numpy as np
@@ -104,7 +105,8 @@ def test_lines_appear_as_cells_finish_off_a_terminal(tmp_path):
         assert out[index].startswith(f"deepirl reproduce: {index}/4 cells")
         assert cell.id in out[index]
         assert seen[index - 1].splitlines() == out[:index]  # written and flushed before the next cell began
-    assert "finished" in out[1] and "remaining ~" in out[1] and "elapsed 0:00" in out[1]
+    # The elapsed time is the wall clock's (0:00 on a quiet machine): its form, not its value.
+    assert "finished" in out[1] and "remaining ~" in out[1] and re.search(r"elapsed \d+:\d\d\b", out[1])
     assert f"FAILED {cells[2].id}: RuntimeError: diverged (test)" in out[3] and "1 failed" in out[3]
     assert "4/4 cells, 1 failed" in out[4] and "all 4 cells run, the sweep is done" in out[4]
     assert "remaining" not in out[4]
@@ -142,7 +144,8 @@ def test_a_terminal_keeps_the_one_line_bar_and_progress_false_is_silent(tmp_path
     terminal = Terminal()
     run_sweep(cells, store, StubExecutor(), stream=terminal, interval=0)
     text = terminal.getvalue()
-    assert text.count("\r[") == 1 + len(cells) and text.endswith("4/4 cells  elapsed 0:00  remaining ~0:00\n")
+    assert text.count("\r[") == 1 + len(cells)
+    assert re.search(r"4/4 cells  elapsed \d+:\d\d  remaining ~0:00\n$", text)  # the elapsed time is the wall clock's
     assert "deepirl reproduce:" not in text and text.count("\n") == 1  # redrawn in place, one line
     quiet = io.StringIO()
     run_sweep(tiny_cells(("deepirl",)), store, StubExecutor(), progress=False, stream=quiet)
