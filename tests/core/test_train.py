@@ -31,10 +31,17 @@ from deepirl.train import (
 from deepirl.train.step import initial_state
 
 
+#: Demonstrations drawn per world; a problem of ``n`` takes the first ``n`` (each count drawn would
+#: compile its own sampler, ~4 s a count and dtype).
+DRAWN = 48
+
+
 def _small_problem(seed: int = 0, size: int = 8, n: int = 32):
     # Twice the benchmark's object density, so that small worlds have a non-trivial reward.
+    assert n <= DRAWN
     world = deepirl.make("objectworld", seed=seed, size=size, placement=0.1)
-    demos = sample_expert_demonstrations(world, n, key=demonstration_key(seed))
+    drawn = sample_expert_demonstrations(world, DRAWN, key=demonstration_key(seed))
+    demos = deepirl.Demonstrations(*(np.asarray(x)[:n] for x in (drawn.states, drawn.actions, drawn.mask)))
     return world, Problem(world.mdp, world.features("continuous"), demos)
 
 
@@ -121,13 +128,15 @@ def test_input_penalty_warmup_ramps_the_step_but_not_the_objective():
 
 
 def test_input_penalty_warmup_counts_iterations_across_chunks():
+    # Chunks of 20 as the other fits here (one compiled step); the warmup of 30 ramps across the
+    # chunk boundary at 20, so a count restarted by the second chunk would ramp again from zero.
     _, problem = _small_problem(n=16)
     model = ModelConfig(hidden=(8, 8))
-    warm = OptimiserConfig(learning_rate=0.1, input_penalty=0.3, input_penalty_warmup=20)
-    fits = [fit(problem, model, warm, TrainConfig(iterations=30, chunk=chunk, patience=0)) for chunk in (6, 30)]
+    warm = OptimiserConfig(learning_rate=0.1, input_penalty=0.3, input_penalty_warmup=30)
+    fits = [fit(problem, model, warm, TrainConfig(iterations=40, chunk=chunk, patience=0)) for chunk in (20, 40)]
     for a, b in zip(jax.tree.leaves(fits[0].model), jax.tree.leaves(fits[1].model)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
-    plain = fit(problem, model, dataclasses.replace(warm, input_penalty_warmup=0), TrainConfig(iterations=30, chunk=6, patience=0))
+    plain = fit(problem, model, dataclasses.replace(warm, input_penalty_warmup=0), TrainConfig(iterations=40, chunk=20, patience=0))
     assert not np.allclose(np.asarray(plain.model.model.weights[0]), np.asarray(fits[0].model.model.weights[0]))
     with pytest.raises(ValueError, match="input_penalty_warmup must be at least 0, got -1"):
         OptimiserConfig(input_penalty_warmup=-1)
@@ -251,8 +260,10 @@ def test_same_seed_same_model_and_restarts_keep_the_best():
 
 def test_early_stopping_ends_a_stalled_run():
     _, problem = _small_problem()
-    tiny = OptimiserConfig(name="sgd", learning_rate=1e-9)  # nothing moves: the objective stalls
-    result = fit(problem, ModelConfig(hidden=(4,)), tiny, TrainConfig(iterations=1000, patience=40, chunk=20, min_improvement=1e-3), progress=False)
+    # Nothing moves: the objective stalls. The default optimiser and the 8 8 network of the other fits
+    # here, at a learning rate of 1e-9, so the compiled chunk of 20 steps is theirs.
+    tiny = OptimiserConfig(learning_rate=1e-9)
+    result = fit(problem, ModelConfig(hidden=(8, 8)), tiny, TrainConfig(iterations=1000, patience=40, chunk=20, min_improvement=1e-3), progress=False)
     assert result.stopped_early and result.iterations < 1000
 
 
@@ -302,7 +313,10 @@ def test_fit_many_equals_fit_world_by_world_with_its_own_early_stop(x64):
 
 def test_fit_many_refuses_problems_of_different_shapes():
     _, small = _small_problem(size=8)
-    _, large = _small_problem(size=10)
+    # A 10x10 grid with the same feature depth, built without a world or a sampler of its own.
+    grid = deepirl.grid_mdp(10, 10)
+    large = Problem(grid, np.random.default_rng(0).normal(size=(10, 10, small.feature_depth)),
+                    deepirl.Demonstrations.from_trajectories([([0, 1, 2], [1, 1, 1])]))
     with pytest.raises(ValueError, match="problem 1's initial state differs"):
         fit_many([small, large], ModelConfig(hidden=(4,)), config=TrainConfig(iterations=20), progress=False)
     with pytest.raises(ValueError, match="2 seeds for 1 problems"):
