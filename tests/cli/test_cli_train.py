@@ -20,8 +20,9 @@ from deepirl.sampling import demonstration_key
 SEED = 1
 SMALL = ["--env", "objectworld", "--seed", str(SEED), "--size", "8"]
 TRAIN = ["train", *SMALL, "--features", "continuous", "--demos", "8", "--iterations", "30", "--hidden", "8", "8"]
-#: A short fit with few demonstrations, the base of the tests of one option each.
-BASE = ["train", *SMALL, "--features", "continuous", "--demos", "4", "--iterations", "3", "--hidden", "4", "4"]
+#: The base of the tests of one option each: the fixture's fit, so that their runs share its compiled
+#: programs (the sampler of its 8 demonstrations, its step of 30 iterations on an 8 8 network).
+BASE = TRAIN
 METRIC_KEYS = {
     "evd_train", "evd_transfer", "evd_transfer_all", "log_likelihood", "log_likelihood_mean",
     "reward_correlation", "seconds", "seconds_total", "train_scores", "transfer_seeds", "transfer_scores",
@@ -128,16 +129,19 @@ def test_train_input_penalty_warmup(tmp_path, capsys):
 @pytest.mark.parametrize("colours, steps", [(2, 8), (4, 1)])
 def test_train_warps_by_the_worlds_feature_depth(tmp_path, capsys, colours, steps):
     # Objectworld's continuous features are 2C distances: 4 take 8 steps each, 8 or more one.
+    # 16 demonstrations: the warp is the default from N = 16. The fit is BASE's otherwise, so the 8-step
+    # warp of C = 2 compiles the step that test_train_input_warp's --input-warp 8 runs.
     status, _, err = run(["train", *SMALL, "--colours", colours, "--features", "continuous", "--demos", "16",
-                          "--iterations", "2", "--hidden", "4", "4", "--out", tmp_path], capsys)
+                          "--iterations", "30", "--hidden", "8", "8", "--out", tmp_path], capsys)
     assert status == 0, err
     assert json.loads((tmp_path / "metrics.json").read_text())["config"]["model"]["input_warp"] == steps
 
 
 def test_train_input_warp(tmp_path, capsys):
-    status, _, err = run([*BASE, "--input-warp", "2", "--out", tmp_path / "ok"], capsys)
+    # With BASE's 8 demonstrations the default is no warp (0): the 8 steps are the option's.
+    status, _, err = run([*BASE, "--input-warp", "8", "--out", tmp_path / "ok"], capsys)
     assert status == 0, err
-    assert json.loads((tmp_path / "ok" / "metrics.json").read_text())["config"]["model"]["input_warp"] == 2
+    assert json.loads((tmp_path / "ok" / "metrics.json").read_text())["config"]["model"]["input_warp"] == 8
     status, _, err = run([*BASE, "--model", "conv", "--input-warp", "2", "--out", tmp_path / "bad"], capsys)
     assert status != 0 and "input_warp applies to standardised features of kind 'mlp' or 'linear'" in err, err
 
@@ -201,10 +205,11 @@ def test_evaluate(trained, tmp_path, capsys):
     assert scores["features"] == "continuous"
     for name, value in metrics["train_scores"].items():
         assert scores[name] == pytest.approx(value, abs=1e-6), name
-    # Any other world, here of another size.
+    # Any other world, here of another size (test_predict_on_another_size_and_layout's, so its world
+    # build is compiled once).
     status, out, _ = run(["evaluate", "--model", trained / "model", "--env", "objectworld", "--seed", "4",
-                          "--size", "10", "--features", "continuous"], capsys)
-    assert status == 0 and "(10x10)" in out
+                          "--size", "11", "--features", "continuous"], capsys)
+    assert status == 0 and "(11x11)" in out
 
 
 @pytest.mark.parametrize(
