@@ -66,7 +66,7 @@ def test_the_issue_case_a_start_distribution_on_a_million_states_is_solved():
 
 @pytest.mark.parametrize("scale", [1e-6, 1.0, 1e6])
 def test_visitation_sweeps_do_not_depend_on_the_mass_of_the_start_term(scale):
-    grid = deepirl.grid_mdp(16, 16)
+    grid = deepirl.grid_mdp(32, 32)  # a size of the first test: its solves and sampler are compiled
     policy = _policy(grid)
     init = _start_terms(grid, policy)["counts"]
     reference = deepirl.state_visitation(grid, policy, init)
@@ -109,7 +109,8 @@ def test_the_trainer_uses_the_relative_visitation_rule():
     # problem whose demonstration counts are scaled (weights) keeps its accuracy.
     grid = deepirl.grid_mdp(8, 8)
     policy = _policy(grid)
-    demos = deepirl.sample_demonstrations(grid, policy, 16, 8, key=jax.random.key(2))
+    # The count and length of _start_terms' demonstrations (on the first test's 8x8 grid): one sampler.
+    demos = deepirl.sample_demonstrations(grid, policy, 64, 8, key=jax.random.key(2))
     reward = jax.random.normal(jax.random.key(5), (grid.num_states,))
     loose = deepirl.maxent_gradient(grid, reward, demos, visitation_tol=1e-3)
     tight = deepirl.maxent_gradient(grid, reward, demos, visitation_tol=TIGHT)
