@@ -15,8 +15,11 @@ from deepirl.selection import apply_overrides, candidate_grid, select_configs, t
 
 
 def _problem(n: int = 24, seed: int = 1):
+    # The first n of 24 demonstrations: each count drawn would compile its own sampler.
+    assert n <= 24
     world = deepirl.make("objectworld", seed=seed, size=8, placement=0.1)
-    demos = run_demonstrations(world, seed, n)
+    drawn = run_demonstrations(world, seed, 24)
+    demos = deepirl.Demonstrations(*(np.asarray(x)[:n] for x in (drawn.states, drawn.actions, drawn.mask)))
     return deepirl.Problem(world.mdp, world.features("continuous"), demos)
 
 
@@ -85,8 +88,10 @@ def test_selection_prefers_the_setting_the_held_out_demonstrations_support(tmp_p
 
 
 def test_train_select_on_the_command_line(tmp_path, capsys):
+    # The problem of _problem() (world seed 1, 24 demonstrations) and the settings of _configs (the
+    # study's at N = 24, its 8 8 network and 60 iterations), so the fits run the selection's compiled step.
     args = ["train", "--env", "objectworld", "--seed", "1", "--size", "8", "--features", "continuous",
-            "--demos", "9", "--iterations", "20", "--hidden", "4", "--select", "weight_decay=100,0.001",
+            "--demos", "24", "--iterations", "60", "--hidden", "8", "8", "--select", "weight_decay=100,0.001",
             "--folds", "3", "--out", str(tmp_path)]
     assert main(args) == 0
     err = capsys.readouterr().err
