@@ -95,7 +95,9 @@ def test_discount_one_without_escape_stops_with_the_iteration_and_the_cause():
     features = jax.random.normal(jax.random.key(0), (36, 3))
     demos = deepirl.Demonstrations.from_trajectories([([0, 1, 2], [2, 2, 2])])
     problem = deepirl.Problem(grid, features, demos)
-    config = deepirl.TrainConfig(iterations=4, chunk=2, max_iter=300)
+    # The default sweep cap, as test_a_converged_fit_is_silent's fit (the same compiled chunk): the
+    # runaway test compares the values with what max_iter sweeps could build, whatever max_iter.
+    config = deepirl.TrainConfig(iterations=4, chunk=2)
     with pytest.raises(deepirl.DivergedError, match=r"iteration 1: the soft values grew without bound.*discount = 1"):
         deepirl.fit(problem, config=config, progress=False)
     with pytest.raises(deepirl.DivergedError, match=r"problem 0: training diverged at iteration 1"):
