@@ -328,7 +328,7 @@ def test_binaryworld_features_and_reward_follow_the_definition(outside_blue):
 
 
 def test_binaryworld_offsets_are_row_major():
-    world = make("binaryworld", seed=4, size=6)
+    world = make("binaryworld", seed=4, size=10)  # the size of the definition test: one compiled build
     features, blue = np.asarray(world.features()), np.asarray(world.blue)
     np.testing.assert_array_equal(features[1:, :, 1], blue[:-1, :])  # (row - 1, col)
     np.testing.assert_array_equal(features[:, 1:, 3], blue[:, :-1])  # (row, col - 1)
@@ -356,9 +356,10 @@ def test_binaryworld_reward_fractions_match_the_binomial():
 
 @pytest.mark.parametrize("name", ["objectworld", "binaryworld"])
 def test_a_seed_names_the_same_world_in_x64_mode(name):
-    world = make(name, seed=6, size=12)
+    # The default configs, whose float32 builds the other tests here compile.
+    world = make(name, seed=6)
     with jax.enable_x64(True):
-        wide = make(name, seed=6, size=12)
+        wide = make(name, seed=6)
         assert wide.reward_map.dtype == jnp.float64
         for kind in world.feature_kinds:
             np.testing.assert_array_equal(np.asarray(wide.features(kind)), np.asarray(world.features(kind)))
