@@ -133,12 +133,18 @@ def _write(directory: Path, dataset) -> Path:
 def test_the_cli_says_warning_when_worse_than_the_constant(one_town, tmp_path, capsys):
     """Held-out paths that run straight across the town's buildings, which the training paths avoid:
     the learned cost predicts them worse than a constant cost, and train and evaluate say so."""
-    data = one_town.dataset.select_maps(["town000"])
+    # The training paths of the default-settings fit above (so its compiled step, the same warmup, serves
+    # this run) and 16 held-out goals (the default goals per step: its held-out evaluation's program).
+    data, _, _ = one_town.dataset.hold_out(0.2, seed=0)
     train = _write(tmp_path / "train", dataset_from_arrays(
-        data.maps, {p.name: (p.map, p.cells) for p in data.paths[:60]}, channels=data.channels))
+        data.maps, {p.name: (p.map, p.cells) for p in data.paths}, channels=data.channels))
     town = one_town.towns["town000"]
-    rows = np.argsort(-np.asarray(town.cost).mean(axis=1))[:6].tolist()  # the dearest rows
-    crossing = {f"across{r}": ("town000", [(r, c) for c in range(32)]) for r in rows}
+    cost = np.asarray(town.cost)
+    rows = np.argsort(-cost.mean(axis=1))[:8].tolist()  # the dearest rows, crossed leftwards
+    cols = np.argsort(-cost.mean(axis=0))[:8].tolist()  # and columns, crossed downwards
+    crossing = {f"across{r}": ("town000", [(r, c) for c in range(31, -1, -1)]) for r in rows}
+    crossing |= {f"down{c}": ("town000", [(r, c) for r in range(32)]) for c in cols}
+    assert len({cells[-1] for _, cells in crossing.values()}) == 16  # 16 goals
     val = _write(tmp_path / "val", dataset_from_arrays(data.maps, crossing, channels=data.channels))
     run = tmp_path / "run"
     assert main(["train", "--data", str(train), "--val", str(val), "--out", str(run), "--epochs", "3"]) == 0
