@@ -88,8 +88,16 @@ def test_training_is_reproducible_and_stops_early(towns):
                                rtol=1e-4)
     other = fit_navigation(train, val, dataclasses.replace(config, seed=4), progress=False)
     assert other.history[0]["train_nll"] != first.history[0]["train_nll"]
-    # A learning rate so large that the held-out NLL gets worse: patience stops the run.
-    wild = fit_navigation(train, val, NavigationConfig(epochs=12, learning_rate=3.0, patience=2), progress=False)
+    # Held-out paths that run straight across the towns' dearest rows, which the training paths avoid:
+    # training makes their NLL worse, and patience stops the run. As many goals on each held-out map as
+    # `val` has (so the held-out evaluation's compiled programs are `val`'s, the step is `first`'s).
+    crossing = {}
+    for name in val.maps:
+        rows = np.argsort(-np.asarray(towns.towns[name].cost).mean(axis=1))
+        goals = {tuple(int(v) for v in path.goal) for path in val.paths_on(name)}
+        crossing |= {f"{name}-across{r}": (name, [(int(r), c) for c in range(32)]) for r in rows[:len(goals)]}
+    against = dataset_from_arrays(val.maps, crossing, channels=val.channels)
+    wild = fit_navigation(train, against, dataclasses.replace(config, epochs=12, patience=2), progress=False)
     assert wild.stopped_early and len(wild.history) < 12
     assert len(wild.history) - wild.best_epoch == 2
 
