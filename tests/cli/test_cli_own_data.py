@@ -18,7 +18,7 @@ from deepirl.saved import load_model, read_model_info, save_model
 
 from ..navigation.test_navigation_saved import write_old_format
 
-QUICK = ["--epochs", "2", "--batch", "2"]
+QUICK = ["--epochs", "2", "--batch", "1"]  # one goal a step: one compiled step per bucket shape (2 straddled maps)
 
 
 def write_user_data(directory: Path, rows: list[tuple], *, maps: dict[str, np.ndarray] | None = None) -> Path:
@@ -73,7 +73,7 @@ def test_train_writes_a_run_and_reports_it(town_run, capsys):
     # The same command again reports the finished run; a different one is refused without --overwrite.
     assert main(["train", "--data", str(data), "--out", str(run), "--val-fraction", "0.25", *QUICK]) == 0
     assert "already holds this run, complete" in capsys.readouterr().err
-    assert main(["train", "--data", str(data), "--out", str(run), "--val-fraction", "0.25", "--epochs", "3", "--batch", "2"]) == 1
+    assert main(["train", "--data", str(data), "--out", str(run), "--val-fraction", "0.25", "--epochs", "3", "--batch", "1"]) == 1
     assert "holds a different run (navigation.epochs: 2 there, 3 here" in capsys.readouterr().err
 
 
