@@ -201,17 +201,20 @@ def test_an_interrupted_fit_resumes_to_the_same_result(towns, tmp_path):
 
 def test_maps_of_different_sizes_share_buckets_and_train_together():
     rng = np.random.default_rng(3)
-    sizes = {"a": (17, 20), "b": (20, 30), "c": (25, 18), "d": (9, 9)}
-    maps = {name: rng.random((*shape, 2)).astype(np.float32) for name, shape in sizes.items()}
+    # A wide and a tall map padded into one 32x32 bucket, a small one into 16x16; six channels, 16 goals a
+    # step and the default network: the 32x32 step, the constant search's and the evaluation's programs
+    # are the reproducibility fit's (2 map slots, 16 goals, 32x32, 6 channels, warmup of 10 steps).
+    sizes = {"b": (20, 30), "c": (25, 18), "d": (9, 9)}
+    maps = {name: rng.random((*shape, 6)).astype(np.float32) for name, shape in sizes.items()}
     paths = {f"{name}{k}": (name, [(k, 0), (k + 1, 1), (k + 2, 2), (k + 3, 3)]) for name in sizes for k in range(3)}
     dataset = dataset_from_arrays(maps, paths)
     prepared = prepare_maps(dataset, 16)
-    assert {item.name: item.valid.shape for item in prepared} == {"a": (32, 32), "b": (32, 32), "c": (32, 32), "d": (16, 16)}
+    assert {item.name: item.valid.shape for item in prepared} == {"b": (32, 32), "c": (32, 32), "d": (16, 16)}
     for item in prepared:  # the padding is outside the map: never valid
         assert item.valid.sum() == np.prod(sizes[item.name])
-    # One step per bucket shape (the default batch holds every goal): a, b and c train in one step.
-    # One small hidden layer: the buckets, not the network, are what is checked.
-    result = fit_navigation(dataset, None, NavigationConfig(epochs=2, bucket=16, hidden=(8,)), progress=False)
+    # One step per bucket shape (16 goals a step hold every goal of a bucket): b and c train in one step.
+    result = fit_navigation(dataset, None, NavigationConfig(epochs=2, bucket=16, batch=16), progress=False)
+    assert result.steps_per_epoch == 2 and result.warmup_steps == 10
     assert len(result.history) == 2 and all(math.isfinite(r["train_nll"]) for r in result.history)
     for name, features in maps.items():  # the network works on each map at its own size
         assert result.network(features).shape == sizes[name]
