@@ -116,9 +116,11 @@ def test_the_warmup_rises_linearly_to_the_learning_rate():
 
 
 def test_a_fit_worse_than_the_constant_warns(one_town):
-    """A network that starts far from the best constant cost and barely moves is worse than it: said."""
+    """A network that starts far from the best constant cost (40, the constant about 1) and trains for
+    one epoch (a few hundredths' change of its output at the default rate) is worse than it: said. The
+    default-settings fit's data and settings otherwise, so its compiled step and evaluations serve."""
     train, val, _ = one_town.dataset.hold_out(0.2, seed=0)
-    config = NavigationConfig(epochs=1, initial_cost=40.0, learning_rate=1e-9, model="linear")
+    config = NavigationConfig(epochs=1, initial_cost=40.0)
     with pytest.warns(NotBetterThanConstantWarning, match="not better than the best constant cost on the held-out"):
         result = fit_navigation(train, val, config, progress=False)
     assert not result.beats_constant and result.returned_nll > result.constant_nll
