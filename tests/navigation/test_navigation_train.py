@@ -19,7 +19,7 @@ from deepirl.navigation.data import dataset_from_arrays
 from deepirl.navigation.example import town_dataset
 from deepirl.navigation.town import TownConfig
 from deepirl.navigation.terrain import BUILDING, SLOPE_CHANNEL, SLOPE_COST, TERRAINS, TRUE_COST
-from deepirl.navigation.batches import prepare_maps
+from deepirl.navigation.batches import bucket_shape, prepare_maps
 from deepirl.navigation.config import NavigationConfig
 from deepirl.navigation.likelihood import ConstantCost, best_constant_cost, negative_log_likelihood
 from deepirl.navigation.fit import fit_navigation
@@ -212,6 +212,8 @@ def test_maps_of_different_sizes_share_buckets_and_train_together():
     assert {item.name: item.valid.shape for item in prepared} == {"b": (32, 32), "c": (32, 32), "d": (16, 16)}
     for item in prepared:  # the padding is outside the map: never valid
         assert item.valid.sum() == np.prod(sizes[item.name])
+    # Height and width are rounded up each on its own (the maps above all pad to square buckets).
+    assert bucket_shape(9, 20, 16) == (16, 32) and bucket_shape(33, 15, 16) == (48, 16) and bucket_shape(16, 16, 16) == (16, 16)
     # One step per bucket shape (16 goals a step hold every goal of a bucket): b and c train in one step.
     result = fit_navigation(dataset, None, NavigationConfig(epochs=2, bucket=16, batch=16), progress=False)
     assert result.steps_per_epoch == 2 and result.warmup_steps == 10
