@@ -132,10 +132,10 @@ def test_grid_visitation_matches_the_general_path_above_the_anderson_limit():
 
 
 def test_policy_rows_sum_to_one_and_zero_reward_is_uniform():
-    grid = deepirl.grid_mdp(6, 7)
-    sol = deepirl.soft_value_iteration(grid, jnp.asarray(np.random.default_rng(0).normal(size=42), jnp.float32))
+    grid = deepirl.grid_mdp(5, 5)  # the size of _grid below: its compiled solver serves both tests
+    sol = deepirl.soft_value_iteration(grid, jnp.asarray(np.random.default_rng(0).normal(size=25), jnp.float32))
     np.testing.assert_allclose(sol.policy.sum(axis=1), 1.0, atol=1e-6)
-    zero = deepirl.soft_value_iteration(grid, jnp.zeros(42))
+    zero = deepirl.soft_value_iteration(grid, jnp.zeros(25))
     np.testing.assert_allclose(zero.policy, 0.2, atol=1e-6)
 
 
@@ -149,8 +149,8 @@ def test_visitation_mass_is_init_over_one_minus_discount(x64):
 
 
 def test_value_iteration_ties_go_to_stay():
-    grid = deepirl.grid_mdp(4, 4)
-    sol = deepirl.value_iteration(grid, jnp.full(16, 2.0))
+    grid = deepirl.grid_mdp(5, 5)  # _grid's size: one compiled value iteration
+    sol = deepirl.value_iteration(grid, jnp.full(25, 2.0))
     assert np.all(np.asarray(sol.actions) == 0)
 
 
@@ -176,8 +176,8 @@ def test_non_convergence_is_reported():
 
 
 def test_solvers_jit_and_vmap_over_rewards():
-    grid = deepirl.grid_mdp(4, 4)
-    rewards = jnp.asarray(np.random.default_rng(0).normal(size=(3, 16)), jnp.float32)
+    grid = deepirl.grid_mdp(5, 5)  # _grid's size: the unbatched solves reuse its compiled solver
+    rewards = jnp.asarray(np.random.default_rng(0).normal(size=(3, 25)), jnp.float32)
     batched = jax.vmap(lambda r: deepirl.soft_value_iteration(grid, r).v)(rewards)
     single = jnp.stack([deepirl.soft_value_iteration(grid, r).v for r in rewards])
     np.testing.assert_allclose(batched, single, atol=1e-4)
