@@ -113,9 +113,9 @@ def test_reward_model_trains_through_jax_grad():
 
 def test_grid_and_tabular_give_the_same_gradient():
     rng = np.random.default_rng(2)
-    grid = deepirl.grid_mdp(4, 6)
-    demos = _random_demos(rng, 24, 5)
-    reward = jnp.asarray(rng.normal(size=24), jnp.float32)
+    grid = deepirl.grid_mdp(8, 8)  # the world and demonstration sizes of the warm-start test: one compiled solve
+    demos = _random_demos(rng, 64, 5, n=8, t=8)
+    reward = jnp.asarray(rng.normal(size=64), jnp.float32)
     a = deepirl.maxent_gradient(grid, reward, demos)
     b = deepirl.maxent_gradient(grid.to_tabular(), reward, demos)
     np.testing.assert_allclose(a.grad, b.grad, atol=2e-3)
