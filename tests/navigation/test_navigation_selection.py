@@ -113,7 +113,7 @@ def test_folds_are_paths_when_maps_are_fewer_than_folds():
 
 def test_the_score_fold_never_reaches_the_fit_or_its_early_stopping(monkeypatch):
     """Real fits (one candidate, 2 folds of one epoch), each recording the paths it is given."""
-    data = tiny_dataset(5, 2)
+    data = tiny_dataset(4, 2)
     real, seen = fit_module.fit_navigation, []
 
     def recording(train, validation=None, config=None, **options):
