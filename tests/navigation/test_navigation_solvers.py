@@ -156,14 +156,27 @@ def test_solve_start_setting_and_its_auto_rule():
 
 def test_a_step_gives_the_same_likelihood_from_either_start():
     from deepirl.navigation.batches import prepare_maps
-    from deepirl.navigation.example import town_dataset
+    from deepirl.navigation.data import dataset_from_arrays
     from deepirl.navigation.likelihood import negative_log_likelihood
-    from deepirl.navigation.town import TownConfig
     from deepirl.navigation.fit import initial_network
+    from deepirl.navigation.moves import moves as move_set
 
     # 5 maps of one goal in one step: 6 map slots, one of them padding, whose wandering solve is
-    # skipped (the goals solved one after another, the CPU's default)
-    data = town_dataset(5, 1, seed=1, config=TownConfig(height=20, width=24)).dataset
+    # skipped (the goals solved one after another, the CPU's default). Random features and a random
+    # walk per map (no town generation: its planner and sampler would compile programs this test does
+    # not check); the likelihood's solves see 20x24 maps as before.
+    rng = np.random.default_rng(1)
+    maps, paths = {}, {}
+    for i in range(5):
+        maps[f"m{i}"] = rng.random((20, 24, 3)).astype(np.float32)
+        cells = [(int(rng.integers(20)), int(rng.integers(24)))]
+        while len(cells) < 10:
+            dr, dc = move_set(8)[int(rng.integers(8))]
+            nxt = (cells[-1][0] + dr, cells[-1][1] + dc)
+            if 0 <= nxt[0] < 20 and 0 <= nxt[1] < 24 and nxt not in cells:
+                cells.append(nxt)
+        paths[f"m{i}-0"] = (f"m{i}", cells)
+    data = dataset_from_arrays(maps, paths)
     results = {}
     for start, solves in (("cold", "map"), ("wander", "map")):
         config = NavigationConfig(solve_start=start, tol=1e-5, goal_solves=solves)
