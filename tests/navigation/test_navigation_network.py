@@ -52,14 +52,14 @@ def _perturbed(network, seed=5):
 def test_shapes_and_non_negative_costs_on_two_map_sizes(kind):
     network = _network(kind)
     assert isinstance(network, {"conv": ConvCost, "mlp": MLPCost, "linear": LinearCost}[kind])
-    for shape in [(5, 6), (9, 4)]:
+    for shape in [(5, 6), (9, 8)]:  # the padded-batch test's two shapes: programs compiled once
         cost = network(_map(shape + (C,)))
         assert cost.shape == shape
         assert bool(jnp.all(cost >= 0)) and bool(jnp.all(jnp.isfinite(cost)))
     # A batch computes each map as it would alone (the conv network's batches: the padding test).
-    batch = _map((2, 9, 4, C))
+    batch = _map((2, 9, 8, C))
     costs = network(batch) if kind != "conv" else jnp.stack([network(batch[0]), network(batch[1])])
-    assert costs.shape == (2, 9, 4)
+    assert costs.shape == (2, 9, 8)
     np.testing.assert_allclose(costs[1], network(batch[1]), rtol=1e-5, atol=1e-6)
 
 
@@ -73,33 +73,34 @@ def test_cost_is_softplus_and_can_reach_zero():
 
 def test_padded_batch_gives_the_unpadded_costs_on_the_valid_region():
     network = _perturbed(_network("conv"))
-    small, other = _map((7, 9, C), 1), _map((12, 16, C), 2)
-    padded, valid = pad_map(small, 12, 16)
-    assert padded.shape == (12, 16, C) and valid.shape == (12, 16)
-    assert int(valid.sum()) == 63 and bool(valid[:7, :9].all())
-    np.testing.assert_array_equal(padded[11, 15], small[6, 8])  # bottom-right replicates the corner
+    # the shapes of test_shapes_and_non_negative_costs_on_two_map_sizes (its programs are reused)
+    small, other = _map((5, 6, C), 1), _map((9, 8, C), 2)
+    padded, valid = pad_map(small, 9, 8)
+    assert padded.shape == (9, 8, C) and valid.shape == (9, 8)
+    assert int(valid.sum()) == 30 and bool(valid[:5, :6].all())
+    np.testing.assert_array_equal(padded[8, 7], small[4, 5])  # bottom-right replicates the corner
 
     expected = network(small)
-    batch = network(jnp.stack([padded, other]), jnp.stack([valid, jnp.ones((12, 16), bool)]))
-    np.testing.assert_allclose(batch[0, :7, :9], expected, rtol=1e-5, atol=1e-6)
+    batch = network(jnp.stack([padded, other]), jnp.stack([valid, jnp.ones((9, 8), bool)]))
+    np.testing.assert_allclose(batch[0, :5, :6], expected, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(batch[1], network(other), rtol=1e-5, atol=1e-6)
 
     # The mask makes the padding's content irrelevant: garbage there changes nothing.
-    garbage = padded.at[7:].set(100.0).at[:, 9:].set(-100.0)
-    np.testing.assert_allclose(network(garbage, valid)[:7, :9], expected, rtol=1e-5, atol=1e-6)
+    garbage = padded.at[5:].set(100.0).at[:, 6:].set(-100.0)
+    np.testing.assert_allclose(network(garbage, valid)[:5, :6], expected, rtol=1e-5, atol=1e-6)
 
     # Without the mask, edge replication of the input alone is not enough for two stacked 3×3
     # layers: the cells next to the padding differ (so the comparison above can fail) ...
-    unmasked = network(padded)[:7, :9]
+    unmasked = network(padded)[:5, :6]
     assert float(jnp.abs(unmasked - expected)[-2:, :].max()) > 1e-3
     # ... but cells farther than the receptive radius from the padding agree.
-    np.testing.assert_allclose(unmasked[:5, :7], expected[:5, :7], rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(unmasked[:3, :4], expected[:3, :4], rtol=1e-5, atol=1e-6)
     # With a single 3×3 layer (receptive field 3) input replication at the bottom/right is exact.
     single = _perturbed(_network("conv", hidden=(8,)))
-    np.testing.assert_allclose(single(padded)[:7, :9], single(small), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(single(padded)[:5, :6], single(small), rtol=1e-5, atol=1e-6)
     # Zero padding of the input is not, even with a single layer.
-    zeros = jnp.pad(jnp.asarray(small), ((0, 5), (0, 7), (0, 0)))
-    assert float(jnp.abs(single(zeros)[:7, :9] - single(small)).max()) > 1e-3
+    zeros = jnp.pad(jnp.asarray(small), ((0, 4), (0, 2), (0, 0)))
+    assert float(jnp.abs(single(zeros)[:5, :6] - single(small)).max()) > 1e-3
 
 
 def test_a_batch_of_large_maps_gives_each_maps_own_costs():
