@@ -573,9 +573,11 @@ def test_fast_sweeping_crosses_a_long_corridor_in_few_sweeps():
     the discount's rate)."""
     sweeps = {}
     for length in (40, 160):
-        reward = -np.full((3, length), 3.0)
-        valid = np.zeros((3, length), bool)
-        valid[1] = True
+        # both corridors on one 3x160 map (the short one's cells past its end invalid): one compiled
+        # solve per solver
+        reward = -np.full((3, 160), 3.0)
+        valid = np.zeros((3, 160), bool)
+        valid[1, :length] = True
         for solver in ("jacobi", "fast-sweeping"):
             sol = V.goal_values(reward, valid, np.array([1, 0]), discount=1.0, tol=1e-5, solver=solver)
             assert bool(sol.converged)
