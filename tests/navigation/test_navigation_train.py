@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 import equinox as eqx
 import jax
@@ -14,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.stats import spearmanr
 
-from deepirl.errors import InputError
+from deepirl.errors import InputError, NotBetterThanConstantWarning
 from deepirl.navigation.data import dataset_from_arrays
 from deepirl.navigation.example import town_dataset
 from deepirl.navigation.town import TownConfig
@@ -97,7 +98,9 @@ def test_training_is_reproducible_and_stops_early(towns):
         goals = {tuple(int(v) for v in path.goal) for path in val.paths_on(name)}
         crossing |= {f"{name}-across{r}": (name, [(int(r), c) for c in range(32)]) for r in rows[:len(goals)]}
     against = dataset_from_arrays(val.maps, crossing, channels=val.channels)
-    wild = fit_navigation(train, against, dataclasses.replace(config, epochs=12, patience=2), progress=False)
+    # The untrained network stays the best, and the fit says it returns no better than a constant cost.
+    with pytest.warns(NotBetterThanConstantWarning, match="no trained epoch beat the untrained network"):
+        wild = fit_navigation(train, against, dataclasses.replace(config, epochs=12, patience=2), progress=False)
     assert wild.stopped_early and len(wild.history) < 12
     assert len(wild.history) - wild.best_epoch == 2
 
@@ -215,7 +218,9 @@ def test_maps_of_different_sizes_share_buckets_and_train_together():
     # Height and width are rounded up each on its own (the maps above all pad to square buckets).
     assert bucket_shape(9, 20, 16) == (16, 32) and bucket_shape(33, 15, 16) == (48, 16) and bucket_shape(16, 16, 16) == (16, 16)
     # One step per bucket shape (16 goals a step hold every goal of a bucket): b and c train in one step.
-    result = fit_navigation(dataset, None, NavigationConfig(epochs=2, bucket=16, batch=16), progress=False)
+    with warnings.catch_warnings():  # straight paths any cost explains: not better than a constant, not the point
+        warnings.simplefilter("ignore", NotBetterThanConstantWarning)
+        result = fit_navigation(dataset, None, NavigationConfig(epochs=2, bucket=16, batch=16), progress=False)
     assert result.steps_per_epoch == 2 and result.warmup_steps == 10
     assert len(result.history) == 2 and all(math.isfinite(r["train_nll"]) for r in result.history)
     for name, features in maps.items():  # the network works on each map at its own size
