@@ -9,14 +9,18 @@ export MKL_NUM_THREADS ?= 2
 
 .PHONY: run test test-fast bench bench-navigation demo install install-test clean
 
+# --no-compile: pip would byte-compile every installed module (jax, scipy, ray, ...: a third of the
+# install's time, 54 -> 37 s here); Python compiles the few a run imports on first use instead.
+PIP_INSTALL := $(PY) -m pip install --quiet --no-compile
+
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e .
+	$(PIP_INSTALL) --upgrade pip
+	$(PIP_INSTALL) -e .
 	touch $@
 
 $(VENV)/.installed-test: $(VENV)/.installed
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PIP_INSTALL) -e '.[test]'
 	touch $@
 
 install: $(VENV)/.installed
