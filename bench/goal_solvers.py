@@ -57,7 +57,7 @@ def measure(side: int, cost_name: str, repeats: int) -> list[dict]:
     import jax.numpy as jnp
     import numpy as np
 
-    from deepirl.navigation import value_solves as values
+    from deepirl.planning.goal import grid_values
     from deepirl.navigation.town import TownConfig, make_town
     from deepirl.navigation.terrain import true_cost
 
@@ -66,7 +66,7 @@ def measure(side: int, cost_name: str, repeats: int) -> list[dict]:
     reward = -jnp.asarray(cost, jnp.float32)
     valid = jnp.ones((side, side), bool)
     settings = {"discount": DISCOUNT, "tol": TOL, "max_iter": MAX_ITER}
-    wander, wander_s = _timed(lambda: values.wander_values(reward, valid, solver="fast-sweeping", **settings), repeats)
+    wander, wander_s = _timed(lambda: grid_values.wander_values(reward, valid, solver="fast-sweeping", **settings), repeats)
     rows = []
     for goal_name, goal in _goals(side).items():
         goal = jnp.asarray(goal)
@@ -74,7 +74,7 @@ def measure(side: int, cost_name: str, repeats: int) -> list[dict]:
         for label, solver, start in (("jacobi", "jacobi", None), ("fast-sweeping", "fast-sweeping", None),
                                      ("fast-sweeping + wander", "fast-sweeping", wander.values)):
             solution, seconds = _timed(
-                lambda: values.goal_values(reward, valid, goal, solver=solver, start=start, **settings), repeats)
+                lambda: grid_values.goal_values(reward, valid, goal, solver=solver, start=start, **settings), repeats)
             runs[label] = (solution, seconds)
         reference = np.asarray(runs["jacobi"][0].values)
         finite = np.isfinite(reference)

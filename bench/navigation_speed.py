@@ -95,7 +95,7 @@ def _epoch(prepared, params, static, opt_state, optimiser, settings, config, rng
     the new state and the epoch's record."""
     import numpy as np
 
-    from deepirl.navigation.value_solves import check_solution
+    from deepirl.planning.goal.grid_values import check_solution
     from deepirl.navigation.batches import count_goals, goal_batch_arrays, goal_batches
     from deepirl.navigation.devices import place_step, step_goals
     from deepirl.navigation.likelihood import train_step
@@ -201,8 +201,8 @@ def _yardstick(dataset, prepared, config, limit: int, start) -> dict:
     from deepirl.navigation.network import trainable
     from deepirl.penalties import weight_decay_penalty
     from deepirl.navigation.paths import path_counts
-    from deepirl.navigation.planner import goal_log_likelihood_and_status
-    from deepirl.navigation.value_solves import check_solution
+    from deepirl.navigation.path_likelihood import goal_log_likelihood_and_status
+    from deepirl.planning.goal.grid_values import check_solution
     from deepirl.navigation.fit import initial_network
 
     dtype = float_dtype()

@@ -12,7 +12,7 @@ from deepirl.navigation.data import Dataset, dataset_from_arrays
 from deepirl.navigation.demo_paths import DemoPath, fill_line
 from deepirl.navigation.datadir import load_dataset, write_dataset
 from deepirl.navigation.maps import load_map, map_transform, xy_to_cell
-from deepirl.navigation.moves import are_neighbours
+from deepirl.planning.goal.grid_moves import are_neighbours
 
 
 def _features(h, w, c=2, seed=0, dtype=np.float32):

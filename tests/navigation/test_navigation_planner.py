@@ -1,6 +1,7 @@
-"""The goal-conditioned soft planner on grid maps (deepirl.navigation.planner): values against a dense
-NumPy reference, unreachable cells, the likelihood and its custom gradient, the forecast against
-Monte-Carlo paths, vmap over padded maps, divergence, paths and the modified Hausdorff distance."""
+"""The goal-conditioned planner on grid maps (deepirl.planning.goal) and the paths' likelihood
+(deepirl.navigation.path_likelihood): values against a dense NumPy reference, unreachable cells, the
+likelihood and its custom gradient, the forecast against Monte-Carlo paths, vmap over padded maps,
+divergence, paths and the modified Hausdorff distance."""
 
 from __future__ import annotations
 
@@ -13,9 +14,10 @@ import pytest
 
 from deepirl.errors import DivergedError, InputError
 from deepirl.navigation import paths as W
-from deepirl.navigation import planner as P
-from deepirl.navigation import value_solves as V
-from deepirl.navigation.moves import moves
+from deepirl.navigation import path_likelihood as L
+from deepirl.planning.goal import grid_policy as P
+from deepirl.planning.goal import grid_values as V
+from deepirl.planning.goal.grid_moves import moves
 
 SHAPE = (6, 7)
 
@@ -134,7 +136,7 @@ def test_walled_off_cells_stay_minus_inf():
     assert np.all(lp[:, :, 2][[3, 5, 7]] == -np.inf)  # right, up-right, down-right from column 2
     # a path from the right side has likelihood -inf
     left, entered = W.path_counts(np.array([[2, 4], [2, 5]]), (7, 7))
-    assert P.goal_log_likelihood(reward, valid, np.array([2, 1]), left, entered) == -np.inf
+    assert L.goal_log_likelihood(reward, valid, np.array([2, 1]), left, entered) == -np.inf
 
 
 # ----------------------------------------------------------------------------------------------
@@ -159,7 +161,7 @@ def test_likelihood_gradient_matches_finite_differences(x64, discount):
     left, entered = W.batch_counts(paths, shape)
 
     def f(r):
-        return P.goal_log_likelihood(r, valid, goal, left, entered, **settings)
+        return L.goal_log_likelihood(r, valid, goal, left, entered, **settings)
 
     grad = np.asarray(jax.jit(jax.grad(f))(jnp.asarray(reward)))
     f_jit = jax.jit(f)
@@ -183,7 +185,7 @@ def test_gradient_discount_one_single_path_is_mu_minus_expected_visitation(x64):
     goal, start = np.array([0, 0]), np.array([4, 4])
     path = np.array([[4, 4], [3, 3], [3, 2], [2, 1], [1, 1], [0, 0]])
     left, entered = W.path_counts(path, shape)
-    grad = jax.grad(P.goal_log_likelihood)(
+    grad = jax.grad(L.goal_log_likelihood)(
         jnp.asarray(reward), valid, goal, left, entered, discount=1.0, tol=1e-13, visitation_tol=1e-13
     )
     ev, status = P.expected_visitation(reward, valid, start, goal, discount=1.0, tol=1e-13, visitation_tol=1e-13)
@@ -254,7 +256,7 @@ def test_likelihood_equals_sum_of_step_log_policies(x64, connectivity, discount)
             k = index[tuple((p[t + 1] - p[t]).tolist())]
             expected += lp[k, p[t][0], p[t][1]]
     left, entered = W.batch_counts(paths, reward.shape, connectivity=connectivity)
-    ll, status = P.goal_log_likelihood_and_status(reward, valid, np.array(goal), left, entered, **settings)
+    ll, status = L.goal_log_likelihood_and_status(reward, valid, np.array(goal), left, entered, **settings)
     assert bool(status.converged) and not bool(status.diverged)
     assert abs(float(ll) - expected) < 1e-8 * max(1.0, abs(expected))
     assert expected < 0
@@ -285,7 +287,7 @@ def test_vmap_over_goals_of_padded_maps():
     sols = jax.jit(jax.vmap(lambda r, v, g: V.goal_values(r, v, g, discount=0.95)))(rewards, valids, goal_arr)
 
     def ll(r, v, g, left, entered):
-        return P.goal_log_likelihood(r, v, g, left, entered, discount=0.95)
+        return L.goal_log_likelihood(r, v, g, left, entered, discount=0.95)
 
     lls = jax.jit(jax.vmap(ll))(rewards, valids, goal_arr, lefts, entereds)
     grads = jax.jit(jax.vmap(jax.grad(ll)))(rewards, valids, goal_arr, lefts, entereds)
@@ -297,9 +299,9 @@ def test_vmap_over_goals_of_padded_maps():
         assert np.all(v[~valids[b]] == -np.inf)
         assert bool(sols.converged[b]) and int(sols.sweeps[b]) == int(one.sweeps)
         left, entered = W.path_counts(paths[b], (h, w))
-        ll_one = P.goal_log_likelihood(r, np.ones((h, w), bool), np.array(goals[b]), left, entered, discount=0.95)
+        ll_one = L.goal_log_likelihood(r, np.ones((h, w), bool), np.array(goals[b]), left, entered, discount=0.95)
         np.testing.assert_allclose(float(lls[b]), float(ll_one), rtol=1e-5)
-        g_one = jax.grad(P.goal_log_likelihood)(
+        g_one = jax.grad(L.goal_log_likelihood)(
             jnp.asarray(r), np.ones((h, w), bool), np.array(goals[b]), left, entered, discount=0.95
         )
         g = np.asarray(grads[b])
@@ -321,7 +323,7 @@ def test_discount_one_with_small_costs_diverges(connectivity, cost):
     with pytest.raises(DivergedError, match="discount 1"):
         V.check_solution(sol.converged, sol.diverged, "map 0")
     left, entered = W.path_counts(np.array([[0, 0], [1, 1], [2, 2], [2, 3]]), (6, 6))
-    _, status = P.goal_log_likelihood_and_status(
+    _, status = L.goal_log_likelihood_and_status(
         reward, valid, np.array([2, 3]), left, entered, connectivity=connectivity, discount=1.0
     )
     assert bool(status.diverged)
@@ -434,7 +436,7 @@ def test_inputs_are_checked():
     with pytest.raises(InputError, match="path 1: path step 0"):
         W.batch_counts([np.array([[0, 0], [0, 1]]), np.array([[0, 0], [1, 1]])], (4, 5), connectivity=4)
     with pytest.raises(InputError, match="left must have"):
-        P.goal_log_likelihood(reward, valid, np.array([0, 0]), np.zeros((3, 3)), np.zeros((4, 5)))
+        L.goal_log_likelihood(reward, valid, np.array([0, 0]), np.zeros((3, 3)), np.zeros((4, 5)))
 
 
 # --- stopping on the paths' cells (value_stop="paths") ------------------------------------------------
@@ -467,7 +469,7 @@ def test_stopping_on_the_paths_cells_keeps_the_likelihood_and_gradient(x64, conn
         results = {}
         for stop in ("all", "paths"):
             def ll(r, stop=stop):
-                return P.goal_log_likelihood_and_status(r, valid, goal, left, entered, value_stop=stop, **settings)
+                return L.goal_log_likelihood_and_status(r, valid, goal, left, entered, value_stop=stop, **settings)
             (value, status), grad = jax.value_and_grad(ll, has_aux=True)(reward)
             results[stop] = (float(value), np.asarray(grad), int(status.sweeps), bool(status.converged))
         (full, g_full, s_full, c_full), (fast, g_fast, s_fast, c_fast) = results["all"], results["paths"]
@@ -490,7 +492,7 @@ def test_stopping_on_the_paths_cells_is_stable_where_far_cells_wander():
     grads, sweeps = {}, {}
     for stop in ("all", "paths"):
         def ll(r, stop=stop):
-            return P.goal_log_likelihood_and_status(r, valid, goal, left, entered, value_stop=stop, **settings)
+            return L.goal_log_likelihood_and_status(r, valid, goal, left, entered, value_stop=stop, **settings)
         (_, status), grads[stop] = jax.value_and_grad(ll, has_aux=True)(reward)
         sweeps[stop] = int(status.sweeps)
     assert sweeps["paths"] < sweeps["all"]
@@ -503,7 +505,7 @@ def test_value_stop_is_checked():
     reward, valid = -jnp.ones((4, 4)), jnp.ones((4, 4), bool)
     left, entered = W.path_counts(np.array([(0, 0), (1, 1)]), (4, 4))
     with pytest.raises(InputError, match="value_stop must be one of all, paths"):
-        P.goal_log_likelihood_and_status(reward, valid, jnp.asarray((1, 1)), left, entered, value_stop="some")
+        L.goal_log_likelihood_and_status(reward, valid, jnp.asarray((1, 1)), left, entered, value_stop="some")
 
 
 # --- fast sweeping against Jacobi -------------------------------------------------------------------------
@@ -550,7 +552,7 @@ def test_fast_sweeping_gives_the_jacobi_likelihood_and_gradient(x64, connectivit
         out = {}
         for solver in ("jacobi", "fast-sweeping"):
             def ll(r, solver=solver):
-                return P.goal_log_likelihood_and_status(r, jnp.asarray(valid), goal, left, entered, solver=solver,
+                return L.goal_log_likelihood_and_status(r, jnp.asarray(valid), goal, left, entered, solver=solver,
                                                         **settings)
             (value, status), grad = jax.value_and_grad(ll, has_aux=True)(reward)
             values = V.goal_values(reward, valid, goal, solver=solver, **{k: settings[k] for k in
@@ -593,7 +595,7 @@ def test_solver_is_checked():
 def test_sweep_views_are_undone_and_keep_the_move_set():
     """Each sweep direction's view of the map is undone by unorient, and a cell's neighbours on the
     map are its neighbours in the view under the same move set."""
-    from deepirl.navigation.sweeps import orient, unorient
+    from deepirl.planning.goal.grid_sweeps import orient, unorient
 
     x = np.arange(20).reshape(4, 5)
     for direction in range(4):

@@ -13,10 +13,11 @@ import pytest
 
 from deepirl.errors import InputError
 from deepirl.navigation import paths as W
-from deepirl.navigation import planner as P
-from deepirl.navigation import value_solves as V
+from deepirl.navigation import path_likelihood as L
+from deepirl.planning.goal import grid_policy as P
+from deepirl.planning.goal import grid_values as V
 from deepirl.navigation.config import NavigationConfig, starts_from_wandering
-from deepirl.navigation.moves import moves
+from deepirl.planning.goal.grid_moves import moves
 
 
 def ref_wander(reward, valid, connectivity, discount, tol=1e-12):
@@ -98,7 +99,7 @@ def test_start_from_wandering_gives_the_cold_values_likelihood_and_gradient(x64,
             values = V.goal_values(reward, valid_j, goal, start=begin, **settings)
 
             def ll(r, begin=begin):
-                return P.goal_log_likelihood_and_status(r, valid_j, goal, left, entered, start=begin,
+                return L.goal_log_likelihood_and_status(r, valid_j, goal, left, entered, start=begin,
                                                         visitation_tol=1e-11, **settings)
 
             (value, status), grad = jax.value_and_grad(ll, has_aux=True)(reward)
@@ -159,7 +160,7 @@ def test_a_step_gives_the_same_likelihood_from_either_start():
     from deepirl.navigation.data import dataset_from_arrays
     from deepirl.navigation.likelihood import negative_log_likelihood
     from deepirl.navigation.fit import initial_network
-    from deepirl.navigation.moves import moves as move_set
+    from deepirl.planning.goal.grid_moves import moves as move_set
 
     # 5 maps of one goal in one step: 6 map slots, one of them padding, whose wandering solve is
     # skipped (the goals solved one after another, the CPU's default). Random features and a random

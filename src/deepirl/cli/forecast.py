@@ -54,8 +54,8 @@ def run(args: argparse.Namespace) -> int:
     from ..navigation.maps import load_map
     from ..navigation.cost_figures import path_figure
     from ..navigation.paths import most_likely_path
-    from ..navigation.planner import expected_visitation
-    from ..navigation.value_solves import check_solution
+    from ..planning.goal.grid_policy import expected_visitation
+    from ..planning.goal.grid_values import check_solution
     from .files import save_array
     from .cost_model import base_arguments, load_navigation_model, model_cell
 

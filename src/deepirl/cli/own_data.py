@@ -57,7 +57,7 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
     from ..navigation.data import HOLD_OUT_MAPS_FROM
     from ..navigation.config import (GOALS_PER_STEP, MAX_WARMUP_STEPS, MIN_WARMUP_STEPS, SOLVE_STARTS, WARMUP_EPOCHS,
                                      NavigationConfig)
-    from ..navigation.sweeps import SOLVERS
+    from ..planning.goal.grid_sweeps import SOLVERS
 
     default = NavigationConfig()
     group = parser.add_argument_group(
@@ -254,7 +254,7 @@ def _draw_pictures(result: Any, train: Any, validation: Any, pictures: Path) -> 
     from ..figures import save_figure
     from ..navigation import cost_figures as figures
     from ..navigation.paths import most_likely_path
-    from ..navigation.planner import expected_visitation
+    from ..planning.goal.grid_policy import expected_visitation
 
     pictures.mkdir(parents=True, exist_ok=True)
     written = []

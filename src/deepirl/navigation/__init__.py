@@ -1,13 +1,13 @@
 """Own maps and demonstrated paths: the goal-conditioned navigation model (SPEC §14, docs/own-data.md).
 
-The modules, from the bottom: :mod:`.moves` (8 or 4 neighbours, no staying), :mod:`.planner` (goal-
-conditioned soft value iteration, the policy, expected visitation, the paths' likelihood and its
-gradient), :mod:`.paths` (count maps; most likely and sampled paths; the modified Hausdorff
-distance), :mod:`.maps` (map files), :mod:`.data` (the Dataset and its checks; building one from
-Python) and :mod:`.datadir` (the DATA/ directory: maps/, paths.csv, channels.txt), :mod:`.network`
-(cost networks c >= 0), :mod:`.batches` (buckets and batches), :mod:`.fit` (the fit),
-:mod:`.fit_checkpoints`, :mod:`.scores`, :mod:`.cost_figures`, :mod:`.town` and :mod:`.example`
-(the synthetic towns that ship).
+It plans with the goal-conditioned planner on grid maps (:mod:`deepirl.planning.goal`: the moves,
+the soft values, the policy, expected visitation). The modules, from the bottom:
+:mod:`.path_likelihood` (the paths' likelihood of one goal and its gradient), :mod:`.paths` (count
+maps; most likely and sampled paths; the modified Hausdorff distance), :mod:`.maps` (map files),
+:mod:`.data` (the Dataset and its checks; building one from Python) and :mod:`.datadir` (the DATA/
+directory: maps/, paths.csv, channels.txt), :mod:`.network` (cost networks c >= 0), :mod:`.batches`
+(buckets and batches), :mod:`.fit` (the fit), :mod:`.fit_checkpoints`, :mod:`.scores`,
+:mod:`.cost_figures`, :mod:`.town` and :mod:`.example` (the synthetic towns that ship).
 
 The names a user needs are here::
 
@@ -27,14 +27,12 @@ from .maps import load_map
 from .scores import evaluate_dataset, path_scores
 from .example import town_dataset
 from .paths import modified_hausdorff, most_likely_path, sample_paths
-from .planner import expected_visitation
-from .value_solves import goal_values
 from .config import NavigationConfig
 from .fit import NavigationResult, fit_navigation
 
 __all__ = [
     "Dataset", "DemoPath", "dataset_from_arrays", "load_dataset", "load_map", "write_dataset",
     "NavigationConfig", "NavigationResult", "fit_navigation", "evaluate_dataset", "path_scores",
-    "goal_values", "expected_visitation", "most_likely_path",
+    "most_likely_path",
     "sample_paths", "modified_hausdorff", "town_dataset",
 ]

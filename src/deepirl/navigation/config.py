@@ -12,10 +12,11 @@ import optax
 
 from ..errors import InputError
 from ..validation import check_int, check_real, set_frozen
-from .moves import check_connectivity
+from ..planning.goal.grid_moves import check_connectivity
 from .network import KINDS
-from .value_solves import VALUE_STOPS, resolve_solver
-from .sweeps import SOLVERS
+from ..planning.goal.grid_values import resolve_solver
+from .path_likelihood import VALUE_STOPS
+from ..planning.goal.grid_sweeps import SOLVERS
 
 __all__ = ["NavigationConfig", "GOALS_PER_STEP", "WARMUP_EPOCHS", "MIN_WARMUP_STEPS", "MAX_WARMUP_STEPS", "GOAL_SOLVES",
            "SOLVE_STARTS", "starts_from_wandering"]
@@ -70,15 +71,15 @@ class NavigationConfig:
       are the same.
     * ``value_stop`` — ``all`` (default): a value solve stops when every cell has converged;
       ``paths`` (opt-in, experimental): when the cells the paths visit and their neighbours have
-      (:mod:`deepirl.navigation.planner`, "Stopping on the paths' cells"); fewer sweeps on large maps.
-    * ``solver`` — the sweeps of the value solves and their adjoints (:mod:`deepirl.navigation.sweeps`):
+      (:mod:`deepirl.navigation.path_likelihood`, "Stopping on the paths' cells"); fewer sweeps on large maps.
+    * ``solver`` — the sweeps of the value solves and their adjoints (:mod:`deepirl.planning.goal.grid_sweeps`):
       ``fast-sweeping`` (Gauss–Seidel in alternating directions: a value crosses the map in one
       sweep along straight stretches), ``jacobi`` (one cell per sweep) or ``auto`` (fast sweeping
       on the CPU, Jacobi elsewhere). The same fixed points, to the tolerances.
     * ``solve_start`` — ``wander``: with ``discount < 1`` each step solves every map's goal-free
       ("wandering") values once and starts its goals' solves from them — cells beyond the discount's
       horizon from a goal are then right from the start, where a cold solve reaches them only at the
-      discount's rate (:func:`deepirl.navigation.value_solves.wander_values`); ``cold``: every solve from
+      discount's rate (:func:`deepirl.planning.goal.grid_values.wander_values`); ``cold``: every solve from
       ``-inf``; ``auto`` (default): ``wander`` on maps whose longer side exceeds the horizon
       ``1 / (1 - discount)`` cells, where it pays for the extra solve per map, ``cold`` on smaller
       ones. The same values, to the tolerance; with ``discount = 1`` solves start cold.
@@ -152,7 +153,7 @@ class NavigationConfig:
         return "map" if jax.default_backend() == "cpu" else "vmap"
 
     def solver_settings(self) -> dict[str, Any]:
-        """The keyword settings of :func:`~deepirl.navigation.planner.goal_log_likelihood_and_status`."""
+        """The keyword settings of :func:`~deepirl.navigation.path_likelihood.goal_log_likelihood_and_status`."""
         return {"connectivity": self.connectivity, "discount": self.discount, "tol": self.tol,
                 "max_iter": self.max_iter, "visitation_tol": self.visitation_tol, "value_stop": self.value_stop,
                 "solver": resolve_solver(self.solver),

@@ -1,7 +1,7 @@
 """Figures for the navigation model: cost maps with demonstrated and planned paths, forecasts and
 the training curve (what a map itself looks like as a picture: :mod:`deepirl.navigation.map_images`).
 
-Conventions (as in :mod:`deepirl.navigation.moves`): a map is ``[H, W, C]``, a cell is
+Conventions (as in :mod:`deepirl.planning.goal.grid_moves`): a map is ``[H, W, C]``, a cell is
 ``(row, col)`` with row 0 the top row, and cell arrays are int ``[n, 2]`` of ``(row, col)``. Maps
 are drawn with ``imshow(origin="upper")`` so row 0 is at the top; paths are lines through the cell
 centres, ``x = col`` and ``y = row``.
@@ -183,7 +183,7 @@ def path_figure(
       (circle) and the goal (star; ``goal``, else the demonstrated path's last cell) and, where the most
       likely path ends elsewhere, its end (cross, "most likely path ends"), and a legend;
     * **forecast** (only with ``forecast``, expected visits ``[H, W]`` ≥ 0 as from
-      :func:`~deepirl.navigation.planner.expected_visitation`): ``log10(visits / max)``, floored at
+      :func:`~deepirl.planning.goal.grid_policy.expected_visitation`): ``log10(visits / max)``, floored at
       ``log10(FORECAST_FLOOR)``, with colour bar "visits (log10, relative)" and the same paths.
 
     Paths are int ``[n, 2]`` ``(row, col)`` cells on the map; ``start`` and ``goal`` are ``(row, col)``

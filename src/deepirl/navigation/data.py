@@ -26,7 +26,7 @@ from ..errors import InputError
 from ..validation import listed, plural
 from .demo_paths import DemoPath, check_cells, neighbour_steps, zero_repairs
 from .maps import as_features
-from .moves import check_connectivity
+from ..planning.goal.grid_moves import check_connectivity
 
 __all__ = ["Dataset", "dataset_from_arrays", "HOLD_OUT_MAPS_FROM"]
 

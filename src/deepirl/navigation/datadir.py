@@ -46,7 +46,7 @@ from ..validation import listed, plural
 from .data import Dataset
 from .demo_paths import DemoPath, check_cells, zero_repairs
 from .maps import MAP_SUFFIXES, MapFile, read_map_file, world_matrix
-from .moves import check_connectivity
+from ..planning.goal.grid_moves import check_connectivity
 from .transforms import TRANSFORM_SUFFIX, check_cell, world_to_pixel
 
 __all__ = ["load_dataset", "write_dataset"]

@@ -1,6 +1,6 @@
 """A demonstrated path on a user's map: its cells, their checks, and the repairs a reader may make.
 
-Consecutive cells of a path must be neighbours under the connectivity (:mod:`deepirl.navigation.moves`).
+Consecutive cells of a path must be neighbours under the connectivity (:mod:`deepirl.planning.goal.grid_moves`).
 ``fill_gaps`` fills a gap with a Bresenham-style walk along the straight line (valid under 4- or
 8-connectivity); ``drop_repeats`` drops a cell equal to the one before it. Repeats are dropped before
 gaps are filled, and each repair is counted (:func:`zero_repairs`, :attr:`deepirl.navigation.Dataset.repairs`).
@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..validation import plural
-from .moves import check_connectivity, moves
+from ..planning.goal.grid_moves import check_connectivity, moves
 
 __all__ = ["DemoPath", "fill_line", "check_cells", "neighbour_steps", "zero_repairs"]
 

@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import InputError
 from ..validation import check_int
 from .data import Dataset, dataset_from_arrays
-from .moves import check_connectivity
+from ..planning.goal.grid_moves import check_connectivity
 from .paths import sample_paths
 from .town import Town, TownConfig, make_town, sample_endpoints
 from .terrain import TOWN_CHANNELS

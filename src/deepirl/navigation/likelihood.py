@@ -4,7 +4,7 @@ A step's arrays (:func:`deepirl.navigation.batches.goal_batch_arrays`) hold a ba
 across maps and the distinct maps they lie on. The network's forward pass runs once per map
 (``[M, H, W, C] -> [M, H, W]`` costs), the reward is ``r = -c``, and each goal gets one
 goal-conditioned solve: the log-likelihood of the paths that end there depends on them only through
-two count maps (:func:`deepirl.navigation.planner.goal_log_likelihood`). The objective is the
+two count maps (:func:`deepirl.navigation.path_likelihood.goal_log_likelihood`). The objective is the
 negative log-likelihood per move of the step plus the weight-decay prior ``lambda/2 |w|^2``; its
 gradient with respect to the reward is ``-(left + w)`` (``mu_D - E[mu]`` for ``gamma = 1``),
 back-propagated through the network by JAX. The best constant cost (one number fitted on the
@@ -38,8 +38,9 @@ from .devices import GOAL_AXIS, GOAL_KEYS, place_step, step_goals
 from .minimise import brent_minimum
 from ..penalties import weight_decay_penalty
 from .network import CostNetwork
-from .planner import LikelihoodStatus, goal_log_likelihood_and_status
-from .value_solves import check_solution, wander_values
+from ..planning.goal.grid_policy import LikelihoodStatus
+from ..planning.goal.grid_values import check_solution, wander_values
+from .path_likelihood import goal_log_likelihood_and_status
 
 __all__ = ["train_step", "negative_log_likelihood", "SolveTally", "tally_solves", "ConstantCost", "best_constant_cost"]
 
@@ -75,7 +76,7 @@ def _batch_log_likelihood(network: CostNetwork, arrays: dict[str, jax.Array], se
     (:attr:`NavigationConfig.goal_solves`), where an inactive padding goal costs no solve. With
     ``settings["solve_start"]`` resolved to wander (:func:`~deepirl.navigation.config.starts_from_wandering`)
     each map's goal-free values are solved once first and start every solve of its goals
-    (:func:`~deepirl.navigation.value_solves.wander_values`)."""
+    (:func:`~deepirl.planning.goal.grid_values.wander_values`)."""
     settings = dict(settings)
     wander = starts_from_wandering(settings, max(arrays["valid"].shape[1:]))
     del settings["solve_start"]

@@ -33,7 +33,7 @@ the first layer's outputs on the padded rows differ from a replication of its ou
 sees: the costs on the valid region are those of the unpadded map (up to float rounding of the
 convolution), whatever the padding holds. The valid region must be the top-left rectangle
 ``[:h, :w]`` (what :func:`~deepirl.navigation.network_inputs.pad_map` produces); costs outside it are meaningless and must be ignored
-(moves into them do not exist, :mod:`deepirl.navigation.moves`). The per-cell networks ignore
+(moves into them do not exist, :mod:`deepirl.planning.goal.grid_moves`). The per-cell networks ignore
 ``valid`` apart from checking it.
 
 Layers. The networks are the reward networks' layers (:mod:`deepirl.rewards.layers`: the ReLU stack

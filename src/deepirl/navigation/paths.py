@@ -1,9 +1,9 @@
 """Paths on a map: their count maps, and paths walked from a goal-conditioned policy.
 
 * :func:`path_counts` / :func:`batch_counts` — the ``left`` / ``entered`` count maps a likelihood
-  reads (:func:`deepirl.navigation.planner.goal_log_likelihood_and_status`).
+  reads (:func:`deepirl.navigation.path_likelihood.goal_log_likelihood_and_status`).
 * :func:`follow_policy` / :func:`sample_from_policy` walk a policy ``log_pi [K, H, W]``
-  (:func:`deepirl.navigation.planner.goal_policy`); :func:`most_likely_path` and :func:`sample_paths`
+  (:func:`deepirl.planning.goal.grid_policy.goal_policy`); :func:`most_likely_path` and :func:`sample_paths`
   solve for the policy first. One policy serves both walks, so a caller that needs both (the
   scores of :mod:`deepirl.navigation.scores`) solves once.
 * :func:`modified_hausdorff` — the distance between two paths (Dubuisson & Jain 1994).
@@ -21,9 +21,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import InputError
-from .moves import check_connectivity, moves
-from .map_checks import check_cell
-from .planner import goal_policy
+from ..planning.goal.grid_moves import check_connectivity, moves
+from ..planning.goal.grid_checks import check_cell
+from ..planning.goal.grid_policy import goal_policy
 
 __all__ = [
     "path_counts", "batch_counts", "follow_policy", "sample_from_policy", "most_likely_path", "sample_paths",

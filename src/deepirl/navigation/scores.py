@@ -21,7 +21,7 @@ import numpy as np
 
 from .data import Dataset
 from .paths import follow_policy, modified_hausdorff, sample_from_policy
-from .planner import goal_policy
+from ..planning.goal.grid_policy import goal_policy
 from .batches import prepare_maps
 from .config import NavigationConfig
 from .likelihood import ConstantCost, negative_log_likelihood

@@ -1,6 +1,6 @@
 """A synthetic town for the navigation example: a map, its features and its known true cost.
 
-Conventions (as in :mod:`deepirl.navigation.moves`): a map is ``[H, W, C]``, a cell is
+Conventions (as in :mod:`deepirl.planning.goal.grid_moves`): a map is ``[H, W, C]``, a cell is
 ``(row, col)`` with row 0 the top row.
 
 Layout of :func:`make_town`:

@@ -13,7 +13,8 @@ The modules, one idea each:
 * :mod:`~deepirl.planning.values` — soft and hard value iteration, policy evaluation and exact
   policy iteration;
 * :mod:`~deepirl.planning.visitation` — the discounted state visitation;
-* :mod:`~deepirl.planning.goal` — the paper's goal-conditioned Algorithms 2 and 3;
+* :mod:`~deepirl.planning.goal` — the goal-conditioned planner, the paper's Algorithms 2 and 3, on
+  any tabular MDP and on grid maps (the own-data model's);
 * :mod:`~deepirl.planning.common` — the result types, input checks and the per-action pieces of a
   sweep they share.
 
@@ -26,7 +27,7 @@ from __future__ import annotations
 from ..errors import NotConvergedWarning
 from .common import HardSolution, SoftSolution, Visitation
 from .fixed_point import DEFAULT_MAX_ITER, HARD_VALUE_TOL, VALUE_TOL, VISITATION_TOL
-from .goal import goal_policy_propagation, goal_soft_value_iteration
+from .goal import expected_visitation, goal_policy_propagation, goal_soft_value_iteration, goal_values
 from .values import (
     policy_evaluation,
     policy_iteration,
@@ -47,6 +48,8 @@ __all__ = [
     "state_visitation",
     "goal_soft_value_iteration",
     "goal_policy_propagation",
+    "goal_values",
+    "expected_visitation",
     "DEFAULT_MAX_ITER",
     "VALUE_TOL",
     "VISITATION_TOL",

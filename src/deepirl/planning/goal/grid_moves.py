@@ -1,4 +1,4 @@
-"""The moves of the navigation model: a cell's 8 (or 4) neighbours, one step each, no staying.
+"""The moves of the grid maps' goal-conditioned model (the own-data navigation model): a cell's 8 (or 4) neighbours, one step each, no staying.
 
 Conventions (docs/own-data.md): a map is ``[H, W, C]``, a cell is ``(row, col)`` with row 0 the top
 row; move ``k`` takes cell ``(r, c)`` to ``(r + dr, c + dc)`` for ``(dr, dc) = moves(connectivity)[k]``.
@@ -8,7 +8,7 @@ smaller map in a batch), does not exist: it is not a move that stays in place.
 
 from __future__ import annotations
 
-from ..errors import InputError
+from ...errors import InputError
 
 __all__ = ["CONNECTIVITIES", "MOVES_8", "moves", "check_connectivity", "are_neighbours"]
 

@@ -1,6 +1,6 @@
-"""The library's two statements of the paper's Algorithm 2 agree: the grid planner of the own-data
-model (deepirl.navigation.goal_values) and the tabular one (deepirl.planning.goal_soft_value_iteration),
-on the same map written as a tabular MDP."""
+"""The goal-conditioned planner's two forms of the paper's Algorithm 2 agree: on grid maps
+(deepirl.planning.goal.goal_values, the own-data model's) and on any tabular MDP
+(deepirl.planning.goal.goal_soft_value_iteration), on the same map written as a tabular MDP."""
 
 from __future__ import annotations
 
@@ -8,9 +8,7 @@ import numpy as np
 import pytest
 
 from deepirl.mdp import TabularMDP
-from deepirl.navigation import goal_values
-from deepirl.navigation.moves import moves
-from deepirl.planning import goal_soft_value_iteration
+from deepirl.planning.goal import goal_soft_value_iteration, goal_values, moves
 
 
 def _as_tabular(valid: np.ndarray, connectivity: int, discount: float) -> TabularMDP:

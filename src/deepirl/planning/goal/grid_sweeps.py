@@ -1,6 +1,7 @@
 """The sweeps of the goal-conditioned planner: Jacobi, and Gauss–Seidel in alternating directions.
 
-The planner (:mod:`deepirl.navigation.planner`) solves two fixed points on a map's ``[H, W]`` cells:
+The planner (:mod:`~deepirl.planning.goal.grid_values` and :mod:`~deepirl.planning.goal.grid_policy`)
+solves two fixed points on a map's ``[H, W]`` cells:
 the soft values ``V(s) = r(s) + log sum_a exp(gamma V(next(s, a)))`` and the adjoint (mass)
 propagation ``w(s') = c(s') + gamma sum_{s, a: next(s, a) = s'} pi(a|s) w(s)``.
 
@@ -65,7 +66,7 @@ __all__ = [
 ]
 
 #: How the planner's loops sweep: ``fast-sweeping`` (Gauss–Seidel in alternating directions) or
-#: ``jacobi``; ``auto`` is resolved by :func:`deepirl.navigation.value_solves.resolve_solver`.
+#: ``jacobi``; ``auto`` is resolved by :func:`~deepirl.planning.goal.grid_values.resolve_solver`.
 SOLVERS = ("auto", "fast-sweeping", "jacobi")
 #: Sweeps in one fast-sweeping cycle (one per direction).
 CYCLE = 4

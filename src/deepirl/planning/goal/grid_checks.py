@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import InputError
+from ...errors import InputError
 
 __all__ = ["check_map", "check_cell", "check_solve_settings", "check_start"]
 

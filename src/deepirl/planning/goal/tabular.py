@@ -14,9 +14,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import InputError
-from ..mdp import MDP, is_concrete
-from .common import (
+from ...errors import InputError
+from ...mdp import MDP, is_concrete
+from ..common import (
     SoftSolution,
     check_policy,
     check_reward,
@@ -26,7 +26,7 @@ from .common import (
     warn_if_not_converged,
     working_dtype,
 )
-from .fixed_point import DEFAULT_MAX_ITER, VALUE_TOL, iterate_fixed_point
+from ..fixed_point import DEFAULT_MAX_ITER, VALUE_TOL, iterate_fixed_point
 
 __all__ = ["goal_soft_value_iteration", "goal_policy_propagation"]
 

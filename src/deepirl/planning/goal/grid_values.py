@@ -1,13 +1,14 @@
 """The goal-conditioned soft values on grid maps (SPEC §14; [DIRL] Algorithm 2): the value solve,
 its stopping and divergence rules, and the goal-free (wandering) values that start it (the checks of
-its inputs: :mod:`deepirl.navigation.map_checks`). The policy, the likelihood of paths and its gradient built on
-these values are :mod:`deepirl.navigation.planner`'s.
+its inputs: :mod:`~deepirl.planning.goal.grid_checks`). The policy and the expected visits built on
+these values are :mod:`~deepirl.planning.goal.grid_policy`'s; the likelihood of paths and its
+gradient, :mod:`deepirl.navigation.path_likelihood`'s.
 
 Model
 -----
 A map has ``H x W`` cells; ``valid`` (bool ``[H, W]``) marks the cells inside the map (False: the
 padding of a smaller map inside a batch; such cells are never entered and have value ``-inf``). The
-moves are :func:`deepirl.navigation.moves.moves` (8 or 4, deterministic, no "stay"); a move off the
+moves are :func:`~deepirl.planning.goal.grid_moves.moves` (8 or 4, deterministic, no "stay"); a move off the
 array or into an invalid cell does not exist. ``reward`` (``[H, W]``, ``= -cost``) is collected in the
 cell being left. For a goal ``g``::
 
@@ -27,7 +28,7 @@ Stopping rule of the values
 
 Sweeps (``solver``)
     ``jacobi`` updates every cell from the previous iterate; ``fast-sweeping`` runs cycles of four
-    Gauss–Seidel sweeps in alternating directions (:mod:`deepirl.navigation.sweeps`), judges each
+    Gauss–Seidel sweeps in alternating directions (:mod:`~deepirl.planning.goal.grid_sweeps`), judges each
     cycle by the stopping rule on its last sweep, and so rounds ``max_iter`` up to whole cycles of
     four sweeps. Both reach the same fixed point, and for ``gamma < 1`` the rule means the same for
     both: each sweep is a ``gamma``-contraction in the max norm, so a sweep that changed no value by
@@ -82,22 +83,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import DivergedError, InputError
-from .map_checks import check_cell, check_map, check_solve_settings, check_start
-from .moves import check_connectivity, moves
-from .sweeps import CYCLE, SOLVERS, take, value_cycle, value_sweep
+from ...errors import DivergedError, InputError
+from .grid_checks import check_cell, check_map, check_solve_settings, check_start
+from .grid_moves import check_connectivity, moves
+from .grid_sweeps import CYCLE, SOLVERS, take, value_cycle, value_sweep
 
 __all__ = [
     "GoalSolution",
     "goal_values",
     "wander_values",
     "solve_values",
-    "watch_region",
     "check_solution",
     "goal_mask",
     "resolve_solver",
     "SOLVERS",
-    "VALUE_STOPS",
 ]
 
 
@@ -194,8 +193,8 @@ def _seed(old, new, start, seeded):
 @functools.partial(jax.jit, static_argnames=("connectivity", "discount", "tol", "max_iter", "solver"))
 def solve_values(reward, valid, goal, *, connectivity, discount, tol, max_iter, solver, watch=None, start=None):
     """The soft values (module doc). With ``watch`` (bool ``[H, W]``) the stopping rule looks only at
-    the watched cells' changes (module doc, "Stopping on the paths' cells"). ``solver`` (resolved:
-    ``fast-sweeping`` or ``jacobi``) picks the sweeps of :mod:`deepirl.navigation.sweeps`; a
+    the watched cells' changes (:mod:`deepirl.navigation.path_likelihood`, "Stopping on the paths' cells"). ``solver`` (resolved:
+    ``fast-sweeping`` or ``jacobi``) picks the sweeps of :mod:`~deepirl.planning.goal.grid_sweeps`; a
     fast-sweeping step is a cycle of four sweeps, judged by its last sweep. ``start`` (``[H, W]``,
     ``discount < 1`` only): the wandering values the solve is raised to once its frontier is done."""
     dtype = reward.dtype
@@ -275,17 +274,6 @@ def _wander(reward, valid, *, connectivity, discount, tol, max_iter, solver):
 
     w, sweeps, converged = jax.lax.while_loop(cond, body, (w0, jnp.array(0, jnp.int32), jnp.array(False)))
     return GoalSolution(w, converged, jnp.array(False), sweeps)
-
-
-#: Which cells the value solve's stopping rule looks at (:func:`goal_log_likelihood_and_status`).
-VALUE_STOPS = ("all", "paths")
-
-
-def watch_region(left, entered, valid, connectivity: int = 8):
-    """The cells a likelihood reads: those its paths visit and their neighbours (one move away)."""
-    used = (left != 0) | (entered != 0)
-    ring = [used] + [take(used, dr, dc, False) for dr, dc in moves(connectivity)]
-    return functools.reduce(jnp.logical_or, ring) & valid
 
 
 def goal_values(
