@@ -189,24 +189,25 @@ def test_solvers_jit_and_vmap_over_rewards():
 def test_visitation_matches_monte_carlo_rollouts():
     """Σ_t γ^t P(s_t = s) from sampled rollouts equals D within sampling error."""
     rng = np.random.default_rng(11)
-    grid = deepirl.grid_mdp(4, 5, discount=0.8)
-    p = oracles.grid_dense(4, 5, 0.7)
-    reward = rng.normal(size=20)
+    # _grid's 5x5 size (below): its compiled float32 solve and visitation serve.
+    grid = deepirl.grid_mdp(5, 5, discount=0.8)
+    p = oracles.grid_dense(5, 5, 0.7)
+    reward = rng.normal(size=25)
     policy = np.asarray(deepirl.soft_value_iteration(grid, jnp.asarray(reward, jnp.float32)).policy, np.float64)
     policy /= policy.sum(axis=1, keepdims=True)
-    start = np.zeros(20)
+    start = np.zeros(25)
     start[7] = 1.0
     d = np.asarray(deepirl.state_visitation(grid, jnp.asarray(policy, jnp.float32), jnp.asarray(start, jnp.float32), tol=1e-7).d)
 
     runs, horizon = 20000, 60  # 0.8^60 ~ 1.5e-6: truncation negligible
     states = np.full(runs, 7)
-    counts = np.zeros((runs, 20))
+    counts = np.zeros((runs, 25))
     cum_pi = np.cumsum(policy, axis=1)
     cum_p = np.cumsum(p, axis=2)
     for t in range(horizon):
         np.add.at(counts, (np.arange(runs), states), 0.8**t)
         actions = np.minimum((rng.random(runs)[:, None] > cum_pi[states]).sum(axis=1), 4)
-        states = np.minimum((rng.random(runs)[:, None] > cum_p[states, actions]).sum(axis=1), 19)
+        states = np.minimum((rng.random(runs)[:, None] > cum_p[states, actions]).sum(axis=1), 24)
     estimate = counts.mean(axis=0)
     stderr = counts.std(axis=0) / np.sqrt(runs)
     assert np.all(np.abs(estimate - d) <= 5 * stderr + 1e-3), np.max(np.abs(estimate - d) / (stderr + 1e-9))
@@ -359,7 +360,9 @@ def test_policy_iteration_matches_dense_oracle(x64, terminal):
 
 
 def test_policy_iteration_matches_value_iteration_on_grids(x64):
-    for height, width, seed in ((5, 6, 0), (8, 8, 1)):
+    # Two random rewards on the 5x6 grid of test_grid_solvers_match_dense_oracle (its compiled value
+    # iteration serves; one compiled policy iteration).
+    for height, width, seed in ((5, 6, 0), (5, 6, 1)):
         grid = deepirl.grid_mdp(height, width, determinism=0.7, discount=0.9)
         reward = jnp.asarray(np.random.default_rng(seed).normal(scale=3.0, size=height * width))
         pi = deepirl.planning.policy_iteration(grid, reward, tol=TIGHT)
