@@ -262,7 +262,8 @@ def test_same_seed_same_fit_and_the_seed_sets_the_starts(objectworld):
 
 
 def test_restarts_redraw_only_the_warp_centres():
-    params = _random_params(6, 3, seed=10, dtype=jnp.float32, warp=True)
+    # Depth 4, the warped fit's (Objectworld's continuous features): one compiled Gamma draw for both.
+    params = _random_params(6, 4, seed=10, dtype=jnp.float32, warp=True)
     key = jax.random.key(3)
     restarted = gpirl.restart_params(params, key)
     for name in ("u", "log_lambda", "log_beta", "log_scale", "log_noise"):
