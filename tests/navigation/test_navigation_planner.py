@@ -463,7 +463,8 @@ def test_stopping_on_the_paths_cells_keeps_the_likelihood_and_gradient(x64, conn
         cells = _random_path(rng, shape, connectivity, 6)
         left, entered = W.path_counts(cells, shape, connectivity=connectivity)
         goal = jnp.asarray(cells[-1])
-        settings = dict(connectivity=connectivity, discount=discount, tol=1e-8, max_iter=20_000, visitation_tol=1e-10)
+        # The fast-sweeping test's settings and map shape: its fast-sweeping solves are this test's "all".
+        settings = dict(connectivity=connectivity, discount=discount, tol=1e-9, max_iter=50_000, visitation_tol=1e-10)
         results = {}
         for stop in ("all", "paths"):
             def ll(r, stop=stop):
@@ -537,8 +538,10 @@ def test_fast_sweeping_gives_the_jacobi_likelihood_and_gradient(x64, connectivit
     gradient within 1e-4 relative L1, on random maps with invalid and unreachable cells; the
     unreachable cells stay -inf under both."""
     rng = np.random.default_rng(connectivity * 10 + int(discount * 100))
-    # One random shape per setting, three random maps of it (one compiled solve per solver and setting).
-    shape = (int(rng.integers(9, 16)), int(rng.integers(12, 20)))
+    # Three random maps of the stopping-on-the-paths test's shape and solver settings (one compiled solve
+    # per solver and setting; where the settings are that test's, its compiled "all" rule is the
+    # fast-sweeping likelihood here).
+    shape = (14, 17)
     for _ in range(3):
         valid, cells = _walled_map(rng, shape, connectivity)
         low = math.log(connectivity) + 0.3 if discount == 1.0 else 0.3
