@@ -245,7 +245,8 @@ def test_registry_and_command_line(tmp_path, capsys):
     configs = study_configs("npbfirl", "discrete", 8, seed=3)
     assert configs == {"npbfirl": NPBFIRLConfig(seed=3)}
     world = deepirl.make("binaryworld", seed=0, size=6)
-    demos = sample_demonstrations(world.mdp, expert_policy(world.mdp, world.true_reward), 8, 8, key=jax.random.key(1))
+    # 4 demonstrations of length 8, as the command line's --demos 4 below: one compiled sampler for both.
+    demos = sample_demonstrations(world.mdp, expert_policy(world.mdp, world.true_reward), 4, 8, key=jax.random.key(1))
     configs = {"npbfirl": dataclasses.replace(configs["npbfirl"], max_iterations=3)}
     problem = deepirl.Problem(world.mdp, world.features("neighbourhood"), demos)
     model, summary = fit_method("npbfirl", problem, configs, progress=False)
