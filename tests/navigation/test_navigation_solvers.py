@@ -58,10 +58,12 @@ def _walled(rng, shape):
 @pytest.mark.parametrize("solver", ["jacobi", "fast-sweeping"])
 def test_wander_values_match_dense_reference(x64, connectivity, solver):
     rng = np.random.default_rng(connectivity)
-    shape = (7, 9)
+    # The map shape and solve settings of the start-from-wandering test at discount 0.9: one compiled
+    # wandering solve per connectivity and solver for both tests.
+    shape = (12, 16)
     valid = _walled(rng, shape)
     reward = -rng.uniform(0.5, 3.0, shape)
-    sol = V.wander_values(reward, valid, connectivity=connectivity, discount=0.9, tol=1e-11, solver=solver)
+    sol = V.wander_values(reward, valid, connectivity=connectivity, discount=0.9, tol=1e-11, max_iter=50_000, solver=solver)
     ref = ref_wander(reward, valid, connectivity, 0.9)
     assert bool(sol.converged)
     np.testing.assert_array_equal(np.isfinite(np.asarray(sol.values)), np.isfinite(ref))
@@ -91,7 +93,7 @@ def test_start_from_wandering_gives_the_cold_values_likelihood_and_gradient(x64,
         valid_j = jnp.asarray(valid)
         left, entered = W.path_counts(cells, shape, connectivity=connectivity)
         goal = jnp.asarray(cells[-1])
-        settings = dict(connectivity=connectivity, discount=discount, tol=1e-10, max_iter=50_000, solver=solver)
+        settings = dict(connectivity=connectivity, discount=discount, tol=1e-11, max_iter=50_000, solver=solver)
         start = V.wander_values(reward, valid_j, **settings).values
         out = {}
         for name, begin in (("cold", None), ("wander", start)):
