@@ -36,6 +36,15 @@ from deepirl.train.step import initial_state
 DRAWN = 48
 
 
+#: One step of Algorithm 1 compiled whole, as the trainer runs it: the step tests below share one
+#: program per model (run op by op, each test's first step compiled its ~150 operations one by one).
+_compiled_step = eqx.filter_jit(train_step)
+
+
+def _one_step(state, data, settings, iteration=0):
+    return _compiled_step(state, data, settings, jnp.asarray(iteration, jnp.int32))
+
+
 def _small_problem(seed: int = 0, size: int = 8, n: int = 32):
     # Twice the benchmark's object density, so that small worlds have a non-trivial reward.
     assert n <= DRAWN
@@ -55,7 +64,7 @@ def test_linear_model_gradient_is_the_linear_maxent_formula(x64):
     opt = OptimiserConfig(name="sgd", learning_rate=1.0, weight_decay=0.0)
     _, static = eqx.partition(model, trainable_filter(model))
     state = initial_state(model, opt.build(), problem, stats, batched=False)
-    new_state, record = train_step(state, step_data(problem, static, stats, opt, cfg), step_settings(opt, cfg))
+    new_state, record = _one_step(state, step_data(problem, static, stats, opt, cfg), step_settings(opt, cfg))
     applied = np.asarray(new_state.params.weights - state.params.weights)  # sgd lr 1: + gradient
     result = deepirl.maxent_gradient(problem.mdp, features @ model.weights, problem.demos, tol=1e-12, visitation_tol=1e-12)
     np.testing.assert_allclose(applied, np.asarray(features.T @ result.grad), atol=1e-8)
@@ -72,7 +81,7 @@ def test_weight_decay_enters_the_step():
         opt = OptimiserConfig(name="sgd", learning_rate=1e-3, weight_decay=decay)
         state = initial_state(model, opt.build(), problem, stats, batched=False)
         data, settings = step_data(problem, static, stats, opt, TrainConfig()), step_settings(opt, TrainConfig())
-        moves.append(np.asarray(train_step(state, data, settings)[0].params.weights[0] - state.params.weights[0]))
+        moves.append(np.asarray(_one_step(state, data, settings)[0].params.weights[0] - state.params.weights[0]))
     # Strong decay pulls every weight towards zero on top of the data gradient.
     w = np.asarray(model.weights[0])
     np.testing.assert_allclose(moves[1] - moves[0], -1e-3 * 10.0 * w, rtol=1e-3, atol=1e-7)
@@ -88,7 +97,7 @@ def test_input_penalty_enters_the_step_and_the_objective():
         opt = OptimiserConfig(name="sgd", learning_rate=1e-3, weight_decay=0.0, input_penalty=rho)
         state = initial_state(model, opt.build(), problem, stats, batched=False)
         data, settings = step_data(problem, static, stats, opt, TrainConfig()), step_settings(opt, TrainConfig())
-        new_state, record = train_step(state, data, settings)
+        new_state, record = _one_step(state, data, settings)
         moves.append(np.asarray(new_state.params.weights[0] - state.params.weights[0]))
         objectives.append(float(record.objective))
     w = np.asarray(model.weights[0])
@@ -115,7 +124,7 @@ def test_input_penalty_warmup_ramps_the_step_but_not_the_objective():
     def step(opt, iteration):
         state = initial_state(model, opt.build(), problem, stats, batched=False)
         data, settings = step_data(problem, static, stats, opt, TrainConfig()), step_settings(opt, TrainConfig())
-        new_state, record = train_step(state, data, settings, jnp.asarray(iteration))
+        new_state, record = _one_step(state, data, settings, iteration)
         return np.asarray(new_state.params.weights[0] - state.params.weights[0]), float(record.objective)
 
     sgd = dict(name="sgd", learning_rate=1e-3, weight_decay=0.0)
@@ -201,7 +210,7 @@ def test_layer_decay_scales_each_layers_pull_in_the_step():
     def moved(opt):
         state = initial_state(model, opt.build(), problem, stats, batched=False)
         data = step_data(problem, static, stats, opt, TrainConfig(), opt.layer_scales(model))
-        new_state, _ = train_step(state, data, step_settings(opt, TrainConfig()))
+        new_state, _ = _one_step(state, data, step_settings(opt, TrainConfig()))
         return [np.asarray(new - old) for new, old in zip(new_state.params.weights, state.params.weights)]
 
     free = moved(OptimiserConfig(name="sgd", learning_rate=1e-3, weight_decay=0.0))
@@ -251,8 +260,10 @@ def test_same_seed_same_model_and_restarts_keep_the_best():
     a = fit(problem, ModelConfig(hidden=(8, 8)), config=cfg, progress=False)
     b = fit(problem, ModelConfig(hidden=(8, 8)), config=cfg, progress=False)
     np.testing.assert_array_equal(np.asarray(a.model(problem.features)), np.asarray(b.model(problem.features)))
-    several = fit(problem, ModelConfig(hidden=(8, 8)), config=dataclasses.replace(cfg, restarts=3), progress=False)
-    assert len(several.all_objectives) == 3
+    # 4 restarts: the members of the side-by-side warmups test's grid (2 restarts x 2 warmups), so its
+    # compiled 4-member step serves.
+    several = fit(problem, ModelConfig(hidden=(8, 8)), config=dataclasses.replace(cfg, restarts=4), progress=False)
+    assert len(several.all_objectives) == 4
     assert several.objective == max(several.all_objectives)
     # Restart 0 of the vmapped run is the single run with the same seed.
     np.testing.assert_allclose(several.all_objectives[0], a.objective, rtol=1e-4)
