@@ -283,7 +283,10 @@ def test_objectworld_more_colours_only_add_distractors():
     assert int(four.num_objects) > int(two.num_objects)
 
 
-@pytest.mark.parametrize("env, overrides", [("objectworld", {}), ("objectworld", {"colours": 5, "inner_colours": 3}),
+# The overridden Objectworld is the brute-force distance test's (another size, colour and inner colour
+# counts): one compiled build for both.
+@pytest.mark.parametrize("env, overrides", [("objectworld", {}),
+                                             ("objectworld", {"size": 12, "colours": 3, "inner_colours": 4, "placement": 0.03}),
                                              ("binaryworld", {})])
 def test_feature_depth_is_the_built_worlds(env, overrides):
     from deepirl.paper.benchmarks import feature_depth, world_config
@@ -336,10 +339,11 @@ def test_binaryworld_offsets_are_row_major():
 
 
 def test_binaryworld_colour_rate_and_reward_scale():
-    batch = worlds(make_binaryworld, BinaryworldConfig(blue_prob=0.3), range(8))
+    # Both overrides in one config: one compiled build for the rate and the scale.
+    batch = worlds(make_binaryworld, BinaryworldConfig(blue_prob=0.3, reward_scale=1.0), range(8))
     rate = np.mean([np.asarray(w.blue).mean() for w in batch])
     assert abs(rate - 0.3) < 5 * math.sqrt(0.3 * 0.7 / (8 * 1024))
-    world = make("binaryworld", seed=0, reward_scale=1.0)
+    world = make("binaryworld", seed=0, blue_prob=0.3, reward_scale=1.0)
     assert set(np.unique(np.asarray(world.reward_map))) == {-1.0, 0.0, 1.0}
     assert isinstance(world, Binaryworld)
 
