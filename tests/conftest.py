@@ -75,8 +75,19 @@ def pytest_unconfigure(config):
         shutil.rmtree(os.environ.pop(CACHE_VARIABLE), ignore_errors=True)
 
 
-#: Mappings above which the compiled programs are dropped between modules (a quarter of the limit).
-MAPPINGS_BEFORE_CLEARING = 16_000
+def _mapping_limit() -> int:
+    """The kernel's limit on one process's memory mappings (vm.max_map_count; 65,530 by default)."""
+    try:
+        with open("/proc/sys/vm/max_map_count") as limit:
+            return int(limit.read())
+    except (OSError, ValueError):  # not Linux: the default
+        return 65_530
+
+
+#: Mappings above which the compiled programs are dropped between modules: half the limit, which
+#: leaves room for several modules (one adds up to ~6,000). Each clear costs 3-5 s and the programs
+#: later modules would have reused; at a quarter of the limit a run cleared five times.
+MAPPINGS_BEFORE_CLEARING = _mapping_limit() // 2
 
 
 def _mappings() -> int:
