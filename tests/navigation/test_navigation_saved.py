@@ -21,6 +21,8 @@ from deepirl.navigation.network import KINDS, build_cost_network
 from deepirl.rewards import LinearReward
 from deepirl.saved import load_model, predict, read_model_info, save_model
 
+from .test_navigation_network import HIDDEN
+
 #: ``spec.json`` + ``weights.eqx`` written by deepirl 78976eb (the last with the cost networks' own
 #: format) with :func:`_fixture_network` and :data:`FIXTURE_METADATA`: ``save_cost_network(network,
 #: DIR, metadata=FIXTURE_METADATA)``.
@@ -33,7 +35,9 @@ def _fixture_network():
 
 
 def _network(kind: str, seed: int = 0):
-    return build_cost_network(kind, 3, hidden=(4, 4), mean=np.array([0.5, -1.0, 2.0]), std=np.array([1.5, 2.0, 0.5]),
+    """The cost-network tests' widths (three channels, HIDDEN), so their weight initialisations and
+    their 5x6 forward passes are compiled once for both files."""
+    return build_cost_network(kind, 3, hidden=HIDDEN, mean=np.array([0.5, -1.0, 2.0]), std=np.array([1.5, 2.0, 0.5]),
                               key=jax.random.key(seed))
 
 
