@@ -121,7 +121,9 @@ def test_batching_padding_and_goal_sharing_change_nothing():
     base = NavigationConfig(bucket=1, batch=1)
     reference, moves, converged = negative_log_likelihood(cost, prepare_maps(dataset, 1), base)
     assert moves == 3 + 3 + 1 + 4 and converged
-    for bucket, batch, solves in ((16, 1, "map"), (16, 2, "vmap"), (16, 2, "map"), (4, 3, "vmap")):
+    # Bucket 16, 3 and 4 goals a step: a's two goals and b's in one step on two map slots (4: one goal slot
+    # padded), test_navigation_goal_steps' programs of 3 and 4 goals on two 16x16 maps in either mode.
+    for bucket, batch, solves in ((16, 1, "map"), (16, 4, "vmap"), (16, 3, "map"), (4, 3, "vmap")):
         config = dataclasses.replace(base, bucket=bucket, batch=batch, goal_solves=solves)
         nll, _, _ = negative_log_likelihood(cost, prepare_maps(dataset, bucket), config)
         np.testing.assert_allclose(nll, reference, rtol=1e-5)
@@ -136,8 +138,9 @@ def test_best_constant_cost_is_the_minimum():
     rng = np.random.default_rng(1)
     maps = {"a": rng.random((8, 8, 1)).astype(np.float32)}
     dataset = dataset_from_arrays(maps, {"p": ("a", [(0, 0), (1, 1), (2, 2), (2, 3), (3, 4), (4, 4)])})
-    config = NavigationConfig(bucket=8, batch=1)
-    prepared = prepare_maps(dataset, 8)
+    # Padded into the 16x16 bucket of one goal a step: the padding test's program at config.tol serves.
+    config = NavigationConfig(bucket=16, batch=1)
+    prepared = prepare_maps(dataset, 16)
     cost, nll = best_constant_cost(prepared, config)
     for other in (cost * 0.8, cost * 1.25):
         assert negative_log_likelihood(ConstantCost(jnp.asarray(other, jnp.float32)), prepared, config)[0] > nll - 1e-6
