@@ -102,7 +102,8 @@ def toy():
 
 # --- the tests -------------------------------------------------------------------------------------------
 
-SMALL = ["--env", "objectworld", "--seed", "1", "--size", "8", "--features", "continuous", "--demos", "2"]
+# test_cli_inputs' SMALL world and N (and test_protocol's): their compiled demonstration sampler serves.
+SMALL = ["--env", "objectworld", "--seed", "1", "--size", "8", "--features", "continuous", "--demos", "4"]
 
 
 def test_builtins_are_registered_in_the_papers_order():
@@ -170,8 +171,9 @@ def test_a_registered_method_trains_saves_and_predicts(toy, tmp_path, capsys):
     assert "toy only: --toy-shrink TOY_SHRINK shrink the weights by this fraction; default: 0" in help_text
 
 
-# 8x8 worlds, one run, N = 2: two toy cells (continuous and discrete features).
-TINY = Profile("tiny", runs=1, demos=(2,), colours=(2,), world=(("size", 8),), changes=("8x8 worlds: a test profile",))
+# 8x8 worlds, one run, N = 4 (the train test's N: its sampler serves): two toy cells (continuous and
+# discrete features).
+TINY = Profile("tiny", runs=1, demos=(4,), colours=(2,), world=(("size", 8),), changes=("8x8 worlds: a test profile",))
 
 
 def test_a_registered_method_joins_a_reproduce_sweep(toy, tmp_path, monkeypatch, capsys):
