@@ -160,7 +160,9 @@ def test_train_maxent(tmp_path, capsys):
 
 @pytest.mark.parametrize("features,warped", [("discrete", False), ("continuous", True)])
 def test_train_gpirl_and_reload_its_model(tmp_path, capsys, features, warped):
-    status, out, err = run(["train", *SMALL, "--features", features, "--algo", "gpirl", "--demos", "8",
+    # N = 32: test_gpirl's 8x8 Objectworld fits' N (the iteration cap is traced), so the compiled L-BFGS
+    # runs (jit(_run), ~11-15 s each feature kind) are theirs.
+    status, out, err = run(["train", *SMALL, "--features", features, "--algo", "gpirl", "--demos", "32",
                             "--iterations", "15", "--out", tmp_path], capsys)
     assert status == 0 and config_only(err), err
     metrics = json.loads((tmp_path / "metrics.json").read_text())
